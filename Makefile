@@ -1,0 +1,43 @@
+# The make script: set-up, FMUs, the main scenario, tests, benchmarks.
+# Everything runs in .venv, created on first use from python3.11.
+
+PYTHON_BASE ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+INSTALLED := $(VENV)/.installed
+FMU_DIR := build/fmus
+SOURCES := $(shell find src fmus -name '*.py' -o -name '*.c')
+FMUS_BUILT := $(FMU_DIR)/.built
+
+.PHONY: all setup fmus run test lint bench clean
+
+all: fmus
+
+setup: $(INSTALLED)
+
+$(INSTALLED): pyproject.toml
+	@test -x $(PY) || $(PYTHON_BASE) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $@
+
+fmus: $(FMUS_BUILT)
+
+$(FMUS_BUILT): $(INSTALLED) $(SOURCES)
+	$(PY) -m cosim.fmi.build --out $(FMU_DIR)
+	@touch $@
+
+run: fmus
+	$(VENV)/bin/cosim deployment --output results
+
+test: fmus
+	$(PY) -m pytest
+
+lint: $(INSTALLED)
+	$(VENV)/bin/ruff check src fmus tests benchmarks
+
+bench: fmus
+	$(PY) benchmarks/tether_cost.py
+
+clean:
+	rm -rf build results benchmarks/results src/cosim/tether/_kernel.so

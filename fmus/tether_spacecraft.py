@@ -1,0 +1,130 @@
+"""TetherSpacecraft FMU: spacecraft B deploying a tethered payload (cosim.tether)."""
+
+from __future__ import annotations
+
+from pythonfmu.default_experiment import DefaultExperiment
+
+from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative, one_of, positive
+from cosim.tether import TetherModel, TetherParameters
+
+# name, unit, description, check (all bound to TetherParameters fields of the same name)
+PARAMETERS = [
+    ("alpha", None, "deployment rate factor of the rate law (note's Eq. 23)", non_negative),
+    ("orbit_altitude", "m", "circular orbit altitude of C", positive),
+    ("spacecraft_mass", "kg", "mass of spacecraft B", positive),
+    ("inertia_1", "kg.m2", "principal inertia of B about b1", positive),
+    ("inertia_2", "kg.m2", "principal inertia of B about b2", positive),
+    ("inertia_3", "kg.m2", "principal inertia of B about b3", positive),
+    ("exit_offset_1", "m", "tether exit point P0 from C, b1", finite),
+    ("exit_offset_2", "m", "tether exit point P0 from C, b2", finite),
+    ("exit_offset_3", "m", "tether exit point P0 from C, b3", finite),
+    ("payload_mass", "kg", "payload mass", positive),
+    ("tether_length", "m", "fully deployed tether length L", positive),
+    ("tether_mass", "kg", "tether mass (assumed 21.8 kg: gives the note's 1.36 Hz)",
+     non_negative),
+    ("segment_stiffness", "N/m", "stiffness of one of 4 segments; EA is kept for other counts",
+     positive),
+    ("segment_damping", "N.s/m", "viscous damping per segment", non_negative),
+    ("l1", "m", "end of the exponential phase", positive),
+    ("l2", "m", "end of the constant-rate phase", positive),
+    ("kv", "1/s", "Baumgarte velocity gain", positive),
+    ("kp", "1/s2", "Baumgarte position gain", positive),
+    ("initial_length", "m", "deployed length at t = 0 (modes 0 and 2)", positive),
+    ("insertion_offset", "m", "distance from P0 at which a particle is inserted", positive),
+    ("stationkeeping_length", "m", "length held in mode 1 (tether laid out at t = 0)",
+     positive),
+    ("initial_in_plane_angle", "rad", "in-plane tilt of the laid-out tether, positive leading",
+     finite),
+    ("max_substep", "s", "upper bound of the internal RK4 step", positive),
+]
+
+
+class TetherSpacecraft(CosimSlave):
+    author = "cosim"
+    description = ("Spacecraft B with a lumped-mass tether deployed by a rate law "
+                   "(Banerjee's note): tension, libration, and B's attitude relative to LVLH")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=21600.0, step_size=0.5)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.params = TetherParameters()
+        self.model: TetherModel | None = None
+        self.torque = [0.0, 0.0, 0.0]
+        self.length_rate_command = 0.0
+        for name, unit, text, check in PARAMETERS:
+            self.parameter(name, self.params, name, unit, text, check)
+        self.parameter("n_segments", self.params, "n_segments", None,
+                       "segments when fully deployed (n_max)", positive, integer=True)
+        self.parameter("mode", self.params, "mode", None,
+                       "0 rate law, 1 stationkeeping, 2 external rate", one_of(0, 1, 2),
+                       integer=True)
+        for axis in range(3):
+            self.input(f"torque_{axis + 1}", lambda a=axis: self.torque[a],
+                       lambda v, a=axis: self.torque.__setitem__(a, v), "N.m",
+                       f"external torque on B about b{axis + 1}")
+        self.input("length_rate_command", lambda: self.length_rate_command,
+                   lambda v: setattr(self, "length_rate_command", v), "m/s",
+                   "deployment rate in mode 2, held over each step")
+        self._declare_outputs()
+
+    def _declare_outputs(self) -> None:
+        out = self._outputs
+        self.output("tension", lambda: out().tension, "N", "tether tension at the exit")
+        self.output("length", lambda: out().length, "m", "deployed length l")
+        self.output("length_rate", lambda: out().length_rate, "m/s", "deployment rate dl/dt")
+        self.output("n_particles", lambda: out().n_particles, None, "particles deployed",
+                    kind=Integer)
+        self.output("in_plane_angle", lambda: out().in_plane_angle, "rad",
+                    "C to payload from the local nadir, in the orbit plane, positive leading")
+        self.output("out_of_plane_angle", lambda: out().out_of_plane_angle, "rad",
+                    "C to payload out of the orbit plane, positive towards the orbit normal")
+        self.output("slack", lambda: float(out().slack), None,
+                    "1 when the exit tension is negative (a real tether would go slack)")
+        self.output("slack_segments", lambda: out().slack_segments, None,
+                    "segment springs unloaded now", kind=Integer)
+        self.output("constraint_error", lambda: out().constraint_error, "m2",
+                    "deployment constraint violation e = |q1|^2 - y4^2")
+        for axis in range(3):
+            self.output(f"omega_{axis + 1}", lambda a=axis: out().omega[a], "rad/s",
+                        f"inertial angular velocity of B, b{axis + 1}")
+        for name in ("roll", "pitch", "yaw"):
+            self.output(f"att_{name}", lambda n=name: getattr(out().attitude, n), "rad",
+                        f"{name} of B relative to LVLH (3-2-1: pitch, roll, yaw)")
+        for name in ("roll", "pitch", "yaw"):
+            self.output(f"rate_{name}", lambda n=name: getattr(out().attitude, f"rate_{n}"),
+                        "rad/s", f"{name} rate of B relative to LVLH, body axis")
+        for axis, text in enumerate(("zenith", "along-track", "orbit normal")):
+            self.output(f"payload_lvlh_{axis + 1}", lambda a=axis: out().payload_lvlh[a], "m",
+                        f"payload position relative to C, LVLH {text}")
+
+    # ---- FMI calls ----------------------------------------------------------------------
+    def _core(self) -> TetherModel:
+        if self.model is None:
+            self.model = self.run_guarded("parameters", lambda: TetherModel(self.params))
+        return self.model
+
+    def _outputs(self):
+        return self._core().outputs()
+
+    def exit_initialization_mode(self):
+        self.model = None  # parameters are fixed from here on
+        self._core()
+        self.initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self.check_step(current_time, step_size)
+        model = self._core()
+        if abs(current_time - model.time) > 1e-9 * max(1.0, abs(current_time)):
+            self.reject(f"doStep at t = {current_time} s but the model is at {model.time} s")
+        model.set_torque(self.torque)
+        model.set_length_rate_command(self.length_rate_command)
+        self.run_guarded("doStep", lambda: model.advance(current_time + step_size))
+        return True
+
+    # Rollback (fmi2Get/SetFMUstate): the integrator's state, not only the ports
+    def _get_fmu_state(self):
+        return {"ports": super()._get_fmu_state(), "core": self._core().snapshot()}
+
+    def _set_fmu_state(self, state):
+        super()._set_fmu_state(state["ports"])
+        self._core().restore(state["core"])

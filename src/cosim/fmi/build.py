@@ -1,0 +1,122 @@
+"""Builds every FMU of the project into build/fmus/ (what `make fmus` runs).
+
+Each FMU carries in its resources only the part of `cosim` it needs (the core and the
+slave base class), the compiled kernel where the core has one, and a requirements.txt
+with its third-party needs (pythonfmu's convention, installed by `pythonfmu deploy`), so
+it runs where this package is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from pythonfmu import FmuBuilder
+
+from cosim.tether import kernel as tether_kernel
+
+ROOT = Path(__file__).resolve().parents[3]
+PACKAGE = ROOT / "src" / "cosim"
+BASE_MODULES = ["__init__.py", "constants.py", "vector.py", "fmi/__init__.py",
+                "fmi/slave.py", "fmi/units.py"]
+REQUIREMENTS = "numpy==2.4.6\n"
+SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
+PLATFORM = "linux64"
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    script: str  # in fmus/
+    packages: tuple[str, ...]  # sub-packages of cosim it needs
+    kernel: bool = False  # whether it bundles the compiled tether kernel
+
+
+FMUS = {
+    "TetherSpacecraft": FmuSpec("tether_spacecraft.py", ("tether",), kernel=True),
+}
+
+
+def stage(spec: FmuSpec, where: Path) -> list[Path]:
+    """The project files of one FMU: a trimmed copy of cosim, and requirements.txt."""
+    package = where / "cosim"
+    for module in BASE_MODULES:
+        (package / module).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(PACKAGE / module, package / module)
+    for sub in spec.packages:
+        shutil.copytree(PACKAGE / sub, package / sub,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.tmp"))
+    if spec.kernel:
+        tether_kernel.build(package / "tether" / tether_kernel.LIBRARY.name)
+    requirements = where / "requirements.txt"
+    requirements.write_text(REQUIREMENTS)
+    return [package, requirements]
+
+
+def compile_shim(output: Path) -> Path:
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise RuntimeError("no C compiler (cc) found to build the FMU status shim")
+    subprocess.run([compiler, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
+                    str(SHIM_SOURCE), "-o", str(output), "-ldl"], check=True)
+    return output
+
+
+def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
+    """Put the status shim in front of pythonfmu's binary: pythonfmu's becomes
+    pythonfmu_export.so, the shim takes the model identifier's name."""
+    binary = f"binaries/{PLATFORM}/{model_identifier}.so"
+    rewritten = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(rewritten, "w",
+                                                         zipfile.ZIP_DEFLATED) as target:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == binary:
+                target.writestr(f"binaries/{PLATFORM}/pythonfmu_export.so", data)
+                target.write(shim, binary)
+            else:
+                target.writestr(item, data)
+    os.replace(rewritten, fmu)
+
+
+def build(name: str, out_dir: Path) -> Path:
+    spec = FMUS[name]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"stage_{name}_") as tmp:
+        files = stage(spec, Path(tmp))
+        sys.path.insert(0, tmp)  # the builder imports the script, which imports cosim
+        try:
+            fmu = FmuBuilder.build_FMU(ROOT / "fmus" / spec.script,
+                                       dest=out_dir / f"{name}.fmu", project_files=files,
+                                       canGetAndSetFMUstate=True)
+        finally:
+            sys.path.remove(tmp)
+        install_shim(Path(fmu), name, compile_shim(Path(tmp) / "shim.so"))
+        return Path(fmu)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("names", nargs="*", default=list(FMUS), help="FMUs to build (all)")
+    args = parser.parse_args(argv)
+    from fmpy.validation import validate_fmu
+
+    failed = 0
+    for name in args.names:
+        path = build(name, args.out)
+        problems = validate_fmu(str(path))
+        status = "valid" if not problems else "INVALID: " + "; ".join(problems)
+        print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}: {status}")
+        failed += bool(problems)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,275 @@
+"""Base class of the project's FMUs: declared ports, checked values, honest model description.
+
+pythonfmu 0.7 writes a ModelStructure without InitialUnknowns and without dependencies
+(importers then assume every output depends on every input), marks Integer and Boolean
+variables continuous (FMPy refuses to load that), and has no units. `CosimSlave.to_xml`
+writes all of that properly from what each FMU declares:
+
+- `parameter(...)`, `input(...)`, `output(...)` with SI units and descriptions;
+- `output(..., depends_on=[inputs])`: the direct feedthrough (default: none);
+- every value set is checked (finite, in range); a bad one is refused, logged, and the
+  call returns fmi2Error, leaving the FMU's state as it was.
+
+pythonfmu turns any Python exception into fmi2Fatal and drops the instance. So no
+exception leaves these methods: a failure is logged, flagged to the FMU's status shim
+(status_shim.c, the FMU's binary in front of pythonfmu's), and the call returns normally;
+the shim then answers fmi2Error. Without the shim (a plain pythonfmu binary, or the class
+used directly from Python) the failure is raised as FmiCallFailed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import math
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.enums import Fmi2Initial
+
+from cosim.fmi.units import DISPLAY, unit_definitions
+
+Check = Callable[[float], str | None]  # returns what is wrong, or None
+
+
+def finite(value: float) -> str | None:
+    return None if math.isfinite(value) else "is not finite"
+
+
+def positive(value: float) -> str | None:
+    return finite(value) or (None if value > 0 else "must be > 0")
+
+
+def non_negative(value: float) -> str | None:
+    return finite(value) or (None if value >= 0 else "must be >= 0")
+
+
+def one_of(*allowed: int) -> Check:
+    def check(value: float) -> str | None:
+        return None if value in allowed else f"must be one of {allowed}"
+    return check
+
+
+class FmiCallFailed(Exception):
+    """An FMI call was refused; the reason is already in the FMU's log."""
+
+
+SHIM_PLATFORM = "linux64"
+# Methods pythonfmu's binary calls, and what each returns when the call failed
+FMI_METHODS: dict[str, Callable[[tuple], Any]] = {
+    "setup_experiment": lambda args: None,
+    "enter_initialization_mode": lambda args: None,
+    "exit_initialization_mode": lambda args: None,
+    "do_step": lambda args: True,  # the shim turns the flag into fmi2Error
+    "terminate": lambda args: None,
+    "get_real": lambda args: [0.0] * len(args[0]),
+    "get_integer": lambda args: [0] * len(args[0]),
+    "get_boolean": lambda args: [False] * len(args[0]),
+    "get_string": lambda args: [""] * len(args[0]),
+    "set_real": lambda args: None,
+    "set_integer": lambda args: None,
+    "set_boolean": lambda args: None,
+    "set_string": lambda args: None,
+    "_get_fmu_state": lambda args: {},
+    "_set_fmu_state": lambda args: None,
+}
+
+
+def _guarded(name: str, method: Callable) -> Callable:
+    fallback = FMI_METHODS[name]
+
+    @functools.wraps(method)
+    def call(self: CosimSlave, *args: Any) -> Any:
+        try:
+            return method(self, *args)
+        except FmiCallFailed:
+            pass
+        except Exception as error:  # a bug or a model failure: never let it kill the host
+            self.log(f"{name}: {type(error).__name__}: {error}", Fmi2Status.error)
+        self._flag_failure()
+        return fallback(args)
+
+    call.guarded = True
+    return call
+
+
+class CosimSlave(Fmi2Slave):
+    """Subclasses declare ports in __init__ and build their core in exit_initialization_mode."""
+
+    def __init_subclass__(cls, **kwargs: Any):
+        super().__init_subclass__(**kwargs)
+        for name in FMI_METHODS:
+            method = cls.__dict__.get(name)
+            if method is not None and not getattr(method, "guarded", False):
+                setattr(cls, name, _guarded(name, method))
+
+    def __init__(self, **kwargs: Any):
+        super().__init__(**kwargs)
+        self._units: dict[str, str] = {}
+        self._feedthrough: dict[str, list[str]] = {}
+        self._shim_flag: Callable[[], None] | None = None
+        self.initialized = False
+
+    def _flag_failure(self) -> None:
+        if self._shim_flag is None:
+            shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
+                    / f"{self.modelName}.so")
+            try:
+                self._shim_flag = ctypes.CDLL(str(shim)).cosim_fmi_flag_error
+            except (OSError, AttributeError):
+                raise FmiCallFailed(f"{self.instance_name}: FMI call failed (see log)") from None
+        self._shim_flag()
+
+    # ---- declaring ports ----------------------------------------------------------------
+    def parameter(self, name: str, owner: Any, attribute: str, unit: str | None,
+                  description: str, check: Check = finite, integer: bool = False) -> None:
+        """A fixed parameter bound to owner.attribute, checked when set."""
+        kind = Integer if integer else Real
+        setter = self._checked_setter(name, lambda v: setattr(owner, attribute, v), check,
+                                      integer)
+        self._register(kind(name, causality=Fmi2Causality.parameter,
+                            variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
+                            description=description, getter=lambda: getattr(owner, attribute),
+                            setter=setter), unit)
+
+    def input(self, name: str, getter: Callable[[], float], setter: Callable[[float], None],
+              unit: str | None, description: str, check: Check = finite,
+              kind: type = Real) -> None:
+        variability = (Fmi2Variability.continuous if kind is Real
+                       else Fmi2Variability.discrete)
+        self._register(kind(name, causality=Fmi2Causality.input, variability=variability,
+                            description=description, getter=getter,
+                            setter=self._checked_setter(name, setter, check, kind is Integer)),
+                       unit)
+
+    def output(self, name: str, getter: Callable[[], Any], unit: str | None, description: str,
+               kind: type = Real, depends_on: Iterable[str] = (),
+               variability: Fmi2Variability | None = None) -> None:
+        if variability is None:
+            variability = (Fmi2Variability.continuous if kind is Real
+                           else Fmi2Variability.discrete)
+        self._register(kind(name, causality=Fmi2Causality.output, variability=variability,
+                            description=description, getter=getter), unit)
+        self._feedthrough[name] = list(depends_on)
+
+    def _register(self, variable, unit: str | None) -> None:
+        if unit is not None:
+            self._units[variable.name] = unit
+        self.register_variable(variable, nested=False)
+
+    def _checked_setter(self, name: str, store: Callable[[Any], None], check: Check,
+                        integer: bool) -> Callable[[Any], None]:
+        def setter(value: Any) -> None:
+            if integer and int(value) != value:
+                self.reject(f"{name} = {value} must be a whole number")
+            problem = check(float(value))
+            if problem:
+                self.reject(f"{name} = {value} {problem}")
+            store(int(value) if integer else value)
+        return setter
+
+    def reject(self, message: str) -> None:
+        """Fail the current FMI call with fmi2Error and `message` in the log."""
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        raise FmiCallFailed(message)
+
+    # ---- FMI calls with checks ----------------------------------------------------------
+    def check_step(self, current_time: float, step_size: float) -> None:
+        if not (math.isfinite(step_size) and step_size > 0):
+            self.reject(f"communication step {step_size} s must be > 0")
+        if not self.initialized:
+            self.reject("doStep before exitInitializationMode")
+
+    def run_guarded(self, what: str, action: Callable[[], Any]) -> Any:
+        """Run `action`; a model error (bad values, diverged motion) fails the FMI call."""
+        try:
+            return action()
+        except (ValueError, RuntimeError, ArithmeticError) as error:
+            self.reject(f"{what}: {error}")
+
+    # ---- the value accessors pythonfmu calls, guarded like the rest ---------------------
+    def get_real(self, vrs):
+        values = super().get_real(vrs)
+        for vr, value in zip(vrs, values, strict=True):
+            if not math.isfinite(value):
+                self.reject(f"{self.vars[vr].name} is not finite ({value})")
+        return values
+
+    def get_integer(self, vrs):
+        return super().get_integer(vrs)
+
+    def get_boolean(self, vrs):
+        return super().get_boolean(vrs)
+
+    def get_string(self, vrs):
+        return super().get_string(vrs)
+
+    def set_real(self, vrs, values):
+        return super().set_real(vrs, values)
+
+    def set_integer(self, vrs, values):
+        return super().set_integer(vrs, values)
+
+    def set_boolean(self, vrs, values):
+        return super().set_boolean(vrs, values)
+
+    def set_string(self, vrs, values):
+        return super().set_string(vrs, values)
+
+    # ---- model description --------------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        root = super().to_xml(model_options or {})
+        variables = root.find("ModelVariables")
+        index_of: dict[str, int] = {}
+        for index, node in enumerate(variables, start=1):
+            name = node.get("name")
+            index_of[name] = index
+            type_node = node[0]
+            if type_node.tag in ("Integer", "Boolean") and node.get("variability") in (
+                    None, "continuous"):
+                node.set("variability", "discrete")
+            unit = self._units.get(name)
+            if unit is not None and type_node.tag == "Real":
+                type_node.set("unit", unit)
+                if unit in DISPLAY:
+                    type_node.set("displayUnit", DISPLAY[unit])
+        # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order)
+        if self._units:
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, unit_definitions(set(self._units.values())))
+        root.remove(root.find("ModelStructure"))
+        structure = SubElement(root, "ModelStructure")
+        outputs = [name for name in index_of if name in self._feedthrough]
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for name in outputs:
+                self._unknown(node, index_of[name], self._feedthrough[name], index_of)
+            # At initialisation every output is computed from the parameters (and its
+            # feedthrough inputs).
+            parameters = [v.name for v in self.vars.values()
+                          if v.causality == Fmi2Causality.parameter]
+            node = SubElement(structure, "InitialUnknowns")
+            for name in outputs:
+                self._unknown(node, index_of[name], self._feedthrough[name] + parameters,
+                              index_of)
+        return root
+
+    @staticmethod
+    def _unknown(parent: Element, index: int, depends_on: list[str],
+                 index_of: dict[str, int]) -> None:
+        deps = sorted(index_of[d] for d in depends_on)
+        SubElement(parent, "Unknown", index=str(index),
+                   dependencies=" ".join(map(str, deps)),
+                   dependenciesKind=" ".join("dependent" for _ in deps))
+
+
+for _name in FMI_METHODS:
+    if _name in CosimSlave.__dict__:
+        setattr(CosimSlave, _name, _guarded(_name, CosimSlave.__dict__[_name]))
+
+__all__ = ["FmiCallFailed", "Boolean", "CosimSlave", "Fmi2Status", "Integer", "Real", "finite", "non_negative",
+           "one_of", "positive"]

@@ -1,0 +1,301 @@
+"""The tether/spacecraft simulator: state, the length law's events, insertions, outputs.
+
+`TetherModel` advances the equations of `dynamics.py` (computed by `kernel.c`) with fixed
+RK4 sub-steps, and stops exactly at every instant where the motion is not smooth: the
+length law's joins (l = l1, l = l2) and particle insertions (l = n Ls + delta). Because l(t)
+is known in closed form, those instants are computed, not searched for.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.tether import deployment, dynamics, frames, kernel
+from cosim.tether.parameters import Mode, TetherParameters
+from cosim.vector import cross, norm
+
+SUBSTEP_PER_RADIAN = 0.1  # omega h of the stiffest chain mode, for RK4 accuracy over hours
+
+
+@dataclass
+class Outputs:
+    """What users look at, SI, angles in rad."""
+
+    time: float
+    tension: float  # N, exit tension tau |q1|; negative: the tether would have to push
+    length: float
+    length_rate: float
+    n_particles: int
+    in_plane_angle: float  # C -> payload from the local nadir, positive leading
+    out_of_plane_angle: float  # positive towards the orbit normal
+    slack: bool
+    slack_segments: int  # segment springs unloaded now (stretch <= 0)
+    constraint_error: float  # e = |q1|^2 - y4^2, m^2
+    omega: np.ndarray  # inertial rate of B, body axes
+    attitude: frames.Attitude
+    payload_lvlh: np.ndarray  # payload relative to C in LVLH (zenith, along, normal), m
+    spring_tensions: np.ndarray
+
+
+class SimulationError(RuntimeError):
+    """The motion left the model's range (non-finite state, tether retrieved past P1)."""
+
+
+class TetherModel:
+    def __init__(self, params: TetherParameters | None = None, *, initial_stretch: float = 0.0,
+                 use_kernel: bool = True, dense: bool = False):
+        """`initial_stretch` (m per spring) perturbs the laid-out chain, for tests."""
+        self.params = p = params or TetherParameters()
+        p.check()
+        self.constants = dynamics.Constants(
+            spacecraft_mass=p.spacecraft_mass, inertia=np.array(p.inertia, float),
+            exit_offset=np.array(p.exit_offset, float), spring_stiffness=p.spring_stiffness,
+            spring_damping=p.segment_damping, segment_length=p.segment_length, kv=p.kv,
+            kp=p.kp)
+        self.torque = np.zeros(3)
+        self.length_rate_command = 0.0
+        self.dense = dense
+        self._lib = kernel.load() if use_kernel else None
+        self._substep = self._choose_substep()
+        self.time = 0.0
+        self._lay_out(initial_stretch)
+        self._kernel_constants = np.zeros(16)
+        self._piece_array = np.zeros(5)
+        self._pointer_owners: tuple = ()
+        self._outputs: Outputs | None = None
+
+    # ---- set-up -------------------------------------------------------------------------
+    def _choose_substep(self) -> float:
+        p = self.params
+        if p.n_segments > 1:
+            # the highest mode of a chain of masses ms and springs ks is below 2 sqrt(ks/ms)
+            omega_max = 2.0 * math.sqrt(p.spring_stiffness / p.segment_mass)
+            return min(p.max_substep, SUBSTEP_PER_RADIAN / omega_max)
+        return p.max_substep
+
+    def _lay_out(self, initial_stretch: float) -> None:
+        """Circular orbit of C, B aligned with LVLH and turning with it, tether straight."""
+        p = self.params
+        radius, omega = p.orbit_radius, p.orbit_rate
+        length0 = p.stationkeeping_length if p.mode == Mode.STATIONKEEPING else p.initial_length
+        if p.mode == Mode.RATE_LAW:
+            self.pieces = deployment.rate_law(0.0, length0, p.alpha, omega, p.l1, p.l2,
+                                              p.tether_length)
+        else:
+            self.pieces = deployment.constant_length(0.0, length0)
+        rate0 = deployment.piece_at(self.pieces, 0.0).rate(0.0)
+        ls, delta = p.segment_length, p.insertion_offset
+        n = min(p.n_segments, 1 + max(0, math.floor((length0 - delta) / ls)))
+        self.masses = np.full(n, p.segment_mass)
+        self.masses[-1] = p.payload_mass + 0.5 * p.segment_mass
+        theta = p.initial_in_plane_angle
+        direction = np.array([-math.cos(theta), math.sin(theta), 0.0])
+        y4 = length0 - (n - 1) * ls
+        distances = y4 + np.arange(n) * (ls + initial_stretch)
+        w = np.array([0.0, 0.0, omega])
+        rC = np.array([radius, 0.0, 0.0])
+        vC = np.array([0.0, radius * omega, 0.0])
+        Q = distances[:, None] * direction
+        V = vC + np.cross(w, self.constants.exit_offset + Q) + rate0 * direction
+        self.y = np.concatenate([w, vC, rC, [1.0, 0.0, 0.0, 0.0],
+                                 np.hstack([V, Q]).ravel()])
+        self.n = n
+
+    # ---- inputs -------------------------------------------------------------------------
+    def set_torque(self, torque) -> None:
+        self.torque = np.asarray(torque, float).copy()
+        self._outputs = None
+
+    def set_length_rate_command(self, rate: float) -> None:
+        self.length_rate_command = float(rate)
+
+    # ---- time stepping ------------------------------------------------------------------
+    def advance(self, t_end: float) -> None:
+        """Integrate from self.time to t_end, stopping at every event on the way."""
+        if not t_end > self.time:
+            raise ValueError(f"end time {t_end} must be after the current time {self.time}")
+        p = self.params
+        if p.mode == Mode.EXTERNAL_RATE:
+            self.pieces = deployment.held_rate(self.time, t_end, self.length(),
+                                               self.length_rate_command)
+        while self.time < t_end:
+            piece = deployment.piece_at(self.pieces, self.time)
+            stop = min(t_end, piece.t_end)
+            insertion = math.inf
+            if self.n < p.n_segments:
+                insertion = piece.time_of(self.n * p.segment_length + p.insertion_offset)
+                stop = min(stop, insertion)
+            if stop <= self.time:  # an event exactly now: handled below without moving
+                stop = self.time
+            else:
+                self._integrate(self.time, stop, piece)
+                self.time = stop
+            if stop == insertion:
+                self._insert_particle(piece)
+            self._check_deployable(piece)
+            if stop == self.time and stop == t_end:
+                break
+        self.time = t_end
+        self._outputs = None
+
+    def _integrate(self, t0: float, t1: float, piece: deployment.LengthPiece) -> None:
+        steps = max(1, math.ceil((t1 - t0) / self._substep - 1e-9))
+        if self._lib is None:
+            self._integrate_reference(t0, t1, steps, piece)
+            return
+        self._load_kernel_arrays(piece)
+        y, masses, constants, piece_p, work, _ = self._pointers()
+        status = self._lib.tether_rk4(t0, t1, steps, y, self.n, masses, constants, piece_p,
+                                      int(self.dense), work)
+        if status:
+            raise SimulationError(f"state not finite after t = {t0 + status * (t1 - t0) / steps}"
+                                  " s (the tether motion diverged)")
+
+    def _integrate_reference(self, t0, t1, steps, piece) -> None:
+        h = (t1 - t0) / steps
+        f = self.reference_derivatives
+        for s in range(steps):
+            t, y = t0 + s * h, self.y
+            k1 = f(t, y, piece)
+            k2 = f(t + h / 2, y + h / 2 * k1, piece)
+            k3 = f(t + h / 2, y + h / 2 * k2, piece)
+            k4 = f(t + h, y + h * k3, piece)
+            self.y = y + h / 6 * (k1 + 2 * (k2 + k3) + k4)
+            self.y[9:13] /= np.linalg.norm(self.y[9:13])
+            if not np.all(np.isfinite(self.y)):
+                raise SimulationError(f"state not finite after t = {t + h} s")
+
+    def reference_derivatives(self, t: float, y: np.ndarray, piece=None) -> np.ndarray:
+        piece = piece or deployment.piece_at(self.pieces, t)
+        ell = dynamics.LengthNow(piece.length(t), piece.rate(t), piece.acceleration(t))
+        solve = dynamics.derivatives_dense if self.dense else dynamics.derivatives
+        return solve(y, self.n, self.masses, self.constants, ell, self.torque)[0]
+
+    def _load_kernel_arrays(self, piece) -> None:
+        c = self.constants
+        self._kernel_constants[:] = [c.mu, c.spacecraft_mass, *c.inertia, *c.exit_offset,
+                                     c.spring_stiffness, c.spring_damping, c.segment_length,
+                                     c.kv, c.kp, *self.torque]
+        self._piece_array[:] = [piece.t0, piece.a, piece.b, piece.c, piece.d]
+
+    def _pointers(self) -> tuple:
+        """C pointers to the arrays the kernel reads, rebuilt only when an array is replaced
+        (insertion, restore): making one costs microseconds."""
+        if self._pointer_owners[:2] != (id(self.y), id(self.masses)):
+            dim = self.y.size
+            self._work = np.empty(5 * dim + ((8 + 3 * self.n) ** 2 if self.dense else 0))
+            self._ydot = np.empty(dim)
+            self._pointer_owners = (id(self.y), id(self.masses), self.y, self.masses)
+            self._pointer_cache = tuple(kernel.pointer(a) for a in (
+                self.y, self.masses, self._kernel_constants, self._piece_array, self._work,
+                self._ydot))
+        return self._pointer_cache
+
+    def kernel_derivatives(self, t: float, y: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """dy/dt and tau from the compiled kernel (for tests and outputs)."""
+        self._load_kernel_arrays(deployment.piece_at(self.pieces, t))
+        y_p, masses, constants, piece_p, work, ydot_p = self._pointers()
+        if y is not None:
+            y = np.ascontiguousarray(y, dtype=float)
+            y_p = kernel.pointer(y)
+        args = (t, y_p, self.n, masses, constants, piece_p, ydot_p)
+        if self.dense:
+            tau = self._lib.tether_derivatives_dense(*args, work)
+        else:
+            tau = self._lib.tether_derivatives(*args)
+        return self._ydot.copy(), tau
+
+    # ---- events -------------------------------------------------------------------------
+    def _insert_particle(self, piece: deployment.LengthPiece) -> None:
+        """TETHER.md's insertion: a particle of mass ms at delta from P0 on the line P0->P1,
+        paying out at l' with the tether; the old P1 becomes P2. Nothing else changes."""
+        p = self.params
+        w, vC, _, _, V, Q = dynamics.split(self.y, self.n)
+        unit = Q[0] / norm(Q[0])
+        q_new = p.insertion_offset * unit
+        v_new = vC + cross(w, self.constants.exit_offset + q_new) + (
+            piece.rate(self.time) * unit)
+        body = self.y[:dynamics.BODY_STATES]
+        self.y = np.concatenate([body, v_new, q_new, self.y[dynamics.BODY_STATES:]])
+        self.masses = np.concatenate([[p.segment_mass], self.masses])
+        self.n += 1
+        self._outputs = None
+
+    def _check_deployable(self, piece) -> None:
+        y4 = self.length() - (self.n - 1) * self.params.segment_length
+        if y4 <= 0.5 * self.params.insertion_offset:
+            raise SimulationError(f"the deploying segment is {y4:.3g} m long: retrieval past a "
+                                  "particle is not modelled")
+
+    # ---- observation --------------------------------------------------------------------
+    def length(self, t: float | None = None) -> float:
+        t = self.time if t is None else t
+        return deployment.piece_at(self.pieces, t).length(t)
+
+    def length_rate(self) -> float:
+        if self.params.mode == Mode.EXTERNAL_RATE:
+            return self.length_rate_command if self.time > 0 else 0.0
+        return deployment.piece_at(self.pieces, self.time).rate(self.time)
+
+    def derivatives_and_tau(self) -> tuple[np.ndarray, float]:
+        if self._lib is not None:
+            return self.kernel_derivatives(self.time)
+        piece = deployment.piece_at(self.pieces, self.time)
+        ell = dynamics.LengthNow(piece.length(self.time), piece.rate(self.time),
+                                 piece.acceleration(self.time))
+        return dynamics.derivatives(self.y, self.n, self.masses, self.constants, ell,
+                                    self.torque)
+
+    def outputs(self) -> Outputs:
+        if self._outputs is None:
+            self._outputs = self._observe()
+        return self._outputs
+
+    def _observe(self) -> Outputs:
+        ydot, tau = self.derivatives_and_tau()
+        w, vC, rC, _, V, Q = dynamics.split(self.y, self.n)
+        c = self.constants
+        q1 = Q[0]
+        axes = frames.lvlh_axes(rC, vC)
+        accel_C = ydot[3:6] + cross(w, vC)  # inertial acceleration, body axes
+        relative_rate = w - frames.lvlh_rate(rC, vC, accel_C)
+        to_payload = axes @ (c.exit_offset + Q[-1])
+        _, stretch = dynamics.spring_forces(Q, np.zeros_like(Q), c)
+        y4 = self.length() - (self.n - 1) * c.segment_length
+        tension = float(tau * norm(q1))
+        return Outputs(
+            time=self.time, tension=tension, length=self.length(),
+            length_rate=self.length_rate(), n_particles=self.n,
+            in_plane_angle=math.atan2(to_payload[1], -to_payload[0]),
+            out_of_plane_angle=math.atan2(to_payload[2], math.hypot(to_payload[0],
+                                                                    to_payload[1])),
+            slack=tension < 0.0, slack_segments=int(np.sum(stretch <= 0.0)),
+            constraint_error=float(q1 @ q1 - y4 * y4), omega=w.copy(),
+            attitude=frames.attitude(axes, relative_rate), payload_lvlh=to_payload,
+            spring_tensions=c.spring_stiffness * np.maximum(stretch, 0.0))
+
+    def energy(self) -> float:
+        return dynamics.energy(self.y, self.n, self.masses, self.constants)
+
+    def angular_momentum(self) -> np.ndarray:
+        return dynamics.angular_momentum(self.y, self.n, self.masses, self.constants)
+
+    def linear_momentum(self) -> np.ndarray:
+        return dynamics.linear_momentum(self.y, self.n, self.masses, self.constants)
+
+    # ---- state save and restore (FMI get/set FMU state) ---------------------------------
+    def snapshot(self) -> dict:
+        return {"time": self.time, "y": self.y.copy(), "n": self.n,
+                "masses": self.masses.copy(), "pieces": list(self.pieces),
+                "torque": self.torque.copy(), "length_rate_command": self.length_rate_command}
+
+    def restore(self, snap: dict) -> None:
+        snap = copy.deepcopy(snap)
+        self.time, self.y, self.n = snap["time"], snap["y"], snap["n"]
+        self.masses, self.pieces = snap["masses"], snap["pieces"]
+        self.torque, self.length_rate_command = snap["torque"], snap["length_rate_command"]
+        self._outputs = None
