@@ -116,7 +116,7 @@ class TetherModel:
     # ---- time stepping ------------------------------------------------------------------
     def advance(self, t_end: float) -> None:
         """Integrate from self.time to t_end, stopping at every event on the way."""
-        if not t_end > self.time:
+        if not (math.isfinite(t_end) and t_end > self.time):
             raise ValueError(f"end time {t_end} must be after the current time {self.time}")
         p = self.params
         if p.mode == Mode.EXTERNAL_RATE:
