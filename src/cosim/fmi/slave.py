@@ -19,6 +19,7 @@ used directly from Python) the failure is raised as FmiCallFailed.
 
 from __future__ import annotations
 
+import _ctypes
 import ctypes
 import functools
 import math
@@ -111,18 +112,18 @@ class CosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._units: dict[str, str] = {}
         self._feedthrough: dict[str, list[str]] = {}
-        self._shim_flag: Callable[[], None] | None = None
         self.initialized = False
 
     def _flag_failure(self) -> None:
-        if self._shim_flag is None:
-            shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
-                    / f"{self.modelName}.so")
-            try:
-                self._shim_flag = ctypes.CDLL(str(shim)).cosim_fmi_flag_error
-            except (OSError, AttributeError):
-                raise FmiCallFailed(f"{self.instance_name}: FMI call failed (see log)") from None
-        self._shim_flag()
+        shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
+                / f"{self.modelName}.so")
+        try:
+            library = ctypes.CDLL(str(shim))  # already loaded by the host: same handle
+            library.cosim_fmi_flag_error()
+        except (OSError, AttributeError):
+            raise FmiCallFailed(f"{self.instance_name}: FMI call failed (see log)") from None
+        # give the reference back, or the host's unloading of the FMU leaves it loaded
+        _ctypes.dlclose(library._handle)
 
     # ---- declaring ports ----------------------------------------------------------------
     def parameter(self, name: str, owner: Any, attribute: str, unit: str | None,

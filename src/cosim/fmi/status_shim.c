@@ -46,6 +46,13 @@ static void *inner;
 
 EXPORT void cosim_fmi_flag_error(void) { call_failed = 1; }
 
+/* Unload pythonfmu's library with this one, as the host would without the shim: left
+ * loaded, copies of it pile up and crash the host at exit. */
+__attribute__((destructor)) static void unload_inner(void) {
+    if (inner != NULL) dlclose(inner);
+    inner = NULL;
+}
+
 static void *inner_symbol(const char *name) {
     if (inner == NULL) {
         Dl_info info;
