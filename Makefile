@@ -31,6 +31,7 @@ run: fmus
 	$(VENV)/bin/cosim deployment --output results
 
 test: fmus
+	$(VENV)/bin/ruff check src fmus tests benchmarks
 	$(PY) -m pytest
 
 lint: $(INSTALLED)

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import math
 
+import fmu_checks
 import numpy as np
 import pytest
 from conftest import fmu_path
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
-import fmu_checks
 from cosim.master import FmuInstance
 from cosim.tether import TetherModel, TetherParameters
 

@@ -13,7 +13,7 @@ def scrambled_model(n_segments: int, damping: float, seed: int) -> TetherModel:
                               segment_damping=damping, exit_offset_2=0.3, exit_offset_3=-0.2)
     model = TetherModel(params, initial_stretch=0.02)
     rng = np.random.default_rng(seed)
-    w, vC, _, _, V, Q = dynamics.split(model.y, model.n)
+    w, _vC, _, _, V, Q = dynamics.split(model.y, model.n)
     w += rng.normal(0, 1e-3, 3)
     V += rng.normal(0, 0.05, V.shape)
     Q += rng.normal(0, 0.5, Q.shape)
@@ -53,3 +53,19 @@ def test_kernel_and_reference_integrate_alike():
     fast.advance(20.0)
     slow.advance(20.0)
     assert np.allclose(fast.y, slow.y, rtol=1e-11, atol=1e-10)
+
+
+def test_kernel_outputs_match_reference_outputs():
+    model = TetherModel()
+    model.advance(9000.0)  # two particles, mid-deployment, B pitching
+    model.set_torque([0.01, -0.02, 0.005])
+    fast = model.outputs()
+    slow = model._observe()
+    for name in ("tension", "in_plane_angle", "out_of_plane_angle", "constraint_error",
+                 "slack_segments", "length", "length_rate", "n_particles"):
+        assert getattr(fast, name) == pytest.approx(getattr(slow, name), rel=1e-9, abs=1e-15)
+    for name in ("roll", "pitch", "yaw", "rate_roll", "rate_pitch", "rate_yaw"):
+        assert getattr(fast.attitude, name) == pytest.approx(getattr(slow.attitude, name),
+                                                             rel=1e-9, abs=1e-15), name
+    assert np.allclose(fast.payload_lvlh, slow.payload_lvlh, rtol=1e-12)
+    assert abs(fast.attitude.pitch) > 0.01  # the comparison is not of zeros

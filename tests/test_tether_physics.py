@@ -98,7 +98,7 @@ def test_insertion_identities():
     model.advance(t_insert)  # integrates to the event, then inserts: no motion in between
     assert model.n == 2 and captured["n"] == 1
     assert captured["time"] == t_insert
-    w, vC, rC, quat, V, Q = dynamics.split(model.y, model.n)
+    _w, _vC, rC, quat, V, Q = dynamics.split(model.y, model.n)
     body_before = captured["y"][:dynamics.BODY_STATES]
     assert np.array_equal(model.y[:dynamics.BODY_STATES], body_before)  # nothing else changes
     assert np.array_equal(model.y[dynamics.BODY_STATES + dynamics.PARTICLE_STATES:],

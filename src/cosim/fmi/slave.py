@@ -14,7 +14,7 @@ pythonfmu turns any Python exception into fmi2Fatal and drops the instance. So n
 exception leaves these methods: a failure is logged, flagged to the FMU's status shim
 (status_shim.c, the FMU's binary in front of pythonfmu's), and the call returns normally;
 the shim then answers fmi2Error. Without the shim (a plain pythonfmu binary, or the class
-used directly from Python) the failure is raised as FmiCallFailed.
+used directly from Python) the failure is raised as FmiCallError.
 """
 
 from __future__ import annotations
@@ -29,8 +29,7 @@ from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
-from pythonfmu.enums import Fmi2Initial
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from cosim.fmi.units import DISPLAY, unit_definitions
 
@@ -55,7 +54,7 @@ def one_of(*allowed: int) -> Check:
     return check
 
 
-class FmiCallFailed(Exception):
+class FmiCallError(Exception):
     """An FMI call was refused; the reason is already in the FMU's log."""
 
 
@@ -87,7 +86,7 @@ def _guarded(name: str, method: Callable) -> Callable:
     def call(self: CosimSlave, *args: Any) -> Any:
         try:
             return method(self, *args)
-        except FmiCallFailed:
+        except FmiCallError:
             pass
         except Exception as error:  # a bug or a model failure: never let it kill the host
             self.log(f"{name}: {type(error).__name__}: {error}", Fmi2Status.error)
@@ -121,7 +120,7 @@ class CosimSlave(Fmi2Slave):
             library = ctypes.CDLL(str(shim))  # already loaded by the host: same handle
             library.cosim_fmi_flag_error()
         except (OSError, AttributeError):
-            raise FmiCallFailed(f"{self.instance_name}: FMI call failed (see log)") from None
+            raise FmiCallError(f"{self.instance_name}: FMI call failed (see log)") from None
         # give the reference back, or the host's unloading of the FMU leaves it loaded
         _ctypes.dlclose(library._handle)
 
@@ -176,7 +175,7 @@ class CosimSlave(Fmi2Slave):
     def reject(self, message: str) -> None:
         """Fail the current FMI call with fmi2Error and `message` in the log."""
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        raise FmiCallFailed(message)
+        raise FmiCallError(message)
 
     # ---- FMI calls with checks ----------------------------------------------------------
     def check_step(self, current_time: float, step_size: float) -> None:
@@ -272,5 +271,15 @@ for _name in FMI_METHODS:
     if _name in CosimSlave.__dict__:
         setattr(CosimSlave, _name, _guarded(_name, CosimSlave.__dict__[_name]))
 
-__all__ = ["FmiCallFailed", "Boolean", "CosimSlave", "Fmi2Status", "Integer", "Real", "finite", "non_negative",
-           "one_of", "positive"]
+__all__ = [
+    "Boolean",
+    "CosimSlave",
+    "Fmi2Status",
+    "FmiCallError",
+    "Integer",
+    "Real",
+    "finite",
+    "non_negative",
+    "one_of",
+    "positive",
+]

@@ -33,7 +33,7 @@ class LogMessage:
     message: str
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def model_description(path: str) -> ModelDescription:
     return read_model_description(path)
 

@@ -117,7 +117,7 @@ def spring_forces(Q: np.ndarray, Qdot: np.ndarray, c: Constants):
 def derivatives(y: np.ndarray, n: int, masses: np.ndarray, c: Constants, ell: LengthNow,
                 torque: np.ndarray) -> tuple[np.ndarray, float]:
     """dy/dt and tau (tension / |q1|), by the closed-form elimination."""
-    w, vC, rC, quat, V, Q = split(y, n)
+    w, vC, rC, _quat, V, Q = split(y, n)
     p, inertia, mB = c.exit_offset, c.inertia, c.spacecraft_mass
     Qdot = relative_velocities(w, vC, V, Q, p)
     springs, _ = spring_forces(Q, Qdot, c)
@@ -162,7 +162,7 @@ def derivatives_dense(y: np.ndarray, n: int, masses: np.ndarray, c: Constants, e
     [ h^T 0 ] [tau ] = [-G ]     h = [p x q1, q1, -q1, 0, ...] (the constraint's direction).
     Used to measure what the closed form saves (benchmarks/), and as a cross-check.
     """
-    w, vC, rC, quat, V, Q = split(y, n)
+    w, vC, rC, _quat, V, Q = split(y, n)
     p, inertia, mB = c.exit_offset, c.inertia, c.spacecraft_mass
     Qdot = relative_velocities(w, vC, V, Q, p)
     springs, _ = spring_forces(Q, Qdot, c)
@@ -231,7 +231,7 @@ def angular_momentum(y, n, masses, c: Constants) -> np.ndarray:
 
 def energy(y, n, masses, c: Constants) -> float:
     """Kinetic + gravitational + spring energy (J)."""
-    w, vC, rC, quat, V, Q = split(y, n)
+    w, vC, rC, _quat, V, Q = split(y, n)
     r = rC + c.exit_offset + Q
     kinetic = 0.5 * (w @ (c.inertia * w) + c.spacecraft_mass * (vC @ vC)
                      + masses @ np.einsum("ij,ij->i", V, V))

@@ -224,3 +224,52 @@ int tether_rk4(double t0, double t1, int steps, double *y, int n, const double *
 #undef DERIV
     return 0;
 }
+
+/* What users look at (model.py's Outputs, computed as frames.py does), in one call:
+ * out[0] tension, [1] in-plane angle, [2] out-of-plane angle, [3] constraint error e,
+ * [4] unloaded springs, [5..7] roll, pitch, yaw, [8..10] their rates, [11..13] payload in
+ * LVLH. work: BODY + PART * n doubles. */
+void tether_observe(double t, const double *y, int n, const double *m, const double *k,
+                    const double *piece, double *work, double *out) {
+    const double *w = y, *vC = y + 3, *rC = y + 6, *q1 = y + BODY + 3;
+    const double *qn = y + BODY + PART * (n - 1) + 3;
+    double tau, l, ld, ldd, y4, a[3], tmp[3], h[3], zen[3], along[3], nrm[3], omega_l[3];
+    double rel[3], d[3], dl[3], rr, hn, c[3][3];
+    int i, j, slack = 0;
+
+    tau = tether_derivatives(t, y, n, m, k, piece, work);
+    out[0] = tau * sqrt(dot(q1, q1));
+    length_now(piece, t, &l, &ld, &ldd);
+    y4 = l - (n - 1) * k[K_LS];
+    out[3] = dot(q1, q1) - y4 * y4;
+    for (j = 1; j < n; ++j) {
+        const double *qa = y + BODY + PART * (j - 1) + 3, *qb = y + BODY + PART * j + 3;
+        for (i = 0; i < 3; ++i) tmp[i] = qb[i] - qa[i];
+        if (sqrt(dot(tmp, tmp)) - k[K_LS] <= 0.0) ++slack;
+    }
+    out[4] = slack;
+    /* LVLH axes in b: zenith, along-track, normal */
+    rr = sqrt(dot(rC, rC));
+    cross(rC, vC, h);
+    hn = sqrt(dot(h, h));
+    for (i = 0; i < 3; ++i) { zen[i] = rC[i] / rr; nrm[i] = h[i] / hn; }
+    cross(nrm, zen, along);
+    /* LVLH rate from r, v and C's inertial acceleration a = vC' + w x vC */
+    cross(w, vC, tmp);
+    for (i = 0; i < 3; ++i) a[i] = work[3 + i] + tmp[i];
+    for (i = 0; i < 3; ++i)
+        omega_l[i] = nrm[i] * hn / (rr * rr) + zen[i] * rr * dot(a, nrm) / hn;
+    for (i = 0; i < 3; ++i) rel[i] = w[i] - omega_l[i];
+    /* C = axes^T (v_b = C v_lvlh): column j of C is LVLH axis j in b */
+    for (i = 0; i < 3; ++i) { c[i][0] = zen[i]; c[i][1] = along[i]; c[i][2] = nrm[i]; }
+    out[6] = atan2(c[0][1], c[0][0]);                                   /* pitch */
+    out[5] = -asin(c[0][2] > 1.0 ? 1.0 : (c[0][2] < -1.0 ? -1.0 : c[0][2])); /* roll */
+    out[7] = atan2(c[1][2], c[2][2]);                                   /* yaw */
+    out[8] = rel[1]; out[9] = rel[2]; out[10] = rel[0];
+    /* C -> payload in LVLH */
+    for (i = 0; i < 3; ++i) d[i] = k[K_P1 + i] + qn[i];
+    dl[0] = dot(zen, d); dl[1] = dot(along, d); dl[2] = dot(nrm, d);
+    out[1] = atan2(dl[1], -dl[0]);
+    out[2] = atan2(dl[2], sqrt(dl[0] * dl[0] + dl[1] * dl[1]));
+    for (i = 0; i < 3; ++i) out[11 + i] = dl[i];
+}

@@ -67,6 +67,9 @@ def load() -> ctypes.CDLL | None:
     lib.tether_rk4.argtypes = [ctypes.c_double, ctypes.c_double, ctypes.c_int, _double_p,
                                ctypes.c_int, _double_p, _double_p, _double_p, ctypes.c_int,
                                _double_p]
+    lib.tether_observe.restype = None
+    lib.tether_observe.argtypes = [ctypes.c_double, _double_p, ctypes.c_int, _double_p,
+                                   _double_p, _double_p, _double_p, _double_p]
     _cached = lib
     return lib
 

@@ -38,7 +38,7 @@ class Outputs:
     omega: np.ndarray  # inertial rate of B, body axes
     attitude: frames.Attitude
     payload_lvlh: np.ndarray  # payload relative to C in LVLH (zenith, along, normal), m
-    spring_tensions: np.ndarray
+    spring_tensions: np.ndarray | None  # N per segment spring (reference path only)
 
 
 class SimulationError(RuntimeError):
@@ -60,22 +60,28 @@ class TetherModel:
         self.length_rate_command = 0.0
         self.dense = dense
         self._lib = kernel.load() if use_kernel else None
-        self._substep = self._choose_substep()
         self.time = 0.0
         self._lay_out(initial_stretch)
-        self._kernel_constants = np.zeros(16)
+        c = self.constants
+        self._kernel_constants = np.array([
+            c.mu, c.spacecraft_mass, *c.inertia, *c.exit_offset, c.spring_stiffness,
+            c.spring_damping, c.segment_length, c.kv, c.kp, 0.0, 0.0, 0.0])
         self._piece_array = np.zeros(5)
+        self._observed = np.zeros(14)
+        self._observed_p = kernel.pointer(self._observed)
         self._pointer_owners: tuple = ()
         self._outputs: Outputs | None = None
 
     # ---- set-up -------------------------------------------------------------------------
-    def _choose_substep(self) -> float:
+    def substep(self) -> float:
+        """RK4 step for the dynamics present now: omega h <= 0.1 for the fastest of the
+        constraint's Baumgarte poles and, once springs are out, the chain's highest mode
+        (below 2 sqrt(ks/ms) for masses ms and springs ks)."""
         p = self.params
-        if p.n_segments > 1:
-            # the highest mode of a chain of masses ms and springs ks is below 2 sqrt(ks/ms)
-            omega_max = 2.0 * math.sqrt(p.spring_stiffness / p.segment_mass)
-            return min(p.max_substep, SUBSTEP_PER_RADIAN / omega_max)
-        return p.max_substep
+        omega_fast = max(p.kv, math.sqrt(p.kp))
+        if self.n > 1:
+            omega_fast = max(omega_fast, 2.0 * math.sqrt(p.spring_stiffness / p.segment_mass))
+        return min(p.max_substep, SUBSTEP_PER_RADIAN / omega_fast)
 
     def _lay_out(self, initial_stretch: float) -> None:
         """Circular orbit of C, B aligned with LVLH and turning with it, tether straight."""
@@ -143,7 +149,7 @@ class TetherModel:
         self._outputs = None
 
     def _integrate(self, t0: float, t1: float, piece: deployment.LengthPiece) -> None:
-        steps = max(1, math.ceil((t1 - t0) / self._substep - 1e-9))
+        steps = max(1, math.ceil((t1 - t0) / self.substep() - 1e-9))
         if self._lib is None:
             self._integrate_reference(t0, t1, steps, piece)
             return
@@ -176,11 +182,24 @@ class TetherModel:
         return solve(y, self.n, self.masses, self.constants, ell, self.torque)[0]
 
     def _load_kernel_arrays(self, piece) -> None:
-        c = self.constants
-        self._kernel_constants[:] = [c.mu, c.spacecraft_mass, *c.inertia, *c.exit_offset,
-                                     c.spring_stiffness, c.spring_damping, c.segment_length,
-                                     c.kv, c.kp, *self.torque]
-        self._piece_array[:] = [piece.t0, piece.a, piece.b, piece.c, piece.d]
+        """The inputs that change: the torque and the length law's current piece."""
+        self._kernel_constants[13:16] = self.torque
+        self._piece_array[:] = (piece.t0, piece.a, piece.b, piece.c, piece.d)
+
+    def _observe_kernel(self) -> Outputs:
+        self._load_kernel_arrays(deployment.piece_at(self.pieces, self.time))
+        y, masses, constants, piece_p, _, ydot = self._pointers()
+        self._lib.tether_observe(self.time, y, self.n, masses, constants, piece_p, ydot,
+                                 self._observed_p)
+        o = self._observed
+        tension = float(o[0])
+        return Outputs(
+            time=self.time, tension=tension, length=self.length(),
+            length_rate=self.length_rate(), n_particles=self.n, in_plane_angle=float(o[1]),
+            out_of_plane_angle=float(o[2]), slack=tension < 0.0, slack_segments=int(o[4]),
+            constraint_error=float(o[3]), omega=self.y[0:3].copy(),
+            attitude=frames.Attitude(*(float(x) for x in o[5:11])),
+            payload_lvlh=o[11:14].copy(), spring_tensions=None)
 
     def _pointers(self) -> tuple:
         """C pointers to the arrays the kernel reads, rebuilt only when an array is replaced
@@ -214,7 +233,7 @@ class TetherModel:
         """TETHER.md's insertion: a particle of mass ms at delta from P0 on the line P0->P1,
         paying out at l' with the tether; the old P1 becomes P2. Nothing else changes."""
         p = self.params
-        w, vC, _, _, V, Q = dynamics.split(self.y, self.n)
+        w, vC, _, _, _V, Q = dynamics.split(self.y, self.n)
         unit = Q[0] / norm(Q[0])
         q_new = p.insertion_offset * unit
         v_new = vC + cross(w, self.constants.exit_offset + q_new) + (
@@ -252,19 +271,26 @@ class TetherModel:
 
     def outputs(self) -> Outputs:
         if self._outputs is None:
-            self._outputs = self._observe()
+            self._outputs = self._observe_kernel() if self._lib is not None else self._observe()
         return self._outputs
 
+    def spring_tensions(self) -> np.ndarray:
+        """Tension in each segment spring (P1-P2 first), N."""
+        Q = dynamics.split(self.y, self.n)[5]
+        stretch = np.sqrt(np.square(np.diff(Q, axis=0)).sum(axis=1)) - self.constants.segment_length
+        return self.constants.spring_stiffness * np.maximum(stretch, 0.0)
+
     def _observe(self) -> Outputs:
+        """The outputs by frames.py and numpy: the reference for tether_observe in C."""
         ydot, tau = self.derivatives_and_tau()
-        w, vC, rC, _, V, Q = dynamics.split(self.y, self.n)
+        w, vC, rC, _, _V, Q = dynamics.split(self.y, self.n)
         c = self.constants
         q1 = Q[0]
         axes = frames.lvlh_axes(rC, vC)
         accel_C = ydot[3:6] + cross(w, vC)  # inertial acceleration, body axes
         relative_rate = w - frames.lvlh_rate(rC, vC, accel_C)
         to_payload = axes @ (c.exit_offset + Q[-1])
-        _, stretch = dynamics.spring_forces(Q, np.zeros_like(Q), c)
+        stretch = np.sqrt(np.square(np.diff(Q, axis=0)).sum(axis=1)) - c.segment_length
         y4 = self.length() - (self.n - 1) * c.segment_length
         tension = float(tau * norm(q1))
         return Outputs(

@@ -51,7 +51,7 @@ class TetherParameters:
     stationkeeping_length: float = 1000.0  # m
     initial_in_plane_angle: float = 0.0  # rad, tilt of the laid-out tether (positive leading)
     # Integration
-    max_substep: float = 0.005  # s, internal step bound; also limited by the chain frequency
+    max_substep: float = 0.02  # s, bound of the internal RK4 step (also set by the dynamics)
 
     # The note's stiffness is per segment for 4 segments; this keeps EA when n changes.
     REFERENCE_SEGMENTS = 4

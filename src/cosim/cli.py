@@ -1,0 +1,193 @@
+"""The `cosim` command line.
+
+    cosim deployment [--alpha A] [--stop-time S] [--step H] [--set name=value ...] [--output DIR]
+        Runs the note's deployment from the TetherSpacecraft FMU in FMPy, writes the CSV
+        and the note's Fig. 2 as PNG.
+    cosim info X.fmu
+        Lists an FMU's variables.
+
+Bad input gets one line naming the problem, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim import plots, results
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
+DEPLOYMENT_OUTPUTS = ["tension", "in_plane_angle", "length", "length_rate", "n_particles",
+                      "slack", "slack_segments", "att_roll", "att_pitch", "att_yaw",
+                      "rate_roll", "rate_pitch", "rate_yaw", "constraint_error"]
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported in one line, exit status 2."""
+
+
+def parse_assignments(items: list[str]) -> dict[str, float]:
+    values = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise UsageError(f"--set expects name=value, got '{item}'")
+        try:
+            values[name] = float(text)
+        except ValueError:
+            raise UsageError(f"--set {name}: '{text}' is not a number") from None
+    return values
+
+
+class Progress:
+    """A progress bar over simulated time, with the real-time factor; Ctrl-C stops the run
+    at the next step and keeps what was recorded."""
+
+    def __init__(self, stop_time: float, label: str):
+        from tqdm import tqdm
+
+        self.stop_time = stop_time
+        self.bar = tqdm(total=stop_time, unit="s sim", desc=label, dynamic_ncols=True,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s "
+                                   "[{elapsed}<{remaining}{postfix}]")
+        self.start = time.perf_counter()
+        self.last_update = 0.0
+        self.interrupted = False
+        self._previous = signal.signal(signal.SIGINT, self._on_interrupt)
+
+    def _on_interrupt(self, signum, frame):
+        self.interrupted = True
+
+    def __call__(self, sim_time: float, *_) -> bool:
+        now = time.perf_counter()
+        if now - self.last_update > 0.1 or sim_time >= self.stop_time:
+            self.bar.n = min(sim_time, self.stop_time)
+            self.bar.set_postfix_str(f"{sim_time / max(now - self.start, 1e-9):,.0f}x real time",
+                                     refresh=False)
+            self.bar.refresh()
+            self.last_update = now
+        return not self.interrupted
+
+    def close(self) -> None:
+        self.bar.close()
+        signal.signal(signal.SIGINT, self._previous)
+
+
+def run_deployment(args) -> int:
+    from fmpy import simulate_fmu
+
+    fmu = Path(args.fmu_dir) / "TetherSpacecraft.fmu"
+    if not fmu.is_file():
+        raise UsageError(f"FMU not found: {fmu} (build it with `make fmus`)")
+    params = {"alpha": args.alpha} | parse_assignments(args.set)
+    known = _variable_names(fmu, causality="parameter")
+    unknown = sorted(set(params) - known)
+    if unknown:
+        raise UsageError(f"unknown parameter(s) of TetherSpacecraft: {', '.join(unknown)}")
+    if not (math.isfinite(args.stop_time) and args.stop_time > 0):
+        raise UsageError(f"--stop-time must be > 0, got {args.stop_time}")
+    if not (math.isfinite(args.step) and 0 < args.step <= args.stop_time):
+        raise UsageError(f"--step must be in (0, stop time], got {args.step}")
+    progress = Progress(args.stop_time, f"deployment alpha={params['alpha']:g}")
+    started = time.perf_counter()
+    try:
+        result = simulate_fmu(str(fmu), stop_time=args.stop_time, output_interval=args.step,
+                              start_values=params, output=DEPLOYMENT_OUTPUTS,
+                              step_finished=progress, fmi_type="CoSimulation")
+    except Exception as error:  # an FMU error: report in one line, keep nothing half-written
+        progress.close()
+        print(f"cosim: simulation failed: {error}", file=sys.stderr)
+        return 1
+    progress.close()
+    wall = time.perf_counter() - started
+    columns = {name: np.asarray(result[name], float) for name in result.dtype.names}
+    out = Path(args.output)
+    tag = f"deployment_alpha{params['alpha']:g}"
+    metadata = {"scenario": "deployment", "fmu": str(fmu), "parameters": params,
+                "stop_time": float(columns["time"][-1]), "requested_stop_time": args.stop_time,
+                "communication_step": args.step, "wall_time_s": round(wall, 3),
+                "interrupted": progress.interrupted}
+    csv_path = results.write_csv(out / f"{tag}.csv", columns, metadata)
+    png_path = plots.deployment_figure(
+        columns, out / f"{tag}_fig2.png",
+        f"Tethered payload deployment, alpha = {params['alpha']:g} (the note's Fig. 2)")
+    _summarise(columns, wall, progress.interrupted)
+    print(f"results: {csv_path}\nfigure:  {png_path}")
+    return 130 if progress.interrupted else 0
+
+
+def _summarise(columns, wall: float, interrupted: bool) -> None:
+    t = columns["time"]
+    slack = columns["slack"] > 0
+    lines = [f"simulated {t[-1]:.0f} s in {wall:.1f} s ({t[-1] / max(wall, 1e-9):,.0f}x real time)"
+             + (" - interrupted, partial results kept" if interrupted else ""),
+             f"peak in-plane angle {np.degrees(columns['in_plane_angle'].max()):.1f} deg, "
+             f"final length {columns['length'][-1]:.1f} m, "
+             f"{int(columns['n_particles'][-1])} particles",
+             "slack: " + (f"first at t = {t[np.argmax(slack)]:.0f} s, "
+                          f"{slack.mean() * 100:.1f} % of samples" if slack.any() else "none")]
+    print("\n".join(lines))
+
+
+def _variable_names(fmu: Path, causality: str | None = None) -> set[str]:
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    return {v.name for v in md.modelVariables if causality is None or v.causality == causality}
+
+
+def show_info(args) -> int:
+    from fmpy import read_model_description
+
+    fmu = Path(args.fmu)
+    if not fmu.is_file():
+        raise UsageError(f"FMU not found: {fmu}")
+    md = read_model_description(str(fmu))
+    print(f"{md.modelName}  (FMI {md.fmiVersion}, {md.generationTool})")
+    if md.description:
+        print(md.description)
+    print(f"{'name':28} {'causality':11} {'type':8} {'unit':10} {'start':>12}  description")
+    for v in md.modelVariables:
+        print(f"{v.name:28} {v.causality:11} {v.type:8} {v.unit or '':10} "
+              f"{v.start if v.start is not None else '':>12}  {v.description or ''}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cosim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    dep = sub.add_parser("deployment", help="run the note's deployment and draw its Fig. 2")
+    dep.add_argument("--alpha", type=float, default=0.7)
+    dep.add_argument("--stop-time", type=float, default=21600.0, help="s (default 21600)")
+    dep.add_argument("--step", type=float, default=0.5,
+                     help="communication and output step, s (default 0.5, the note's)")
+    dep.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                     help="any TetherSpacecraft parameter, SI units")
+    dep.add_argument("--output", default="results", help="folder for CSV and PNG")
+    dep.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    dep.set_defaults(func=run_deployment)
+    info = sub.add_parser("info", help="list an FMU's variables")
+    info.add_argument("fmu")
+    info.set_defaults(func=show_info)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as error:
+        print(f"cosim: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""The `cosim` command: runs, writes CSV and Fig. 2, keeps results on Ctrl-C, and meets bad
+input with one line and exit status 2."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import fmu_path
+
+from cosim import results
+
+COSIM = [sys.executable, "-m", "cosim.cli"]
+
+
+def cosim(*args, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([*COSIM, *args], capture_output=True, text=True, timeout=300,
+                          **kwargs)
+
+
+def test_deployment_writes_csv_and_figure(tmp_path):
+    fmu_path("TetherSpacecraft")
+    run = cosim("deployment", "--stop-time", "300", "--output", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    csv_file = tmp_path / "deployment_alpha0.7.csv"
+    png_file = tmp_path / "deployment_alpha0.7_fig2.png"
+    assert str(csv_file) in run.stdout and str(png_file) in run.stdout
+    columns, metadata = results.read_csv(csv_file)
+    assert metadata["parameters"] == {"alpha": 0.7}
+    assert columns["time"][-1] == pytest.approx(300.0)
+    assert np.all(np.isfinite(columns["tension"]))
+    assert png_file.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_interrupt_keeps_the_results_so_far(tmp_path):
+    fmu_path("TetherSpacecraft")
+    process = subprocess.Popen([*COSIM, "deployment", "--output", str(tmp_path)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # well into the run, far from its end
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    columns, metadata = results.read_csv(tmp_path / "deployment_alpha0.7.csv")
+    assert metadata["interrupted"] is True
+    assert 0 < columns["time"][-1] < 21600.0
+    assert "interrupted" in out
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["deployment", "--set", "no_such_parameter=1"], "unknown parameter"),
+    (["deployment", "--set", "alpha"], "expects name=value"),
+    (["deployment", "--stop-time", "-5"], "--stop-time must be > 0"),
+    (["deployment", "--step", "0"], "--step must be"),
+    (["deployment", "--fmu-dir", "/nonexistent"], "FMU not found"),
+    (["info", "missing.fmu"], "FMU not found"),
+])
+def test_bad_input_is_one_line_and_status_2(args, says):
+    run = cosim(*args)
+    assert run.returncode == 2
+    assert says in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
+
+
+def test_info_lists_variables():
+    run = cosim("info", str(fmu_path("TetherSpacecraft")))
+    assert run.returncode == 0
+    assert "tension" in run.stdout and "N" in run.stdout and "torque_1" in run.stdout
