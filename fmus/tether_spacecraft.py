@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative, one_of, positive
@@ -48,7 +49,6 @@ class TetherSpacecraft(CosimSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.params = TetherParameters()
-        self.model: TetherModel | None = None
         self.torque = [0.0, 0.0, 0.0]
         self.length_rate_command = 0.0
         for name, unit, text, check in PARAMETERS:
@@ -97,34 +97,25 @@ class TetherSpacecraft(CosimSlave):
             self.output(f"payload_lvlh_{axis + 1}", lambda a=axis: out().payload_lvlh[a], "m",
                         f"payload position relative to C, LVLH {text}")
 
-    # ---- FMI calls ----------------------------------------------------------------------
-    def _core(self) -> TetherModel:
-        if self.model is None:
-            self.model = self.run_guarded("parameters", lambda: TetherModel(self.params))
-        return self.model
+    # ---- the core -----------------------------------------------------------------------
+    def build_core(self) -> TetherModel:
+        return TetherModel(self.params)
 
     def _outputs(self):
         return self._core().outputs()
 
-    def exit_initialization_mode(self):
-        self.model = None  # parameters are fixed from here on
-        self._core()
-        self.initialized = True
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        self.check_step(current_time, step_size)
-        model = self._core()
+    def advance(self, current_time: float, step_size: float) -> None:
+        model = self.core
         if abs(current_time - model.time) > 1e-9 * max(1.0, abs(current_time)):
             self.reject(f"doStep at t = {current_time} s but the model is at {model.time} s")
         model.set_torque(self.torque)
         model.set_length_rate_command(self.length_rate_command)
-        self.run_guarded("doStep", lambda: model.advance(current_time + step_size))
-        return True
+        model.advance(current_time + step_size)
 
-    # Rollback (fmi2Get/SetFMUstate): the integrator's state, not only the ports
+    # Rollback: the integrator's state by the core's own snapshot (it holds the kernel)
     def _get_fmu_state(self):
-        return {"ports": super()._get_fmu_state(), "core": self._core().snapshot()}
+        return {"ports": Fmi2Slave._get_fmu_state(self), "core": self._core().snapshot()}
 
     def _set_fmu_state(self, state):
-        super()._set_fmu_state(state["ports"])
+        Fmi2Slave._set_fmu_state(self, state["ports"])
         self._core().restore(state["core"])

@@ -3,6 +3,9 @@
     cosim deployment [--alpha A] [--stop-time S] [--step H] [--set name=value ...] [--output DIR]
         Runs the note's deployment from the TetherSpacecraft FMU in FMPy, writes the CSV
         and the note's Fig. 2 as PNG.
+    cosim pointing-study [--output DIR]
+        The antenna pointing loop's design analysis: Eq. (1) and the fragment's Fig. 2,
+        the 1/10 rule (stability against f_a / f_n for both drives), the conclusion.
     cosim info X.fmu
         Lists an FMU's variables.
 
@@ -160,6 +163,55 @@ def show_info(args) -> int:
     return 0
 
 
+def run_pointing_study(args) -> int:
+    from tqdm import tqdm
+
+    from cosim.adcs.drives import DRIVES
+    from cosim.scenarios import pointing, pointing_study
+
+    for fmu in pointing.FMUS.values():
+        if not (Path(args.fmu_dir) / f"{fmu}.fmu").is_file():
+            raise UsageError(f"FMU not found: {Path(args.fmu_dir) / fmu}.fmu (`make fmus`)")
+    pointing.FMU_DIR = Path(args.fmu_dir)
+    out = Path(args.output)
+    ratios = {"subreflector": np.round(np.arange(0.05, 0.62, 0.05), 3),
+              "main_reflector": np.round(np.arange(0.05, 0.42, 0.025), 3)}
+    total = (len(pointing_study.FIG2_RATES_DEG) * len(pointing_study.FIG2_FREQUENCIES)
+             + sum(len(r) for r in ratios.values()) + len(DRIVES))
+    with tqdm(total=total, desc="pointing study", unit="run", dynamic_ncols=True) as bar:
+        points = pointing_study.eq1_points(bar.update)
+        figure1 = plots.eq1_figure(points, out / "pointing_eq1_fig2.png")
+        results.write_csv(out / "pointing_eq1.csv",
+                          {k: np.array([p[k] for p in points]) for k in points[0]},
+                          {"study": "Eq. (1): rigid boom, ideal sensor, attitude ramp"})
+        sweeps, limits, rows = {}, {}, []
+        for key, drive in DRIVES.items():
+            sweeps[drive.name] = pointing_study.stability_sweep(drive, ratios[key], bar.update)
+        for drive in DRIVES.values():
+            row = pointing_study.conclusion(drive)
+            limits[drive.name] = row["limit_ratio"]
+            rows.append(row)
+            bar.update()
+    figure2 = plots.sweep_figure(sweeps, limits, out / "pointing_ten_percent_rule.png")
+    points = [p for s in sweeps.values() for p in s]
+    results.write_csv(out / "pointing_sweep.csv",
+                      {"drive": np.array([p.drive for p in points]),
+                       "ratio": np.array([p.ratio for p in points]),
+                       "peak_deg": np.array([p.peak_deg for p in points]),
+                       "eq1_deg": np.array([p.eq1_deg for p in points]),
+                       "spectral_radius": np.array([p.spectral_radius for p in points])},
+                      {"study": "1/10 rule: flexible boom, 0.001 deg/s ramp from rest"})
+    print("\nAt 0.001 deg/s, each drive at f_a = f_n / 10 (flexible boom, real sensor):")
+    print(f"{'drive':16} {'f_n Hz':>7} {'f_a Hz':>7} {'Eq.1 deg':>10} {'peak deg':>10} "
+          f"{'rms deg':>10} {'margin':>7} {'unstable at f_a/f_n':>20}")
+    for r in rows:
+        print(f"{r['drive']:16} {r['f_n']:7.1f} {r['f_a']:7.2f} {r['eq1_deg']:10.2e} "
+              f"{r['peak_deg']:10.2e} {r['rms_deg']:10.2e} {r['margin']:7.2f} "
+              f"{r['limit_ratio']:20.3f}")
+    print(f"figures: {figure1}\n         {figure2}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -173,6 +225,10 @@ def build_parser() -> argparse.ArgumentParser:
     dep.add_argument("--output", default="results", help="folder for CSV and PNG")
     dep.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     dep.set_defaults(func=run_deployment)
+    study = sub.add_parser("pointing-study", help="the antenna pointing loop's design analysis")
+    study.add_argument("--output", default="results")
+    study.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    study.set_defaults(func=run_pointing_study)
     info = sub.add_parser("info", help="list an FMU's variables")
     info.add_argument("fmu")
     info.set_defaults(func=show_info)

@@ -32,6 +32,56 @@ def deployment_figure(columns: dict[str, np.ndarray], path: Path, title: str) ->
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def eq1_figure(points: list[dict], path: Path) -> Path:
+    """The fragment's Fig. 2: pointing error against control frequency for three attitude
+    rates; lines Eq. (1), markers the simulated loop."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    f = np.logspace(np.log10(0.04), np.log10(2.5), 100)
+    for i, rate in enumerate(sorted({p["rate_deg"] for p in points})):
+        ax.loglog(f, rate / (2 * np.pi * f), color=f"C{i}", label=f"Eq. (1), {rate:g} deg/s")
+        sim = [p for p in points if p["rate_deg"] == rate]
+        ax.loglog([p["f_a"] for p in sim], [p["simulated_deg"] for p in sim], "o",
+                  color=f"C{i}", mfc="none", ms=8, label=f"simulated loop, {rate:g} deg/s")
+    ax.axhline(0.001, color="k", ls=":", lw=0.8)
+    ax.text(0.045, 0.00105, "0.001 deg target", fontsize=8)
+    ax.set_xlabel("antenna drive control frequency f_a [Hz]")
+    ax.set_ylabel("pointing control error [deg]")
+    ax.set_title("Pointing error for an attitude ramp (the fragment's Fig. 2)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def sweep_figure(sweeps: dict[str, list], limits: dict[str, float], path: Path) -> Path:
+    """The 1/10 rule: peak pointing error under a ramp, and the linear analysis's spectral
+    radius, against f_a / f_n for each drive."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
+    for i, (name, points) in enumerate(sweeps.items()):
+        ratios = [p.ratio for p in points]
+        top.semilogy(ratios, [p.peak_deg for p in points], "o-", color=f"C{i}", label=name)
+        bottom.plot(ratios, [p.spectral_radius for p in points], "s-", color=f"C{i}",
+                    label=f"{name} (linear analysis)")
+        for ax in (top, bottom):
+            ax.axvline(limits[name], color=f"C{i}", ls="--", lw=0.8)
+    top.axhline(0.001, color="k", ls=":", lw=0.8)
+    top.set_ylabel("peak pointing error under a\n0.001 deg/s ramp [deg]")
+    bottom.axhline(1.0, color="k", lw=0.8)
+    bottom.set_ylabel("closed-loop spectral radius\n(> 1: unstable)")
+    bottom.set_xlabel("control frequency / boom eigenfrequency, f_a / f_n")
+    for ax in (top, bottom):
+        ax.axvline(0.1, color="0.5", ls=":", lw=1.0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    top.set_title("The 1/10 rule: where each drive loses stability (dashed)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

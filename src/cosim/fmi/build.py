@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[3]
 PACKAGE = ROOT / "src" / "cosim"
 BASE_MODULES = ["__init__.py", "constants.py", "vector.py", "fmi/__init__.py",
                 "fmi/slave.py", "fmi/units.py"]
-REQUIREMENTS = "numpy==2.4.6\n"
+PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
 SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
 PLATFORM = "linux64"
 
@@ -35,11 +35,18 @@ PLATFORM = "linux64"
 class FmuSpec:
     script: str  # in fmus/
     packages: tuple[str, ...]  # sub-packages of cosim it needs
+    requirements: tuple[str, ...] = ("numpy",)  # third-party needs, pinned by PINS
     kernel: bool = False  # whether it bundles the compiled tether kernel
 
 
+ADCS_NEEDS = ("numpy", "scipy")
 FMUS = {
     "TetherSpacecraft": FmuSpec("tether_spacecraft.py", ("tether",), kernel=True),
+    "RfSensor": FmuSpec("rf_sensor.py", ("adcs",), ADCS_NEEDS),
+    "PointingElectronics": FmuSpec("pointing_electronics.py", ("adcs",), ADCS_NEEDS),
+    "PointingMechanism": FmuSpec("pointing_mechanism.py", ("adcs",), ADCS_NEEDS),
+    "BoomMode": FmuSpec("boom_mode.py", ("adcs",), ADCS_NEEDS),
+    "AttitudeControl": FmuSpec("attitude_control.py", ("adcs",), ADCS_NEEDS),
 }
 
 
@@ -55,7 +62,7 @@ def stage(spec: FmuSpec, where: Path) -> list[Path]:
     if spec.kernel:
         tether_kernel.build(package / "tether" / tether_kernel.LIBRARY.name)
     requirements = where / "requirements.txt"
-    requirements.write_text(REQUIREMENTS)
+    requirements.write_text("".join(PINS[name] + "\n" for name in spec.requirements))
     return [package, requirements]
 
 

@@ -20,6 +20,7 @@ used directly from Python) the failure is raised as FmiCallError.
 from __future__ import annotations
 
 import _ctypes
+import copy
 import ctypes
 import functools
 import math
@@ -98,7 +99,8 @@ def _guarded(name: str, method: Callable) -> Callable:
 
 
 class CosimSlave(Fmi2Slave):
-    """Subclasses declare ports in __init__ and build their core in exit_initialization_mode."""
+    """Subclasses declare ports in __init__ and say how to build their core (`build_core`,
+    from the parameters, when initialisation ends) and how to step it (`advance`)."""
 
     def __init_subclass__(cls, **kwargs: Any):
         super().__init_subclass__(**kwargs)
@@ -112,6 +114,7 @@ class CosimSlave(Fmi2Slave):
         self._units: dict[str, str] = {}
         self._feedthrough: dict[str, list[str]] = {}
         self.initialized = False
+        self.core: Any = None
 
     def _flag_failure(self) -> None:
         shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
@@ -176,6 +179,39 @@ class CosimSlave(Fmi2Slave):
         """Fail the current FMI call with fmi2Error and `message` in the log."""
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
         raise FmiCallError(message)
+
+    # ---- the core's life cycle ----------------------------------------------------------
+    def build_core(self) -> Any:
+        raise NotImplementedError
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        raise NotImplementedError
+
+    def _core(self) -> Any:
+        """The core, built from the parameters as they are (outputs may be asked for during
+        initialisation, before the parameters are final)."""
+        if self.core is None:
+            self.core = self.run_guarded("parameters", self.build_core)
+        return self.core
+
+    def exit_initialization_mode(self):
+        self.core = None  # parameters are fixed from here on
+        self._core()
+        self.initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self.check_step(current_time, step_size)
+        self._core()
+        self.run_guarded("doStep", lambda: self.advance(current_time, step_size))
+        return True
+
+    # Rollback (fmi2Get/SetFMUstate): the core's whole state, not only the ports
+    def _get_fmu_state(self):
+        return {"ports": super()._get_fmu_state(), "core": copy.deepcopy(self._core())}
+
+    def _set_fmu_state(self, state):
+        super()._set_fmu_state(state["ports"])
+        self.core = copy.deepcopy(state["core"])
 
     # ---- FMI calls with checks ----------------------------------------------------------
     def check_step(self, current_time: float, step_size: float) -> None:

@@ -1,0 +1,43 @@
+"""PointingElectronics FMU (APE): the sampled integrator of one pointing axis."""
+
+from __future__ import annotations
+
+from pythonfmu import Fmi2Variability
+
+from cosim.adcs.pointing_electronics import ApeParameters
+from cosim.adcs.pointing_electronics import PointingElectronics as Core
+from cosim.fmi.slave import Boolean, CosimSlave, finite, positive
+
+
+class PointingElectronics(CosimSlave):
+    author = "cosim"
+    description = ("antenna pointing electronics (APE): discrete integrator, crossover "
+                   "2 pi f_a, output changing only at sample instants")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.params = p = ApeParameters()
+        self.measured_error = 0.0
+        self.valid = True
+        self.parameter("control_frequency", p, "control_frequency", "Hz",
+                       "antenna drive control frequency f_a", positive)
+        self.parameter("sample_period", p, "sample_period", "s", "sample period T_s", positive)
+        self.parameter("drive_ratio", p, "drive_ratio", None, "K_b (not 0)", finite)
+        self.parameter("drive_range", p, "drive_range", "rad", "+- drive range (anti-windup)",
+                       positive)
+        self.parameter("proportional_gain", p, "proportional_gain", None,
+                       "PI option: proportional beam-angle gain (0: pure integrator)", finite)
+        self.input("measured_error", lambda: self.measured_error,
+                   lambda v: setattr(self, "measured_error", v), "rad",
+                   "measured pointing error (RfSensor)")
+        self.input("valid", lambda: self.valid, lambda v: setattr(self, "valid", bool(v)), None,
+                   "beacon valid (RfSensor)", kind=Boolean)
+        self.output("drive_command", lambda: self._core().command, "rad",
+                    "drive angle command, from the sample before",
+                    variability=Fmi2Variability.discrete)
+
+    def build_core(self) -> Core:
+        return Core(self.params)
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        self.core.step(current_time, step_size, self.measured_error, self.valid)

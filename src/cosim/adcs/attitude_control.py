@@ -1,0 +1,58 @@
+"""The spacecraft's attitude controller (ACS): three-axis PD on the attitude and rate
+relative to LVLH, torque limited (ADCS.md; reaction wheels assumed).
+
+Per body axis i: T_i = sat(-I_i w_c^2 theta_i - 2 zeta I_i w_c rate_i, T_max), with
+w_c = 2 pi f_c. Under a constant disturbance M the attitude settles at theta = M / (I w_c^2).
+Axis mapping (TetherSpacecraft's outputs): b1 carries yaw, b2 roll, b3 pitch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+AXIS_ANGLES = ("yaw", "roll", "pitch")  # the attitude angle about b1, b2, b3
+
+
+@dataclass
+class AcsParameters:
+    bandwidth: float = 0.05  # Hz (assumed)
+    damping: float = 0.7  # (assumed)
+    torque_limit: float = 0.1  # N m per axis (reaction wheels, assumed)
+    inertia_1: float = 41.0  # kg m^2, the spacecraft's (the note's)
+    inertia_2: float = 542.0
+    inertia_3: float = 542.0
+
+    def problems(self) -> list[str]:
+        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
+               if not math.isfinite(v)]
+        if out:
+            return out
+        return [f"{k} = {v} must be > 0" for k, v in vars(self).items()
+                if v <= 0 and k != "damping"] + (
+            [f"damping = {self.damping} must be >= 0"] if self.damping < 0 else [])
+
+    def gains(self, axis: int) -> tuple[float, float]:
+        inertia = (self.inertia_1, self.inertia_2, self.inertia_3)[axis]
+        w = 2 * math.pi * self.bandwidth
+        return inertia * w * w, 2 * self.damping * inertia * w
+
+    def predicted_error(self, axis: int, disturbance: float) -> float:
+        return disturbance / self.gains(axis)[0]
+
+
+class AttitudeController:
+    def __init__(self, params: AcsParameters | None = None):
+        self.params = p = params or AcsParameters()
+        problems = p.problems()
+        if problems:
+            raise ValueError("; ".join(problems))
+        self._gains = [p.gains(axis) for axis in range(3)]
+
+    def torques(self, attitude: dict[str, float], rates: dict[str, float]) -> list[float]:
+        limit = self.params.torque_limit
+        out = []
+        for (kp, kd), name in zip(self._gains, AXIS_ANGLES, strict=True):
+            torque = -kp * attitude[name] - kd * rates[name]
+            out.append(min(limit, max(-limit, torque)))
+        return out

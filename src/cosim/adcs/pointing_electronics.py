@@ -1,0 +1,88 @@
+"""The antenna pointing electronics (APE): a discrete integrator sized for crossover
+2 pi f_a (ADCS.md), with anti-windup at the drive range.
+
+    theta_cmd[k] = sat(theta_cmd[k-1] - (2 pi f_a T_s / K_b) theta_m[k], +-drive_range)
+
+Timing: theta_m is sampled at t_k = k T_s, and theta_cmd[k] is output from t_(k+1) on (one
+sample of computation delay, as a digital controller has). The output therefore changes
+only at sample instants, has no direct feedthrough, and is the same for any communication
+step that divides T_s. A step that does not divide T_s is refused. When `valid` is false
+the integrator holds.
+
+Steady state under an attitude ramp w_m t: the command must ramp at -w_m / K_b, so the
+sampled error settles at exactly w_m T_s / (K_b gain) = w_m / (2 pi f_a): the fragment's
+Eq. (1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+TIME_TOLERANCE = 1e-9  # relative, for "is this instant a sample instant"
+
+
+@dataclass
+class ApeParameters:
+    control_frequency: float = 1.0  # Hz, f_a (subreflector: f_n / 10)
+    sample_period: float = 0.02  # s, T_s
+    drive_ratio: float = 0.3  # K_b
+    drive_range: float = math.radians(3.0)  # rad (assumed)
+    proportional_gain: float = 0.0  # optional PI: adds kp_pi * theta_m (rad/rad)
+
+    def problems(self) -> list[str]:
+        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
+               if not math.isfinite(v)]
+        if out:
+            return out
+        for name in ("control_frequency", "sample_period", "drive_range"):
+            if getattr(self, name) <= 0:
+                out.append(f"{name} = {getattr(self, name)} must be > 0")
+        if self.drive_ratio == 0:
+            out.append("drive_ratio must not be 0")
+        return out
+
+    @property
+    def gain(self) -> float:
+        """Integrator gain per sample, rad of drive per rad of measured error."""
+        return 2 * math.pi * self.control_frequency * self.sample_period / self.drive_ratio
+
+
+class PointingElectronics:
+    def __init__(self, params: ApeParameters | None = None, initial_command: float = 0.0):
+        self.params = p = params or ApeParameters()
+        problems = p.problems()
+        if problems:
+            raise ValueError("; ".join(problems))
+        self.integrator = initial_command
+        self.pending = initial_command  # computed at the last sample, output at the next
+        self.command = initial_command  # the output now
+        self.samples: list[tuple[float, float]] = []  # (t_k, theta_m) kept for inspection
+        self.keep_samples = False
+
+    def _sample_index(self, t: float) -> int | None:
+        k = round(t / self.params.sample_period)
+        tol = TIME_TOLERANCE * max(1.0, abs(t))
+        return k if abs(t - k * self.params.sample_period) <= tol else None
+
+    def check_step(self, h: float) -> None:
+        ts = self.params.sample_period
+        ratio = ts / h
+        if h > ts * (1 + TIME_TOLERANCE) or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ValueError(f"communication step {h} s must divide the sample period {ts} s")
+
+    def step(self, t: float, h: float, measured_error: float, valid: bool) -> None:
+        """Advance over [t, t + h]; measured_error and valid are the inputs at t."""
+        self.check_step(h)
+        p = self.params
+        if self._sample_index(t) is not None:
+            if self.keep_samples:
+                self.samples.append((t, measured_error))
+            if valid:
+                limit = p.drive_range
+                self.integrator = min(limit, max(-limit,
+                                                 self.integrator - p.gain * measured_error))
+            self.pending = min(p.drive_range, max(-p.drive_range, self.integrator
+                               - p.proportional_gain * measured_error / p.drive_ratio))
+        if self._sample_index(t + h) is not None:
+            self.command = self.pending

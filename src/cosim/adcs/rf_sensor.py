@@ -1,0 +1,82 @@
+"""The rf sensor: the beam's pointing error against the beacon, as the sensor reports it.
+
+True error (ADCS.md): theta_p = theta_s + K_b (theta_a + beta + kappa delta) - theta_ref.
+Measured: a first-order lag of bandwidth f_rf on theta_p (exact with theta_p held over the
+step), plus bias, plus white noise from a seeded generator (one sample per step). Outside
++-linear_range the beacon is lost: `valid` is false and the last measurement is held.
+bandwidth = 0 means no lag: the measurement is the true error of the current inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class RfSensorParameters:
+    drive_ratio: float = 0.3  # K_b, beam angle / reflector drive angle (subreflector, assumed)
+    drive_angle_factor: float = 0.5  # kappa, rad per m of reflector displacement (assumed)
+    bandwidth: float = 20.0  # Hz, f_rf (assumed); 0: no lag
+    noise_std: float = math.radians(1e-4)  # rad, sigma_rf (assumed 1e-4 deg)
+    bias: float = 0.0  # rad
+    linear_range: float = math.radians(0.5)  # rad (assumed +-0.5 deg)
+    reference: float = 0.0  # rad, theta_ref
+    seed: int = 1
+
+    def problems(self) -> list[str]:
+        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
+               if not math.isfinite(v)]
+        if out:
+            return out
+        if self.bandwidth < 0:
+            out.append(f"bandwidth = {self.bandwidth} must be >= 0 (0: no lag)")
+        if self.noise_std < 0:
+            out.append(f"noise_std = {self.noise_std} must be >= 0")
+        if self.linear_range <= 0:
+            out.append(f"linear_range = {self.linear_range} must be > 0")
+        return out
+
+
+class RfSensor:
+    def __init__(self, params: RfSensorParameters | None = None):
+        self.params = p = params or RfSensorParameters()
+        problems = p.problems()
+        if problems:
+            raise ValueError("; ".join(problems))
+        self.rng = np.random.default_rng(int(p.seed))
+        self.lagged = 0.0
+        self.noise = 0.0
+        self.held = 0.0  # last valid measurement
+        self._primed = False
+
+    def pointing_error(self, attitude: float, drive_angle: float, tip_rotation: float,
+                       tip_displacement: float) -> float:
+        p = self.params
+        return attitude + p.drive_ratio * (drive_angle + tip_rotation
+                                           + p.drive_angle_factor * tip_displacement) - p.reference
+
+    def valid(self, true_error: float) -> bool:
+        return abs(true_error) <= self.params.linear_range
+
+    def measured(self, true_error: float) -> float:
+        """What the sensor reports now, given the true error of the current inputs."""
+        if not self.valid(true_error):
+            return self.held
+        core = true_error if self.params.bandwidth == 0 else (
+            self.lagged if self._primed else true_error)
+        return core + self.params.bias + self.noise
+
+    def step(self, h: float, true_error: float) -> None:
+        """Advance over [t, t + h] with the true error of the inputs at t held."""
+        self.held = self.measured(true_error)
+        p = self.params
+        if p.bandwidth > 0:
+            if not self._primed:
+                self.lagged = true_error  # start settled, as a sensor switched on earlier
+            decay = math.exp(-2 * math.pi * p.bandwidth * h)
+            self.lagged = true_error + (self.lagged - true_error) * decay
+        self._primed = True
+        self.noise = float(self.rng.normal(0.0, p.noise_std)) if p.noise_std > 0 else 0.0

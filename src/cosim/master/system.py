@@ -1,0 +1,136 @@
+"""A connected system of FMU instances stepped with one fixed communication step.
+
+At each communication point t the master first makes the connected values consistent at
+t: it visits the instances in the order their declared direct feedthrough requires (an
+instance whose outputs depend directly on an input is visited after that input's source),
+setting each one's inputs from its sources' current outputs. It then steps every instance
+from t to t + h with those inputs held (Jacobi stepping). An algebraic loop, a cycle of
+direct feedthrough, is reported by name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.master.instance import FmuInstance
+
+
+@dataclass(frozen=True)
+class Connection:
+    source: str
+    output: str
+    target: str
+    input: str
+
+    def __str__(self) -> str:
+        return f"{self.source}.{self.output} -> {self.target}.{self.input}"
+
+
+class AlgebraicLoopError(ValueError):
+    pass
+
+
+def feedthrough_inputs(instance: FmuInstance) -> set[str]:
+    """The inputs some output of this instance depends on directly (FMI ModelStructure;
+    no dependencies attribute means dependent on everything)."""
+    inputs = {v.name for v in instance.description.modelVariables if v.causality == "input"}
+    out: set[str] = set()
+    for unknown in instance.description.outputs:
+        if unknown.dependencies is None:
+            return inputs
+        out |= {d.name for d in unknown.dependencies if d.name in inputs}
+    return out
+
+
+def feedthrough_order(instances: dict[str, FmuInstance],
+                      connections: Iterable[Connection]) -> list[str]:
+    """Instances sorted so that every direct-feedthrough connection runs forwards."""
+    through = {name: feedthrough_inputs(inst) for name, inst in instances.items()}
+    edges = {name: set() for name in instances}
+    for c in connections:
+        if c.input in through[c.target] and c.source != c.target:
+            edges[c.source].add(c.target)
+    order, state = [], dict.fromkeys(instances, 0)  # 0 new, 1 visiting, 2 done
+
+    def visit(name: str, path: list[str]) -> None:
+        if state[name] == 1:
+            cycle = [*path[path.index(name):], name]
+            raise AlgebraicLoopError("algebraic loop through direct feedthrough: "
+                                     + " -> ".join(cycle))
+        if state[name] == 0:
+            state[name] = 1
+            for nxt in sorted(edges[name]):
+                visit(nxt, [*path, name])
+            state[name] = 2
+            order.append(name)
+
+    for name in instances:
+        visit(name, [])
+    return order[::-1]
+
+
+class System:
+    def __init__(self, instances: dict[str, FmuInstance], connections: list[Connection]):
+        self.instances = instances
+        self.connections = connections
+        for c in connections:
+            for name, var, causality in ((c.source, c.output, "output"),
+                                         (c.target, c.input, "input")):
+                if name not in instances:
+                    raise KeyError(f"connection {c}: no instance '{name}'")
+                if instances[name].variable(var).causality != causality:
+                    raise ValueError(f"connection {c}: {name}.{var} is not an {causality}")
+        self.order = feedthrough_order(instances, connections)
+        incoming: dict[str, list[Connection]] = {n: [] for n in instances}
+        for c in connections:
+            incoming[c.target].append(c)
+        self._incoming = incoming
+        rank = {name: i for i, name in enumerate(self.order)}
+        # inputs whose source is visited later: set again once every output is current
+        self._backward = [c for c in connections if rank[c.source] >= rank[c.target]]
+
+    def initialize(self, parameters: dict[str, dict[str, float]] | None = None) -> None:
+        parameters = parameters or {}
+        for name, inst in self.instances.items():
+            inst.initialize(parameters.get(name, {}))
+
+    def propagate(self) -> None:
+        """Make every connected input equal its source's output at the current time."""
+        for name in self.order:
+            for c in self._incoming[name]:
+                self._transfer(c)
+        for c in self._backward:  # no direct feedthrough behind these: one pass suffices
+            self._transfer(c)
+
+    def _transfer(self, c: Connection) -> None:
+        value = self.instances[c.source].get([c.output])[0]
+        self.instances[c.target].set({c.input: value})
+
+    def run(self, step: float, steps: int, record: list[tuple[str, str]],
+            external: Callable[[float], dict[tuple[str, str], float]] | None = None,
+            start_time: float = 0.0) -> dict[str, np.ndarray]:
+        """Step `steps` times; record (instance, variable) at every communication point."""
+        rows = []
+        for k in range(steps + 1):
+            t = start_time + k * step
+            if external is not None:
+                for (name, var), value in external(t).items():
+                    self.instances[name].set({var: value})
+            self.propagate()
+            rows.append([t] + [self.instances[n].get([v])[0] for n, v in record])
+            if k == steps:
+                break
+            for inst in self.instances.values():
+                inst.step(t, step)
+        data = np.array(rows)
+        out = {"time": data[:, 0]}
+        for i, (n, v) in enumerate(record):
+            out[f"{n}.{v}"] = data[:, i + 1]
+        return out
+
+    def free(self) -> None:
+        for inst in self.instances.values():
+            inst.free()

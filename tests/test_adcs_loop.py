@@ -1,0 +1,200 @@
+"""The pointing loop assembled from its FMUs: the fragment's Eq. (1), the APE's sample
+timing, stability against the linear analysis (the 1/10 rule), the fragment's conclusion,
+the boom mode's exactness, and the ACS under a constant disturbance."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+from conftest import fmu_path
+from fmpy.fmi1 import FMICallException
+
+from cosim.adcs import analysis
+from cosim.adcs.attitude_control import AcsParameters
+from cosim.adcs.boom import BoomParameters
+from cosim.adcs.drives import MAIN_REFLECTOR, SUBREFLECTOR
+from cosim.master import FmuInstance
+from cosim.scenarios import pointing
+from cosim.tether import TetherParameters
+
+RATES_DEG = [0.0005, 0.001, 0.002]
+CONTROL_FREQUENCIES = [0.05, 0.1, 0.2, 0.5, 1.0, 2.0]
+
+
+def loop_run(drive, f_a, rate, duration, step, **options):
+    system = pointing.pointing_loop(drive, f_a, **options)
+    try:
+        return system.run(step, round(duration / step),
+                          [("sensor", "pointing_error"), ("sensor", "measured_error"),
+                           ("ape", "drive_command")], pointing.attitude_ramp(rate))
+    finally:
+        system.free()
+
+
+@pytest.mark.parametrize("f_a", CONTROL_FREQUENCIES)
+def test_eq1_steady_pointing_error(f_a):
+    """Rigid boom, ideal sensor, ramp w_m t: steady error = w_m / (2 pi f_a) within 2 %."""
+    ts = SUBREFLECTOR.sample_period
+    duration = 10.0 + 10.0 / f_a  # ten closed-loop time constants 1/(2 pi f_a) and more
+    for rate_deg in RATES_DEG:
+        rate = math.radians(rate_deg)
+        run = loop_run(SUBREFLECTOR, f_a, rate, duration, ts, rigid=True, ideal_sensor=True)
+        steady = run["sensor.pointing_error"][-1]  # at a sample instant
+        assert steady == pytest.approx(analysis.eq1_error(rate, f_a), rel=0.02), rate_deg
+
+
+def ape_alone(step: float, duration: float = 2.0) -> np.ndarray:
+    """The APE fed a measured error that changes at every communication point."""
+    ts = SUBREFLECTOR.sample_period
+    with FmuInstance(fmu_path("PointingElectronics"), "ape") as ape:
+        ape.initialize(asdict(SUBREFLECTOR.ape()))
+        out = []
+        for k in range(round(duration / step)):
+            t = k * step
+            ape.set({"measured_error": 1e-4 * math.sin(3.0 * t + 0.3 * (t % ts) / ts)})
+            ape.step(t, step)
+            out.append(ape.get(["drive_command"])[0])
+    return np.array(out)
+
+
+def test_ape_gives_the_same_samples_for_any_dividing_step():
+    ts = SUBREFLECTOR.sample_period
+    runs = {k: ape_alone(ts / k) for k in (1, 2, 5)}
+    # at sample instants, the same numbers to the last bit; between them, held
+    for k, run in runs.items():
+        assert np.array_equal(run[k - 1::k], runs[1]), k
+        changes = np.nonzero(np.diff(run))[0] + 1  # after the step that ends at a sample
+        assert len(changes) > 10 and np.all(changes % k == k - 1), k
+    # in the assembled loop, only the plant's integration differs (RK4 sub-steps)
+    loops = [loop_run(SUBREFLECTOR, 1.0, math.radians(0.001), 4.0, ts / k, rigid=True,
+                      ideal_sensor=True)["ape.drive_command"][::k] for k in (1, 2, 4)]
+    for other in loops[1:]:
+        assert np.allclose(other, loops[0], rtol=1e-6, atol=1e-15)
+
+
+@pytest.mark.parametrize("step", [0.015, 0.04])
+def test_ape_refuses_a_step_that_does_not_divide_its_period(step):
+    with FmuInstance(fmu_path("PointingElectronics"), "ape") as ape:
+        ape.initialize(asdict(SUBREFLECTOR.ape()))
+        with pytest.raises(FMICallException) as info:
+            ape.step(0.0, step)
+        assert info.value.status == 3
+        assert any("must divide the sample period 0.02" in m for m in ape.errors())
+
+
+RAMP = math.radians(0.001)
+
+
+def simulated_stable(drive, ratio, rate=RAMP) -> bool:
+    """Flexible boom, lagged noise-free sensor, coupled at T_s / 8: does the sampled
+    measured error settle on Eq. (1)?"""
+    f_a = ratio * drive.boom_frequency
+    system = pointing.pointing_loop(drive, f_a, overrides={"sensor": {"noise_std": 0.0}})
+    sub = 8
+    step = drive.sample_period / sub
+    try:
+        run = system.run(step, round(100.0 / drive.boom_frequency / step),
+                         [("sensor", "measured_error")], pointing.attitude_ramp(rate))
+    finally:
+        system.free()
+    sampled = run["sensor.measured_error"][::sub]
+    tail = sampled[-len(sampled) // 10:]
+    return bool(np.all(np.abs(tail / analysis.eq1_error(rate, f_a) - 1) < 0.01))
+
+
+@pytest.mark.parametrize("drive", [SUBREFLECTOR, MAIN_REFLECTOR], ids=lambda d: d.name)
+def test_stability_limit_matches_linear_analysis(drive):
+    limit = analysis.stability_limit(drive, np.linspace(0.01, 0.9, 890))
+    assert 0.1 < limit < 0.9
+    for factor in (0.3, 0.8, 1.2):
+        ratio = factor * limit
+        loop = analysis.Loop(drive.boom(), drive.apm(ratio * drive.boom_frequency),
+                             drive.ape(ratio * drive.boom_frequency),
+                             drive.sensor(noise_std=0.0))
+        assert loop.stable() == (factor < 1)
+        assert simulated_stable(drive, ratio) == loop.stable(), (drive.name, ratio)
+
+
+def test_linear_analysis_rigid_limit_is_the_sampled_integrators():
+    """A check of the analysis itself: rigid boom, ideal servo-free limit g < 1 with one
+    sample of delay, i.e. 2 pi f_a T_s < 1 (z^2 - z + g = 0)."""
+    ts = SUBREFLECTOR.sample_period
+    stable_f = 0.9 / (2 * math.pi * ts)
+    unstable_f = 1.2 / (2 * math.pi * ts)
+    for f_a, expected in ((stable_f, True), (unstable_f, False)):
+        loop = analysis.Loop(SUBREFLECTOR.boom(), SUBREFLECTOR.apm(f_a, servo_bandwidth=1e3),
+                             SUBREFLECTOR.ape(f_a), SUBREFLECTOR.sensor(bandwidth=0.0),
+                             rigid=True)
+        poles = loop.closed_loop_poles()
+        interesting = poles[np.abs(poles - np.exp(-0.005 * 2 * math.pi * 10 * ts)) > 0.05]
+        assert (np.max(np.abs(interesting)) < 1) == expected
+
+
+def steady_pointing_error(drive, rate_deg: float) -> tuple[float, float]:
+    """Peak and RMS true pointing error (deg) in steady state: flexible boom, the real
+    sensor (lag, 1e-4 deg noise), the drive's own f_a = f_n / 10, coupled at T_s / 4."""
+    rate = math.radians(rate_deg)
+    step = drive.sample_period / 4
+    duration = 20.0 + 12.0 / drive.control_frequency
+    run = loop_run(drive, None, rate, duration, step)
+    error = np.degrees(run["sensor.pointing_error"])
+    steady = error[run["time"] > duration / 2]
+    return float(np.max(np.abs(steady))), float(np.sqrt(np.mean(steady**2)))
+
+
+def test_fragment_conclusion_subreflector_holds_0_001_deg_with_margin():
+    peak, _ = steady_pointing_error(SUBREFLECTOR, 0.001)
+    assert peak < 0.5 * 0.001  # measured: peak 2.5e-4 deg, RMS 1.6e-4 deg, a margin of 4
+
+
+def test_fragment_conclusion_main_reflector_only_just():
+    peak, rms = steady_pointing_error(MAIN_REFLECTOR, 0.001)
+    eq1 = 0.001 / (2 * math.pi * MAIN_REFLECTOR.control_frequency)  # 7.96e-4 deg
+    assert rms == pytest.approx(eq1, rel=0.1)  # the error Eq. (1) predicts, near the target
+    assert peak > 0.7 * 0.001  # no margin: measured peak 8.7e-4 deg, 13 % short of 0.001
+
+
+def test_boom_mode_is_exact_at_a_0_02_s_step():
+    """10 Hz mode, torque step held: q(t) against the closed-form step response."""
+    p = BoomParameters()
+    torque = 0.01
+    with FmuInstance(fmu_path("BoomMode"), "boom") as boom:
+        boom.initialize(asdict(p))
+        boom.set({"drive_torque": torque})
+        q = []
+        for k in range(100):
+            boom.step(k * 0.02, 0.02)
+            q.append(boom.get(["modal_coordinate"])[0])
+    w = 2 * math.pi * p.frequency
+    wd = w * math.sqrt(1 - p.damping**2)
+    t = 0.02 * np.arange(1, 101)
+    static = -p.modal_slope * torque / w**2
+    exact = static * (1 - np.exp(-p.damping * w * t) * (np.cos(wd * t) + p.damping * w / wd
+                                                        * np.sin(wd * t)))
+    assert np.allclose(q, exact, rtol=1e-9, atol=1e-12 * abs(static))
+    assert np.max(np.abs(np.array(q) - static)) > 0.5 * abs(static)  # visibly excited
+
+
+def test_acs_holds_attitude_under_constant_disturbance_to_the_predicted_error():
+    acs_params = AcsParameters()
+    disturbance = np.array([0.001, -0.003, 0.005])  # N m about b1, b2, b3
+    tether = TetherParameters(mode=1, stationkeeping_length=20.0)
+    step = 0.1
+    with FmuInstance(fmu_path("TetherSpacecraft"), "sc") as sc, \
+            FmuInstance(fmu_path("AttitudeControl"), "acs") as acs:
+        sc.initialize({"mode": 1, "stationkeeping_length": tether.stationkeeping_length})
+        acs.initialize(asdict(acs_params))
+        angles = ["att_roll", "att_pitch", "att_yaw", "rate_roll", "rate_pitch", "rate_yaw"]
+        for k in range(3000):
+            acs.set(dict(zip(angles, sc.get(angles), strict=True)))
+            torque = np.array(acs.get(["torque_1", "torque_2", "torque_3"])) + disturbance
+            sc.set({"torque_1": torque[0], "torque_2": torque[1], "torque_3": torque[2]})
+            sc.step(k * step, step)
+            acs.step(k * step, step)
+        yaw, roll, pitch = (sc.get([a])[0] for a in ("att_yaw", "att_roll", "att_pitch"))
+    for axis, angle in enumerate((yaw, roll, pitch)):
+        predicted = acs_params.predicted_error(axis, disturbance[axis])
+        assert angle == pytest.approx(predicted, rel=0.02), axis
