@@ -198,3 +198,33 @@ def test_acs_holds_attitude_under_constant_disturbance_to_the_predicted_error():
     for axis, angle in enumerate((yaw, roll, pitch)):
         predicted = acs_params.predicted_error(axis, disturbance[axis])
         assert angle == pytest.approx(predicted, rel=0.02), axis
+
+
+def test_roll_and_pitch_loops_in_one_process_are_independent():
+    """One loop per axis, stepped in turn in one process, each as if alone."""
+    step, steps = SUBREFLECTOR.sample_period, 200
+    rates = {"roll": math.radians(0.001), "pitch": math.radians(-0.002)}
+    record = [("sensor", "pointing_error"), ("ape", "drive_command")]
+    alone = {}
+    for axis, rate in rates.items():
+        system = pointing.pointing_loop(SUBREFLECTOR, prefix=f"{axis}_")
+        alone[axis] = system.run(step, steps, record, pointing.attitude_ramp(rate))
+        system.free()
+    loops = {axis: pointing.pointing_loop(SUBREFLECTOR, prefix=f"{axis}2_") for axis in rates}
+    try:
+        together = {axis: [] for axis in rates}
+        for k in range(steps + 1):
+            for axis, system in loops.items():
+                for (name, var), value in pointing.attitude_ramp(rates[axis])(k * step).items():
+                    system.instances[name].set({var: value})
+                system.propagate()
+                together[axis].append(system.instances["sensor"].get(["pointing_error"])[0])
+                if k < steps:
+                    for inst in system.instances.values():
+                        inst.step(k * step, step)
+    finally:
+        for system in loops.values():
+            system.free()
+    for axis in rates:
+        assert np.array_equal(together[axis], alone[axis]["sensor.pointing_error"]), axis
+    assert not np.allclose(together["roll"], together["pitch"])
