@@ -3,6 +3,7 @@ input with one line and exit status 2."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -39,10 +40,15 @@ def test_deployment_writes_csv_and_figure(tmp_path):
 def test_interrupt_keeps_the_results_so_far(tmp_path):
     fmu_path("TetherSpacecraft")
     process = subprocess.Popen([*COSIM, "deployment", "--output", str(tmp_path)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # well into the run, far from its end
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # wait for the progress bar (the run has started), then a little more
+    seen, deadline = b"", time.monotonic() + 60
+    while b"real time" not in seen and time.monotonic() < deadline:
+        seen += os.read(process.stderr.fileno(), 4096)
+    time.sleep(1.0)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
+    out, err = out.decode(), (seen + err).decode(errors="replace")
     assert process.returncode == 130, err
     columns, metadata = results.read_csv(tmp_path / "deployment_alpha0.7.csv")
     assert metadata["interrupted"] is True
