@@ -92,14 +92,16 @@ def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
     os.replace(rewritten, fmu)
 
 
-def build(name: str, out_dir: Path) -> Path:
-    spec = FMUS[name]
+def build(name: str, out_dir: Path, spec: FmuSpec | None = None,
+          script_dir: Path = ROOT / "fmus") -> Path:
+    """Build FMU `name` (a project FMU, or any script given with its spec)."""
+    spec = spec or FMUS[name]
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"stage_{name}_") as tmp:
         files = stage(spec, Path(tmp))
         sys.path.insert(0, tmp)  # the builder imports the script, which imports cosim
         try:
-            fmu = FmuBuilder.build_FMU(ROOT / "fmus" / spec.script,
+            fmu = FmuBuilder.build_FMU(Path(script_dir) / spec.script,
                                        dest=out_dir / f"{name}.fmu", project_files=files,
                                        canGetAndSetFMUstate=True)
         finally:

@@ -83,6 +83,11 @@ class System:
                     raise KeyError(f"connection {c}: no instance '{name}'")
                 if instances[name].variable(var).causality != causality:
                     raise ValueError(f"connection {c}: {name}.{var} is not an {causality}")
+            source_type = instances[c.source].variable(c.output).type
+            target_type = instances[c.target].variable(c.input).type
+            if source_type != target_type:
+                raise ValueError(f"connection {c}: type mismatch, {source_type} output to "
+                                 f"{target_type} input")
         self.order = feedthrough_order(instances, connections)
         incoming: dict[str, list[Connection]] = {n: [] for n in instances}
         for c in connections:
