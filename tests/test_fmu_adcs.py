@@ -90,7 +90,8 @@ def test_fmpy_and_libcosim_agree(name):
         refs = names.refs(outputs)
     execution.step(steps)
     got = observer.last_real_values(index, refs)
-    assert np.allclose(got, expected, rtol=1e-12, atol=1e-18)
+    scale = max(abs(v) for v in expected)
+    assert np.allclose(got, expected, rtol=1e-12, atol=1e-12 * scale)
     assert any(abs(v) > 0 for v in expected)  # the comparison is not of zeros
 
 

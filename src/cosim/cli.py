@@ -6,6 +6,13 @@
     cosim pointing-study [--output DIR]
         The antenna pointing loop's design analysis: Eq. (1) and the fragment's Fig. 2,
         the 1/10 rule (stability against f_a / f_n for both drives), the conclusion.
+    cosim run orchestration/SCENARIO.ssd [--stop-time S] [--set instance.param=value ...]
+              [--algorithm jacobi|gauss-seidel] [--output DIR]
+        Runs an SSP scenario with this project's master; CSV and plots.
+    cosim plot RESULT.csv
+        Draws a result file's time histories (and pointing figures where they apply).
+    cosim validate
+        Validates every built FMU and every scenario in orchestration/.
     cosim info X.fmu
         Lists an FMU's variables.
 
@@ -49,15 +56,26 @@ def parse_assignments(items: list[str]) -> dict[str, float]:
     return values
 
 
+def parse_instance_assignments(items: list[str]) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for name, value in parse_assignments(items).items():
+        instance, dot, param = name.partition(".")
+        if not dot or not instance or not param:
+            raise UsageError(f"--set expects instance.param=value, got '{name}'")
+        out.setdefault(instance, {})[param] = value
+    return out
+
+
 class Progress:
     """A progress bar over simulated time, with the real-time factor; Ctrl-C stops the run
     at the next step and keeps what was recorded."""
 
-    def __init__(self, stop_time: float, label: str):
+    def __init__(self, stop_time: float, label: str, start_time: float = 0.0):
         from tqdm import tqdm
 
         self.stop_time = stop_time
-        self.bar = tqdm(total=stop_time, unit="s sim", desc=label, dynamic_ncols=True,
+        # delay: a run that fails at once prints its one error line, no bar
+        self.bar = tqdm(total=stop_time, unit="s sim", desc=label, dynamic_ncols=True, delay=0.5,
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s "
                                    "[{elapsed}<{remaining}{postfix}]")
         self.start = time.perf_counter()
@@ -70,7 +88,7 @@ class Progress:
 
     def __call__(self, sim_time: float, *_) -> bool:
         now = time.perf_counter()
-        if now - self.last_update > 0.1 or sim_time >= self.stop_time:
+        if now - self.last_update > 0.2 or sim_time >= self.stop_time:
             self.bar.n = min(sim_time, self.stop_time)
             self.bar.set_postfix_str(f"{sim_time / max(now - self.start, 1e-9):,.0f}x real time",
                                      refresh=False)
@@ -212,6 +230,88 @@ def run_pointing_study(args) -> int:
     return 0
 
 
+def run_scenario(args) -> int:
+    from fmpy.fmi1 import FMICallException
+
+    from cosim.scenarios import runner
+    from cosim.ssp import ScenarioError, read_ssd
+
+    overrides = parse_instance_assignments(args.set)
+    try:
+        scenario = read_ssd(args.scenario)
+        stop = args.stop_time if args.stop_time is not None else scenario.stop_time
+        if not (math.isfinite(stop) and stop > scenario.start_time):
+            raise UsageError(f"--stop-time must be after the start time, got {stop}")
+        bars: list[Progress] = []
+
+        def start_progress(scenario, stop_time):
+            bars.append(Progress(stop_time, scenario.name, scenario.start_time))
+            return bars[0]
+        try:
+            columns, metadata = runner.run(args.scenario, stop, overrides, args.algorithm,
+                                           start_progress)
+        finally:
+            for bar in bars:
+                bar.close()
+    except ScenarioError as error:
+        raise UsageError(str(error)) from None
+    except FMICallException as error:
+        raise UsageError(str(error)) from None
+    out = Path(args.output)
+    csv_path = results.write_csv(out / f"{scenario.name}.csv", columns, metadata)
+    figures = draw(columns, scenario.name, out)
+    print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
+          + (" - interrupted, partial results kept" if metadata["interrupted"] else ""))
+    print(f"results: {csv_path}")
+    for figure in figures:
+        print(f"figure:  {figure}")
+    return 130 if metadata["interrupted"] else 0
+
+
+def draw(columns, name: str, out: Path) -> list[Path]:
+    figures = [plots.time_histories(columns, out / f"{name}.png", name)]
+    return figures + plots.pointing_figures(columns, out, name)
+
+
+def plot_result(args) -> int:
+    path = Path(args.result)
+    if not path.is_file():
+        raise UsageError(f"result not found: {path}")
+    try:
+        columns, _ = results.read_csv(path)
+    except (ValueError, KeyError) as error:
+        raise UsageError(f"{path}: not a cosim result ({error})") from None
+    for figure in draw(columns, path.stem, path.parent):
+        print(f"figure:  {figure}")
+    return 0
+
+
+def validate_all(args) -> int:
+    from fmpy.validation import validate_fmu
+
+    from cosim.scenarios import runner
+    from cosim.ssp import ScenarioError, read_ssd
+
+    failed = 0
+    fmus = sorted(Path(args.fmu_dir).glob("*.fmu"))
+    if not fmus:
+        raise UsageError(f"no FMUs in {args.fmu_dir} (`make fmus` builds them)")
+    for fmu in fmus:
+        problems = validate_fmu(str(fmu))
+        print(f"{fmu.name:28} " + ("valid" if not problems else "; ".join(problems)))
+        failed += bool(problems)
+    for ssd in sorted(Path(args.scenarios).glob("*.ssd")):
+        try:
+            system = runner.build_system(read_ssd(ssd))
+            system.free()
+            print(f"{ssd.name:28} valid ({len(system.instances)} components, "
+                  f"{len(system.connections)} connections, no algebraic loop)")
+        except (ScenarioError, ValueError) as error:
+            print(f"{ssd.name:28} {error}")
+            failed += 1
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -229,6 +329,20 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--output", default="results")
     study.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     study.set_defaults(func=run_pointing_study)
+    run = sub.add_parser("run", help="run an SSP scenario")
+    run.add_argument("scenario")
+    run.add_argument("--stop-time", type=float, default=None)
+    run.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
+    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], default=None)
+    run.add_argument("--output", default="results")
+    run.set_defaults(func=run_scenario)
+    plot = sub.add_parser("plot", help="draw a result CSV")
+    plot.add_argument("result")
+    plot.set_defaults(func=plot_result)
+    check = sub.add_parser("validate", help="validate every built FMU and scenario")
+    check.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
+    check.add_argument("--scenarios", default=str(ROOT / "orchestration"))
+    check.set_defaults(func=validate_all)
     info = sub.add_parser("info", help="list an FMU's variables")
     info.add_argument("fmu")
     info.set_defaults(func=show_info)

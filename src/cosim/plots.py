@@ -87,3 +87,75 @@ def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def time_histories(columns: dict[str, np.ndarray], path: Path, title: str) -> Path:
+    """Every recorded variable against time, one panel each (angles in deg)."""
+    names = [n for n in columns if n != "time"]
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, 1.6 * len(names) + 1), sharex=True,
+                             squeeze=False)
+    t = columns["time"]
+    for ax, name in zip(axes[:, 0], names, strict=True):
+        values = columns[name]
+        ax.plot(t, values, lw=0.6)
+        ax.set_ylabel(name, fontsize=7, rotation=0, ha="right")
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def insertion_times(columns: dict[str, np.ndarray]) -> np.ndarray:
+    for key in columns:
+        if key.endswith("n_particles"):
+            n = columns[key]
+            return columns["time"][1:][np.diff(n) > 0]
+    return np.array([])
+
+
+def pointing_figures(columns: dict[str, np.ndarray], out: Path, name: str) -> list[Path]:
+    """Pointing error per axis over the whole run, insertions marked, and a zoom around
+    the first insertion."""
+    errors = [k for k in columns if k.endswith("pointing_error")]
+    if not errors:
+        return []
+    t = columns["time"]
+    inserts = insertion_times(columns)
+    paths = []
+    fig, axes = plt.subplots(len(errors) + 1, 1, figsize=(9, 2.4 * (len(errors) + 1)),
+                             sharex=True)
+    for ax, key in zip(axes, errors, strict=False):
+        ax.plot(t / 3600, np.degrees(columns[key]) * 1e3, lw=0.4)
+        ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]")
+    tension = next((k for k in columns if k.endswith("tension")), None)
+    if tension:
+        axes[-1].plot(t / 3600, columns[tension], lw=0.3, color="k")
+        axes[-1].set_ylabel("tether tension [N]")
+    for ax in axes:
+        for ti in inserts:
+            ax.axvline(ti / 3600, color="r", lw=0.7, ls="--")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{name}: pointing error over the deployment (red: particle insertions)")
+    axes[-1].set_xlabel("time [h]")
+    fig.tight_layout()
+    paths.append(_save(fig, out / f"{name}_pointing_error.png"))
+    if len(inserts):
+        t0 = inserts[0]
+        window = (t > t0 - 20) & (t < t0 + 60)
+        fig, axes = plt.subplots(len(errors) + 1, 1, figsize=(9, 2.4 * (len(errors) + 1)),
+                                 sharex=True)
+        for ax, key in zip(axes, errors, strict=False):
+            ax.plot(t[window] - t0, np.degrees(columns[key][window]) * 1e3, lw=0.8)
+            ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]")
+        if tension:
+            axes[-1].plot(t[window] - t0, columns[tension][window], lw=0.8, color="k")
+            axes[-1].set_ylabel("tether tension [N]")
+        for ax in axes:
+            ax.axvline(0.0, color="r", lw=0.7, ls="--")
+            ax.grid(alpha=0.3)
+        axes[0].set_title(f"{name}: around the first insertion (t = {t0:.1f} s)")
+        axes[-1].set_xlabel("time from the insertion [s]")
+        fig.tight_layout()
+        paths.append(_save(fig, out / f"{name}_first_insertion.png"))
+    return paths

@@ -5,14 +5,19 @@ relative to the boom tip by its local servo (ADCS.md):
 
 with K_m = I_a w_s^2, D_m = 2 zeta_s I_a w_s for a servo of bandwidth w_s = 2 pi f_s. The
 drive range is a hard stop: theta_a is held at +-theta_max with its rate zeroed (an
-inelastic end stop). Integrated with RK4 sub-steps, w_s h <= 0.1, inputs held over the
-communication step.
+inelastic end stop). Inputs are held over the communication step. While the torque stays
+below its limit and the drive inside its range the motion is linear and is stepped exactly
+(matrix exponential); otherwise RK4 sub-steps with w_s h <= 0.1 take over.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.adcs.lti import HeldInputSystem
 
 SUBSTEP_PER_RADIAN = 0.1
 
@@ -56,6 +61,11 @@ class PointingMechanism:
         self.rate = 0.0
         self._k, self._d = p.stiffness, p.damping_coefficient
         self._h_max = SUBSTEP_PER_RADIAN / (2 * math.pi * p.servo_bandwidth)
+        inertia = p.reflector_inertia
+        # x = [theta_a, theta_a'], u = [theta_cmd, beta'']: unsaturated servo
+        self._linear = HeldInputSystem(
+            [[0.0, 1.0], [-self._k / inertia, -self._d / inertia]],
+            [[0.0, 0.0], [self._k / inertia, -1.0]])
 
     def torque(self, command: float, angle: float | None = None,
                rate: float | None = None) -> float:
@@ -69,6 +79,20 @@ class PointingMechanism:
             tip_acceleration)
 
     def step(self, h: float, command: float, tip_acceleration: float) -> None:
+        limit = self.params.torque_limit
+        if abs(self.torque(command)) < limit:
+            x = self._linear.step(np.array([self.angle, self.rate]),
+                                  np.array([command, tip_acceleration]), h)
+            # the torque of a damped second-order response peaks inside the step at most
+            # by its end values' envelope; accept the exact step only well inside the limit
+            if (abs(self.torque(command, x[0], x[1])) < 0.5 * limit
+                    and abs(x[0]) <= self.params.drive_range
+                    and abs(self.torque(command)) < 0.5 * limit):
+                self.angle, self.rate = float(x[0]), float(x[1])
+                return
+        self._step_rk4(h, command, tip_acceleration)
+
+    def _step_rk4(self, h: float, command: float, tip_acceleration: float) -> None:
         steps = max(1, math.ceil(h / self._h_max - 1e-9))
         dt = h / steps
         a, r = self.angle, self.rate

@@ -1,9 +1,13 @@
 """Builds every FMU of the project into build/fmus/ (what `make fmus` runs).
 
-Each FMU carries in its resources only the part of `cosim` it needs (the core and the
-slave base class), the compiled kernel where the core has one, and a requirements.txt
-with its third-party needs (pythonfmu's convention, installed by `pythonfmu deploy`), so
-it runs where this package is not installed.
+Each FMU carries in its resources the FMU side of `cosim`, the same for every FMU: the
+cores (tether with its compiled kernel, adcs), the slave base class, and a
+requirements.txt with its third-party needs (pythonfmu's convention, installed by
+`pythonfmu deploy`). So it runs where this package is not installed.
+
+Why the same set everywhere: a process imports the package `cosim` once, from whichever
+FMU it loads first. Had the ramp FMU carried only its own part, an rf sensor loaded next
+in the same host would find no `cosim.adcs` (seen in libcosim: fmi2Fatal, then a crash).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[3]
 PACKAGE = ROOT / "src" / "cosim"
 BASE_MODULES = ["__init__.py", "constants.py", "vector.py", "fmi/__init__.py",
                 "fmi/slave.py", "fmi/units.py"]
+CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
 SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
 PLATFORM = "linux64"
@@ -34,19 +39,19 @@ PLATFORM = "linux64"
 @dataclass(frozen=True)
 class FmuSpec:
     script: str  # in fmus/
-    packages: tuple[str, ...]  # sub-packages of cosim it needs
+    packages: tuple[str, ...]  # the core it wraps (documentation: all cores are bundled)
     requirements: tuple[str, ...] = ("numpy",)  # third-party needs, pinned by PINS
-    kernel: bool = False  # whether it bundles the compiled tether kernel
 
 
 ADCS_NEEDS = ("numpy", "scipy")
 FMUS = {
-    "TetherSpacecraft": FmuSpec("tether_spacecraft.py", ("tether",), kernel=True),
+    "TetherSpacecraft": FmuSpec("tether_spacecraft.py", ("tether",)),
     "RfSensor": FmuSpec("rf_sensor.py", ("adcs",), ADCS_NEEDS),
     "PointingElectronics": FmuSpec("pointing_electronics.py", ("adcs",), ADCS_NEEDS),
     "PointingMechanism": FmuSpec("pointing_mechanism.py", ("adcs",), ADCS_NEEDS),
     "BoomMode": FmuSpec("boom_mode.py", ("adcs",), ADCS_NEEDS),
     "AttitudeControl": FmuSpec("attitude_control.py", ("adcs",), ADCS_NEEDS),
+    "AttitudeRamp": FmuSpec("attitude_ramp.py", ()),
 }
 
 
@@ -56,11 +61,10 @@ def stage(spec: FmuSpec, where: Path) -> list[Path]:
     for module in BASE_MODULES:
         (package / module).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(PACKAGE / module, package / module)
-    for sub in spec.packages:
+    for sub in CORE_PACKAGES:
         shutil.copytree(PACKAGE / sub, package / sub,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.tmp"))
-    if spec.kernel:
-        tether_kernel.build(package / "tether" / tether_kernel.LIBRARY.name)
+    tether_kernel.build(package / "tether" / tether_kernel.LIBRARY.name)
     requirements = where / "requirements.txt"
     requirements.write_text("".join(PINS[name] + "\n" for name in spec.requirements))
     return [package, requirements]

@@ -25,12 +25,129 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
 
+def explained(error: Exception, instances) -> Exception:
+    """The FMI call error with what the failing FMU logged about it, naming the instance."""
+    from fmpy.fmi1 import FMICallException
+
+    if not isinstance(error, FMICallException):
+        return error
+    for inst in instances:
+        fresh = inst.log[inst._log_seen:]
+        inst._log_seen = len(inst.log)
+        messages = [m.message for m in fresh if m.status in ("error", "fatal")]
+        if messages:
+            return FmuCallError(inst.name, messages[-1], error)
+    return error
+
+
+def _make_error_class():
+    from fmpy.fmi1 import FMICallException
+
+    class FmuCallError(FMICallException):
+        """An FMI call failed; says which instance and what it logged."""
+
+        def __init__(self, instance: str, message: str, cause):
+            super().__init__(function=cause.function, status=cause.status)
+            self.instance, self.message = instance, message
+
+        def __str__(self) -> str:
+            if self.message.startswith(f"{self.instance}: "):
+                return self.message
+            return f"{self.instance}: {self.message}"
+    return FmuCallError
+
+
+FmuCallError = _make_error_class()
+
+
+class RawCalls:
+    """The hot FMI calls (doStep, get/setReal) straight through ctypes, with prepared
+    arrays and the status check FMPy's wrapper makes. FMPy 0.3's per-call wrapper costs
+    microseconds in Python; this uses its function table (`_functions`, pinned version),
+    and the public methods where that table is missing."""
+
+    def __init__(self, slave: FMU2Slave):
+        self.slave = slave
+        table = getattr(slave, "_functions", None)
+        self.raw = table is not None and all(
+            name in table for name in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal"))
+        if self.raw:
+            self._do_step = table["fmi2DoStep"]
+            self._get_real = table["fmi2GetReal"]
+            self._set_real = table["fmi2SetReal"]
+
+    @staticmethod
+    def _check(name: str, status: int) -> None:
+        if status > 1:
+            from fmpy.fmi1 import FMICallException
+
+            raise FMICallException(function=name, status=status)
+
+    def do_step(self, t: float, h: float) -> None:
+        if self.raw:
+            self._check("fmi2DoStep", self._do_step(self.slave.component, t, h, 1))
+        else:
+            self.slave.doStep(t, h)
+
+    def real_getter(self, refs: list[int]):
+        """A function returning the current values of `refs` as a list."""
+        if not self.raw:
+            return lambda: self.slave.getReal(refs)
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        vr = (fmi2ValueReference * len(refs))(*refs)
+        values = (fmi2Real * len(refs))()
+        n, component, call = len(refs), self.slave.component, self._get_real
+
+        def get():
+            self._check("fmi2GetReal", call(component, vr, n, values))
+            return values[:]
+        return get
+
+    def real_setter(self, refs: list[int]):
+        if not self.raw:
+            return lambda values: self.slave.setReal(refs, values)
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        vr = (fmi2ValueReference * len(refs))(*refs)
+        n, component, call = len(refs), self.slave.component, self._set_real
+        buffer_type = fmi2Real * n
+
+        def put(values):
+            self._check("fmi2SetReal", call(component, vr, n, buffer_type(*values)))
+        return put
+
+
 @dataclass
 class LogMessage:
     instance: str
     status: str
     category: str
     message: str
+
+
+# FMPy's native logger proxy (which formats the variadic message) keeps one logger for the
+# whole process: the last one registered would receive every instance's messages. So all
+# instances share one logger, which files each message under the instance that sent it.
+_LOGS: dict[str, list[LogMessage]] = {}
+
+
+@functools.cache
+def _shared_callbacks() -> fmi2CallbackFunctions:
+    from fmpy import calloc, free
+    from fmpy.logging import addLoggerProxy
+
+    def logger(component, instance, status, category, message):
+        name = instance.decode()
+        _LOGS.setdefault(name, []).append(LogMessage(name, STATUS_NAMES[status],
+                                                     category.decode(), message.decode()))
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(callbacks))
+    return callbacks
 
 
 @functools.cache
@@ -59,22 +176,13 @@ class FmuInstance:
                                instanceName=self.name)
         self._callbacks = self._make_callbacks()
         self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.calls = RawCalls(self.slave)
         self._freed = False
+        self._log_seen = 0
 
     def _make_callbacks(self) -> fmi2CallbackFunctions:
-        from fmpy import calloc, free
-        from fmpy.logging import addLoggerProxy
-
-        def logger(component, instance, status, category, message):
-            self.log.append(LogMessage(instance.decode(), STATUS_NAMES[status],
-                                       category.decode(), message.decode()))
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(callbacks))
-        return callbacks
+        _LOGS[self.name] = self.log
+        return _shared_callbacks()
 
     # ---- values by name -----------------------------------------------------------------
     def variable(self, name: str) -> ScalarVariable:
@@ -88,6 +196,12 @@ class FmuInstance:
         return [self.variable(n).valueReference for n in names]
 
     def set(self, values: dict[str, float]) -> None:
+        try:
+            self._set(values)
+        except Exception as error:
+            raise explained(error, [self]) from None
+
+    def _set(self, values: dict[str, float]) -> None:
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in values.items():
             v = self.variable(name)
@@ -119,26 +233,38 @@ class FmuInstance:
     # ---- life cycle ---------------------------------------------------------------------
     def initialize(self, parameters: dict[str, float] | None = None, start_time: float = 0.0,
                    stop_time: float | None = None) -> None:
-        self.slave.setupExperiment(startTime=start_time, stopTime=stop_time)
-        if parameters:
-            self.set(parameters)
-        self.slave.enterInitializationMode()
-        self.slave.exitInitializationMode()
+        try:
+            self.slave.setupExperiment(startTime=start_time, stopTime=stop_time)
+            if parameters:
+                self._set(parameters)
+            self.slave.enterInitializationMode()
+            self.slave.exitInitializationMode()
+        except Exception as error:
+            raise explained(error, [self]) from None
 
     def step(self, time: float, step: float) -> None:
-        self.slave.doStep(currentCommunicationPoint=time, communicationStepSize=step)
+        try:
+            self.calls.do_step(time, step)
+        except Exception as error:
+            raise explained(error, [self]) from None
 
     def errors(self) -> list[str]:
         return [m.message for m in self.log if m.status in ("error", "fatal")]
 
     def free(self) -> None:
+        """Terminate and free; a failed terminate (after an error) does not hide the error
+        that led here."""
         if not self._freed:
             self._freed = True
             try:
                 self.slave.terminate()
+            except Exception:
+                pass
             finally:
                 self.slave.freeInstance()
                 shutil.rmtree(self._unzipped, ignore_errors=True)
+                if _LOGS.get(self.name) is self.log:
+                    del _LOGS[self.name]
 
     def __enter__(self) -> FmuInstance:
         return self

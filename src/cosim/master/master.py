@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from cosim.master.instance import explained
 from cosim.master.system import System
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
@@ -60,8 +61,41 @@ class MasterSettings:
         return out
 
 
-class Interrupted(Exception):
-    """The run was stopped (Ctrl-C); what was recorded is kept."""
+class _Ports:
+    """One instance's connected ports as batches: one FMI call per type and direction."""
+
+    def __init__(self, master: Master, name: str):
+        inst = master.system.instances[name]
+        self.slave = inst.slave
+        self.out = {}  # type -> (value refs, connection indices)
+        self.inp = {}
+        for kind in ("Real", "Integer", "Boolean"):
+            outs = [(inst.variable(c.output).valueReference, i)
+                    for i, c in enumerate(master.connections)
+                    if c.source == name and inst.variable(c.output).type == kind]
+            ins = [(inst.variable(c.input).valueReference, i)
+                   for i, c in enumerate(master.connections)
+                   if c.target == name and inst.variable(c.input).type == kind]
+            if outs:
+                self.out[kind] = ([v for v, _ in outs], [i for _, i in outs])
+            if ins:
+                self.inp[kind] = ([v for v, _ in ins], [i for _, i in ins])
+        slave = self.slave
+        self.readers = [(inst.calls.real_getter(refs) if kind == "Real" else
+                         (lambda r=refs, k=kind: getattr(slave, f"get{k}")(r)), idx)
+                        for kind, (refs, idx) in self.out.items()]
+        self.writers = [(inst.calls.real_setter(refs) if kind == "Real" else
+                         (lambda v, r=refs, k=kind: getattr(slave, f"set{k}")(
+                             r, [(int if k == "Integer" else bool)(x) for x in v])), idx)
+                        for kind, (refs, idx) in self.inp.items()]
+
+    def read(self, values: np.ndarray) -> None:
+        for get, idx in self.readers:
+            values[idx] = get()
+
+    def write(self, values) -> None:
+        for put, idx in self.writers:
+            put(values[idx])
 
 
 class Master:
@@ -79,80 +113,92 @@ class Master:
                                  f"{', '.join(unable)} cannot do")
         self.connections = system.connections
         self.rank = {name: i for i, name in enumerate(system.order)}
-        self.discrete = [system.instances[c.source].variable(c.output).variability
-                         in ("discrete", "fixed", "constant") for c in self.connections]
-        self._incoming = {name: [i for i, c in enumerate(self.connections) if c.target == name]
-                          for name in system.instances}
+        self.discrete = np.array([system.instances[c.source].variable(c.output).variability
+                                  in ("discrete", "fixed", "constant")
+                                  for c in self.connections], bool)
+        self.ports = {name: _Ports(self, name) for name in system.instances}
+        # targets to set again after a propagation pass: a source visited after them
+        self._backward_targets = sorted({c.target for c in self.connections
+                                         if self.rank[c.source] >= self.rank[c.target]},
+                                        key=self.rank.get)
         self.iterations_total = 0
         self.unconverged_steps = 0
 
-    # ---- one macro step -----------------------------------------------------------------
-    def _values(self) -> np.ndarray:
-        return np.array([self.system.instances[c.source].get([c.output])[0]
-                         for c in self.connections])
+    # ---- values -------------------------------------------------------------------------
+    def propagate(self, values: np.ndarray) -> np.ndarray:
+        """Make the connected inputs consistent with the outputs now (feedthrough order);
+        returns the coupled values."""
+        for name in self.system.order:
+            ports = self.ports[name]
+            ports.write(values)
+            ports.read(values)
+        for name in self._backward_targets:
+            self.ports[name].write(values)
+        return values
 
-    def _input_value(self, i: int, fraction: float, at_t: np.ndarray, before: np.ndarray,
-                     fresh: np.ndarray | None) -> float:
-        """Connection i's value for a sub-step whose midpoint is T + fraction H."""
+    def _inputs_for(self, fraction: float, at_t, before, fresh, fresh_mask):
+        """Coupled values for a sub-step whose midpoint is T + fraction H."""
         linear = self.settings.extrapolation == "linear"
-        if fresh is not None and not self.discrete[i]:  # Gauss-Seidel or an iteration
-            return fresh[i] if not linear else at_t[i] + (fresh[i] - at_t[i]) * fraction
-        if linear and not self.discrete[i]:
-            return at_t[i] + (at_t[i] - before[i]) * fraction
-        return at_t[i]
+        out = at_t.copy()
+        continuous = ~self.discrete
+        if linear:
+            out[continuous] = (at_t + (at_t - before) * fraction)[continuous]
+        if fresh is not None:
+            use = fresh_mask & continuous
+            out[use] = (at_t + (fresh - at_t) * fraction)[use] if linear else fresh[use]
+        return out
 
-    def _step_instance(self, name: str, t: float, at_t: np.ndarray, before: np.ndarray,
-                       fresh: np.ndarray | None, fresh_sources: set[str] | None) -> None:
+    def _step_instance(self, name: str, t: float, at_t, before, fresh, fresh_mask,
+                       inputs_current: bool) -> None:
         inst = self.system.instances[name]
         n = self.settings.substeps.get(name, 1)
         h = self.settings.macro_step / n
+        ports = self.ports[name]
+        constant = (self.settings.extrapolation == "zoh"
+                    and (fresh is None or not fresh_mask.any()))
+        if constant and not inputs_current:
+            ports.write(at_t)
+        step = inst.calls.do_step
         for j in range(n):
-            fraction = (j + 0.5) / n
-            values = {}
-            for i in self._incoming[name]:
-                c = self.connections[i]
-                use_fresh = fresh is not None and (fresh_sources is None
-                                                   or c.source in fresh_sources)
-                values[c.input] = self._input_value(i, fraction, at_t, before,
-                                                    fresh if use_fresh else None)
-            if values:
-                inst.set(values)
-            inst.step(t + j * h, h)
+            if not constant and ports.inp:
+                ports.write(self._inputs_for((j + 0.5) / n, at_t, before, fresh, fresh_mask))
+            step(t + j * h, h)
 
+    # ---- one macro step -----------------------------------------------------------------
     def step(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
-        """Advance every instance from t to t + H; returns the coupled values at t + H."""
-        s = self.settings
-        if s.iterative:
+        """Advance every instance from t to t + H; returns the coupled values at t + H.
+        On entry the inputs hold at_t (the last propagation)."""
+        if self.settings.iterative:
             return self._iterate(t, at_t, before)
-        if s.algorithm == "jacobi":
+        if self.settings.algorithm == "jacobi":
             for name in self.system.instances:
-                self._step_instance(name, t, at_t, before, None, None)
+                self._step_instance(name, t, at_t, before, None, None, inputs_current=True)
         else:
-            stepped: set[str] = set()
             fresh = at_t.copy()
+            mask = np.zeros(len(self.connections), bool)
             for name in self.system.order:
-                self._step_instance(name, t, at_t, before, fresh, stepped)
-                stepped.add(name)
-                for i, c in enumerate(self.connections):
-                    if c.source == name:
-                        fresh[i] = self.system.instances[name].get([c.output])[0]
-        self.system.propagate()
-        return self._values()
+                incoming = np.array([c.target == name for c in self.connections], bool)
+                self._step_instance(name, t, at_t, before, fresh, mask & incoming,
+                                    inputs_current=not (mask & incoming).any())
+                self.ports[name].read(fresh)
+                mask |= np.array([c.source == name for c in self.connections], bool)
+        return self.propagate(at_t.copy())
 
     def _iterate(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
         s = self.settings
         instances = self.system.instances
         states = {n: i.slave.getFMUstate() for n, i in instances.items()}
-        guess = at_t if s.extrapolation == "zoh" else 2 * at_t - before
+        guess = at_t.copy() if s.extrapolation == "zoh" else 2 * at_t - before
+        every = np.ones(len(self.connections), bool)
         try:
             for k in range(s.max_iterations):
                 if k:
                     for n, i in instances.items():
                         i.slave.setFMUstate(states[n])
                 for name in instances:
-                    self._step_instance(name, t, at_t, before, guess, None)
-                self.system.propagate()
-                new = self._values()
+                    self._step_instance(name, t, at_t, before, guess, every,
+                                        inputs_current=False)
+                new = self.propagate(at_t.copy())
                 self.iterations_total += 1
                 change = np.max(np.abs(new - guess) / (1.0 + np.abs(new)), initial=0.0)
                 guess = new
@@ -165,13 +211,34 @@ class Master:
                 i.slave.freeFMUstate(states[n])
 
     # ---- a run --------------------------------------------------------------------------
-    def run(self, stop_time: float, record: list[tuple[str, str]],
-            output_interval: float | None = None, start_time: float = 0.0,
-            progress: Callable[[float], bool] | None = None) -> tuple[dict[str, np.ndarray],
-                                                                      dict]:
-        """Run to stop_time; record (instance, variable) every output_interval (a whole
-        number of macro steps). progress(t) returning False stops the run early (what
-        was recorded is kept and the metadata says so)."""
+    def _recorder(self, record: list[tuple[str, str]]):
+        """A function returning the recorded values now, one getReal per instance."""
+        groups: dict[str, tuple[list[int], list[int], list[str]]] = {}
+        for k, (name, var) in enumerate(record):
+            v = self.system.instances[name].variable(var)
+            refs, cols, kinds = groups.setdefault(name, ([], [], []))
+            refs.append(v.valueReference)
+            cols.append(k)
+            kinds.append(v.type)
+        row = np.empty(len(record))
+
+        def read() -> np.ndarray:
+            for name, (refs, cols, kinds) in groups.items():
+                slave = self.system.instances[name].slave
+                if all(kind == "Real" for kind in kinds):
+                    row[cols] = slave.getReal(refs)
+                else:
+                    for ref, col, kind in zip(refs, cols, kinds, strict=True):
+                        get = {"Real": slave.getReal, "Integer": slave.getInteger,
+                               "Boolean": slave.getBoolean}[kind]
+                        row[col] = get([ref])[0]
+            return row.copy()
+        return read
+
+    def check_run(self, stop_time: float, record: list[tuple[str, str]],
+                  output_interval: float | None = None, start_time: float = 0.0,
+                  ) -> tuple[int, int]:
+        """Macro steps in the run and between outputs; ValueError naming what is wrong."""
         H = self.settings.macro_step
         steps = round((stop_time - start_time) / H)
         if steps < 1 or abs(steps * H - (stop_time - start_time)) > 1e-9 * max(1, stop_time):
@@ -182,9 +249,23 @@ class Master:
             raise ValueError(f"the output interval {output_interval} s is not a whole "
                              f"number of macro steps of {H} s")
         for name, var in record:
-            self.system.instances[name].variable(var)  # unknown names fail here
-        self.system.propagate()
-        at_t = self._values()
+            if name not in self.system.instances:
+                raise ValueError(f"output {name}.{var}: no instance '{name}'")
+            self.system.instances[name].variable(var)
+        return steps, every
+
+    def run(self, stop_time: float, record: list[tuple[str, str]],
+            output_interval: float | None = None, start_time: float = 0.0,
+            progress: Callable[[float], bool] | None = None) -> tuple[dict[str, np.ndarray],
+                                                                      dict]:
+        """Run to stop_time; record (instance, variable) every output_interval (a whole
+        number of macro steps). progress(t) returning False stops the run early (what
+        was recorded is kept and the metadata says so)."""
+        H = self.settings.macro_step
+        steps, every = self.check_run(stop_time, record, output_interval, start_time)
+        read = self._recorder(record)
+        at_t = self.propagate(np.zeros(len(self.connections)))
+        at_t = self.propagate(at_t)  # once more: outputs read before their inputs were set
         before = at_t.copy()
         times, rows = [], []
         started = clock.perf_counter()
@@ -193,13 +274,16 @@ class Master:
             t = start_time + k * H
             if k % every == 0:
                 times.append(t)
-                rows.append([self.system.instances[n].get([v])[0] for n, v in record])
+                rows.append(read())
             if k == steps:
                 break
             if progress is not None and not progress(t):
                 interrupted = True
                 break
-            new = self.step(t, at_t, before)
+            try:
+                new = self.step(t, at_t, before)
+            except Exception as error:
+                raise explained(error, self.system.instances.values()) from None
             before, at_t = at_t, new
         if progress is not None and not interrupted:
             progress(start_time + steps * H)
