@@ -53,7 +53,8 @@ def write(element: ET.Element, path: Path) -> None:
 
 def scenario(name: str, description: str, components: dict, connections: list,
              stop_time: float, base_step: float, outputs: list[str],
-             output_interval: float, algorithm: str = "jacobi") -> None:
+             output_interval: float, algorithm: str = "jacobi",
+             extrapolation: str = "zoh") -> None:
     """components: name -> (fmu, parameters, step hint or None)."""
     from fmpy import read_model_description
 
@@ -93,7 +94,8 @@ def scenario(name: str, description: str, components: dict, connections: list,
     algo = ET.SubElement(osp, q("osp", "Algorithm"))
     ET.SubElement(algo, q("osp", "FixedStepAlgorithm"), baseStepSize=repr(base_step))
     run_note = ET.SubElement(notes, q("ssc", "Annotation"), type="org.cosim.run")
-    run = ET.SubElement(run_note, q("cosim", "Run"), algorithm=algorithm, extrapolation="zoh",
+    run = ET.SubElement(run_note, q("cosim", "Run"), algorithm=algorithm,
+                        extrapolation=extrapolation,
                         outputInterval=repr(output_interval))
     for variable in outputs:
         ET.SubElement(run, q("cosim", "Output"), variable=variable)
@@ -141,7 +143,8 @@ def main() -> None:
         21600.0, ts,
         ["tether.tension", "tether.length", "tether.n_particles", "tether.in_plane_angle",
          *(f"tether.{a}" for a in attitude), "acs.torque_1", "acs.torque_2", "acs.torque_3",
-         "roll_sensor.pointing_error", "pitch_sensor.pointing_error"], 0.2)
+         "roll_sensor.pointing_error", "pitch_sensor.pointing_error"], 0.2,
+        extrapolation="linear")  # the 0.1 s attitude into 0.02 s loops: see the README
 
 
 if __name__ == "__main__":

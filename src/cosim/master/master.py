@@ -1,18 +1,24 @@
 """The co-simulation master: N FMU instances, a connection graph, one macro step H.
 
 Per macro step [T, T + H]:
-- **Jacobi**: every instance steps with inputs from the outputs at T.
-- **Gauss-Seidel**: instances step in the order their declared direct feedthrough gives,
-  each using the outputs at T + H of the instances already stepped (outputs of discrete
-  variability, which change at step ends, are taken at T: they held that value inside).
-- **Multi-rate**: instance i takes n_i sub-steps of H / n_i (n_i a whole number).
-- **Extrapolation** of an input over a sub-step: `zoh` holds the last value; `linear`
-  extrapolates from the last two macro points (or, in Gauss-Seidel, interpolates towards
-  the fresh value) and holds the line's value at the sub-step's midpoint, which is what
-  gives FMUs that hold their inputs a second-order coupling.
+- **Multi-rate**: instance i steps every H / n_i (n_i a whole number). The macro step is cut
+  into micro steps at the finest rate; at each micro time the instances due to step
+  exchange values (in feedthrough order) and step. Instances of one rate are thus coupled
+  at their own rate; an input from a slower instance is held, or extrapolated, between
+  that instance's steps.
+- **Jacobi**: every instance due to step uses the outputs at the start of its step.
+- **Gauss-Seidel**: the due instances step in the order their declared direct feedthrough
+  gives, each using the outputs at the end of the step of those already stepped (outputs
+  of discrete variability, which change at step ends, are taken at the start: they held
+  that value during the step).
+- **Extrapolation** of an input from a slower instance: `zoh` holds the last value;
+  `linear` extrapolates from its last two macro points (in Gauss-Seidel, interpolates
+  towards the fresh value) and holds the line's value at the step's midpoint, which is
+  what gives FMUs that hold their inputs a second-order coupling.
 - **Iterative (strong) coupling**: the macro step is repeated from saved FMU states, each
   pass with inputs interpolated between T and the last pass's values at T + H, until those
   change by less than the tolerance (or `max_iterations` is reached, which is counted).
+  It exchanges values at macro points only: use one rate with it.
 
 After each macro step the connected values are made consistent at T + H along the
 feedthrough order (System.propagate). The master knows FMI, not physics.
@@ -117,6 +123,16 @@ class Master:
                                   in ("discrete", "fixed", "constant")
                                   for c in self.connections], bool)
         self.ports = {name: _Ports(self, name) for name in system.instances}
+        self._incoming_index = {n: [i for i, c in enumerate(self.connections) if c.target == n]
+                                for n in system.instances}
+        self._outgoing_index = {n: [i for i, c in enumerate(self.connections) if c.source == n]
+                                for n in system.instances}
+        self._previous = np.zeros(len(self.connections))  # each source's value before last
+        self._previous_when = np.zeros(len(self.connections))
+        rates = {n: settings.substeps.get(n, 1) for n in system.instances}
+        self._micro_count = math.lcm(*rates.values())
+        self._period = {n: self._micro_count // r for n, r in rates.items()}  # in micro steps
+        self._single_rate = self._micro_count == 1
         # targets to set again after a propagation pass: a source visited after them
         self._backward_targets = sorted({c.target for c in self.connections
                                          if self.rank[c.source] >= self.rank[c.target]},
@@ -170,19 +186,53 @@ class Master:
         On entry the inputs hold at_t (the last propagation)."""
         if self.settings.iterative:
             return self._iterate(t, at_t, before)
-        if self.settings.algorithm == "jacobi":
+        if self._single_rate and self.settings.algorithm == "jacobi":
+            # the inputs hold at_t since the last propagation: just step
             for name in self.system.instances:
                 self._step_instance(name, t, at_t, before, None, None, inputs_current=True)
-        else:
-            fresh = at_t.copy()
-            mask = np.zeros(len(self.connections), bool)
-            for name in self.system.order:
-                incoming = np.array([c.target == name for c in self.connections], bool)
-                self._step_instance(name, t, at_t, before, fresh, mask & incoming,
-                                    inputs_current=not (mask & incoming).any())
-                self.ports[name].read(fresh)
-                mask |= np.array([c.source == name for c in self.connections], bool)
-        return self.propagate(at_t.copy())
+            return self.propagate(at_t.copy())
+        return self._micro_steps(t, at_t, before)
+
+    def _micro_steps(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """One macro step as micro steps at the finest rate (see the module's docstring).
+        Linear extrapolation uses each source's own last two values and their times."""
+        H = self.settings.macro_step
+        micro = H / self._micro_count
+        seidel = self.settings.algorithm == "gauss-seidel"
+        linear = self.settings.extrapolation == "linear"
+        current, when = at_t.copy(), np.full(len(self.connections), t)
+        previous, previous_when = self._previous, self._previous_when
+        for j in range(self._micro_count):
+            tj = t + j * micro
+            due = [n for n in self.system.order if j % self._period[n] == 0]
+            for name in due if j else ():  # the due sources are now at tj
+                idx = self._outgoing_index[name]
+                previous[idx], previous_when[idx] = current[idx], when[idx]
+                self.ports[name].read(current)
+                when[idx] = tj
+            fresh = current.copy()  # Gauss-Seidel: outputs after the step, of those stepped
+            stepped: set[str] = set()
+            for name in due:
+                ports = self.ports[name]
+                h = H / self.settings.substeps.get(name, 1)
+                values = current.copy()
+                for i in self._incoming_index[name]:
+                    if self.discrete[i]:
+                        continue  # held: it changes only at the ends of steps
+                    if seidel and self.connections[i].source in stepped:
+                        values[i] = 0.5 * (current[i] + fresh[i]) if linear else fresh[i]
+                    elif linear and when[i] > previous_when[i]:
+                        slope = (current[i] - previous[i]) / (when[i] - previous_when[i])
+                        values[i] = current[i] + slope * (tj + 0.5 * h - when[i])
+                if ports.inp:
+                    ports.write(values)
+                self.system.instances[name].calls.do_step(tj, h)
+                stepped.add(name)
+                if seidel:
+                    ports.read(fresh)
+        # the macro point t + H, where every source is: the last values become the previous
+        previous[:], previous_when[:] = current, when
+        return self.propagate(current.copy())
 
     def _iterate(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
         s = self.settings
@@ -267,6 +317,7 @@ class Master:
         at_t = self.propagate(np.zeros(len(self.connections)))
         at_t = self.propagate(at_t)  # once more: outputs read before their inputs were set
         before = at_t.copy()
+        self._previous[:], self._previous_when[:] = at_t, start_time  # no slope yet
         times, rows = [], []
         started = clock.perf_counter()
         interrupted = False
