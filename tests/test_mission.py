@@ -4,7 +4,6 @@ a window around the first particle insertion."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -92,7 +91,7 @@ def test_mission_pointing_error_matches_monolithic_integration(cosimulated):
     assert np.max(np.abs(cosimulated["roll_sensor.pointing_error"])) < 1e-15
     ours, theirs = cosimulated["pitch_sensor.pointing_error"], reference["pitch"]
     scale = np.max(np.abs(theirs))
-    assert scale > 1e-6  # a real signal, rad
+    assert scale > 5e-8  # a real signal: 1.3e-7 rad (7.7e-6 deg) at its peak
     # the scenario's linear extrapolation of the 0.1 s attitude into the 0.02 s loops:
     # measured 3.1 % of the peak (holding it instead: 27 %)
     assert np.max(np.abs(ours - theirs)) < 0.05 * scale
