@@ -76,7 +76,7 @@ def monolithic(times: np.ndarray, h: float = 0.001) -> dict[str, np.ndarray]:
 def cosimulated():
     overrides = {"tether": {"initial_length": START_LENGTH},
                  "roll_sensor": QUIET, "pitch_sensor": QUIET}
-    columns, meta = runner.run(ROOT / "orchestration" / "mission.ssd", WINDOW, overrides)
+    columns, _ = runner.run(ROOT / "orchestration" / "mission.ssd", WINDOW, overrides)
     return columns
 
 

@@ -95,13 +95,15 @@ class _Ports:
                              r, [(int if k == "Integer" else bool)(x) for x in v])), idx)
                         for kind, (refs, idx) in self.inp.items()]
 
-    def read(self, values: np.ndarray) -> None:
+    def read(self, values) -> None:
+        """Into `values` (a list or an array), at each connection's index."""
         for get, idx in self.readers:
-            values[idx] = get()
+            for i, v in zip(idx, get(), strict=True):
+                values[i] = v
 
     def write(self, values) -> None:
         for put, idx in self.writers:
-            put(values[idx])
+            put([values[i] for i in idx])
 
 
 class Master:
@@ -133,10 +135,13 @@ class Master:
         self._micro_count = math.lcm(*rates.values())
         self._period = {n: self._micro_count // r for n, r in rates.items()}  # in micro steps
         self._single_rate = self._micro_count == 1
+        self._do_steps = [system.instances[n].calls.do_step for n in system.instances]
+        self._order_ports = [self.ports[n] for n in system.order]
         # targets to set again after a propagation pass: a source visited after them
         self._backward_targets = sorted({c.target for c in self.connections
                                          if self.rank[c.source] >= self.rank[c.target]},
                                         key=self.rank.get)
+        self._backward_ports = [self.ports[n] for n in self._backward_targets]
         self.iterations_total = 0
         self.unconverged_steps = 0
 
@@ -187,11 +192,26 @@ class Master:
         if self.settings.iterative:
             return self._iterate(t, at_t, before)
         if self._single_rate and self.settings.algorithm == "jacobi":
-            # the inputs hold at_t since the last propagation: just step
+            if self.settings.extrapolation == "zoh":
+                return self._hold_step(t, at_t)
             for name in self.system.instances:
                 self._step_instance(name, t, at_t, before, None, None, inputs_current=True)
             return self.propagate(at_t.copy())
         return self._micro_steps(t, at_t, before)
+
+    def _hold_step(self, t: float, at_t) -> np.ndarray:
+        """Single rate, Jacobi, inputs held: the inputs already hold at_t (the last
+        propagation), so step everything, then propagate. The lean path: plain lists."""
+        h = self.settings.macro_step
+        for step in self._do_steps:
+            step(t, h)
+        values = list(at_t)
+        for ports in self._order_ports:
+            ports.write(values)
+            ports.read(values)
+        for ports in self._backward_ports:
+            ports.write(values)
+        return np.array(values)
 
     def _micro_steps(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
         """One macro step as micro steps at the finest rate (see the module's docstring).
@@ -270,19 +290,25 @@ class Master:
             refs.append(v.valueReference)
             cols.append(k)
             kinds.append(v.type)
-        row = np.empty(len(record))
+        readers = []
+        for name, (refs, cols, kinds) in groups.items():
+            inst = self.system.instances[name]
+            if all(kind == "Real" for kind in kinds):
+                readers.append((inst.calls.real_getter(refs), cols))
+            else:
+                slave = inst.slave
+                for ref, col, kind in zip(refs, cols, kinds, strict=True):
+                    get = {"Real": slave.getReal, "Integer": slave.getInteger,
+                           "Boolean": slave.getBoolean}[kind]
+                    readers.append(((lambda g=get, r=ref: g([r])), [col]))
+        size = len(record)
 
-        def read() -> np.ndarray:
-            for name, (refs, cols, kinds) in groups.items():
-                slave = self.system.instances[name].slave
-                if all(kind == "Real" for kind in kinds):
-                    row[cols] = slave.getReal(refs)
-                else:
-                    for ref, col, kind in zip(refs, cols, kinds, strict=True):
-                        get = {"Real": slave.getReal, "Integer": slave.getInteger,
-                               "Boolean": slave.getBoolean}[kind]
-                        row[col] = get([ref])[0]
-            return row.copy()
+        def read() -> list[float]:
+            row = [0.0] * size
+            for get, cols in readers:
+                for col, value in zip(cols, get(), strict=True):
+                    row[col] = value
+            return row
         return read
 
     def check_run(self, stop_time: float, record: list[tuple[str, str]],
