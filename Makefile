@@ -28,7 +28,7 @@ $(FMUS_BUILT): $(INSTALLED) $(SOURCES)
 	@touch $@
 
 run: fmus
-	$(VENV)/bin/cosim deployment --output results
+	$(VENV)/bin/cosim run orchestration/mission.ssd --output results
 
 test: fmus
 	$(VENV)/bin/ruff check src fmus tests benchmarks
@@ -39,6 +39,8 @@ lint: $(INSTALLED)
 
 bench: fmus
 	$(PY) benchmarks/tether_cost.py
+	$(PY) benchmarks/master_overhead.py
+	$(PY) benchmarks/mission_wall.py
 
 clean:
 	rm -rf build results benchmarks/results src/cosim/tether/_kernel.so

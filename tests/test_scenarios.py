@@ -148,3 +148,24 @@ def test_missing_scenario_is_a_usage_error():
         read_ssd(ORCHESTRATION / "nothing.ssd")
     run = cosim("run", "orchestration/nothing.ssd")
     assert run.returncode == 2 and "scenario not found" in run.stderr
+
+
+def test_run_interrupted_keeps_the_results_so_far(tmp_path):
+    import os
+    import signal
+    import time
+
+    process = subprocess.Popen([*COSIM, "run", str(ORCHESTRATION / "pointing.ssd"),
+                                "--stop-time", "3000", "--output", str(tmp_path)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    seen, deadline = b"", time.monotonic() + 60
+    while b"real time" not in seen and time.monotonic() < deadline:
+        seen += os.read(process.stderr.fileno(), 4096)
+    time.sleep(1.0)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, (seen + err).decode(errors="replace")[-1000:]
+    columns, metadata = results.read_csv(tmp_path / "pointing.csv")
+    assert metadata["interrupted"] is True
+    assert 0 < columns["time"][-1] < 3000
+    assert b"interrupted" in out
