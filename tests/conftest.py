@@ -37,3 +37,21 @@ def default_run():
     from cosim.tether import TetherModel
 
     return record(TetherModel(), np.arange(0.5, 21600.01, 0.5))
+
+
+def interrupt_when_running(command: list[str]) -> tuple[int, str, str]:
+    """Start `command`, wait until its progress bar shows the run is under way, press
+    Ctrl-C (SIGINT); returns the exit status, stdout and stderr."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    seen, deadline = b"", time.monotonic() + 60
+    while b"real time" not in seen and time.monotonic() < deadline:
+        seen += os.read(process.stderr.fileno(), 4096)
+    time.sleep(1.0)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    return process.returncode, out.decode(), (seen + err).decode(errors="replace")

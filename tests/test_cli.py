@@ -3,15 +3,12 @@ input with one line and exit status 2."""
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-from conftest import fmu_path
+from conftest import fmu_path, interrupt_when_running
 
 from cosim import results
 
@@ -39,17 +36,9 @@ def test_deployment_writes_csv_and_figure(tmp_path):
 
 def test_interrupt_keeps_the_results_so_far(tmp_path):
     fmu_path("TetherSpacecraft")
-    process = subprocess.Popen([*COSIM, "deployment", "--output", str(tmp_path)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    # wait for the progress bar (the run has started), then a little more
-    seen, deadline = b"", time.monotonic() + 60
-    while b"real time" not in seen and time.monotonic() < deadline:
-        seen += os.read(process.stderr.fileno(), 4096)
-    time.sleep(1.0)
-    process.send_signal(signal.SIGINT)
-    out, err = process.communicate(timeout=120)
-    out, err = out.decode(), (seen + err).decode(errors="replace")
-    assert process.returncode == 130, err
+    status, out, err = interrupt_when_running([*COSIM, "deployment", "--output",
+                                               str(tmp_path)])
+    assert status == 130, err[-1000:]
     columns, metadata = results.read_csv(tmp_path / "deployment_alpha0.7.csv")
     assert metadata["interrupted"] is True
     assert 0 < columns["time"][-1] < 21600.0

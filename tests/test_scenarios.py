@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, interrupt_when_running
 
 from cosim import results
 from cosim.scenarios import runner
@@ -151,21 +151,11 @@ def test_missing_scenario_is_a_usage_error():
 
 
 def test_run_interrupted_keeps_the_results_so_far(tmp_path):
-    import os
-    import signal
-    import time
-
-    process = subprocess.Popen([*COSIM, "run", str(ORCHESTRATION / "pointing.ssd"),
-                                "--stop-time", "3000", "--output", str(tmp_path)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    seen, deadline = b"", time.monotonic() + 60
-    while b"real time" not in seen and time.monotonic() < deadline:
-        seen += os.read(process.stderr.fileno(), 4096)
-    time.sleep(1.0)
-    process.send_signal(signal.SIGINT)
-    out, err = process.communicate(timeout=120)
-    assert process.returncode == 130, (seen + err).decode(errors="replace")[-1000:]
+    status, out, err = interrupt_when_running([*COSIM, "run", str(ORCHESTRATION / "pointing.ssd"),
+                                               "--stop-time", "3000", "--output",
+                                               str(tmp_path)])
+    assert status == 130, err[-1000:]
     columns, metadata = results.read_csv(tmp_path / "pointing.csv")
     assert metadata["interrupted"] is True
     assert 0 < columns["time"][-1] < 3000
-    assert b"interrupted" in out
+    assert "interrupted" in out
