@@ -6,6 +6,7 @@ statuses become exceptions that say which instance and which call failed.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import shutil
 from ctypes import byref
@@ -129,6 +130,9 @@ class LogMessage:
 # FMPy's native logger proxy (which formats the variadic message) keeps one logger for the
 # whole process: the last one registered would receive every instance's messages. So all
 # instances share one logger, which files each message under the instance that sent it.
+# The proxy holds a raw pointer to that logger's ctypes thunk, and FMUs hold one to the
+# callbacks struct: both are made immortal (one reference leaked), or interpreter
+# teardown frees them first and corrupts the heap (seen: 1 exit in 10 aborted).
 _LOGS: dict[str, list[LogMessage]] = {}
 
 
@@ -143,7 +147,10 @@ def _shared_callbacks() -> fmi2CallbackFunctions:
                                                      category.decode(), message.decode()))
 
     callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    thunk = fmi2CallbackLoggerTYPE(logger)
+    for keep in (thunk, callbacks):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(keep))
+    callbacks.logger = thunk
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     addLoggerProxy(byref(callbacks))
