@@ -16,7 +16,7 @@ from cosim.adcs import analysis
 from cosim.adcs.attitude_control import AcsParameters
 from cosim.adcs.boom import BoomParameters
 from cosim.adcs.drives import MAIN_REFLECTOR, SUBREFLECTOR
-from cosim.master import FmuInstance
+from cosim.master import FmuInstance, Master, MasterSettings
 from cosim.scenarios import pointing
 from cosim.tether import TetherParameters
 
@@ -25,13 +25,10 @@ CONTROL_FREQUENCIES = [0.05, 0.1, 0.2, 0.5, 1.0, 2.0]
 
 
 def loop_run(drive, f_a, rate, duration, step, **options):
-    system = pointing.pointing_loop(drive, f_a, **options)
-    try:
-        return system.run(step, round(duration / step),
-                          [("sensor", "pointing_error"), ("sensor", "measured_error"),
-                           ("ape", "drive_command")], pointing.attitude_ramp(rate))
-    finally:
-        system.free()
+    system = pointing.pointing_loop(drive, f_a, rate=rate, **options)
+    return pointing.run_loop(system, step, duration,
+                             [("sensor", "pointing_error"), ("sensor", "measured_error"),
+                              ("ape", "drive_command")])
 
 
 @pytest.mark.parametrize("f_a", CONTROL_FREQUENCIES)
@@ -92,14 +89,12 @@ def simulated_stable(drive, ratio, rate=RAMP) -> bool:
     """Flexible boom, lagged noise-free sensor, coupled at T_s / 8: does the sampled
     measured error settle on Eq. (1)?"""
     f_a = ratio * drive.boom_frequency
-    system = pointing.pointing_loop(drive, f_a, overrides={"sensor": {"noise_std": 0.0}})
+    system = pointing.pointing_loop(drive, f_a, overrides={"sensor": {"noise_std": 0.0}},
+                                    rate=rate)
     sub = 8
     step = drive.sample_period / sub
-    try:
-        run = system.run(step, round(100.0 / drive.boom_frequency / step),
-                         [("sensor", "measured_error")], pointing.attitude_ramp(rate))
-    finally:
-        system.free()
+    run = pointing.run_loop(system, step, 100.0 / drive.boom_frequency,
+                            [("sensor", "measured_error")])
     sampled = run["sensor.measured_error"][::sub]
     tail = sampled[-len(sampled) // 10:]
     return bool(np.all(np.abs(tail / analysis.eq1_error(rate, f_a) - 1) < 0.01))
@@ -204,27 +199,28 @@ def test_roll_and_pitch_loops_in_one_process_are_independent():
     """One loop per axis, stepped in turn in one process, each as if alone."""
     step, steps = SUBREFLECTOR.sample_period, 200
     rates = {"roll": math.radians(0.001), "pitch": math.radians(-0.002)}
-    record = [("sensor", "pointing_error"), ("ape", "drive_command")]
-    alone = {}
-    for axis, rate in rates.items():
-        system = pointing.pointing_loop(SUBREFLECTOR, prefix=f"{axis}_")
-        alone[axis] = system.run(step, steps, record, pointing.attitude_ramp(rate))
-        system.free()
-    loops = {axis: pointing.pointing_loop(SUBREFLECTOR, prefix=f"{axis}2_") for axis in rates}
+    record = [("sensor", "pointing_error")]
+    alone = {axis: pointing.run_loop(pointing.pointing_loop(SUBREFLECTOR, prefix=f"{axis}_",
+                                                            rate=rate),
+                                     step, steps * step, record)["sensor.pointing_error"]
+             for axis, rate in rates.items()}
+    loops = {axis: pointing.pointing_loop(SUBREFLECTOR, prefix=f"{axis}2_", rate=rate)
+             for axis, rate in rates.items()}
     try:
+        masters = {axis: Master(system, MasterSettings(macro_step=step))
+                   for axis, system in loops.items()}
+        values = {axis: m.propagate(m.propagate(np.zeros(len(m.connections))))
+                  for axis, m in masters.items()}
         together = {axis: [] for axis in rates}
         for k in range(steps + 1):
-            for axis, system in loops.items():
-                for (name, var), value in pointing.attitude_ramp(rates[axis])(k * step).items():
-                    system.instances[name].set({var: value})
-                system.propagate()
-                together[axis].append(system.instances["sensor"].get(["pointing_error"])[0])
+            for axis, master in masters.items():  # interleaved, step by step
+                sensor = loops[axis].instances["sensor"]
+                together[axis].append(sensor.get(["pointing_error"])[0])
                 if k < steps:
-                    for inst in system.instances.values():
-                        inst.step(k * step, step)
+                    values[axis] = master.step(k * step, values[axis], values[axis])
     finally:
         for system in loops.values():
             system.free()
     for axis in rates:
-        assert np.array_equal(together[axis], alone[axis]["sensor.pointing_error"]), axis
+        assert np.array_equal(together[axis], alone[axis]), axis
     assert not np.allclose(together["roll"], together["pitch"])

@@ -1,19 +1,15 @@
-"""A connected system of FMU instances stepped with one fixed communication step.
+"""A connected system of FMU instances: checked connections and the feedthrough order.
 
-At each communication point t the master first makes the connected values consistent at
-t: it visits the instances in the order their declared direct feedthrough requires (an
-instance whose outputs depend directly on an input is visited after that input's source),
-setting each one's inputs from its sources' current outputs. It then steps every instance
-from t to t + h with those inputs held (Jacobi stepping). An algebraic loop, a cycle of
-direct feedthrough, is reported by name.
+The order visits an instance after the sources of the inputs its outputs depend on
+directly (the FMUs' ModelStructure), so connected values can be made consistent at a
+communication point in one pass (`propagate`). An algebraic loop, a cycle of direct
+feedthrough, is reported by name. The master (master.py) steps the system.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
-
-import numpy as np
 
 from cosim.master.instance import FmuInstance
 
@@ -113,28 +109,6 @@ class System:
     def _transfer(self, c: Connection) -> None:
         value = self.instances[c.source].get([c.output])[0]
         self.instances[c.target].set({c.input: value})
-
-    def run(self, step: float, steps: int, record: list[tuple[str, str]],
-            external: Callable[[float], dict[tuple[str, str], float]] | None = None,
-            start_time: float = 0.0) -> dict[str, np.ndarray]:
-        """Step `steps` times; record (instance, variable) at every communication point."""
-        rows = []
-        for k in range(steps + 1):
-            t = start_time + k * step
-            if external is not None:
-                for (name, var), value in external(t).items():
-                    self.instances[name].set({var: value})
-            self.propagate()
-            rows.append([t] + [self.instances[n].get([v])[0] for n, v in record])
-            if k == steps:
-                break
-            for inst in self.instances.values():
-                inst.step(t, step)
-        data = np.array(rows)
-        out = {"time": data[:, 0]}
-        for i, (n, v) in enumerate(record):
-            out[f"{n}.{v}"] = data[:, i + 1]
-        return out
 
     def free(self) -> None:
         for inst in self.instances.values():

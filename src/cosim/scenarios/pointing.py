@@ -1,6 +1,7 @@
-"""One antenna pointing axis assembled from its FMUs: rf sensor, APE, APM, boom mode.
+"""One antenna pointing axis assembled from its FMUs: rf sensor, APE, APM, boom mode,
+driven by an AttitudeRamp (the satellite's attitude theta_s = rate t), run by the master.
 
-    attitude (external) --> RfSensor --measured_error, valid--> APE --drive_command--> APM
+    AttitudeRamp --> RfSensor --measured_error, valid--> APE --drive_command--> APM
     APM --drive_torque--> BoomMode --tip_angular_acceleration--> APM
     APM.drive_angle, BoomMode.tip_rotation, tip_displacement --> RfSensor
 """
@@ -11,8 +12,11 @@ import math
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
 from cosim.adcs.drives import Drive
 from cosim.master.instance import FmuInstance
+from cosim.master.master import Master, MasterSettings
 from cosim.master.system import Connection, System
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -30,6 +34,9 @@ CONNECTIONS = [
 ]
 FMUS = {"sensor": "RfSensor", "ape": "PointingElectronics", "apm": "PointingMechanism",
         "boom": "BoomMode"}
+RAMP_CONNECTIONS = [Connection("ramp", "attitude", "sensor", "attitude"),
+                    Connection("ramp", "attitude_acceleration", "boom",
+                               "attitude_acceleration")]
 
 
 def loop_parameters(drive: Drive, control_frequency: float | None = None, rigid: bool = False,
@@ -46,21 +53,31 @@ def loop_parameters(drive: Drive, control_frequency: float | None = None, rigid:
 
 def pointing_loop(drive: Drive, control_frequency: float | None = None, rigid: bool = False,
                   ideal_sensor: bool = False, fmu_dir: Path = FMU_DIR, prefix: str = "",
-                  overrides: dict[str, dict[str, float]] | None = None) -> System:
-    """The loop, initialised; `overrides` changes parameters per instance."""
+                  overrides: dict[str, dict[str, float]] | None = None,
+                  rate: float = 0.0) -> System:
+    """The loop under an attitude ramp of `rate` (rad/s), initialised; `overrides` changes
+    parameters per instance."""
     parameters = loop_parameters(drive, control_frequency, rigid, ideal_sensor)
+    parameters["ramp"] = {"rate": rate}
     for name, values in (overrides or {}).items():
         parameters[name] |= values
+    fmus = FMUS | {"ramp": "AttitudeRamp"}
     instances = {name: FmuInstance(Path(fmu_dir) / f"{fmu}.fmu", prefix + name)
-                 for name, fmu in FMUS.items()}
-    system = System(instances, CONNECTIONS)
+                 for name, fmu in fmus.items()}
+    system = System(instances, CONNECTIONS + RAMP_CONNECTIONS)
     system.initialize(parameters)
     return system
 
 
-def attitude_ramp(rate: float):
-    """External input: the satellite's attitude theta_s = rate t about this axis."""
-    return lambda t: {("sensor", "attitude"): rate * t}
+def run_loop(system: System, step: float, duration: float,
+             record: list[tuple[str, str]]) -> dict[str, np.ndarray]:
+    """Run the loop with the master (one rate, Jacobi, inputs held), then free it."""
+    try:
+        columns, _ = Master(system, MasterSettings(macro_step=step)).run(
+            round(duration / step) * step, record)
+    finally:
+        system.free()
+    return columns
 
 
 def deg(x: float) -> float:

@@ -21,12 +21,8 @@ TARGET_DEG = 0.001
 
 def _run(drive: Drive, f_a: float | None, rate: float, duration: float, step: float,
          **options) -> dict[str, np.ndarray]:
-    system = pointing.pointing_loop(drive, f_a, **options)
-    try:
-        return system.run(step, round(duration / step), [("sensor", "pointing_error")],
-                          pointing.attitude_ramp(rate))
-    finally:
-        system.free()
+    system = pointing.pointing_loop(drive, f_a, rate=rate, **options)
+    return pointing.run_loop(system, step, duration, [("sensor", "pointing_error")])
 
 
 def eq1_points(progress: Callable[[], None] = lambda: None) -> list[dict]:
