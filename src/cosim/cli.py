@@ -70,7 +70,7 @@ class Progress:
     """A progress bar over simulated time, with the real-time factor; Ctrl-C stops the run
     at the next step and keeps what was recorded."""
 
-    def __init__(self, stop_time: float, label: str, start_time: float = 0.0):
+    def __init__(self, stop_time: float, label: str):
         from tqdm import tqdm
 
         self.stop_time = stop_time
@@ -245,7 +245,7 @@ def run_scenario(args) -> int:
         bars: list[Progress] = []
 
         def start_progress(scenario, stop_time):
-            bars.append(Progress(stop_time, scenario.name, scenario.start_time))
+            bars.append(Progress(stop_time, scenario.name))
             return bars[0]
         try:
             columns, metadata = runner.run(args.scenario, stop, overrides, args.algorithm,

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from cosim.adcs.checks import non_finite
+
 AXIS_ANGLES = ("yaw", "roll", "pitch")  # the attitude angle about b1, b2, b3
 
 
@@ -24,8 +26,7 @@ class AcsParameters:
     inertia_3: float = 542.0
 
     def problems(self) -> list[str]:
-        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
-               if not math.isfinite(v)]
+        out = non_finite(self)
         if out:
             return out
         return [f"{k} = {v} must be > 0" for k, v in vars(self).items()

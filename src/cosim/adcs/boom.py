@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cosim.adcs.checks import non_finite
 from cosim.adcs.lti import HeldInputSystem
 
 
@@ -25,8 +26,7 @@ class BoomParameters:
     participation: float = 0.0  # Gamma, base excitation by the satellite's rotation
 
     def problems(self) -> list[str]:
-        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
-               if not math.isfinite(v)]
+        out = non_finite(self)
         if not out and self.frequency <= 0:
             out.append(f"frequency = {self.frequency} must be > 0")
         if not out and self.damping < 0:

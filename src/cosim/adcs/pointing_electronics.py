@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from cosim.adcs.checks import non_finite
+
 TIME_TOLERANCE = 1e-9  # relative, for "is this instant a sample instant"
 
 
@@ -31,8 +33,7 @@ class ApeParameters:
     proportional_gain: float = 0.0  # optional PI: adds kp_pi * theta_m (rad/rad)
 
     def problems(self) -> list[str]:
-        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
-               if not math.isfinite(v)]
+        out = non_finite(self)
         if out:
             return out
         for name in ("control_frequency", "sample_period", "drive_range"):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cosim.adcs.checks import non_finite
 from cosim.adcs.lti import HeldInputSystem
 
 SUBSTEP_PER_RADIAN = 0.1
@@ -31,8 +32,7 @@ class ApmParameters:
     drive_range: float = math.radians(3.0)  # rad (assumed)
 
     def problems(self) -> list[str]:
-        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
-               if not math.isfinite(v)]
+        out = non_finite(self)
         if out:
             return out
         for name in ("reflector_inertia", "servo_bandwidth", "torque_limit", "drive_range"):

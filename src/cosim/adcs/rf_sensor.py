@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cosim.adcs.checks import non_finite
+
 
 @dataclass
 class RfSensorParameters:
@@ -27,8 +29,7 @@ class RfSensorParameters:
     seed: int = 1
 
     def problems(self) -> list[str]:
-        out = [f"{k} = {v} is not finite" for k, v in vars(self).items()
-               if not math.isfinite(v)]
+        out = non_finite(self)
         if out:
             return out
         if self.bandwidth < 0:

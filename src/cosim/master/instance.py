@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -28,8 +29,6 @@ STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
 def explained(error: Exception, instances) -> Exception:
     """The FMI call error with what the failing FMU logged about it, naming the instance."""
-    from fmpy.fmi1 import FMICallException
-
     if not isinstance(error, FMICallException):
         return error
     for inst in instances:
@@ -41,24 +40,17 @@ def explained(error: Exception, instances) -> Exception:
     return error
 
 
-def _make_error_class():
-    from fmpy.fmi1 import FMICallException
+class FmuCallError(FMICallException):
+    """An FMI call failed; says which instance and what it logged."""
 
-    class FmuCallError(FMICallException):
-        """An FMI call failed; says which instance and what it logged."""
+    def __init__(self, instance: str, message: str, cause: FMICallException):
+        super().__init__(function=cause.function, status=cause.status)
+        self.instance, self.message = instance, message
 
-        def __init__(self, instance: str, message: str, cause):
-            super().__init__(function=cause.function, status=cause.status)
-            self.instance, self.message = instance, message
-
-        def __str__(self) -> str:
-            if self.message.startswith(f"{self.instance}: "):
-                return self.message
-            return f"{self.instance}: {self.message}"
-    return FmuCallError
-
-
-FmuCallError = _make_error_class()
+    def __str__(self) -> str:
+        if self.message.startswith(f"{self.instance}: "):
+            return self.message
+        return f"{self.instance}: {self.message}"
 
 
 class RawCalls:
@@ -80,8 +72,6 @@ class RawCalls:
     @staticmethod
     def _check(name: str, status: int) -> None:
         if status > 1:
-            from fmpy.fmi1 import FMICallException
-
             raise FMICallException(function=name, status=status)
 
     def do_step(self, t: float, h: float) -> None:

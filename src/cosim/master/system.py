@@ -2,7 +2,7 @@
 
 The order visits an instance after the sources of the inputs its outputs depend on
 directly (the FMUs' ModelStructure), so connected values can be made consistent at a
-communication point in one pass (`propagate`). An algebraic loop, a cycle of direct
+communication point in one pass (Master.propagate). An algebraic loop, a cycle of direct
 feedthrough, is reported by name. The master (master.py) steps the system.
 """
 
@@ -85,30 +85,11 @@ class System:
                 raise ValueError(f"connection {c}: type mismatch, {source_type} output to "
                                  f"{target_type} input")
         self.order = feedthrough_order(instances, connections)
-        incoming: dict[str, list[Connection]] = {n: [] for n in instances}
-        for c in connections:
-            incoming[c.target].append(c)
-        self._incoming = incoming
-        rank = {name: i for i, name in enumerate(self.order)}
-        # inputs whose source is visited later: set again once every output is current
-        self._backward = [c for c in connections if rank[c.source] >= rank[c.target]]
 
     def initialize(self, parameters: dict[str, dict[str, float]] | None = None) -> None:
         parameters = parameters or {}
         for name, inst in self.instances.items():
             inst.initialize(parameters.get(name, {}))
-
-    def propagate(self) -> None:
-        """Make every connected input equal its source's output at the current time."""
-        for name in self.order:
-            for c in self._incoming[name]:
-                self._transfer(c)
-        for c in self._backward:  # no direct feedthrough behind these: one pass suffices
-            self._transfer(c)
-
-    def _transfer(self, c: Connection) -> None:
-        value = self.instances[c.source].get([c.output])[0]
-        self.instances[c.target].set({c.input: value})
 
     def free(self) -> None:
         for inst in self.instances.values():
