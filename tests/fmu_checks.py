@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import os
+import re
+import shutil
 import subprocess
 import sys
 import textwrap
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -75,6 +79,22 @@ def assert_clean_exits(path: Path, stop_time: float, step: float, runs: int = 20
         results = list(pool.map(one, range(runs)))
     codes = [r.returncode for r in results]
     assert codes == [0] * runs, [r.stderr[-500:] for r in results if r.returncode]
+
+
+def invalid_accesses_in_fmu_code(path: Path, stop_time: float, step: float) -> list[str]:
+    """Valgrind's reports of invalid memory accesses in the FMU's binaries over a run and
+    the process exit (Python itself has a few benign ones in the dynamic loader). Found
+    so: pythonfmu 0.7's exit-time write into freed memory, the cause of the intermittent
+    "corrupted double-linked list" aborts."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        pytest.skip("valgrind is not installed")
+    result = subprocess.run([valgrind, sys.executable, "-c", EXIT_SCRIPT, str(path),
+                             str(stop_time), str(step)], capture_output=True, text=True,
+                            timeout=600, env=os.environ | {"PYTHONMALLOC": "malloc"})
+    assert result.returncode == 0, result.stderr[-2000:]
+    reports = re.split(r"==\d+== \n", result.stderr)
+    return [r for r in reports if "Invalid" in r and "binaries/linux64" in r]
 
 
 ISOLATED_SCRIPT = textwrap.dedent("""

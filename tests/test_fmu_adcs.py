@@ -167,6 +167,12 @@ def test_twenty_fresh_processes_exit_cleanly(name):
     fmu_checks.assert_clean_exits(fmu_path(name), stop_time=1.0, step=STEP)
 
 
+def test_no_invalid_memory_access_through_process_exit():
+    """The FMU binaries (the status shim in front of pythonfmu's) touch no freed memory,
+    the exit included; one FMU is enough, the shim is the same in all."""
+    assert fmu_checks.invalid_accesses_in_fmu_code(fmu_path("BoomMode"), 0.1, STEP) == []
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_runs_where_cosim_is_not_installed(name):
     fmu_checks.assert_runs_without_package(fmu_path(name), stop_time=1.0, step=STEP)

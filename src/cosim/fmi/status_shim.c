@@ -14,6 +14,7 @@
 #include <limits.h>
 #include <stddef.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef void *fmi2Component;
@@ -46,9 +47,26 @@ static void *inner;
 
 EXPORT void cosim_fmi_flag_error(void) { call_failed = 1; }
 
+/* pythonfmu 0.7 corrupts the heap when its library is finalised at process exit: exit()
+ * first runs the C++ static destructor of its shared_ptr<PyState> (freeing the state),
+ * then its __attribute__((destructor)) assigns nullptr to that destroyed pointer, which
+ * decrements the count inside the freed block (valgrind: invalid access 8 bytes inside a
+ * freed 128-byte block, in finalizePythonInterpreter). Glibc finds the damage later, in
+ * an unrelated free ("corrupted double-linked list", seen in libgfortran's fini). It hits
+ * every pythonfmu library still loaded at exit, and dlclose does not always unload one
+ * (the first one loaded in a process stays). Releasing the state first, through
+ * pythonfmu's own finalizePythonInterpreter, leaves both destructors nothing to do. */
+static void release_python_state(void) {
+    void (*finalize)(void);
+    if (inner == NULL) return;
+    finalize = (void (*)(void))dlsym(inner, "finalizePythonInterpreter");
+    if (finalize != NULL) finalize();
+}
+
 /* Unload pythonfmu's library with this one, as the host would without the shim: left
  * loaded, copies of it pile up and crash the host at exit. */
 __attribute__((destructor)) static void unload_inner(void) {
+    release_python_state();
     if (inner != NULL) dlclose(inner);
     inner = NULL;
 }
@@ -68,6 +86,7 @@ static void *inner_symbol(const char *name) {
             fprintf(stderr, "cosim FMU: cannot load %s: %s\n", path, dlerror());
             return NULL;
         }
+        atexit(release_python_state);  /* runs before pythonfmu's static destructor */
     }
     return dlsym(inner, name);
 }
