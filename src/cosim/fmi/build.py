@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import zipfile
@@ -24,11 +23,12 @@ from pathlib import Path
 
 from pythonfmu import FmuBuilder
 
+from cosim import native
 from cosim.tether import kernel as tether_kernel
 
 ROOT = Path(__file__).resolve().parents[3]
 PACKAGE = ROOT / "src" / "cosim"
-BASE_MODULES = ["__init__.py", "constants.py", "vector.py", "fmi/__init__.py",
+BASE_MODULES = ["__init__.py", "constants.py", "native.py", "vector.py", "fmi/__init__.py",
                 "fmi/slave.py", "fmi/units.py"]
 CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
@@ -71,12 +71,8 @@ def stage(spec: FmuSpec, where: Path) -> list[Path]:
 
 
 def compile_shim(output: Path) -> Path:
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        raise RuntimeError("no C compiler (cc) found to build the FMU status shim")
-    subprocess.run([compiler, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
-                    str(SHIM_SOURCE), "-o", str(output), "-ldl"], check=True)
-    return output
+    return native.compile_library(SHIM_SOURCE, output, flags=("-fvisibility=hidden",),
+                                  libraries=("-ldl",))
 
 
 def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:

@@ -1,23 +1,19 @@
 """Loads the compiled equations (kernel.c) through ctypes, building them if needed.
 
-The shared library sits beside kernel.c as `_kernel.so`. `make` builds it; if it is missing
-or older than the source, the first load builds it with the C compiler (cc). Without a
-compiler the model falls back to the numpy reference (correct, about 100x slower), and
-says so once.
+The shared library sits beside kernel.c as `_kernel.so` (built by cosim.native on first
+use, or by `make`). Without a compiler the model falls back to the numpy reference
+(correct, about 100x slower), and says so once.
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
-import shutil
-import subprocess
-import warnings
 from pathlib import Path
+
+from cosim import native
 
 SOURCE = Path(__file__).with_name("kernel.c")
 LIBRARY = Path(__file__).with_name("_kernel.so")
-CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared"]
 
 _double_p = ctypes.POINTER(ctypes.c_double)
 _cached: ctypes.CDLL | None = None
@@ -25,23 +21,8 @@ _tried = False
 
 
 def build(output: Path = LIBRARY) -> Path:
-    """Compile kernel.c into `output` (atomically: a half-written library is never loaded)."""
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        raise RuntimeError("no C compiler (cc) found to build the tether kernel")
-    temporary = output.with_name(f".{output.name}.{os.getpid()}.tmp")
-    subprocess.run([compiler, *CFLAGS, str(SOURCE), "-o", str(temporary), "-lm"], check=True,
-                   capture_output=True, text=True)
-    os.replace(temporary, output)
-    return output
-
-
-def _stale() -> bool:
-    if not LIBRARY.exists():
-        return True
-    # In an FMU the source and library are unpacked together; only rebuild if writable.
-    return (SOURCE.exists() and SOURCE.stat().st_mtime > LIBRARY.stat().st_mtime
-            and os.access(LIBRARY.parent, os.W_OK))
+    """Compile kernel.c into `output`."""
+    return native.compile_library(SOURCE, output)
 
 
 def load() -> ctypes.CDLL | None:
@@ -50,13 +31,8 @@ def load() -> ctypes.CDLL | None:
     if _tried:
         return _cached
     _tried = True
-    try:
-        if _stale():
-            build()
-        lib = ctypes.CDLL(str(LIBRARY))
-    except (OSError, RuntimeError, subprocess.CalledProcessError) as error:
-        warnings.warn(f"tether kernel unavailable ({error}); using the numpy reference",
-                      RuntimeWarning, stacklevel=2)
+    lib = native.load(SOURCE, LIBRARY, "tether kernel")
+    if lib is None:
         return None
     lib.tether_derivatives.restype = ctypes.c_double
     lib.tether_derivatives.argtypes = [ctypes.c_double, _double_p, ctypes.c_int, _double_p,
