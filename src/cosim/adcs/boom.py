@@ -44,21 +44,25 @@ class BoomMode:
         self.A = np.array([[0.0, 1.0], [-w * w, -2 * p.damping * w]])
         self.B = np.array([[0.0, 0.0], [-p.modal_slope, -p.participation]])
         self.system = HeldInputSystem(self.A, self.B)
-        self.x = np.zeros(2)  # q, q'
+        self._stiffness, self._damping = w * w, 2 * p.damping * w
+        self.x: tuple[float, float] = (0.0, 0.0)  # q, q'
 
     def step(self, h: float, drive_torque: float, attitude_acceleration: float) -> None:
-        self.x = self.system.step(self.x, np.array([drive_torque, attitude_acceleration]), h)
+        self.x = self.system.step(self.x, (drive_torque, attitude_acceleration), h)
 
     def modal_acceleration(self, drive_torque: float, attitude_acceleration: float) -> float:
-        return float(self.A[1] @ self.x + self.B[1] @ (drive_torque, attitude_acceleration))
+        q, rate = self.x
+        p = self.params
+        return (-self._stiffness * q - self._damping * rate - p.modal_slope * drive_torque
+                - p.participation * attitude_acceleration)
 
     @property
     def tip_rotation(self) -> float:
-        return self.params.modal_slope * float(self.x[0])
+        return self.params.modal_slope * self.x[0]
 
     @property
     def tip_displacement(self) -> float:
-        return self.params.modal_displacement * float(self.x[0])
+        return self.params.modal_displacement * self.x[0]
 
     def tip_angular_acceleration(self, drive_torque: float, attitude_acceleration: float) -> float:
         return self.params.modal_slope * self.modal_acceleration(drive_torque,

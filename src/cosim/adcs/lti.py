@@ -2,19 +2,27 @@
 
 x(t + h) = Ad x(t) + Bd u, with [Ad Bd; 0 I] = expm([A B; 0 0] h). Exact for any h, so a
 10 Hz mode is as right at a 0.02 s communication step as at 0.0001 s.
+
+The step works on plain floats: these systems have two states, and numpy's per-call cost
+(about a microsecond per small product) would be most of an FMU step.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from scipy.linalg import expm
 
+CACHE_SIZE = 16  # step sizes kept; a master varying its step clears it
+
 
 class HeldInputSystem:
-    def __init__(self, A: np.ndarray, B: np.ndarray):
+    def __init__(self, A, B):
         self.A = np.atleast_2d(np.asarray(A, float))
         self.B = np.asarray(B, float).reshape(self.A.shape[0], -1)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._rows: dict[float, tuple[tuple[float, ...], ...]] = {}
 
     def matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         if h not in self._cache:
@@ -23,11 +31,29 @@ class HeldInputSystem:
             block[:n, :n] = self.A
             block[:n, n:] = self.B
             phi = expm(block * h)
-            if len(self._cache) > 16:  # a master varying its step: keep the cache small
+            if len(self._cache) >= CACHE_SIZE:
                 self._cache.clear()
             self._cache[h] = (phi[:n, :n], phi[:n, n:])
         return self._cache[h]
 
-    def step(self, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
-        Ad, Bd = self.matrices(h)
-        return Ad @ x + Bd @ np.atleast_1d(u)
+    def _coefficients(self, h: float) -> tuple[tuple[float, ...], ...]:
+        """Each row of [Ad Bd] as floats."""
+        rows = self._rows.get(h)
+        if rows is None:
+            Ad, Bd = self.matrices(h)
+            rows = tuple(tuple(map(float, row)) for row in np.hstack([Ad, Bd]))
+            if len(self._rows) >= CACHE_SIZE:
+                self._rows.clear()
+            self._rows[h] = rows
+        return rows
+
+    def step(self, x: Sequence[float], u: Sequence[float], h: float) -> tuple[float, ...]:
+        rows = self._coefficients(h)
+        if len(rows) == 2 and len(rows[0]) == 4:  # two states, two inputs: written out
+            (a00, a01, b00, b01), (a10, a11, b10, b11) = rows
+            x0, x1 = x
+            u0, u1 = u
+            return (a00 * x0 + a01 * x1 + b00 * u0 + b01 * u1,
+                    a10 * x0 + a11 * x1 + b10 * u0 + b11 * u1)
+        z = (*x, *u)
+        return tuple(sum(c * v for c, v in zip(row, z, strict=True)) for row in rows)

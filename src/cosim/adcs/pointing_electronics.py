@@ -60,6 +60,7 @@ class PointingElectronics:
         self.command = initial_command  # the output now
         self.samples: list[tuple[float, float]] = []  # (t_k, theta_m) kept for inspection
         self.keep_samples = False
+        self._steps_checked: set[float] = set()
 
     def _sample_index(self, t: float) -> int | None:
         k = round(t / self.params.sample_period)
@@ -67,10 +68,14 @@ class PointingElectronics:
         return k if abs(t - k * self.params.sample_period) <= tol else None
 
     def check_step(self, h: float) -> None:
+        if h in self._steps_checked:
+            return
         ts = self.params.sample_period
         ratio = ts / h
         if h > ts * (1 + TIME_TOLERANCE) or abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise ValueError(f"communication step {h} s must divide the sample period {ts} s")
+        if len(self._steps_checked) < 16:
+            self._steps_checked.add(h)
 
     def step(self, t: float, h: float, measured_error: float, valid: bool) -> None:
         """Advance over [t, t + h]; measured_error and valid are the inputs at t."""

@@ -15,8 +15,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from cosim.adcs.checks import non_finite
 from cosim.adcs.lti import HeldInputSystem
 
@@ -79,16 +77,15 @@ class PointingMechanism:
             tip_acceleration)
 
     def step(self, h: float, command: float, tip_acceleration: float) -> None:
-        limit = self.params.torque_limit
-        if abs(self.torque(command)) < limit:
-            x = self._linear.step(np.array([self.angle, self.rate]),
-                                  np.array([command, tip_acceleration]), h)
-            # the torque of a damped second-order response peaks inside the step at most
-            # by its end values' envelope; accept the exact step only well inside the limit
-            if (abs(self.torque(command, x[0], x[1])) < 0.5 * limit
-                    and abs(x[0]) <= self.params.drive_range
-                    and abs(self.torque(command)) < 0.5 * limit):
-                self.angle, self.rate = float(x[0]), float(x[1])
+        margin = 0.5 * self.params.torque_limit
+        # the torque of a damped second-order response peaks inside the step at most by its
+        # end values' envelope; accept the exact step only well inside the limit
+        if abs(self.torque(command)) < margin:
+            angle, rate = self._linear.step((self.angle, self.rate), (command, tip_acceleration),
+                                            h)
+            if (abs(self.torque(command, angle, rate)) < margin
+                    and abs(angle) <= self.params.drive_range):
+                self.angle, self.rate = angle, rate
                 return
         self._step_rk4(h, command, tip_acceleration)
 

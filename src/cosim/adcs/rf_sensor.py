@@ -16,6 +16,9 @@ import numpy as np
 
 from cosim.adcs.checks import non_finite
 
+NOISE_BLOCK = 1024
+DECAY_CACHE_SIZE = 16
+
 
 @dataclass
 class RfSensorParameters:
@@ -48,6 +51,9 @@ class RfSensor:
         if problems:
             raise ValueError("; ".join(problems))
         self.rng = np.random.default_rng(int(p.seed))
+        # normal draws in blocks (the same sequence as one at a time, far cheaper per step)
+        self._normals: list[float] = []
+        self._decay: dict[float, float] = {}  # lag factor per step size
         self.lagged = 0.0
         self.noise = 0.0
         self.held = 0.0  # last valid measurement
@@ -77,7 +83,16 @@ class RfSensor:
         if p.bandwidth > 0:
             if not self._primed:
                 self.lagged = true_error  # start settled, as a sensor switched on earlier
-            decay = math.exp(-2 * math.pi * p.bandwidth * h)
+            decay = self._decay.get(h)
+            if decay is None:
+                if len(self._decay) >= DECAY_CACHE_SIZE:
+                    self._decay.clear()
+                decay = self._decay[h] = math.exp(-2 * math.pi * p.bandwidth * h)
             self.lagged = true_error + (self.lagged - true_error) * decay
         self._primed = True
-        self.noise = float(self.rng.normal(0.0, p.noise_std)) if p.noise_std > 0 else 0.0
+        self.noise = p.noise_std * self._standard_normal() if p.noise_std > 0 else 0.0
+
+    def _standard_normal(self) -> float:
+        if not self._normals:
+            self._normals = self.rng.standard_normal(NOISE_BLOCK).tolist()[::-1]
+        return self._normals.pop()
