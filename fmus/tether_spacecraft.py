@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative, one_of, positive
@@ -114,8 +113,8 @@ class TetherSpacecraft(CosimSlave):
 
     # Rollback: the integrator's state by the core's own snapshot (it holds the kernel)
     def _get_fmu_state(self):
-        return {"ports": Fmi2Slave._get_fmu_state(self), "core": self._core().snapshot()}
+        return {"inputs": self.input_values(), "core": self._core().snapshot()}
 
     def _set_fmu_state(self, state):
-        Fmi2Slave._set_fmu_state(self, state["ports"])
+        self.restore_inputs(state["inputs"])
         self._core().restore(state["core"])

@@ -131,6 +131,8 @@ def test_inconsistent_parameters_fail_initialization(fmu):
     ("NaN torque", lambda i: i.set({"torque_2": math.nan}), "torque_2 = nan is not finite"),
     ("inf rate", lambda i: i.set({"length_rate_command": math.inf}), "is not finite"),
     ("wrong time", lambda i: i.step(3.0, 0.5), "but the model is at"),
+    ("parameter after initialisation", lambda i: i.set({"alpha": 0.5}), "fixed parameter"),
+    ("an output set", lambda i: i.set({"tension": 1.0}), "tension is an output"),
 ])
 def test_bad_calls_are_fmi_errors_and_leave_the_instance_usable(fmu, what, action, says):
     with FmuInstance(fmu, "calls") as inst:
@@ -142,6 +144,16 @@ def test_bad_calls_are_fmi_errors_and_leave_the_instance_usable(fmu, what, actio
         inst.step(0.0, 0.5)
         values = inst.get(OUTPUTS)
         assert all(math.isfinite(x) for x in values)
+
+
+def test_a_set_call_with_one_bad_value_stores_none(fmu):
+    with FmuInstance(fmu, "atomic") as inst:
+        inst.initialize()
+        with pytest.raises(FMICallException):
+            inst.set({"torque_1": 0.25, "torque_2": math.nan})
+        assert inst.get(["torque_1", "torque_2"]) == [0.0, 0.0]
+        inst.set({"torque_1": 0.25, "torque_2": 0.5})
+        assert inst.get(["torque_1", "torque_2"]) == [0.25, 0.5]
 
 
 def test_diverged_motion_is_an_error_not_nan(fmu):

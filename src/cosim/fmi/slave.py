@@ -113,6 +113,9 @@ class CosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._units: dict[str, str] = {}
         self._feedthrough: dict[str, list[str]] = {}
+        # value reference -> accessor, per type ("Real", ...): the hot path of get/set
+        self._getters: dict[str, dict[int, Callable[[], Any]]] = {}
+        self._setters: dict[str, dict[int, Callable[[Any], None]]] = {}
         self.initialized = False
         self.core: Any = None
 
@@ -132,22 +135,30 @@ class CosimSlave(Fmi2Slave):
                   description: str, check: Check = finite, integer: bool = False) -> None:
         """A fixed parameter bound to owner.attribute, checked when set."""
         kind = Integer if integer else Real
-        setter = self._checked_setter(name, lambda v: setattr(owner, attribute, v), check,
-                                      integer)
+        check_value = self._validator(name, check, integer)
+
+        def validate(value: Any) -> Any:
+            if self.initialized:  # the core is built from it: FMI allows no change now
+                self.reject(f"{name} is a fixed parameter: set it before "
+                            "exitInitializationMode")
+            return check_value(value)
+
+        def store(value: Any) -> None:
+            setattr(owner, attribute, value)
         self._register(kind(name, causality=Fmi2Causality.parameter,
                             variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                             description=description, getter=lambda: getattr(owner, attribute),
-                            setter=setter), unit)
+                            setter=lambda v: store(validate(v))), unit, validate, store)
 
     def input(self, name: str, getter: Callable[[], float], setter: Callable[[float], None],
               unit: str | None, description: str, check: Check = finite,
               kind: type = Real) -> None:
         variability = (Fmi2Variability.continuous if kind is Real
                        else Fmi2Variability.discrete)
+        validate = self._validator(name, check, kind is Integer)
         self._register(kind(name, causality=Fmi2Causality.input, variability=variability,
                             description=description, getter=getter,
-                            setter=self._checked_setter(name, setter, check, kind is Integer)),
-                       unit)
+                            setter=lambda v: setter(validate(v))), unit, validate, setter)
 
     def output(self, name: str, getter: Callable[[], Any], unit: str | None, description: str,
                kind: type = Real, depends_on: Iterable[str] = (),
@@ -159,21 +170,34 @@ class CosimSlave(Fmi2Slave):
                             description=description, getter=getter), unit)
         self._feedthrough[name] = list(depends_on)
 
-    def _register(self, variable, unit: str | None) -> None:
+    def _register(self, variable, unit: str | None,
+                  validate: Callable[[Any], Any] | None = None,
+                  store: Callable[[Any], None] | None = None) -> None:
         if unit is not None:
             self._units[variable.name] = unit
         self.register_variable(variable, nested=False)
+        kind = type(variable).__name__
+        self._getters.setdefault(kind, {})[variable.value_reference] = variable.getter
+        if validate is not None and store is not None:
+            self._setters.setdefault(kind, {})[variable.value_reference] = (validate, store)
 
-    def _checked_setter(self, name: str, store: Callable[[Any], None], check: Check,
-                        integer: bool) -> Callable[[Any], None]:
-        def setter(value: Any) -> None:
+    def _validator(self, name: str, check: Check, integer: bool) -> Callable[[Any], Any]:
+        """A function returning the value to store, or refusing it (FmiCallError)."""
+        if check is finite and not integer:  # the common case, kept short
+            def validate(value: Any) -> Any:
+                if not math.isfinite(value):
+                    self.reject(f"{name} = {value} is not finite")
+                return value
+            return validate
+
+        def validate_any(value: Any) -> Any:
             if integer and int(value) != value:
                 self.reject(f"{name} = {value} must be a whole number")
             problem = check(float(value))
             if problem:
                 self.reject(f"{name} = {value} {problem}")
-            store(int(value) if integer else value)
-        return setter
+            return int(value) if integer else value
+        return validate_any
 
     def reject(self, message: str) -> None:
         """Fail the current FMI call with fmi2Error and `message` in the log."""
@@ -200,18 +224,30 @@ class CosimSlave(Fmi2Slave):
         self.initialized = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        self.check_step(current_time, step_size)
-        self._core()
-        self.run_guarded("doStep", lambda: self.advance(current_time, step_size))
+        if not (self.initialized and step_size > 0 and math.isfinite(step_size)):
+            self.check_step(current_time, step_size)
+        try:
+            self.advance(current_time, step_size)
+        except (ValueError, RuntimeError, ArithmeticError) as error:
+            self.reject(f"doStep: {error}")
         return True
 
-    # Rollback (fmi2Get/SetFMUstate): the core's whole state, not only the ports
+    # Rollback (fmi2Get/SetFMUstate): the core's whole state and the inputs (parameters are
+    # fixed, outputs follow from the core)
     def _get_fmu_state(self):
-        return {"ports": super()._get_fmu_state(), "core": copy.deepcopy(self._core())}
+        return {"inputs": self.input_values(), "core": copy.deepcopy(self._core())}
 
     def _set_fmu_state(self, state):
-        super()._set_fmu_state(state["ports"])
+        self.restore_inputs(state["inputs"])
         self.core = copy.deepcopy(state["core"])
+
+    def input_values(self) -> dict[int, Any]:
+        return {vr: v.getter() for vr, v in self.vars.items()
+                if v.causality == Fmi2Causality.input}
+
+    def restore_inputs(self, values: dict[int, Any]) -> None:
+        for vr, value in values.items():
+            self.vars[vr].setter(value)
 
     # ---- FMI calls with checks ----------------------------------------------------------
     def check_step(self, current_time: float, step_size: float) -> None:
@@ -228,33 +264,60 @@ class CosimSlave(Fmi2Slave):
             self.reject(f"{what}: {error}")
 
     # ---- the value accessors pythonfmu calls, guarded like the rest ---------------------
+    # Written for speed (they run several times per FMU step): one table lookup per value.
+    # Every value is checked before any is stored: a call with a bad value changes nothing.
+    def _get(self, kind: str, vrs) -> list:
+        getters = self._getters.get(kind, {})
+        try:
+            return [getters[vr]() for vr in vrs]
+        except KeyError:
+            missing = next(vr for vr in vrs if vr not in getters)
+            self.reject(f"no {kind} variable has value reference {missing}")
+
+    def _set(self, kind: str, vrs, values) -> None:
+        setters = self._setters.get(kind, {})
+        try:
+            checked = [(setters[vr][1], setters[vr][0](value))
+                       for vr, value in zip(vrs, values, strict=True)]
+        except KeyError:
+            self._refuse_set(kind, next(vr for vr in vrs if vr not in setters))
+        for store, value in checked:
+            store(value)
+
+    def _refuse_set(self, kind: str, vr: int) -> None:
+        variable = self.vars.get(vr)
+        if variable is None or type(variable).__name__ != kind:
+            self.reject(f"no {kind} variable has value reference {vr}")
+        self.reject(f"{variable.name} is an {variable.causality.name}: it cannot be set")
+
     def get_real(self, vrs):
-        values = super().get_real(vrs)
-        for vr, value in zip(vrs, values, strict=True):
-            if not math.isfinite(value):
-                self.reject(f"{self.vars[vr].name} is not finite ({value})")
+        values = [float(v) for v in self._get("Real", vrs)]
+        if not math.isfinite(sum(values)):  # one test for all; then find the culprit
+            for vr, value in zip(vrs, values, strict=True):
+                if not math.isfinite(value):
+                    self.reject(f"{self.vars[vr].name} is not finite ({value})")
         return values
 
     def get_integer(self, vrs):
-        return super().get_integer(vrs)
+        return [int(v) for v in self._get("Integer", vrs)]
 
     def get_boolean(self, vrs):
-        return super().get_boolean(vrs)
+        return [bool(v) for v in self._get("Boolean", vrs)]
 
     def get_string(self, vrs):
-        return super().get_string(vrs)
+        return [str(v) for v in self._get("String", vrs)]
 
     def set_real(self, vrs, values):
-        return super().set_real(vrs, values)
+        self._set("Real", vrs, values)
 
     def set_integer(self, vrs, values):
-        return super().set_integer(vrs, values)
+        self._set("Integer", vrs, values)
 
     def set_boolean(self, vrs, values):
-        return super().set_boolean(vrs, values)
+        self._set("Boolean", vrs, values)
 
     def set_string(self, vrs, values):
-        return super().set_string(vrs, values)
+        self._set("String", vrs, values)
 
     # ---- model description --------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
