@@ -43,4 +43,5 @@ bench: fmus
 	$(PY) benchmarks/mission_wall.py
 
 clean:
-	rm -rf build results benchmarks/results src/cosim/tether/_kernel.so
+	rm -rf build results benchmarks/results src/cosim/tether/_kernel.so \
+		src/cosim/master/_executor.so

@@ -8,10 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import fmu_path
 from scipy.linalg import expm
 
 from cosim.fmi.build import FmuSpec, build
 from cosim.master import AlgebraicLoopError, Connection, FmuInstance, Master, MasterSettings
+from cosim.master.instance import FmuCallError
 from cosim.master.system import System
 
 M1, M2, K1, K2, K3 = 1.0, 2.0, 4.0, 3.0, 1.5  # kg, N/m
@@ -98,6 +100,48 @@ def test_multirate_substeps(mass_fmu):
     sub, meta = coupled_error(mass_fmu, 0.02, algorithm="jacobi", substeps={"m1": 4, "m2": 2})
     assert meta["settings"]["substeps"] == {"m1": 4, "m2": 2}
     assert math.isfinite(sub) and sub < 2 * coarse  # same coupling order, no harm done
+
+
+def oscillator_run(fmu, native: bool, **settings) -> tuple[dict, dict]:
+    system = oscillator(fmu)
+    try:
+        return Master(system, MasterSettings(native=native, **settings)).run(
+            1.0, [("m1", "x"), ("m2", "x"), ("m2", "v")])
+    finally:
+        system.free()
+
+
+@pytest.mark.parametrize("settings", [
+    {"macro_step": 0.02, "algorithm": "jacobi", "extrapolation": "zoh"},
+    {"macro_step": 0.02, "algorithm": "gauss-seidel", "extrapolation": "linear"},
+    {"macro_step": 0.04, "algorithm": "jacobi", "extrapolation": "linear",
+     "substeps": {"m1": 4, "m2": 2}},
+    {"macro_step": 0.04, "algorithm": "gauss-seidel", "extrapolation": "zoh",
+     "substeps": {"m2": 4}},
+], ids=["jacobi-zoh", "seidel-linear", "jacobi-linear-multirate", "seidel-zoh-multirate"])
+def test_c_executor_gives_the_python_loops_numbers(mass_fmu, settings):
+    """The macro steps run in C (executor.c) by default; the Python loop is the reference.
+    Same arithmetic in the same order: the results are identical, not merely close."""
+    c_columns, c_meta = oscillator_run(mass_fmu, True, **settings)
+    py_columns, py_meta = oscillator_run(mass_fmu, False, **settings)
+    assert (c_meta["executor"], py_meta["executor"]) == ("C", "Python")
+    for name, values in py_columns.items():
+        assert np.array_equal(c_columns[name], values), name
+    assert np.ptp(c_columns["m1.x"]) > 0.1 * abs(X1_0)  # it moved
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
+def test_an_fmu_failing_mid_run_is_named_with_its_message(native):
+    """A step of 0.03 s does not divide the APE's 0.02 s sample period: its doStep fails."""
+    instances = {"ape": FmuInstance(fmu_path("PointingElectronics"), "ape")}
+    system = System(instances, [])
+    try:
+        system.initialize()
+        master = Master(system, MasterSettings(0.03, native=native))
+        with pytest.raises(FmuCallError, match=r"ape: .*must divide the sample period"):
+            master.run(0.3, [("ape", "drive_command")])
+    finally:
+        system.free()
 
 
 def test_bad_systems_are_refused_by_name(mass_fmu):

@@ -54,20 +54,21 @@ class FmuCallError(FMICallException):
 
 
 class RawCalls:
-    """The hot FMI calls (doStep, get/setReal) straight through ctypes, with prepared
-    arrays and the status check FMPy's wrapper makes. FMPy 0.3's per-call wrapper costs
-    microseconds in Python; this uses its function table (`_functions`, pinned version),
-    and the public methods where that table is missing."""
+    """The hot FMI calls (doStep, get/set of Real, Integer, Boolean) straight through
+    ctypes, with prepared arrays and the status check FMPy's wrapper makes. FMPy 0.3's
+    per-call wrapper costs microseconds in Python; this uses its function table
+    (`_functions`, pinned version), and the public methods where that table is missing."""
+
+    KINDS = ("Real", "Integer", "Boolean")
 
     def __init__(self, slave: FMU2Slave):
         self.slave = slave
         table = getattr(slave, "_functions", None)
-        self.raw = table is not None and all(
-            name in table for name in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal"))
+        names = ["fmi2DoStep"] + [f"fmi2{a}{k}" for a in ("Get", "Set") for k in self.KINDS]
+        self.raw = table is not None and all(name in table for name in names)
         if self.raw:
             self._do_step = table["fmi2DoStep"]
-            self._get_real = table["fmi2GetReal"]
-            self._set_real = table["fmi2SetReal"]
+            self._table = table
 
     @staticmethod
     def _check(name: str, status: int) -> None:
@@ -80,32 +81,47 @@ class RawCalls:
         else:
             self.slave.doStep(t, h)
 
-    def real_getter(self, refs: list[int]):
-        """A function returning the current values of `refs` as a list."""
+    def getter(self, kind: str, refs: list[int]):
+        """A function returning the current values of `refs` (of type `kind`) as a list."""
         if not self.raw:
-            return lambda: self.slave.getReal(refs)
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+            method = getattr(self.slave, f"get{kind}")
+            return lambda: method(refs)
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
+        c_type = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}[kind]
         vr = (fmi2ValueReference * len(refs))(*refs)
-        values = (fmi2Real * len(refs))()
-        n, component, call = len(refs), self.slave.component, self._get_real
+        values = (c_type * len(refs))()
+        n, component, call, name = len(refs), self.slave.component, self._table[
+            f"fmi2Get{kind}"], f"fmi2Get{kind}"
 
         def get():
-            self._check("fmi2GetReal", call(component, vr, n, values))
+            self._check(name, call(component, vr, n, values))
             return values[:]
         return get
 
-    def real_setter(self, refs: list[int]):
+    def setter(self, kind: str, refs: list[int]):
+        """A function setting `refs` (of type `kind`) to a sequence of values."""
+        convert = float if kind == "Real" else int
         if not self.raw:
-            return lambda values: self.slave.setReal(refs, values)
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+            method = getattr(self.slave, f"set{kind}")
+            if kind == "Boolean":
+                return lambda values: method(refs, [bool(v) for v in values])
+            return lambda values: method(refs, [convert(v) for v in values])
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
+        c_type = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}[kind]
         vr = (fmi2ValueReference * len(refs))(*refs)
-        n, component, call = len(refs), self.slave.component, self._set_real
-        buffer_type = fmi2Real * n
+        n, component, call, name = len(refs), self.slave.component, self._table[
+            f"fmi2Set{kind}"], f"fmi2Set{kind}"
+        buffer_type = c_type * n
 
-        def put(values):
-            self._check("fmi2SetReal", call(component, vr, n, buffer_type(*values)))
+        if kind == "Real":
+            def put(values):
+                self._check(name, call(component, vr, n, buffer_type(*values)))
+        else:
+            def put(values):
+                self._check(name, call(component, vr, n,
+                                       buffer_type(*[convert(v) for v in values])))
         return put
 
 

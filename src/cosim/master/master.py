@@ -11,17 +11,23 @@ Per macro step [T, T + H]:
   gives, each using the outputs at the end of the step of those already stepped (outputs
   of discrete variability, which change at step ends, are taken at the start: they held
   that value during the step).
-- **Extrapolation** of an input from a slower instance: `zoh` holds the last value;
-  `linear` extrapolates from its last two macro points (in Gauss-Seidel, interpolates
-  towards the fresh value) and holds the line's value at the step's midpoint, which is
-  what gives FMUs that hold their inputs a second-order coupling.
+- **Extrapolation** of an input: `zoh` holds the last value; `linear` extrapolates from
+  its source's last two values (in Gauss-Seidel, interpolates towards the fresh value)
+  and holds the line's value at the step's midpoint, which is what gives FMUs that hold
+  their inputs a second-order coupling.
 - **Iterative (strong) coupling**: the macro step is repeated from saved FMU states, each
   pass with inputs interpolated between T and the last pass's values at T + H, until those
   change by less than the tolerance (or `max_iterations` is reached, which is counted).
   It exchanges values at macro points only: use one rate with it.
 
 After each macro step the connected values are made consistent at T + H along the
-feedthrough order (System.propagate). The master knows FMI, not physics.
+feedthrough order (`propagate`). An input batch whose values have not changed since it
+was last written is not written again.
+
+The plan of a macro step (who steps when, each input's rule) is made once. The steps run
+in C (executor.py, executor.c), calling the FMUs' fmi2 functions directly; the Python loop
+here is the reference, and the fallback without a C compiler, and with iterative coupling.
+The master knows FMI, not physics.
 """
 
 from __future__ import annotations
@@ -33,7 +39,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from cosim.master.instance import explained
+from cosim.master.executor import NativeExecutor
+from cosim.master.instance import RawCalls, explained
 from cosim.master.system import System
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
@@ -49,6 +56,7 @@ class MasterSettings:
     iterative: bool = False
     tolerance: float = 1e-8  # relative change of coupled values between passes
     max_iterations: int = 20
+    native: bool = True  # run the macro steps in C (executor.c) where possible
 
     def problems(self, instance_names) -> list[str]:
         out = []
@@ -67,15 +75,42 @@ class MasterSettings:
         return out
 
 
+class _Reader:
+    """One batch of outputs (one FMI get call), into connections idx."""
+
+    __slots__ = ("get", "idx", "instance", "kind", "refs")
+
+    def __init__(self, instance: str, kind: str, refs: list[int], idx: list[int],
+                 get: Callable[[], list]):
+        self.instance, self.kind, self.refs, self.idx, self.get = instance, kind, refs, idx, get
+
+
+class _Writer:
+    """One batch of inputs (one FMI set call), from connections idx. A batch whose values
+    have not changed since it was last written is not written again: an FMU's inputs keep
+    their values."""
+
+    __slots__ = ("idx", "instance", "kind", "last", "put", "refs")
+
+    def __init__(self, instance: str, kind: str, refs: list[int], idx: list[int],
+                 put: Callable[[list], None]):
+        self.instance, self.kind, self.refs, self.idx, self.put = instance, kind, refs, idx, put
+        self.last = None
+
+    def write(self, values: list) -> None:
+        if values != self.last:
+            self.put(values)
+            self.last = values
+
+
 class _Ports:
     """One instance's connected ports as batches: one FMI call per type and direction."""
 
     def __init__(self, master: Master, name: str):
         inst = master.system.instances[name]
-        self.slave = inst.slave
-        self.out = {}  # type -> (value refs, connection indices)
-        self.inp = {}
-        for kind in ("Real", "Integer", "Boolean"):
+        self.readers: list[_Reader] = []
+        self.writers: list[_Writer] = []
+        for kind in RawCalls.KINDS:
             outs = [(inst.variable(c.output).valueReference, i)
                     for i, c in enumerate(master.connections)
                     if c.source == name and inst.variable(c.output).type == kind]
@@ -83,27 +118,76 @@ class _Ports:
                    for i, c in enumerate(master.connections)
                    if c.target == name and inst.variable(c.input).type == kind]
             if outs:
-                self.out[kind] = ([v for v, _ in outs], [i for _, i in outs])
+                refs = [v for v, _ in outs]
+                self.readers.append(_Reader(name, kind, refs, [i for _, i in outs],
+                                            inst.calls.getter(kind, refs)))
             if ins:
-                self.inp[kind] = ([v for v, _ in ins], [i for _, i in ins])
-        slave = self.slave
-        self.readers = [(inst.calls.real_getter(refs) if kind == "Real" else
-                         (lambda r=refs, k=kind: getattr(slave, f"get{k}")(r)), idx)
-                        for kind, (refs, idx) in self.out.items()]
-        self.writers = [(inst.calls.real_setter(refs) if kind == "Real" else
-                         (lambda v, r=refs, k=kind: getattr(slave, f"set{k}")(
-                             r, [(int if k == "Integer" else bool)(x) for x in v])), idx)
-                        for kind, (refs, idx) in self.inp.items()]
+                refs = [v for v, _ in ins]
+                self.writers.append(_Writer(name, kind, refs, [i for _, i in ins],
+                                            inst.calls.setter(kind, refs)))
 
     def read(self, values) -> None:
         """Into `values` (a list or an array), at each connection's index."""
-        for get, idx in self.readers:
-            for i, v in zip(idx, get(), strict=True):
+        for reader in self.readers:
+            for i, v in zip(reader.idx, reader.get(), strict=True):
                 values[i] = v
 
     def write(self, values) -> None:
-        for put, idx in self.writers:
-            put([values[i] for i in idx])
+        for writer in self.writers:
+            writer.write([values[i] for i in writer.idx])
+
+    def forget(self) -> None:
+        """The FMU's inputs may have changed behind the master's back (a state restored)."""
+        for writer in self.writers:
+            writer.last = None
+
+
+# How a micro step computes one input from its connection's source
+HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
+
+
+class _Batch:
+    """One input batch of one instance in one micro step, with each value's rule."""
+
+    __slots__ = ("idx", "rules", "uniform", "writer")
+
+    def __init__(self, writer: _Writer, rules: list[int]):
+        self.writer, self.rules, self.idx = writer, rules, writer.idx
+        self.uniform = rules[0] if len(set(rules)) == 1 else None
+
+    def values(self, current: list, slope: list, when: list, fresh: list | None,
+               t_mid: float) -> list:
+        if self.uniform == HOLD:
+            return [current[i] for i in self.idx]
+        if self.uniform == EXTRAPOLATE:
+            return [current[i] + slope[i] * (t_mid - when[i]) for i in self.idx]
+        out = []
+        for rule, i in zip(self.rules, self.idx, strict=True):
+            if rule == HOLD:
+                out.append(current[i])
+            elif rule == EXTRAPOLATE:
+                out.append(current[i] + slope[i] * (t_mid - when[i]))
+            elif rule == FRESH:
+                out.append(fresh[i])
+            else:
+                out.append(0.5 * (current[i] + fresh[i]))
+        return out
+
+
+@dataclass
+class _Turn:
+    """One instance stepping in one micro step."""
+    name: str
+    do_step: Callable[[float, float], None]
+    h: float
+    batches: list[_Batch]
+    ports: _Ports
+
+
+@dataclass
+class _MicroStep:
+    reads: list[_Ports]  # the sources due: their outputs are new at this micro time
+    turns: list[_Turn]
 
 
 class Master:
@@ -125,40 +209,72 @@ class Master:
                                   in ("discrete", "fixed", "constant")
                                   for c in self.connections], bool)
         self.ports = {name: _Ports(self, name) for name in system.instances}
-        self._incoming_index = {n: [i for i, c in enumerate(self.connections) if c.target == n]
-                                for n in system.instances}
-        self._outgoing_index = {n: [i for i, c in enumerate(self.connections) if c.source == n]
-                                for n in system.instances}
-        self._previous = np.zeros(len(self.connections))  # each source's value before last
-        self._previous_when = np.zeros(len(self.connections))
         rates = {n: settings.substeps.get(n, 1) for n in system.instances}
         self._micro_count = math.lcm(*rates.values())
         self._period = {n: self._micro_count // r for n, r in rates.items()}  # in micro steps
-        self._single_rate = self._micro_count == 1
-        self._do_steps = [system.instances[n].calls.do_step for n in system.instances]
         self._order_ports = [self.ports[n] for n in system.order]
         # targets to set again after a propagation pass: a source visited after them
-        self._backward_targets = sorted({c.target for c in self.connections
-                                         if self.rank[c.source] >= self.rank[c.target]},
-                                        key=self.rank.get)
-        self._backward_ports = [self.ports[n] for n in self._backward_targets]
+        backward = {c.target for c in self.connections
+                    if self.rank[c.source] >= self.rank[c.target]}
+        self._backward_ports = [self.ports[n] for n in sorted(backward, key=self.rank.get)]
+        self._plan = [self._micro_step_plan(j) for j in range(self._micro_count)]
+        # each connection's last value, the time it was read, and the slope to it from the
+        # value before (linear extrapolation): plain lists, indexed by connection
+        n = len(self.connections)
+        self._current, self._when, self._slope = [0.0] * n, [0.0] * n, [0.0] * n
+        self.executor = NativeExecutor.create(self) if settings.native else None
         self.iterations_total = 0
         self.unconverged_steps = 0
 
-    # ---- values -------------------------------------------------------------------------
-    def propagate(self, values: np.ndarray) -> np.ndarray:
-        """Make the connected inputs consistent with the outputs now (feedthrough order);
-        returns the coupled values."""
-        for name in self.system.order:
+    def _micro_step_plan(self, j: int) -> _MicroStep:
+        s = self.settings
+        seidel, linear = s.algorithm == "gauss-seidel", s.extrapolation == "linear"
+        due = [n for n in self.system.order if j % self._period[n] == 0]
+        turns, stepped = [], set()
+        for name in due:
             ports = self.ports[name]
+            batches = []
+            for writer in ports.writers:
+                rules = []
+                for i in writer.idx:
+                    if self.discrete[i]:
+                        rules.append(HOLD)  # it changes only at the ends of steps
+                    elif seidel and self.connections[i].source in stepped:
+                        rules.append(FRESH_MIDPOINT if linear else FRESH)
+                    else:
+                        rules.append(EXTRAPOLATE if linear else HOLD)
+                batches.append(_Batch(writer, rules))
+            turns.append(_Turn(name, self.system.instances[name].calls.do_step,
+                               s.macro_step / s.substeps.get(name, 1), batches, ports))
+            stepped.add(name)
+        return _MicroStep([self.ports[n] for n in due] if j else [], turns)
+
+    # ---- values -------------------------------------------------------------------------
+    def propagate(self, values):
+        """Make the connected inputs consistent with the outputs now (feedthrough order);
+        returns the coupled values (a list, or the array given)."""
+        for ports in self._order_ports:
             ports.write(values)
             ports.read(values)
-        for name in self._backward_targets:
-            self.ports[name].write(values)
+        for ports in self._backward_ports:
+            ports.write(values)
         return values
 
+    def _start_history(self, values: list, t: float) -> None:
+        self._current, self._when = list(values), [t] * len(values)
+        self._slope = [0.0] * len(values)
+
+    def _sample(self, idx: list[int], values, t: float) -> None:
+        """Connections idx have new source values at t: keep them and their slopes."""
+        current, when, slope = self._current, self._when, self._slope
+        for i, v in zip(idx, values, strict=True):
+            if t > when[i]:
+                slope[i] = (v - current[i]) / (t - when[i])
+                when[i] = t
+            current[i] = v
+
     def _inputs_for(self, fraction: float, at_t, before, fresh, fresh_mask):
-        """Coupled values for a sub-step whose midpoint is T + fraction H."""
+        """Coupled values for a sub-step whose midpoint is T + fraction H (iteration)."""
         linear = self.settings.extrapolation == "linear"
         out = at_t.copy()
         continuous = ~self.discrete
@@ -169,90 +285,51 @@ class Master:
             out[use] = (at_t + (fresh - at_t) * fraction)[use] if linear else fresh[use]
         return out
 
-    def _step_instance(self, name: str, t: float, at_t, before, fresh, fresh_mask,
-                       inputs_current: bool) -> None:
-        inst = self.system.instances[name]
+    def _step_instance(self, name: str, t: float, at_t, before, fresh, fresh_mask) -> None:
+        """All of one instance's sub-steps in a macro step, inputs from the iteration."""
         n = self.settings.substeps.get(name, 1)
         h = self.settings.macro_step / n
         ports = self.ports[name]
-        constant = (self.settings.extrapolation == "zoh"
-                    and (fresh is None or not fresh_mask.any()))
-        if constant and not inputs_current:
-            ports.write(at_t)
-        step = inst.calls.do_step
+        step = self.system.instances[name].calls.do_step
         for j in range(n):
-            if not constant and ports.inp:
+            if ports.writers:
                 ports.write(self._inputs_for((j + 0.5) / n, at_t, before, fresh, fresh_mask))
             step(t + j * h, h)
 
     # ---- one macro step -----------------------------------------------------------------
-    def step(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
+    def step(self, t: float, at_t, before):
         """Advance every instance from t to t + H; returns the coupled values at t + H.
         On entry the inputs hold at_t (the last propagation)."""
         if self.settings.iterative:
-            return self._iterate(t, at_t, before)
-        if self._single_rate and self.settings.algorithm == "jacobi":
-            if self.settings.extrapolation == "zoh":
-                return self._hold_step(t, at_t)
-            for name in self.system.instances:
-                self._step_instance(name, t, at_t, before, None, None, inputs_current=True)
-            return self.propagate(at_t.copy())
-        return self._micro_steps(t, at_t, before)
+            return self._iterate(t, np.asarray(at_t, float), np.asarray(before, float))
+        if self.executor is not None:
+            return self.executor.macro_step(t)
+        return self._micro_steps(t)
 
-    def _hold_step(self, t: float, at_t) -> np.ndarray:
-        """Single rate, Jacobi, inputs held: the inputs already hold at_t (the last
-        propagation), so step everything, then propagate. The lean path: plain lists."""
-        h = self.settings.macro_step
-        for step in self._do_steps:
-            step(t, h)
-        values = list(at_t)
-        for ports in self._order_ports:
-            ports.write(values)
-            ports.read(values)
-        for ports in self._backward_ports:
-            ports.write(values)
-        return np.array(values)
-
-    def _micro_steps(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
+    def _micro_steps(self, t: float) -> list:
         """One macro step as micro steps at the finest rate (see the module's docstring).
         Linear extrapolation uses each source's own last two values and their times."""
         H = self.settings.macro_step
         micro = H / self._micro_count
-        seidel = self.settings.algorithm == "gauss-seidel"
-        linear = self.settings.extrapolation == "linear"
-        current, when = at_t.copy(), np.full(len(self.connections), t)
-        previous, previous_when = self._previous, self._previous_when
-        for j in range(self._micro_count):
+        current, when, slope = self._current, self._when, self._slope
+        sample = self._sample
+        for j, plan in enumerate(self._plan):
             tj = t + j * micro
-            due = [n for n in self.system.order if j % self._period[n] == 0]
-            for name in due if j else ():  # the due sources are now at tj
-                idx = self._outgoing_index[name]
-                previous[idx], previous_when[idx] = current[idx], when[idx]
-                self.ports[name].read(current)
-                when[idx] = tj
-            fresh = current.copy()  # Gauss-Seidel: outputs after the step, of those stepped
-            stepped: set[str] = set()
-            for name in due:
-                ports = self.ports[name]
-                h = H / self.settings.substeps.get(name, 1)
-                values = current.copy()
-                for i in self._incoming_index[name]:
-                    if self.discrete[i]:
-                        continue  # held: it changes only at the ends of steps
-                    if seidel and self.connections[i].source in stepped:
-                        values[i] = 0.5 * (current[i] + fresh[i]) if linear else fresh[i]
-                    elif linear and when[i] > previous_when[i]:
-                        slope = (current[i] - previous[i]) / (when[i] - previous_when[i])
-                        values[i] = current[i] + slope * (tj + 0.5 * h - when[i])
-                if ports.inp:
-                    ports.write(values)
-                self.system.instances[name].calls.do_step(tj, h)
-                stepped.add(name)
-                if seidel:
-                    ports.read(fresh)
-        # the macro point t + H, where every source is: the last values become the previous
-        previous[:], previous_when[:] = current, when
-        return self.propagate(current.copy())
+            for ports in plan.reads:
+                for reader in ports.readers:
+                    sample(reader.idx, reader.get(), tj)
+            fresh = current[:] if self.settings.algorithm == "gauss-seidel" else None
+            for turn in plan.turns:
+                t_mid = tj + 0.5 * turn.h
+                for batch in turn.batches:
+                    batch.writer.write(batch.values(current, slope, when, fresh, t_mid))
+                turn.do_step(tj, turn.h)
+                if fresh is not None:
+                    turn.ports.read(fresh)
+        # the macro point t + H, where every source is
+        values = self.propagate(current[:])
+        sample(range(len(values)), values, t + H)
+        return values
 
     def _iterate(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
         s = self.settings
@@ -265,9 +342,9 @@ class Master:
                 if k:
                     for n, i in instances.items():
                         i.slave.setFMUstate(states[n])
+                        self.ports[n].forget()
                 for name in instances:
-                    self._step_instance(name, t, at_t, before, guess, every,
-                                        inputs_current=False)
+                    self._step_instance(name, t, at_t, before, guess, every)
                 new = self.propagate(at_t.copy())
                 self.iterations_total += 1
                 change = np.max(np.abs(new - guess) / (1.0 + np.abs(new)), initial=0.0)
@@ -282,25 +359,16 @@ class Master:
 
     # ---- a run --------------------------------------------------------------------------
     def _recorder(self, record: list[tuple[str, str]]):
-        """A function returning the recorded values now, one getReal per instance."""
-        groups: dict[str, tuple[list[int], list[int], list[str]]] = {}
+        """A function returning the recorded values now: one get call per instance and
+        type."""
+        groups: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
         for k, (name, var) in enumerate(record):
             v = self.system.instances[name].variable(var)
-            refs, cols, kinds = groups.setdefault(name, ([], [], []))
+            refs, cols = groups.setdefault((name, v.type), ([], []))
             refs.append(v.valueReference)
             cols.append(k)
-            kinds.append(v.type)
-        readers = []
-        for name, (refs, cols, kinds) in groups.items():
-            inst = self.system.instances[name]
-            if all(kind == "Real" for kind in kinds):
-                readers.append((inst.calls.real_getter(refs), cols))
-            else:
-                slave = inst.slave
-                for ref, col, kind in zip(refs, cols, kinds, strict=True):
-                    get = {"Real": slave.getReal, "Integer": slave.getInteger,
-                           "Boolean": slave.getBoolean}[kind]
-                    readers.append(((lambda g=get, r=ref: g([r])), [col]))
+        readers = [(self.system.instances[name].calls.getter(kind, refs), cols)
+                   for (name, kind), (refs, cols) in groups.items()]
         size = len(record)
 
         def read() -> list[float]:
@@ -340,10 +408,15 @@ class Master:
         H = self.settings.macro_step
         steps, every = self.check_run(stop_time, record, output_interval, start_time)
         read = self._recorder(record)
-        at_t = self.propagate(np.zeros(len(self.connections)))
+        for ports in self.ports.values():
+            ports.forget()
+        at_t = self.propagate([0.0] * len(self.connections))
         at_t = self.propagate(at_t)  # once more: outputs read before their inputs were set
-        before = at_t.copy()
-        self._previous[:], self._previous_when[:] = at_t, start_time  # no slope yet
+        before = at_t
+        self._start_history(at_t, start_time)  # no slope yet
+        if self.executor is not None:
+            self.executor.forget()
+            self.executor.start(at_t, start_time)
         times, rows = [], []
         started = clock.perf_counter()
         interrupted = False
@@ -371,6 +444,7 @@ class Master:
                     "stop_time": stop_time, "reached_time": float(times[-1]),
                     "interrupted": interrupted,
                     "wall_time_s": round(clock.perf_counter() - started, 3),
+                    "executor": "C" if self.executor is not None else "Python",
                     "iterations": self.iterations_total,
                     "unconverged_steps": self.unconverged_steps,
                     "connections": [str(c) for c in self.connections],

@@ -1,0 +1,183 @@
+/* The master's macro step in C: the same algorithm as Master._micro_steps (master.py),
+ * run from a program the Python side compiles once (executor.py). It calls the FMUs'
+ * fmi2 functions directly: no Python between calls, so the master's own cost per FMU
+ * call is a few tens of nanoseconds instead of microseconds.
+ *
+ * Values travel as one double per connection: `current` (the source's last value),
+ * `when` (the time it was read) and `slope` (from the value before, for linear
+ * extrapolation). Integer and Boolean values are whole numbers held as doubles.
+ *
+ * The program is a list of (opcode, argument) pairs for one macro step:
+ *   MICRO j        micro step j begins: tj = t + j H / micro_count
+ *   SAMPLE b       read batch b, its values are new at tj (slope from the last ones)
+ *   FRESH_COPY     fresh = current (Gauss-Seidel: outputs after the step of those stepped)
+ *   TURN i         instance i steps next: t_mid = tj + h_i / 2 for its inputs
+ *   WRITE b        write batch b by its rules (hold, extrapolate, fresh, fresh midpoint)
+ *   STEP i         doStep(tj, h_i)
+ *   READ_FRESH b   read batch b into fresh
+ *   PROPAGATE      values = current (the macro point t + H)
+ *   PROP_WRITE b   write batch b from values
+ *   PROP_READ b    read batch b into values
+ *   END            every connection's value is new at t + H
+ * A batch not changed since it was last written is not written again.
+ */
+#include <stddef.h>
+
+typedef int (*do_step_fn)(void *, double, double, int);
+typedef int (*get_real_fn)(void *, const unsigned *, size_t, double *);
+typedef int (*set_real_fn)(void *, const unsigned *, size_t, const double *);
+typedef int (*get_int_fn)(void *, const unsigned *, size_t, int *);
+typedef int (*set_int_fn)(void *, const unsigned *, size_t, const int *);
+
+enum { REAL = 0 };  /* 1 Integer, 2 Boolean: both C int in FMI 2.0 */
+enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT };
+enum { MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE,
+       PROP_READ, END };
+
+typedef struct {
+    void *component;
+    void *do_step;
+    void *get[3];  /* Real, Integer, Boolean */
+    void *set[3];
+    double h;
+} Instance;
+
+typedef struct {
+    int instance, kind, count;
+    const unsigned *refs;
+    const int *connections;
+    const int *rules;  /* per value, for WRITE */
+    double *last;      /* the values last written (shared by a writer's batches) */
+    int *written;      /* last is valid */
+} Batch;
+
+typedef struct {
+    int connection_count, micro_count;
+    double macro_step;
+    double *current, *when, *slope, *fresh, *values;
+    const Instance *instances;
+    Batch *batches;
+    const int *program;
+    int program_length;  /* in pairs */
+    double *real_buffer;  /* as long as the longest batch */
+    int *int_buffer;
+} Executor;
+
+static int get_values(const Executor *x, const Batch *b, double *out) {
+    const Instance *in = &x->instances[b->instance];
+    int status, k;
+    if (b->kind == REAL)
+        return ((get_real_fn)in->get[REAL])(in->component, b->refs, (size_t)b->count, out);
+    status = ((get_int_fn)in->get[b->kind])(in->component, b->refs, (size_t)b->count,
+                                            x->int_buffer);
+    for (k = 0; k < b->count; k++) out[k] = (double)x->int_buffer[k];
+    return status;
+}
+
+/* read batch b into target[connection] */
+static int read_into(const Executor *x, const Batch *b, double *target) {
+    int status = get_values(x, b, x->real_buffer), k;
+    if (status > 1) return status;
+    for (k = 0; k < b->count; k++) target[b->connections[k]] = x->real_buffer[k];
+    return status;
+}
+
+static int sample(const Executor *x, const Batch *b, double t) {
+    int status = get_values(x, b, x->real_buffer), k;
+    if (status > 1) return status;
+    for (k = 0; k < b->count; k++) {
+        int i = b->connections[k];
+        double v = x->real_buffer[k];
+        if (t > x->when[i]) {
+            x->slope[i] = (v - x->current[i]) / (t - x->when[i]);
+            x->when[i] = t;
+        }
+        x->current[i] = v;
+    }
+    return status;
+}
+
+static int write_values(const Executor *x, Batch *b) {
+    const Instance *in = &x->instances[b->instance];
+    double *v = x->real_buffer;
+    int k, changed = !*b->written;
+    for (k = 0; k < b->count && !changed; k++) changed = v[k] != b->last[k];
+    if (!changed) return 0;
+    for (k = 0; k < b->count; k++) b->last[k] = v[k];
+    *b->written = 1;
+    if (b->kind == REAL)
+        return ((set_real_fn)in->set[REAL])(in->component, b->refs, (size_t)b->count, v);
+    for (k = 0; k < b->count; k++) x->int_buffer[k] = (int)v[k];
+    return ((set_int_fn)in->set[b->kind])(in->component, b->refs, (size_t)b->count,
+                                          x->int_buffer);
+}
+
+static int write_by_rules(const Executor *x, Batch *b, double t_mid) {
+    int k;
+    for (k = 0; k < b->count; k++) {
+        int i = b->connections[k];
+        double v;
+        switch (b->rules[k]) {
+            case EXTRAPOLATE: v = x->current[i] + x->slope[i] * (t_mid - x->when[i]); break;
+            case FRESH: v = x->fresh[i]; break;
+            case FRESH_MIDPOINT: v = 0.5 * (x->current[i] + x->fresh[i]); break;
+            default: v = x->current[i];
+        }
+        x->real_buffer[k] = v;
+    }
+    return write_values(x, b);
+}
+
+static int write_from(const Executor *x, Batch *b, const double *source) {
+    int k;
+    for (k = 0; k < b->count; k++) x->real_buffer[k] = source[b->connections[k]];
+    return write_values(x, b);
+}
+
+/* One macro step from t. Returns 0, or the FMI status (>= fmi2Discard) of the call that
+ * failed, with *failed_at the index of its pair in the program. */
+int cosim_macro_step(Executor *x, double t, int *failed_at) {
+    const double micro = x->macro_step / x->micro_count;
+    double tj = t, t_mid = t;
+    int p, k, status = 0;
+    for (p = 0; p < x->program_length; p++) {
+        int op = x->program[2 * p], arg = x->program[2 * p + 1];
+        switch (op) {
+            case MICRO: tj = t + arg * micro; break;
+            case SAMPLE: status = sample(x, &x->batches[arg], tj); break;
+            case FRESH_COPY:
+                for (k = 0; k < x->connection_count; k++) x->fresh[k] = x->current[k];
+                break;
+            case TURN: t_mid = tj + 0.5 * x->instances[arg].h; break;
+            case WRITE: status = write_by_rules(x, &x->batches[arg], t_mid); break;
+            case STEP: {
+                const Instance *in = &x->instances[arg];
+                status = ((do_step_fn)in->do_step)(in->component, tj, in->h, 1);
+                break;
+            }
+            case READ_FRESH: status = read_into(x, &x->batches[arg], x->fresh); break;
+            case PROPAGATE:
+                for (k = 0; k < x->connection_count; k++) x->values[k] = x->current[k];
+                break;
+            case PROP_WRITE: status = write_from(x, &x->batches[arg], x->values); break;
+            case PROP_READ: status = read_into(x, &x->batches[arg], x->values); break;
+            case END:
+                for (k = 0; k < x->connection_count; k++) {
+                    double end = t + x->macro_step;
+                    if (end > x->when[k]) {
+                        x->slope[k] = (x->values[k] - x->current[k]) / (end - x->when[k]);
+                        x->when[k] = end;
+                    }
+                    x->current[k] = x->values[k];
+                }
+                break;
+            default: status = 4;
+        }
+        if (status > 1) {
+            *failed_at = p;
+            return status;
+        }
+    }
+    return 0;
+}
+

@@ -1,0 +1,206 @@
+"""The master's macro step run in C (executor.c), compiled from the master's own plan.
+
+`NativeExecutor.create(master)` turns the micro-step plan of a Master (which instance
+steps when, each input's rule, the propagation order) into executor.c's program, and
+hands it the FMUs' fmi2 functions from FMPy's table. The Python loop
+(Master._micro_steps) stays the reference: both give the same numbers (a test checks).
+
+Without a C compiler, or for FMUs FMPy did not load through its function table, there is
+no executor and the master runs its Python loop.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from ctypes import POINTER, c_double, c_int, c_uint, c_void_p
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from fmpy.fmi1 import FMICallException
+
+from cosim import native
+
+if TYPE_CHECKING:
+    from cosim.master.master import Master, _Reader, _Writer
+
+SOURCE = Path(__file__).with_name("executor.c")
+LIBRARY = Path(__file__).with_name("_executor.so")
+KIND_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
+(MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE, PROP_READ,
+ END) = range(11)
+
+
+class _Instance(ctypes.Structure):
+    _fields_ = [("component", c_void_p), ("do_step", c_void_p), ("get", c_void_p * 3),
+                ("set", c_void_p * 3), ("h", c_double)]
+
+
+class _Batch(ctypes.Structure):
+    _fields_ = [("instance", c_int), ("kind", c_int), ("count", c_int),
+                ("refs", POINTER(c_uint)), ("connections", POINTER(c_int)),
+                ("rules", POINTER(c_int)), ("last", POINTER(c_double)),
+                ("written", POINTER(c_int))]
+
+
+class _Executor(ctypes.Structure):
+    _fields_ = [("connection_count", c_int), ("micro_count", c_int), ("macro_step", c_double),
+                ("current", POINTER(c_double)), ("when", POINTER(c_double)),
+                ("slope", POINTER(c_double)), ("fresh", POINTER(c_double)),
+                ("values", POINTER(c_double)), ("instances", POINTER(_Instance)),
+                ("batches", POINTER(_Batch)), ("program", POINTER(c_int)),
+                ("program_length", c_int), ("real_buffer", POINTER(c_double)),
+                ("int_buffer", POINTER(c_int))]
+
+
+_library: ctypes.CDLL | None = None
+_loaded = False
+
+
+def library() -> ctypes.CDLL | None:
+    global _library, _loaded
+    if not _loaded:
+        _loaded = True
+        _library = native.load(SOURCE, LIBRARY, "the master's C executor")
+        if _library is not None:
+            _library.cosim_macro_step.restype = c_int
+            _library.cosim_macro_step.argtypes = [POINTER(_Executor), c_double, POINTER(c_int)]
+    return _library
+
+
+def _address(function) -> int:
+    return ctypes.cast(function, c_void_p).value
+
+
+def _pointer(array: np.ndarray, c_type=c_double):
+    return array.ctypes.data_as(POINTER(c_type))
+
+
+def _ints(values, c_type=c_int):
+    return (c_type * max(1, len(values)))(*values)
+
+
+class NativeExecutor:
+    """Runs a Master's macro steps in C. Its history (each connection's current value, the
+    time it was read, the slope) is shared with the master as numpy views."""
+
+    def __init__(self, master: Master, lib: ctypes.CDLL):
+        self._lib = lib
+        self._keep: list = []  # every buffer the C side points into
+        names = list(master.system.instances)
+        number = {n: k for k, n in enumerate(names)}
+        n = len(master.connections)
+        self.current, self.when, self.slope, self.fresh, self.values = (
+            np.zeros(max(1, n)) for _ in range(5))
+        self.instances = (_Instance * len(names))()
+        for k, name in enumerate(names):
+            calls = master.system.instances[name].calls
+            table = calls._table
+            entry = self.instances[k]
+            entry.component = calls.slave.component
+            entry.do_step = _address(table["fmi2DoStep"])
+            for code, kind in enumerate(KIND_CODE):
+                entry.get[code] = _address(table[f"fmi2Get{kind}"])
+                entry.set[code] = _address(table[f"fmi2Set{kind}"])
+            entry.h = master.settings.macro_step / master.settings.substeps.get(name, 1)
+
+        batches: list[_Batch] = []
+        self._batch_kinds: list[str] = []
+        # per writer (by id): whether it was written, and what
+        self._written: dict[int, np.ndarray] = {}
+        self._last: dict[int, np.ndarray] = {}
+
+        def batch(io: _Reader | _Writer, rules: list[int] | None = None) -> int:
+            b = _Batch(instance=number[io.instance], kind=KIND_CODE[io.kind],
+                       count=len(io.idx))
+            refs, idx = _ints(io.refs, c_uint), _ints(io.idx)
+            b.refs, b.connections = refs, idx
+            self._keep += [refs, idx]
+            if rules is not None:
+                b.rules = _ints(rules)
+                self._keep.append(b.rules)
+            if hasattr(io, "put"):  # a writer: its batches share what was last written
+                if id(io) not in self._written:
+                    self._written[id(io)] = np.zeros(1, np.int32)
+                    self._last[id(io)] = np.zeros(len(io.idx))
+                b.last = self._last[id(io)].ctypes.data_as(POINTER(c_double))
+                b.written = self._written[id(io)].ctypes.data_as(POINTER(c_int))
+            batches.append(b)
+            self._batch_kinds.append(io.kind)
+            return len(batches) - 1
+
+        program: list[tuple[int, int]] = []
+        seidel = master.settings.algorithm == "gauss-seidel"
+        for j, plan in enumerate(master._plan):
+            program.append((MICRO, j))
+            for ports in plan.reads:
+                program += [(SAMPLE, batch(reader)) for reader in ports.readers]
+            if seidel:
+                program.append((FRESH_COPY, 0))
+            for turn in plan.turns:
+                program.append((TURN, number[turn.name]))
+                program += [(WRITE, batch(b.writer, b.rules)) for b in turn.batches]
+                program.append((STEP, number[turn.name]))
+                if seidel:
+                    program += [(READ_FRESH, batch(r)) for r in turn.ports.readers]
+        program.append((PROPAGATE, 0))
+        writer_batch: dict[int, int] = {}
+
+        def propagation_write(writer: _Writer) -> tuple[int, int]:
+            if id(writer) not in writer_batch:
+                writer_batch[id(writer)] = batch(writer)
+            return PROP_WRITE, writer_batch[id(writer)]
+        for ports in master._order_ports:
+            program += [propagation_write(w) for w in ports.writers]
+            program += [(PROP_READ, batch(r)) for r in ports.readers]
+        for ports in master._backward_ports:
+            program += [propagation_write(w) for w in ports.writers]
+        program.append((END, 0))
+        self.program = program
+
+        self.batches = (_Batch * max(1, len(batches)))(*batches)
+        flat = _ints([x for pair in program for x in pair])
+        longest = max([b.count for b in batches], default=1)
+        self._real_buffer = np.zeros(longest)
+        self._int_buffer = np.zeros(longest, np.int32)
+        self._keep += [flat]
+        self.state = _Executor(
+            connection_count=n, micro_count=master._micro_count,
+            macro_step=master.settings.macro_step, current=_pointer(self.current),
+            when=_pointer(self.when), slope=_pointer(self.slope), fresh=_pointer(self.fresh),
+            values=_pointer(self.values), instances=self.instances, batches=self.batches,
+            program=flat, program_length=len(program),
+            real_buffer=_pointer(self._real_buffer), int_buffer=_pointer(self._int_buffer, c_int))
+        self._failed = c_int(-1)
+
+    @classmethod
+    def create(cls, master: Master) -> NativeExecutor | None:
+        """The executor for this master, or None when its Python loop must run."""
+        if master.settings.iterative or not all(
+                inst.calls.raw for inst in master.system.instances.values()):
+            return None
+        lib = library()
+        return None if lib is None else cls(master, lib)
+
+    def forget(self) -> None:
+        """Write every batch at its next turn (the FMUs' inputs may have changed)."""
+        for flag in self._written.values():
+            flag[0] = 0
+
+    def start(self, values: list, t: float) -> None:
+        self.current[:len(values)] = values
+        self.when[:] = t
+        self.slope[:] = 0.0
+
+    def macro_step(self, t: float) -> list:
+        """One macro step from t; the coupled values at t + H. An FMI call that fails
+        raises FMICallException, as the Python loop's calls do."""
+        status = self._lib.cosim_macro_step(ctypes.byref(self.state), t,
+                                            ctypes.byref(self._failed))
+        if status:
+            op, arg = self.program[self._failed.value]
+            function = ("fmi2DoStep" if op == STEP else
+                        f"fmi2{'Set' if op in (WRITE, PROP_WRITE) else 'Get'}"
+                        f"{self._batch_kinds[arg]}")
+            raise FMICallException(function=function, status=status)
+        return self.current[:self.state.connection_count].tolist()
