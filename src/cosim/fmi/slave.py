@@ -87,15 +87,19 @@ def _guarded(name: str, method: Callable) -> Callable:
     def call(self: CosimSlave, *args: Any) -> Any:
         try:
             return method(self, *args)
-        except FmiCallError:
-            pass
         except Exception as error:  # a bug or a model failure: never let it kill the host
-            self.log(f"{name}: {type(error).__name__}: {error}", Fmi2Status.error)
-        self._flag_failure()
+            self._fail(name, error)
         return fallback(args)
 
     call.guarded = True
     return call
+
+
+def _hot(method: Callable) -> Callable:
+    """Marks a method that guards itself (the value accessors and doStep, called several
+    times per step: one Python frame fewer than `_guarded`)."""
+    method.guarded = True
+    return method
 
 
 class CosimSlave(Fmi2Slave):
@@ -114,10 +118,18 @@ class CosimSlave(Fmi2Slave):
         self._units: dict[str, str] = {}
         self._feedthrough: dict[str, list[str]] = {}
         # value reference -> accessor, per type ("Real", ...): the hot path of get/set
-        self._getters: dict[str, dict[int, Callable[[], Any]]] = {}
-        self._setters: dict[str, dict[int, Callable[[Any], None]]] = {}
+        kinds = ("Real", "Integer", "Boolean", "String")
+        self._getters: dict[str, dict[int, Callable[[], Any]]] = {k: {} for k in kinds}
+        self._setters: dict[str, dict[int, tuple[Callable, Callable]]] = {k: {} for k in kinds}
         self.initialized = False
         self.core: Any = None
+
+    def _fail(self, name: str, error: Exception) -> None:
+        """The FMI call `name` failed: log why (a refusal was logged already) and tell the
+        shim."""
+        if not isinstance(error, FmiCallError):
+            self.log(f"{name}: {type(error).__name__}: {error}", Fmi2Status.error)
+        self._flag_failure()
 
     def _flag_failure(self) -> None:
         shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
@@ -177,9 +189,9 @@ class CosimSlave(Fmi2Slave):
             self._units[variable.name] = unit
         self.register_variable(variable, nested=False)
         kind = type(variable).__name__
-        self._getters.setdefault(kind, {})[variable.value_reference] = variable.getter
+        self._getters[kind][variable.value_reference] = variable.getter
         if validate is not None and store is not None:
-            self._setters.setdefault(kind, {})[variable.value_reference] = (validate, store)
+            self._setters[kind][variable.value_reference] = (validate, store)
 
     def _validator(self, name: str, check: Check, integer: bool) -> Callable[[Any], Any]:
         """A function returning the value to store, or refusing it (FmiCallError)."""
@@ -223,14 +235,18 @@ class CosimSlave(Fmi2Slave):
         self._core()
         self.initialized = True
 
+    @_hot
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not (self.initialized and step_size > 0 and math.isfinite(step_size)):
-            self.check_step(current_time, step_size)
         try:
+            if not (self.initialized and step_size > 0 and math.isfinite(step_size)):
+                self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
-        except (ValueError, RuntimeError, ArithmeticError) as error:
-            self.reject(f"doStep: {error}")
-        return True
+        except (ValueError, RuntimeError, ArithmeticError) as error:  # the model's failure
+            self.log(f"{self.instance_name}: doStep: {error}", Fmi2Status.error)
+            self._flag_failure()
+        except Exception as error:
+            self._fail("do_step", error)
+        return True  # the shim turns a flagged failure into fmi2Error
 
     # Rollback (fmi2Get/SetFMUstate): the core's whole state and the inputs (parameters are
     # fixed, outputs follow from the core)
@@ -263,59 +279,83 @@ class CosimSlave(Fmi2Slave):
         except (ValueError, RuntimeError, ArithmeticError) as error:
             self.reject(f"{what}: {error}")
 
-    # ---- the value accessors pythonfmu calls, guarded like the rest ---------------------
+    # ---- the value accessors pythonfmu calls, each guarding itself ----------------------
     # Written for speed (they run several times per FMU step): one table lookup per value.
     # Every value is checked before any is stored: a call with a bad value changes nothing.
-    def _get(self, kind: str, vrs) -> list:
-        getters = self._getters.get(kind, {})
+    def _accessor_failed(self, name: str, kind: str, vrs, error: Exception) -> None:
+        known = self._setters[kind] if name.startswith("set") else self._getters[kind]
+        missing = [vr for vr in vrs if vr not in known]
+        if isinstance(error, KeyError) and missing:
+            variable = self.vars.get(missing[0])
+            if variable is None or type(variable).__name__ != kind:
+                error = FmiCallError(f"no {kind} variable has value reference {missing[0]}")
+            else:
+                error = FmiCallError(f"{variable.name} is an {variable.causality.name}: "
+                                     "it cannot be set")
+            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
+        self._fail(name, error)
+
+    @_hot
+    def get_real(self, vrs):
         try:
-            return [getters[vr]() for vr in vrs]
-        except KeyError:
-            missing = next(vr for vr in vrs if vr not in getters)
-            self.reject(f"no {kind} variable has value reference {missing}")
+            getters = self._getters["Real"]
+            values = [float(getters[vr]()) for vr in vrs]
+            if not math.isfinite(sum(values)):  # one test for all; then find the culprit
+                for vr, value in zip(vrs, values, strict=True):
+                    if not math.isfinite(value):
+                        self.reject(f"{self.vars[vr].name} is not finite ({value})")
+            return values
+        except Exception as error:
+            self._accessor_failed("get_real", "Real", vrs, error)
+            return [0.0] * len(vrs)
+
+    def _get(self, kind: str, convert: type, vrs) -> list:
+        try:
+            getters = self._getters[kind]
+            return [convert(getters[vr]()) for vr in vrs]
+        except Exception as error:
+            self._accessor_failed(f"get_{kind.lower()}", kind, vrs, error)
+            return [convert()] * len(vrs)
+
+    @_hot
+    def get_integer(self, vrs):
+        return self._get("Integer", int, vrs)
+
+    @_hot
+    def get_boolean(self, vrs):
+        return self._get("Boolean", bool, vrs)
+
+    @_hot
+    def get_string(self, vrs):
+        return self._get("String", str, vrs)
 
     def _set(self, kind: str, vrs, values) -> None:
-        setters = self._setters.get(kind, {})
         try:
+            setters = self._setters[kind]
+            if len(vrs) == 1:  # nothing to hold back
+                validate, store = setters[vrs[0]]
+                store(validate(values[0]))
+                return
             checked = [(setters[vr][1], setters[vr][0](value))
                        for vr, value in zip(vrs, values, strict=True)]
-        except KeyError:
-            self._refuse_set(kind, next(vr for vr in vrs if vr not in setters))
-        for store, value in checked:
-            store(value)
+            for store, value in checked:
+                store(value)
+        except Exception as error:
+            self._accessor_failed(f"set_{kind.lower()}", kind, vrs, error)
 
-    def _refuse_set(self, kind: str, vr: int) -> None:
-        variable = self.vars.get(vr)
-        if variable is None or type(variable).__name__ != kind:
-            self.reject(f"no {kind} variable has value reference {vr}")
-        self.reject(f"{variable.name} is an {variable.causality.name}: it cannot be set")
-
-    def get_real(self, vrs):
-        values = [float(v) for v in self._get("Real", vrs)]
-        if not math.isfinite(sum(values)):  # one test for all; then find the culprit
-            for vr, value in zip(vrs, values, strict=True):
-                if not math.isfinite(value):
-                    self.reject(f"{self.vars[vr].name} is not finite ({value})")
-        return values
-
-    def get_integer(self, vrs):
-        return [int(v) for v in self._get("Integer", vrs)]
-
-    def get_boolean(self, vrs):
-        return [bool(v) for v in self._get("Boolean", vrs)]
-
-    def get_string(self, vrs):
-        return [str(v) for v in self._get("String", vrs)]
-
+    @_hot
     def set_real(self, vrs, values):
         self._set("Real", vrs, values)
 
+    @_hot
     def set_integer(self, vrs, values):
         self._set("Integer", vrs, values)
 
+    @_hot
     def set_boolean(self, vrs, values):
         self._set("Boolean", vrs, values)
 
+    @_hot
     def set_string(self, vrs, values):
         self._set("String", vrs, values)
 
@@ -367,8 +407,9 @@ class CosimSlave(Fmi2Slave):
 
 
 for _name in FMI_METHODS:
-    if _name in CosimSlave.__dict__:
-        setattr(CosimSlave, _name, _guarded(_name, CosimSlave.__dict__[_name]))
+    _method = CosimSlave.__dict__.get(_name)
+    if _method is not None and not getattr(_method, "guarded", False):
+        setattr(CosimSlave, _name, _guarded(_name, _method))
 
 __all__ = [
     "Boolean",

@@ -151,10 +151,10 @@ class NativeExecutor:
                 writer_batch[id(writer)] = batch(writer)
             return PROP_WRITE, writer_batch[id(writer)]
         for ports in master._order_ports:
-            program += [propagation_write(w) for w in ports.writers]
+            program += [propagation_write(w) for w in ports.through_writers]
             program += [(PROP_READ, batch(r)) for r in ports.readers]
         for ports in master._backward_ports:
-            program += [propagation_write(w) for w in ports.writers]
+            program += [propagation_write(w) for w in ports.through_writers]
         program.append((END, 0))
         self.program = program
 

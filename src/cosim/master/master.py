@@ -41,7 +41,7 @@ import numpy as np
 
 from cosim.master.executor import NativeExecutor
 from cosim.master.instance import RawCalls, explained
-from cosim.master.system import System
+from cosim.master.system import System, feedthrough_inputs
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 EXTRAPOLATIONS = ("zoh", "linear")
@@ -90,11 +90,12 @@ class _Writer:
     have not changed since it was last written is not written again: an FMU's inputs keep
     their values."""
 
-    __slots__ = ("idx", "instance", "kind", "last", "put", "refs")
+    __slots__ = ("idx", "instance", "kind", "last", "put", "refs", "through")
 
     def __init__(self, instance: str, kind: str, refs: list[int], idx: list[int],
-                 put: Callable[[list], None]):
+                 put: Callable[[list], None], through: bool):
         self.instance, self.kind, self.refs, self.idx, self.put = instance, kind, refs, idx, put
+        self.through = through  # some output depends on these inputs directly
         self.last = None
 
     def write(self, values: list) -> None:
@@ -110,6 +111,7 @@ class _Ports:
         inst = master.system.instances[name]
         self.readers: list[_Reader] = []
         self.writers: list[_Writer] = []
+        through = feedthrough_inputs(inst)
         for kind in RawCalls.KINDS:
             outs = [(inst.variable(c.output).valueReference, i)
                     for i, c in enumerate(master.connections)
@@ -123,8 +125,12 @@ class _Ports:
                                             inst.calls.getter(kind, refs)))
             if ins:
                 refs = [v for v, _ in ins]
+                names = {master.connections[i].input for _, i in ins}
                 self.writers.append(_Writer(name, kind, refs, [i for _, i in ins],
-                                            inst.calls.setter(kind, refs)))
+                                            inst.calls.setter(kind, refs),
+                                            bool(names & through)))
+        # what propagation writes: inputs of other instances' outputs do not change now
+        self.through_writers = [w for w in self.writers if w.through]
 
     def read(self, values) -> None:
         """Into `values` (a list or an array), at each connection's index."""
@@ -132,8 +138,8 @@ class _Ports:
             for i, v in zip(reader.idx, reader.get(), strict=True):
                 values[i] = v
 
-    def write(self, values) -> None:
-        for writer in self.writers:
+    def write(self, values, writers: list[_Writer] | None = None) -> None:
+        for writer in self.writers if writers is None else writers:
             writer.write([values[i] for i in writer.idx])
 
     def forget(self) -> None:
@@ -251,13 +257,15 @@ class Master:
 
     # ---- values -------------------------------------------------------------------------
     def propagate(self, values):
-        """Make the connected inputs consistent with the outputs now (feedthrough order);
-        returns the coupled values (a list, or the array given)."""
+        """Make the connected outputs consistent with each other now: in feedthrough order,
+        set the inputs outputs depend on directly, then read the outputs. Returns the
+        coupled values (a list, or the array given). The other inputs are set when their
+        instance steps next."""
         for ports in self._order_ports:
-            ports.write(values)
+            ports.write(values, ports.through_writers)
             ports.read(values)
         for ports in self._backward_ports:
-            ports.write(values)
+            ports.write(values, ports.through_writers)
         return values
 
     def _start_history(self, values: list, t: float) -> None:
