@@ -1,8 +1,9 @@
-"""The master's own cost per FMU step, on a trivial pythonfmu FMU (y = u).
+"""The master's own cost per FMU step, on a trivial pythonfmu FMU (y = u + h).
 
 In one run, each measured as the median of repeated batches:
 - bare FMU2Slave calls (setReal, doStep, getReal per step), as FMPy's methods make them;
-- this master on 1 instance and on a chain of 10 (each u fed by the previous y), Jacobi;
+- this master on 1 instance and on a chain of 10 (each u fed by the previous y), Jacobi:
+  its macro steps in C (the default), and its Python loop (the reference and fallback);
 - the bare calls that same 10-chain needs (per step: getReal, setReal, doStep each);
 - fmpy.simulate_fmu on 1 instance;
 - libcosimpy on the same 1 and 10 instances.
@@ -59,13 +60,14 @@ def bare(fmu: Path, steps: int, count: int) -> float:
     return wall / (steps * count)
 
 
-def ours(fmu: Path, steps: int, count: int) -> float:
+def ours(fmu: Path, steps: int, count: int, native: bool = True) -> float:
     def run():
         instances = {f"m{i}": FmuInstance(fmu, f"m{i}") for i in range(count)}
         connections = [Connection(f"m{i}", "y", f"m{i + 1}", "u") for i in range(count - 1)]
         system = System(instances, connections)
         system.initialize()
-        master = Master(system, MasterSettings(macro_step=H))
+        master = Master(system, MasterSettings(macro_step=H, native=native))
+        assert (master.executor is not None) == native, "the C executor is unavailable"
         start = time.perf_counter()
         master.run(steps * H, [(f"m{count - 1}", "y")])
         wall = time.perf_counter() - start
@@ -121,6 +123,8 @@ def main() -> None:
             "bare FMU2Slave calls, 10-chain": bare(fmu, n, 10),
             "this master, 1 instance": ours(fmu, n, 1),
             "this master, 10-chain": ours(fmu, n, 10),
+            "this master's Python loop, 1 instance": ours(fmu, n, 1, native=False),
+            "this master's Python loop, 10-chain": ours(fmu, n, 10, native=False),
             "fmpy.simulate_fmu, 1 instance": simulate(fmu, n),
             "libcosimpy, 1 instance": libcosim(fmu, n, 1),
             "libcosimpy, 10-chain": libcosim(fmu, n, 10),

@@ -26,16 +26,14 @@ class AttitudeControl(CosimSlave):
             self.parameter(f"inertia_{axis}", p, f"inertia_{axis}", "kg.m2",
                            f"spacecraft inertia about b{axis} (sets the gains)", positive)
         for name in ANGLES:
-            self.input(f"att_{name}", lambda n=name: self.attitude[n],
-                       lambda v, n=name: self.attitude.__setitem__(n, v), "rad",
+            self.input(f"att_{name}", *self.item(self.attitude, name), "rad",
                        f"{name} relative to LVLH (TetherSpacecraft)")
         for name in ANGLES:
-            self.input(f"rate_{name}", lambda n=name: self.rates[n],
-                       lambda v, n=name: self.rates.__setitem__(n, v), "rad/s",
+            self.input(f"rate_{name}", *self.item(self.rates, name), "rad/s",
                        f"{name} rate relative to LVLH (TetherSpacecraft)")
         for axis, angle in enumerate(AXIS_ANGLES):
             self.output(f"torque_{axis + 1}",
-                        lambda a=axis: self._core().torques(self.attitude, self.rates)[a],
+                        lambda a=axis: self._core().torque(a, self.attitude, self.rates),
                         "N.m", f"control torque about b{axis + 1} (acts on {angle})",
                         depends_on=[f"att_{angle}", f"rate_{angle}"])
 

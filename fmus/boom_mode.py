@@ -26,11 +26,10 @@ class BoomMode(CosimSlave):
                        finite)
         self.parameter("participation", p, "participation", None,
                        "Gamma, base excitation by the satellite's angular acceleration", finite)
-        self.input("drive_torque", lambda: self.torque, lambda v: setattr(self, "torque", v),
-                   "N.m", "drive torque T_ac reacting on the tip (APM)")
-        self.input("attitude_acceleration", lambda: self.attitude_acceleration,
-                   lambda v: setattr(self, "attitude_acceleration", v), "rad/s2",
-                   "satellite angular acceleration w_s'")
+        self.input("drive_torque", *self.attribute(self, "torque"), "N.m",
+                   "drive torque T_ac reacting on the tip (APM)")
+        self.input("attitude_acceleration", *self.attribute(self, "attitude_acceleration"),
+                   "rad/s2", "satellite angular acceleration w_s'")
         self.output("modal_coordinate", lambda: float(self._core().x[0]), None,
                     "q, mass-normalised (kg^0.5 m)")
         self.output("tip_rotation", lambda: self._core().tip_rotation, "rad", "beta = phi' q")

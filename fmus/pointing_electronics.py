@@ -27,11 +27,10 @@ class PointingElectronics(CosimSlave):
                        positive)
         self.parameter("proportional_gain", p, "proportional_gain", None,
                        "PI option: proportional beam-angle gain (0: pure integrator)", finite)
-        self.input("measured_error", lambda: self.measured_error,
-                   lambda v: setattr(self, "measured_error", v), "rad",
+        self.input("measured_error", *self.attribute(self, "measured_error"), "rad",
                    "measured pointing error (RfSensor)")
-        self.input("valid", lambda: self.valid, lambda v: setattr(self, "valid", bool(v)), None,
-                   "beacon valid (RfSensor)", kind=Boolean)
+        self.input("valid", *self.attribute(self, "valid"), None, "beacon valid (RfSensor)",
+                   kind=Boolean)
         self.output("drive_command", lambda: self._core().command, "rad",
                     "drive angle command, from the sample before",
                     variability=Fmi2Variability.discrete)

@@ -25,11 +25,10 @@ class PointingMechanism(CosimSlave):
         self.parameter("torque_limit", p, "torque_limit", "N.m", "drive torque limit",
                        positive)
         self.parameter("drive_range", p, "drive_range", "rad", "+- end stops", positive)
-        self.input("drive_command", lambda: self.command,
-                   lambda v: setattr(self, "command", v), "rad", "drive angle command (APE)")
-        self.input("tip_angular_acceleration", lambda: self.tip_acceleration,
-                   lambda v: setattr(self, "tip_acceleration", v), "rad/s2",
-                   "boom tip angular acceleration beta'' (BoomMode)")
+        self.input("drive_command", *self.attribute(self, "command"), "rad",
+                   "drive angle command (APE)")
+        self.input("tip_angular_acceleration", *self.attribute(self, "tip_acceleration"),
+                   "rad/s2", "boom tip angular acceleration beta'' (BoomMode)")
         self.output("drive_angle", lambda: self._core().angle, "rad", "drive angle theta_a")
         self.output("drive_rate", lambda: self._core().rate, "rad/s", "drive rate")
         self.output("drive_torque", lambda: self._core().torque(self.command), "N.m",

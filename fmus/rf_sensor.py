@@ -35,8 +35,7 @@ class RfSensor(CosimSlave):
         self.parameter("reference", p, "reference", "rad", "theta_ref", finite)
         self.parameter("seed", p, "seed", None, "noise generator seed", finite, integer=True)
         for name, unit, text in INPUTS:
-            self.input(name, lambda n=name: self.values[n],
-                       lambda v, n=name: self.values.__setitem__(n, v), unit, text)
+            self.input(name, *self.item(self.values, name), unit, text)
         inputs = [name for name, _, _ in INPUTS]
         self.output("pointing_error", self._true_error, "rad", "true pointing error theta_p",
                     depends_on=inputs)

@@ -58,11 +58,9 @@ class TetherSpacecraft(CosimSlave):
                        "0 rate law, 1 stationkeeping, 2 external rate", one_of(0, 1, 2),
                        integer=True)
         for axis in range(3):
-            self.input(f"torque_{axis + 1}", lambda a=axis: self.torque[a],
-                       lambda v, a=axis: self.torque.__setitem__(a, v), "N.m",
+            self.input(f"torque_{axis + 1}", *self.item(self.torque, axis), "N.m",
                        f"external torque on B about b{axis + 1}")
-        self.input("length_rate_command", lambda: self.length_rate_command,
-                   lambda v: setattr(self, "length_rate_command", v), "m/s",
+        self.input("length_rate_command", *self.attribute(self, "length_rate_command"), "m/s",
                    "deployment rate in mode 2, held over each step")
         self._declare_outputs()
 

@@ -1,4 +1,6 @@
-"""Trivial: a plain pythonfmu FMU (y = u, nothing else), to measure what a master costs."""
+"""Trivial: a plain pythonfmu FMU (y = u + h at each step, nothing else), to measure what a
+master costs. The output changes at every step, so a master that skips unchanged inputs
+skips nothing here."""
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
@@ -14,5 +16,5 @@ class Trivial(Fmi2Slave):
                                     variability=Fmi2Variability.continuous))
 
     def do_step(self, current_time, step_size):
-        self.y = self.u
+        self.y = self.u + step_size
         return True

@@ -50,10 +50,12 @@ class AttitudeController:
             raise ValueError("; ".join(problems))
         self._gains = [p.gains(axis) for axis in range(3)]
 
-    def torques(self, attitude: dict[str, float], rates: dict[str, float]) -> list[float]:
+    def torque(self, axis: int, attitude: dict[str, float], rates: dict[str, float]) -> float:
+        """About body axis `axis` (0, 1, 2), from the angle that axis controls."""
+        kp, kd = self._gains[axis]
+        name = AXIS_ANGLES[axis]
         limit = self.params.torque_limit
-        out = []
-        for (kp, kd), name in zip(self._gains, AXIS_ANGLES, strict=True):
-            torque = -kp * attitude[name] - kd * rates[name]
-            out.append(min(limit, max(-limit, torque)))
-        return out
+        return min(limit, max(-limit, -kp * attitude[name] - kd * rates[name]))
+
+    def torques(self, attitude: dict[str, float], rates: dict[str, float]) -> list[float]:
+        return [self.torque(axis, attitude, rates) for axis in range(3)]

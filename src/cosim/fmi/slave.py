@@ -147,7 +147,7 @@ class CosimSlave(Fmi2Slave):
                   description: str, check: Check = finite, integer: bool = False) -> None:
         """A fixed parameter bound to owner.attribute, checked when set."""
         kind = Integer if integer else Real
-        check_value = self._validator(name, check, integer)
+        check_value = self._validator(name, check, integer) or self._finite(name)
 
         def validate(value: Any) -> Any:
             if self.initialized:  # the core is built from it: FMI allows no change now
@@ -160,17 +160,33 @@ class CosimSlave(Fmi2Slave):
         self._register(kind(name, causality=Fmi2Causality.parameter,
                             variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                             description=description, getter=lambda: getattr(owner, attribute),
-                            setter=lambda v: store(validate(v))), unit, validate, store)
+                            setter=self._checked_store(name, validate, store)),
+                       unit, validate, store)
 
     def input(self, name: str, getter: Callable[[], float], setter: Callable[[float], None],
               unit: str | None, description: str, check: Check = finite,
               kind: type = Real) -> None:
+        """An input read by `getter` and stored by `setter` (see `attribute` and `item`),
+        checked when set."""
         variability = (Fmi2Variability.continuous if kind is Real
                        else Fmi2Variability.discrete)
         validate = self._validator(name, check, kind is Integer)
         self._register(kind(name, causality=Fmi2Causality.input, variability=variability,
                             description=description, getter=getter,
-                            setter=lambda v: setter(validate(v))), unit, validate, setter)
+                            setter=self._checked_store(name, validate, setter)),
+                       unit, validate, setter)
+
+    @staticmethod
+    def attribute(owner: Any, name: str) -> tuple[Callable[[], Any], Callable[[Any], None]]:
+        """Getter and setter of owner.name. Built-in partials: no Python frame per call,
+        which counts at several calls per step."""
+        return functools.partial(getattr, owner, name), functools.partial(setattr, owner, name)
+
+    @staticmethod
+    def item(mapping: Any, key: Any) -> tuple[Callable[[], Any], Callable[[Any], None]]:
+        """Getter and setter of mapping[key] (a dict or a list kept in place)."""
+        return (functools.partial(mapping.__getitem__, key),
+                functools.partial(mapping.__setitem__, key))
 
     def output(self, name: str, getter: Callable[[], Any], unit: str | None, description: str,
                kind: type = Real, depends_on: Iterable[str] = (),
@@ -190,17 +206,14 @@ class CosimSlave(Fmi2Slave):
         self.register_variable(variable, nested=False)
         kind = type(variable).__name__
         self._getters[kind][variable.value_reference] = variable.getter
-        if validate is not None and store is not None:
+        if store is not None:
             self._setters[kind][variable.value_reference] = (validate, store)
 
-    def _validator(self, name: str, check: Check, integer: bool) -> Callable[[Any], Any]:
-        """A function returning the value to store, or refusing it (FmiCallError)."""
-        if check is finite and not integer:  # the common case, kept short
-            def validate(value: Any) -> Any:
-                if not math.isfinite(value):
-                    self.reject(f"{name} = {value} is not finite")
-                return value
-            return validate
+    def _validator(self, name: str, check: Check, integer: bool) -> Callable[[Any], Any] | None:
+        """A function returning the value to store, or refusing it (FmiCallError). None for
+        the common case, a finite real: the setters check that inline."""
+        if check is finite and not integer:
+            return None
 
         def validate_any(value: Any) -> Any:
             if integer and int(value) != value:
@@ -210,6 +223,19 @@ class CosimSlave(Fmi2Slave):
                 self.reject(f"{name} = {value} {problem}")
             return int(value) if integer else value
         return validate_any
+
+    def _finite(self, name: str) -> Callable[[Any], Any]:
+        def validate(value: Any) -> Any:
+            if not math.isfinite(value):
+                self.reject(f"{name} = {value} is not finite")
+            return value
+        return validate
+
+    def _checked_store(self, name: str, validate: Callable[[Any], Any] | None,
+                       store: Callable[[Any], None]) -> Callable[[Any], None]:
+        """The variable's setter for pythonfmu (rollback, its own calls): check, store."""
+        validate = validate or self._finite(name)
+        return lambda value: store(validate(value))
 
     def reject(self, message: str) -> None:
         """Fail the current FMI call with fmi2Error and `message` in the log."""
@@ -332,12 +358,15 @@ class CosimSlave(Fmi2Slave):
     def _set(self, kind: str, vrs, values) -> None:
         try:
             setters = self._setters[kind]
-            if len(vrs) == 1:  # nothing to hold back
-                validate, store = setters[vrs[0]]
-                store(validate(values[0]))
-                return
-            checked = [(setters[vr][1], setters[vr][0](value))
-                       for vr, value in zip(vrs, values, strict=True)]
+            checked = []
+            for vr, value in zip(vrs, values, strict=True):
+                validate, store = setters[vr]
+                if validate is None:  # a finite real
+                    if not math.isfinite(value):
+                        self.reject(f"{self.vars[vr].name} = {value} is not finite")
+                else:
+                    value = validate(value)
+                checked.append((store, value))
             for store, value in checked:
                 store(value)
         except Exception as error:
