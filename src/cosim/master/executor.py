@@ -117,8 +117,9 @@ class NativeExecutor:
             b.refs, b.connections = refs, idx
             self._keep += [refs, idx]
             if rules is not None:
-                b.rules = _ints(rules)
-                self._keep.append(b.rules)
+                rule_array = _ints(rules)
+                b.rules = rule_array
+                self._keep.append(rule_array)  # the C side points into it
             if hasattr(io, "put"):  # a writer: its batches share what was last written
                 if id(io) not in self._written:
                     self._written[id(io)] = np.zeros(1, np.int32)
