@@ -55,3 +55,16 @@ def interrupt_when_running(command: list[str]) -> tuple[int, str, str]:
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     return process.returncode, out.decode(), (seen + err).decode(errors="replace")
+
+
+def assert_interruption_keeps_results(command: list[str], csv_file: Path,
+                                      stop_time: float) -> None:
+    """Ctrl-C during the run: status 130, and the CSV holds what ran, marked interrupted."""
+    from cosim import results
+
+    status, out, err = interrupt_when_running(command)
+    assert status == 130, err[-1000:]
+    columns, metadata = results.read_csv(csv_file)
+    assert metadata["interrupted"] is True
+    assert 0 < columns["time"][-1] < stop_time
+    assert "interrupted" in out

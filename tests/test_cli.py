@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import fmu_path, interrupt_when_running
+from conftest import assert_interruption_keeps_results, fmu_path
 
 from cosim import results
 
@@ -36,13 +36,8 @@ def test_deployment_writes_csv_and_figure(tmp_path):
 
 def test_interrupt_keeps_the_results_so_far(tmp_path):
     fmu_path("TetherSpacecraft")
-    status, out, err = interrupt_when_running([*COSIM, "deployment", "--output",
-                                               str(tmp_path)])
-    assert status == 130, err[-1000:]
-    columns, metadata = results.read_csv(tmp_path / "deployment_alpha0.7.csv")
-    assert metadata["interrupted"] is True
-    assert 0 < columns["time"][-1] < 21600.0
-    assert "interrupted" in out
+    assert_interruption_keeps_results([*COSIM, "deployment", "--output", str(tmp_path)],
+                                      tmp_path / "deployment_alpha0.7.csv", 21600.0)
 
 
 @pytest.mark.parametrize(("args", "says"), [

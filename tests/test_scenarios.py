@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, interrupt_when_running
+from conftest import ROOT, assert_interruption_keeps_results
 
 from cosim import results
 from cosim.scenarios import runner
@@ -151,11 +151,6 @@ def test_missing_scenario_is_a_usage_error():
 
 
 def test_run_interrupted_keeps_the_results_so_far(tmp_path):
-    status, out, err = interrupt_when_running([*COSIM, "run", str(ORCHESTRATION / "pointing.ssd"),
-                                               "--stop-time", "3000", "--output",
-                                               str(tmp_path)])
-    assert status == 130, err[-1000:]
-    columns, metadata = results.read_csv(tmp_path / "pointing.csv")
-    assert metadata["interrupted"] is True
-    assert 0 < columns["time"][-1] < 3000
-    assert "interrupted" in out
+    assert_interruption_keeps_results([*COSIM, "run", str(ORCHESTRATION / "pointing.ssd"),
+                                       "--stop-time", "3000", "--output", str(tmp_path)],
+                                      tmp_path / "pointing.csv", 3000)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cosim.adcs.checks import non_finite
+from cosim.adcs.checks import checked, non_finite
 
 AXIS_ANGLES = ("yaw", "roll", "pitch")  # the attitude angle about b1, b2, b3
 
@@ -44,10 +44,7 @@ class AcsParameters:
 
 class AttitudeController:
     def __init__(self, params: AcsParameters | None = None):
-        self.params = p = params or AcsParameters()
-        problems = p.problems()
-        if problems:
-            raise ValueError("; ".join(problems))
+        self.params = p = checked(params or AcsParameters())
         self._gains = [p.gains(axis) for axis in range(3)]
 
     def torque(self, axis: int, attitude: dict[str, float], rates: dict[str, float]) -> float:

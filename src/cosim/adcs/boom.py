@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.adcs.checks import non_finite
+from cosim.adcs.checks import checked, non_finite
 from cosim.adcs.lti import HeldInputSystem
 
 
@@ -36,10 +36,7 @@ class BoomParameters:
 
 class BoomMode:
     def __init__(self, params: BoomParameters | None = None):
-        self.params = p = params or BoomParameters()
-        problems = p.problems()
-        if problems:
-            raise ValueError("; ".join(problems))
+        self.params = p = checked(params or BoomParameters())
         w = 2 * math.pi * p.frequency
         self.A = np.array([[0.0, 1.0], [-w * w, -2 * p.damping * w]])
         self.B = np.array([[0.0, 0.0], [-p.modal_slope, -p.participation]])

@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cosim.adcs.checks import non_finite
+from cosim.adcs.checks import checked, non_finite
 
 TIME_TOLERANCE = 1e-9  # relative, for "is this instant a sample instant"
+CHECKED_STEPS_KEPT = 16  # step sizes remembered as dividing T_s
 
 
 @dataclass
@@ -51,10 +52,7 @@ class ApeParameters:
 
 class PointingElectronics:
     def __init__(self, params: ApeParameters | None = None, initial_command: float = 0.0):
-        self.params = p = params or ApeParameters()
-        problems = p.problems()
-        if problems:
-            raise ValueError("; ".join(problems))
+        self.params = checked(params or ApeParameters())
         self.integrator = initial_command
         self.pending = initial_command  # computed at the last sample, output at the next
         self.command = initial_command  # the output now
@@ -74,7 +72,7 @@ class PointingElectronics:
         ratio = ts / h
         if h > ts * (1 + TIME_TOLERANCE) or abs(ratio - round(ratio)) > 1e-6 * ratio:
             raise ValueError(f"communication step {h} s must divide the sample period {ts} s")
-        if len(self._steps_checked) < 16:
+        if len(self._steps_checked) < CHECKED_STEPS_KEPT:
             self._steps_checked.add(h)
 
     def step(self, t: float, h: float, measured_error: float, valid: bool) -> None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from cosim.adcs.checks import non_finite
+from cosim.adcs.checks import checked, non_finite
 from cosim.adcs.lti import HeldInputSystem
 
 SUBSTEP_PER_RADIAN = 0.1
@@ -51,10 +51,7 @@ class ApmParameters:
 
 class PointingMechanism:
     def __init__(self, params: ApmParameters | None = None):
-        self.params = p = params or ApmParameters()
-        problems = p.problems()
-        if problems:
-            raise ValueError("; ".join(problems))
+        self.params = p = checked(params or ApmParameters())
         self.angle = 0.0
         self.rate = 0.0
         self._k, self._d = p.stiffness, p.damping_coefficient

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.adcs.checks import non_finite
+from cosim.adcs.checks import checked, non_finite
 
 NOISE_BLOCK = 1024
 DECAY_CACHE_SIZE = 16
@@ -46,10 +46,7 @@ class RfSensorParameters:
 
 class RfSensor:
     def __init__(self, params: RfSensorParameters | None = None):
-        self.params = p = params or RfSensorParameters()
-        problems = p.problems()
-        if problems:
-            raise ValueError("; ".join(problems))
+        self.params = p = checked(params or RfSensorParameters())
         self.rng = np.random.default_rng(int(p.seed))
         # normal draws in blocks (the same sequence as one at a time, far cheaper per step)
         self._normals: list[float] = []

@@ -239,8 +239,12 @@ class CosimSlave(Fmi2Slave):
 
     def reject(self, message: str) -> None:
         """Fail the current FMI call with fmi2Error and `message` in the log."""
+        raise self._refusal(message)
+
+    def _refusal(self, message: str) -> FmiCallError:
+        """The error for a refused call, its message logged."""
         self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        raise FmiCallError(message)
+        return FmiCallError(message)
 
     # ---- the core's life cycle ----------------------------------------------------------
     def build_core(self) -> Any:
@@ -268,8 +272,7 @@ class CosimSlave(Fmi2Slave):
                 self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
         except (ValueError, RuntimeError, ArithmeticError) as error:  # the model's failure
-            self.log(f"{self.instance_name}: doStep: {error}", Fmi2Status.error)
-            self._flag_failure()
+            self._fail("do_step", self._refusal(f"doStep: {error}"))
         except Exception as error:
             self._fail("do_step", error)
         return True  # the shim turns a flagged failure into fmi2Error
@@ -314,11 +317,10 @@ class CosimSlave(Fmi2Slave):
         if isinstance(error, KeyError) and missing:
             variable = self.vars.get(missing[0])
             if variable is None or type(variable).__name__ != kind:
-                error = FmiCallError(f"no {kind} variable has value reference {missing[0]}")
+                error = self._refusal(f"no {kind} variable has value reference {missing[0]}")
             else:
-                error = FmiCallError(f"{variable.name} is an {variable.causality.name}: "
-                                     "it cannot be set")
-            self.log(f"{self.instance_name}: {error}", Fmi2Status.error)
+                error = self._refusal(f"{variable.name} is an {variable.causality.name}: "
+                                      "it cannot be set")
         self._fail(name, error)
 
     @_hot

@@ -137,7 +137,7 @@ static int write_from(const Executor *x, Batch *b, const double *source) {
 /* One macro step from t. Returns 0, or the FMI status (>= fmi2Discard) of the call that
  * failed, with *failed_at the index of its pair in the program. */
 int cosim_macro_step(Executor *x, double t, int *failed_at) {
-    const double micro = x->macro_step / x->micro_count;
+    const double micro = x->macro_step / x->micro_count, t_end = t + x->macro_step;
     double tj = t, t_mid = t;
     int p, k, status = 0;
     for (p = 0; p < x->program_length; p++) {
@@ -163,10 +163,9 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
             case PROP_READ: status = read_into(x, &x->batches[arg], x->values); break;
             case END:
                 for (k = 0; k < x->connection_count; k++) {
-                    double end = t + x->macro_step;
-                    if (end > x->when[k]) {
-                        x->slope[k] = (x->values[k] - x->current[k]) / (end - x->when[k]);
-                        x->when[k] = end;
+                    if (t_end > x->when[k]) {
+                        x->slope[k] = (x->values[k] - x->current[k]) / (t_end - x->when[k]);
+                        x->when[k] = t_end;
                     }
                     x->current[k] = x->values[k];
                 }

@@ -20,13 +20,14 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 
 from cosim import native
+from cosim.master.instance import RawCalls
 
 if TYPE_CHECKING:
     from cosim.master.master import Master, _Reader, _Writer
 
 SOURCE = Path(__file__).with_name("executor.c")
 LIBRARY = Path(__file__).with_name("_executor.so")
-KIND_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
+KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as executor.c
 (MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE, PROP_READ,
  END) = range(11)
 
@@ -68,10 +69,6 @@ def library() -> ctypes.CDLL | None:
     return _library
 
 
-def _address(function) -> int:
-    return ctypes.cast(function, c_void_p).value
-
-
 def _pointer(array: np.ndarray, c_type=c_double):
     return array.ctypes.data_as(POINTER(c_type))
 
@@ -81,8 +78,8 @@ def _ints(values, c_type=c_int):
 
 
 class NativeExecutor:
-    """Runs a Master's macro steps in C. Its history (each connection's current value, the
-    time it was read, the slope) is shared with the master as numpy views."""
+    """Runs a Master's macro steps in C. It keeps its own history (each connection's
+    current value, the time it was read, the slope) in numpy arrays the C side updates."""
 
     def __init__(self, master: Master, lib: ctypes.CDLL):
         self._lib = lib
@@ -93,16 +90,16 @@ class NativeExecutor:
         self.current, self.when, self.slope, self.fresh, self.values = (
             np.zeros(max(1, n)) for _ in range(5))
         self.instances = (_Instance * len(names))()
+        step_of = {turn.name: turn.h for turn in master._plan[0].turns}  # all step at 0
         for k, name in enumerate(names):
             calls = master.system.instances[name].calls
-            table = calls._table
             entry = self.instances[k]
             entry.component = calls.slave.component
-            entry.do_step = _address(table["fmi2DoStep"])
-            for code, kind in enumerate(KIND_CODE):
-                entry.get[code] = _address(table[f"fmi2Get{kind}"])
-                entry.set[code] = _address(table[f"fmi2Set{kind}"])
-            entry.h = master.settings.macro_step / master.settings.substeps.get(name, 1)
+            entry.do_step = calls.address("fmi2DoStep")
+            for code, kind in enumerate(RawCalls.KINDS):
+                entry.get[code] = calls.address(f"fmi2Get{kind}")
+                entry.set[code] = calls.address(f"fmi2Set{kind}")
+            entry.h = step_of[name]
 
         batches: list[_Batch] = []
         self._batch_kinds: list[str] = []

@@ -17,14 +17,19 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
 )
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
+C_TYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 
 
 def explained(error: Exception, instances) -> Exception:
@@ -70,6 +75,10 @@ class RawCalls:
             self._do_step = table["fmi2DoStep"]
             self._table = table
 
+    def address(self, function: str) -> int:
+        """Where the FMU's `function` (e.g. "fmi2DoStep") is, for a caller in C."""
+        return ctypes.cast(self._table[function], ctypes.c_void_p).value
+
     @staticmethod
     def _check(name: str, status: int) -> None:
         if status > 1:
@@ -86,11 +95,8 @@ class RawCalls:
         if not self.raw:
             method = getattr(self.slave, f"get{kind}")
             return lambda: method(refs)
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
-
-        c_type = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}[kind]
         vr = (fmi2ValueReference * len(refs))(*refs)
-        values = (c_type * len(refs))()
+        values = (C_TYPES[kind] * len(refs))()
         n, component, call, name = len(refs), self.slave.component, self._table[
             f"fmi2Get{kind}"], f"fmi2Get{kind}"
 
@@ -107,13 +113,10 @@ class RawCalls:
             if kind == "Boolean":
                 return lambda values: method(refs, [bool(v) for v in values])
             return lambda values: method(refs, [convert(v) for v in values])
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
-
-        c_type = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}[kind]
         vr = (fmi2ValueReference * len(refs))(*refs)
         n, component, call, name = len(refs), self.slave.component, self._table[
             f"fmi2Set{kind}"], f"fmi2Set{kind}"
-        buffer_type = c_type * n
+        buffer_type = C_TYPES[kind] * n
 
         if kind == "Real":
             def put(values):

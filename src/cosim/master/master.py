@@ -148,7 +148,8 @@ class _Ports:
             writer.last = None
 
 
-# How a micro step computes one input from its connection's source
+# How a micro step computes one input from its connection's source (executor.c numbers
+# them the same)
 HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
 
 
