@@ -83,7 +83,8 @@ def scenario(name: str, description: str, components: dict, connections: list,
             notes = ET.SubElement(node, q("ssd", "Annotations"))
             note = ET.SubElement(notes, q("ssc", "Annotation"), type="com.opensimulationplatform")
             ET.SubElement(note, q("osp", "StepSizeHint"), value=repr(step))
-    links = ET.SubElement(system, q("ssd", "Connections"))
+    # the schema wants at least one Connection in a Connections element
+    links = ET.SubElement(system, q("ssd", "Connections")) if connections else None
     for a, out, b, inp in connections:
         ET.SubElement(links, q("ssd", "Connection"), startElement=a, startConnector=out,
                       endElement=b, endConnector=inp)

@@ -1,31 +1,43 @@
-"""The `cosim` command line.
+"""cosim: co-simulation of a tethered-payload deployment and the antenna pointing loop it
+disturbs (FMI 2.0 FMUs, SSP scenarios, this project's master).
 
-    cosim deployment [--alpha A] [--stop-time S] [--step H] [--set name=value ...] [--output DIR]
-        Runs the note's deployment from the TetherSpacecraft FMU in FMPy, writes the CSV
-        and the note's Fig. 2 as PNG.
-    cosim pointing-study [--output DIR]
-        The antenna pointing loop's design analysis: Eq. (1) and the fragment's Fig. 2,
-        the 1/10 rule (stability against f_a / f_n for both drives), the conclusion.
     cosim run orchestration/SCENARIO.ssd [--stop-time S] [--set instance.param=value ...]
               [--algorithm jacobi|gauss-seidel] [--output DIR]
         Runs an SSP scenario with this project's master; CSV and plots.
+    cosim deployment [--alpha A] [--stop-time S] [--step H] [--set name=value ...] [--output DIR]
+        Runs the note's deployment from the TetherSpacecraft FMU, writes the CSV and the
+        note's Fig. 2 as PNG.
+    cosim pointing-study [--output DIR]
+        The antenna pointing loop's design analysis: Eq. (1) and the fragment's Fig. 2,
+        the 1/10 rule (stability against f_a / f_n for both drives), the conclusion.
     cosim plot RESULT.csv
         Draws a result file's time histories (and pointing figures where they apply).
-    cosim validate
-        Validates every built FMU and every scenario in orchestration/.
+    cosim validate [PATH ...]
+        Checks FMUs (fmpy validate) and scenarios (SSP 1.0 schema, then everything a run
+        checks before its first step); by default every built FMU and every scenario in
+        orchestration/.
     cosim info X.fmu
         Lists an FMU's variables.
 
-Bad input gets one line naming the problem, and exit status 2.
+Exit status: 0 done; 1 `validate` found a problem; 2 bad input (one line on stderr naming
+it, nothing run); 3 an FMU failed during the run (the CSV holds the results up to the
+failure, marked `failed`); 130 / 143 stopped by Ctrl-C / SIGTERM (the results so far are
+written, marked `interrupted`).
+
+Result files are written atomically (a temporary file, then renamed). While the CSV is
+being written a further Ctrl-C or SIGTERM waits until it is complete; the figures, which
+`cosim plot` can draw again, are abandoned on one.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import signal
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -37,54 +49,91 @@ DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
 DEPLOYMENT_OUTPUTS = ["tension", "in_plane_angle", "length", "length_rate", "n_particles",
                       "slack", "slack_segments", "att_roll", "att_pitch", "att_yaw",
                       "rate_roll", "rate_pitch", "rate_yaw", "constraint_error"]
+EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, EXIT_RUN_FAILED = 0, 1, 2, 3
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class UsageError(Exception):
     """Bad input from the user: reported in one line, exit status 2."""
 
 
-def parse_assignments(items: list[str]) -> dict[str, float]:
+class Stopped(KeyboardInterrupt):
+    """SIGINT or SIGTERM outside a run's loop: the command stops, cleaning up."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_stopped(signum, frame):
+    raise Stopped(signum)
+
+
+def parse_assignments(items: list[str], option: str = "--set") -> dict[str, str]:
+    """name=value pairs, the value kept as text: its type (Real, Integer, Boolean) is the
+    variable's, and the conversion is exact (cosim.ssp.typed_value)."""
     values = {}
     for item in items:
         name, sep, text = item.partition("=")
-        if not sep or not name:
-            raise UsageError(f"--set expects name=value, got '{item}'")
-        try:
-            values[name] = float(text)
-        except ValueError:
-            raise UsageError(f"--set {name}: '{text}' is not a number") from None
+        name = name.strip()
+        if not sep or not name or not text.strip():
+            raise UsageError(f"{option} expects name=value, got '{item}'")
+        if name in values:
+            raise UsageError(f"{option} {name} is given twice ('{values[name]}', '{text}')")
+        values[name] = text.strip()
     return values
 
 
-def parse_instance_assignments(items: list[str]) -> dict[str, dict[str, float]]:
-    out: dict[str, dict[str, float]] = {}
+def parse_instance_assignments(items: list[str]) -> dict[str, dict[str, str]]:
+    out: dict[str, dict[str, str]] = {}
     for name, value in parse_assignments(items).items():
         instance, dot, param = name.partition(".")
         if not dot or not instance or not param:
-            raise UsageError(f"--set expects instance.param=value, got '{name}'")
+            raise UsageError(f"--set expects instance.param=value, got '{name}={value}'")
         out.setdefault(instance, {})[param] = value
     return out
 
 
+class _Tracked:
+    """stderr as the progress bar sees it: remembers whether a line is left open."""
+
+    def __init__(self, stream):
+        self.stream, self.open_line = stream, False
+
+    def write(self, text: str) -> int:
+        if text:
+            self.open_line = not text.endswith("\n")
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
 class Progress:
-    """A progress bar over simulated time, with the real-time factor; Ctrl-C stops the run
-    at the next step and keeps what was recorded."""
+    """A progress bar over simulated time, with the real-time factor. Ctrl-C or SIGTERM
+    stops the run at the next step and keeps what was recorded."""
 
     def __init__(self, stop_time: float, label: str):
         from tqdm import tqdm
 
         self.stop_time = stop_time
+        self.stream = _Tracked(sys.stderr)
         # delay: a run that fails at once prints its one error line, no bar
         self.bar = tqdm(total=stop_time, unit="s sim", desc=label, dynamic_ncols=True, delay=0.5,
+                        file=self.stream,
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s "
                                    "[{elapsed}<{remaining}{postfix}]")
         self.start = time.perf_counter()
         self.last_update = 0.0
-        self.interrupted = False
-        self._previous = signal.signal(signal.SIGINT, self._on_interrupt)
+        self.signal: int | None = None
+        self._previous = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
 
-    def _on_interrupt(self, signum, frame):
-        self.interrupted = True
+    def _on_signal(self, signum, frame):
+        self.signal = self.signal or signum
+
+    @property
+    def interrupted(self) -> bool:
+        return self.signal is not None
 
     def __call__(self, sim_time: float, *_) -> bool:
         now = time.perf_counter()
@@ -97,80 +146,177 @@ class Progress:
         return not self.interrupted
 
     def close(self) -> None:
+        """Close the bar, ending its line (what follows starts on a line of its own)."""
         self.bar.close()
-        signal.signal(signal.SIGINT, self._previous)
+        if self.stream.open_line:
+            self.stream.write("\n")
+            self.stream.flush()
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """A stop signal during the block waits for its end (the CSV is written whole)."""
+    caught: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
+                for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if caught:
+        raise Stopped(caught[0])
+
+
+# ---- runs -----------------------------------------------------------------------------
+def _check_output(folder: str, names: list[str]) -> Path:
+    problems = results.output_problems(Path(folder), names)
+    if problems:
+        raise UsageError("; ".join(problems))
+    return Path(folder)
+
+
+def _execute(source, stop: float, overrides: dict, algorithm: str | None, label: str,
+             ) -> tuple[dict, dict, str | None]:
+    """Run through the runner with a progress bar: the columns, the metadata, and the
+    failure's one-line account (None if the run did not fail)."""
+    from fmpy.fmi1 import FMICallException
+
+    from cosim.scenarios import runner
+    from cosim.ssp import ScenarioError
+
+    bars: list[Progress] = []
+
+    def start_progress(scenario, stop_time):
+        bars.append(Progress(stop_time, label))
+        return bars[0]
+    failure = None
+    try:
+        columns, metadata = runner.run(source, stop, overrides, algorithm, start_progress)
+    except runner.RunFailedError as error:
+        columns, metadata, failure = error.columns, error.metadata, str(error)
+    except (ScenarioError, FMICallException) as error:
+        raise UsageError(str(error)) from None
+    finally:
+        for bar in bars:
+            bar.close()
+    signum = bars[0].signal if bars else None
+    metadata["interrupted"] = signum is not None
+    if signum is not None:
+        metadata["signal"] = signal.Signals(signum).name
+    return columns, metadata, failure
+
+
+def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
+            draw_figures: Callable[[], list[Path]]) -> int:
+    """Write the CSV (whole, whatever signals come), then the figures; say where they are;
+    the exit status."""
+    with signals_deferred():
+        results.write_csv(csv_path, columns, metadata)
+    if failure is not None:
+        print(f"cosim: run {failure}", file=sys.stderr)
+    print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
+          + (" - interrupted, partial results kept" if metadata["interrupted"] else "")
+          + (" - failed, results up to the failure kept" if failure else ""))
+    print(f"results: {csv_path}", flush=True)
+    for figure in draw_figures():
+        print(f"figure:  {figure}")
+    if failure is not None:
+        return EXIT_RUN_FAILED
+    if metadata["interrupted"]:
+        return 128 + signal.Signals[metadata["signal"]].value
+    return EXIT_OK
+
+
+def run_scenario(args) -> int:
+    from cosim.ssp import ScenarioError, read_ssd
+
+    overrides = parse_instance_assignments(args.set)
+    try:
+        scenario = read_ssd(args.scenario)
+    except ScenarioError as error:
+        raise UsageError(str(error)) from None
+    stop = args.stop_time if args.stop_time is not None else scenario.stop_time
+    if not (math.isfinite(stop) and stop > scenario.start_time):
+        raise UsageError(f"--stop-time must be after the start time, got {stop}")
+    out = _check_output(args.output, [f"{scenario.name}{suffix}" for suffix in (
+        ".csv", ".png", "_pointing_error.png", "_first_insertion.png")])
+    columns, metadata, failure = _execute(scenario, stop, overrides, args.algorithm,
+                                          scenario.name)
+    return _finish(columns, metadata, failure, out / f"{scenario.name}.csv",
+                   lambda: draw(columns, scenario.name, out))
 
 
 def run_deployment(args) -> int:
-    from fmpy import simulate_fmu
+    from cosim.scenarios import runner
+    from cosim.ssp import Component, Scenario, ScenarioError, typed_value
 
     fmu = Path(args.fmu_dir) / "TetherSpacecraft.fmu"
     if not fmu.is_file():
         raise UsageError(f"FMU not found: {fmu} (build it with `make fmus`)")
-    params = {"alpha": args.alpha} | parse_assignments(args.set)
-    known = _variable_names(fmu, causality="parameter")
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise UsageError(f"unknown parameter(s) of TetherSpacecraft: {', '.join(unknown)}")
     if not (math.isfinite(args.stop_time) and args.stop_time > 0):
         raise UsageError(f"--stop-time must be > 0, got {args.stop_time}")
     if not (math.isfinite(args.step) and 0 < args.step <= args.stop_time):
         raise UsageError(f"--step must be in (0, stop time], got {args.step}")
-    progress = Progress(args.stop_time, f"deployment alpha={params['alpha']:g}")
-    started = time.perf_counter()
+    params = {"alpha": args.alpha} | parse_assignments(args.set)
     try:
-        result = simulate_fmu(str(fmu), stop_time=args.stop_time, output_interval=args.step,
-                              start_values=params, output=DEPLOYMENT_OUTPUTS,
-                              step_finished=progress, fmi_type="CoSimulation")
-    except Exception as error:  # an FMU error: report in one line, keep nothing half-written
-        progress.close()
-        print(f"cosim: simulation failed: {error}", file=sys.stderr)
-        return 1
-    progress.close()
-    wall = time.perf_counter() - started
-    columns = {name: np.asarray(result[name], float) for name in result.dtype.names}
-    out = Path(args.output)
-    tag = f"deployment_alpha{params['alpha']:g}"
-    metadata = {"scenario": "deployment", "fmu": str(fmu), "parameters": params,
-                "stop_time": float(columns["time"][-1]), "requested_stop_time": args.stop_time,
-                "communication_step": args.step, "wall_time_s": round(wall, 3),
-                "interrupted": progress.interrupted}
-    csv_path = results.write_csv(out / f"{tag}.csv", columns, metadata)
-    png_path = plots.deployment_figure(
-        columns, out / f"{tag}_fig2.png",
-        f"Tethered payload deployment, alpha = {params['alpha']:g} (the note's Fig. 2)")
-    _summarise(columns, wall, progress.interrupted)
-    print(f"results: {csv_path}\nfigure:  {png_path}")
-    return 130 if progress.interrupted else 0
+        alpha = typed_value("Real", params["alpha"], "alpha")
+        scenario = Scenario(
+            name="deployment", path=Path("deployment"),
+            components={"tether": Component("tether", fmu)}, connections=[],
+            start_time=0.0, stop_time=args.stop_time, base_step=args.step,
+            output_interval=args.step, outputs=[("tether", n) for n in DEPLOYMENT_OUTPUTS])
+        typed = runner.check_scenario(scenario, {"tether": params})["tether"]
+    except ScenarioError as error:
+        raise UsageError(str(error).replace("tether.", "")) from None
+    tag = f"deployment_alpha{alpha:g}"
+    out = _check_output(args.output, [f"{tag}.csv", f"{tag}_fig2.png"])
+    columns, metadata, failure = _execute(scenario, args.stop_time, {"tether": params}, None,
+                                          f"deployment alpha={alpha:g}")
+    columns = {name.removeprefix("tether."): values for name, values in columns.items()}
+    metadata = {"scenario": "deployment", "fmu": str(fmu), "parameters": typed,
+                "requested_stop_time": args.stop_time, "communication_step": args.step
+                } | metadata
+
+    def figures() -> list[Path]:
+        _summarise(columns)
+        return [plots.deployment_figure(
+            columns, out / f"{tag}_fig2.png",
+            f"Tethered payload deployment, alpha = {alpha:g} (the note's Fig. 2)")]
+    return _finish(columns, metadata, failure, out / f"{tag}.csv", figures)
 
 
-def _summarise(columns, wall: float, interrupted: bool) -> None:
+def _summarise(columns) -> None:
     t = columns["time"]
     slack = columns["slack"] > 0
-    lines = [f"simulated {t[-1]:.0f} s in {wall:.1f} s ({t[-1] / max(wall, 1e-9):,.0f}x real time)"
-             + (" - interrupted, partial results kept" if interrupted else ""),
-             f"peak in-plane angle {np.degrees(columns['in_plane_angle'].max()):.1f} deg, "
-             f"final length {columns['length'][-1]:.1f} m, "
-             f"{int(columns['n_particles'][-1])} particles",
-             "slack: " + (f"first at t = {t[np.argmax(slack)]:.0f} s, "
-                          f"{slack.mean() * 100:.1f} % of samples" if slack.any() else "none")]
-    print("\n".join(lines))
+    print(f"peak in-plane angle {np.degrees(np.nanmax(columns['in_plane_angle'])):.1f} deg, "
+          f"final length {columns['length'][-1]:.1f} m, "
+          f"{int(columns['n_particles'][-1])} particles")
+    print("slack: " + (f"first at t = {t[np.argmax(slack)]:.0f} s, "
+                       f"{slack.mean() * 100:.1f} % of samples" if slack.any() else "none"))
 
 
-def _variable_names(fmu: Path, causality: str | None = None) -> set[str]:
+def draw(columns, name: str, out: Path) -> list[Path]:
+    figures = [plots.time_histories(columns, out / f"{name}.png", name)]
+    return figures + plots.pointing_figures(columns, out, name)
+
+
+# ---- the other commands ---------------------------------------------------------------
+def _model_description(path: Path):
     from fmpy import read_model_description
 
-    md = read_model_description(str(fmu))
-    return {v.name for v in md.modelVariables if causality is None or v.causality == causality}
+    if not path.is_file():
+        raise UsageError(f"FMU not found: {path}")
+    try:
+        return read_model_description(str(path))
+    except Exception as error:  # not a zip, no modelDescription.xml, a broken one
+        raise UsageError(f"{path}: not an FMU ({error or type(error).__name__})") from None
 
 
 def show_info(args) -> int:
-    from fmpy import read_model_description
-
-    fmu = Path(args.fmu)
-    if not fmu.is_file():
-        raise UsageError(f"FMU not found: {fmu}")
-    md = read_model_description(str(fmu))
+    md = _model_description(Path(args.fmu))
     print(f"{md.modelName}  (FMI {md.fmiVersion}, {md.generationTool})")
     if md.description:
         print(md.description)
@@ -178,7 +324,7 @@ def show_info(args) -> int:
     for v in md.modelVariables:
         print(f"{v.name:28} {v.causality:11} {v.type:8} {v.unit or '':10} "
               f"{v.start if v.start is not None else '':>12}  {v.description or ''}")
-    return 0
+    return EXIT_OK
 
 
 def run_pointing_study(args) -> int:
@@ -191,7 +337,8 @@ def run_pointing_study(args) -> int:
         if not (Path(args.fmu_dir) / f"{fmu}.fmu").is_file():
             raise UsageError(f"FMU not found: {Path(args.fmu_dir) / fmu}.fmu (`make fmus`)")
     pointing.FMU_DIR = Path(args.fmu_dir)
-    out = Path(args.output)
+    out = _check_output(args.output, ["pointing_eq1_fig2.png", "pointing_eq1.csv",
+                                      "pointing_ten_percent_rule.png", "pointing_sweep.csv"])
     ratios = {"subreflector": np.round(np.arange(0.05, 0.62, 0.05), 3),
               "main_reflector": np.round(np.arange(0.05, 0.42, 0.025), 3)}
     total = (len(pointing_study.FIG2_RATES_DEG) * len(pointing_study.FIG2_FREQUENCIES)
@@ -227,50 +374,7 @@ def run_pointing_study(args) -> int:
               f"{r['peak_deg']:10.2e} {r['rms_deg']:10.2e} {r['margin']:7.2f} "
               f"{r['limit_ratio']:20.3f}")
     print(f"figures: {figure1}\n         {figure2}")
-    return 0
-
-
-def run_scenario(args) -> int:
-    from fmpy.fmi1 import FMICallException
-
-    from cosim.scenarios import runner
-    from cosim.ssp import ScenarioError, read_ssd
-
-    overrides = parse_instance_assignments(args.set)
-    try:
-        scenario = read_ssd(args.scenario)
-        stop = args.stop_time if args.stop_time is not None else scenario.stop_time
-        if not (math.isfinite(stop) and stop > scenario.start_time):
-            raise UsageError(f"--stop-time must be after the start time, got {stop}")
-        bars: list[Progress] = []
-
-        def start_progress(scenario, stop_time):
-            bars.append(Progress(stop_time, scenario.name))
-            return bars[0]
-        try:
-            columns, metadata = runner.run(args.scenario, stop, overrides, args.algorithm,
-                                           start_progress)
-        finally:
-            for bar in bars:
-                bar.close()
-    except ScenarioError as error:
-        raise UsageError(str(error)) from None
-    except FMICallException as error:
-        raise UsageError(str(error)) from None
-    out = Path(args.output)
-    csv_path = results.write_csv(out / f"{scenario.name}.csv", columns, metadata)
-    figures = draw(columns, scenario.name, out)
-    print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
-          + (" - interrupted, partial results kept" if metadata["interrupted"] else ""))
-    print(f"results: {csv_path}")
-    for figure in figures:
-        print(f"figure:  {figure}")
-    return 130 if metadata["interrupted"] else 0
-
-
-def draw(columns, name: str, out: Path) -> list[Path]:
-    figures = [plots.time_histories(columns, out / f"{name}.png", name)]
-    return figures + plots.pointing_figures(columns, out, name)
+    return EXIT_OK
 
 
 def plot_result(args) -> int:
@@ -279,84 +383,186 @@ def plot_result(args) -> int:
         raise UsageError(f"result not found: {path}")
     try:
         columns, _ = results.read_csv(path)
-    except (ValueError, KeyError) as error:
+    except (ValueError, UnicodeDecodeError) as error:
         raise UsageError(f"{path}: not a cosim result ({error})") from None
+    if "time" not in columns:
+        raise UsageError(f"{path}: not a cosim result (no 'time' column)")
+    if not len(columns["time"]):
+        raise UsageError(f"{path}: no rows to draw")
+    _check_output(str(path.parent), [f"{path.stem}.png"])
     for figure in draw(columns, path.stem, path.parent):
         print(f"figure:  {figure}")
-    return 0
+    return EXIT_OK
 
 
 def validate_all(args) -> int:
+    """Each FMU: fmpy's validation. Each scenario: the SSP schema, then everything `run`
+    checks before its first step (`runner.prepare`: names, types, steps, the output
+    grid, the FMUs' own refusal of the parameter values)."""
     from fmpy.validation import validate_fmu
 
     from cosim.scenarios import runner
-    from cosim.ssp import ScenarioError, read_ssd
+    from cosim.ssp import ScenarioError
 
+    if args.paths:
+        paths = [Path(p) for p in args.paths]
+        for path in paths:
+            if not path.is_file() or path.suffix not in (".fmu", ".ssd"):
+                raise UsageError(f"not an .fmu or .ssd file: {path}")
+    else:
+        paths = sorted(Path(args.fmu_dir).glob("*.fmu"))
+        if not paths:
+            raise UsageError(f"no FMUs in {args.fmu_dir} (`make fmus` builds them)")
+        paths += sorted(Path(args.scenarios).glob("*.ssd"))
     failed = 0
-    fmus = sorted(Path(args.fmu_dir).glob("*.fmu"))
-    if not fmus:
-        raise UsageError(f"no FMUs in {args.fmu_dir} (`make fmus` builds them)")
-    for fmu in fmus:
-        problems = validate_fmu(str(fmu))
-        print(f"{fmu.name:28} " + ("valid" if not problems else "; ".join(problems)))
+    for path in paths:
+        if path.suffix == ".fmu":
+            try:
+                problems = validate_fmu(str(path))
+            except Exception as error:  # not a zip, or no model description
+                problems = [f"not an FMU ({error or type(error).__name__})"]
+            verdict = "valid" if not problems else "; ".join(problems)
+        else:
+            try:
+                _, system, _, _ = runner.prepare(path)
+                system.free()
+                problems = []
+                verdict = (f"valid (SSP 1.0 schema; {len(system.instances)} components, "
+                           f"{len(system.connections)} connections, no algebraic loop)")
+            except ScenarioError as error:
+                problems = [str(error)]
+                verdict = str(error)
+        print(f"{path.name:28} {verdict}")
         failed += bool(problems)
-    for ssd in sorted(Path(args.scenarios).glob("*.ssd")):
-        try:
-            system = runner.build_system(read_ssd(ssd))
-            system.free()
-            print(f"{ssd.name:28} valid ({len(system.instances)} components, "
-                  f"{len(system.connections)} connections, no algebraic loop)")
-        except (ScenarioError, ValueError) as error:
-            print(f"{ssd.name:28} {error}")
-            failed += 1
-    return 1 if failed else 0
+    return EXIT_PROBLEMS if failed else EXIT_OK
+
+
+# ---- the parser -----------------------------------------------------------------------
+class Parser(argparse.ArgumentParser):
+    """argparse, with its complaints as UsageError: one line, exit status 2."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+FMU_DIR_HELP = f"folder of the built FMUs (default {DEFAULT_FMU_DIR})"
+OUTPUT_HELP = ("folder for the CSV and PNG files, created if missing, checked before the "
+               "run (default results)")
+
+
+def register_run(sub) -> None:
+    run = sub.add_parser("run", help="run an SSP scenario (.ssd) with this master",
+                         description="Run an SSP 1.0 scenario with this project's master; "
+                                     "write SCENARIO.csv and its figures.")
+    run.add_argument("scenario", help="the .ssd file, e.g. orchestration/mission.ssd")
+    run.add_argument("--stop-time", type=float, default=None, metavar="S",
+                     help="simulated time to stop at, s (default: the scenario's "
+                          "DefaultExperiment stopTime)")
+    run.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                     help="a parameter or input start value of one component, in the FMU's "
+                          "SI units, overriding its .ssv; an Integer must be whole and 32-bit,"
+                          " a Boolean true/false/1/0; repeat for several (default: none)")
+    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], default=None,
+                     help="the coupling scheme (default: the scenario's, from its "
+                          "org.cosim.run annotation, else jacobi)")
+    run.add_argument("--output", default="results", metavar="DIR", help=OUTPUT_HELP)
+    run.set_defaults(func=run_scenario)
+
+
+def register_deployment(sub) -> None:
+    dep = sub.add_parser("deployment", help="run the note's deployment and draw its Fig. 2",
+                         description="Run the tether deployment from the TetherSpacecraft FMU "
+                                     "alone and draw the note's Fig. 2.")
+    dep.add_argument("--alpha", default="0.7", metavar="A",
+                     help="the deployment rate parameter alpha, dimensionless (default 0.7, "
+                          "the note's)")
+    dep.add_argument("--stop-time", type=float, default=21600.0, metavar="S",
+                     help="simulated time, s (default 21600, the note's 6 h)")
+    dep.add_argument("--step", type=float, default=0.5, metavar="H",
+                     help="communication and output step, s (default 0.5, the note's)")
+    dep.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                     help="any TetherSpacecraft parameter, SI units (`cosim info` lists them; "
+                          "default: the FMU's); repeat for several")
+    dep.add_argument("--output", default="results", metavar="DIR", help=OUTPUT_HELP)
+    dep.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), metavar="DIR",
+                     help=FMU_DIR_HELP)
+    dep.set_defaults(func=run_deployment)
+
+
+def register_pointing_study(sub) -> None:
+    study = sub.add_parser("pointing-study", help="the antenna pointing loop's design analysis",
+                           description="Eq. (1) and the fragment's Fig. 2, the 1/10 rule and "
+                                       "the conclusion, from the assembled FMUs (about 40 s).")
+    study.add_argument("--output", default="results", metavar="DIR", help=OUTPUT_HELP)
+    study.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), metavar="DIR",
+                       help=FMU_DIR_HELP)
+    study.set_defaults(func=run_pointing_study)
+
+
+def register_plot(sub) -> None:
+    plot = sub.add_parser("plot", help="draw a result CSV again",
+                          description="Draw a result CSV's time histories (related columns "
+                                      "share a panel, constant ones are listed) and the "
+                                      "pointing figures where they apply, beside the CSV.")
+    plot.add_argument("result", help="a CSV written by cosim run or cosim deployment")
+    plot.set_defaults(func=plot_result)
+
+
+def register_validate(sub) -> None:
+    check = sub.add_parser("validate", help="check FMUs and scenarios",
+                           description="Check FMUs (fmpy validate) and scenarios (SSP 1.0 "
+                                       "schema, then all a run checks before its first step). "
+                                       "Exit status 1 if any is not valid.")
+    check.add_argument("paths", nargs="*", metavar="PATH",
+                       help=".fmu or .ssd files (default: every FMU in --fmu-dir and every "
+                            "scenario in --scenarios)")
+    check.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), metavar="DIR",
+                       help=FMU_DIR_HELP)
+    check.add_argument("--scenarios", default=str(ROOT / "orchestration"), metavar="DIR",
+                       help=f"folder of .ssd scenarios (default {ROOT / 'orchestration'})")
+    check.set_defaults(func=validate_all)
+
+
+def register_info(sub) -> None:
+    info = sub.add_parser("info", help="list an FMU's variables",
+                          description="List an FMU's variables: causality, type, unit, start "
+                                      "value and description.")
+    info.add_argument("fmu", help="the .fmu file")
+    info.set_defaults(func=show_info)
+
+
+# One line per command: a module with its own commands adds its `register` here.
+COMMANDS = [register_run, register_deployment, register_pointing_study, register_plot,
+            register_validate, register_info]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cosim", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    dep = sub.add_parser("deployment", help="run the note's deployment and draw its Fig. 2")
-    dep.add_argument("--alpha", type=float, default=0.7)
-    dep.add_argument("--stop-time", type=float, default=21600.0, help="s (default 21600)")
-    dep.add_argument("--step", type=float, default=0.5,
-                     help="communication and output step, s (default 0.5, the note's)")
-    dep.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                     help="any TetherSpacecraft parameter, SI units")
-    dep.add_argument("--output", default="results", help="folder for CSV and PNG")
-    dep.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
-    dep.set_defaults(func=run_deployment)
-    study = sub.add_parser("pointing-study", help="the antenna pointing loop's design analysis")
-    study.add_argument("--output", default="results")
-    study.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
-    study.set_defaults(func=run_pointing_study)
-    run = sub.add_parser("run", help="run an SSP scenario")
-    run.add_argument("scenario")
-    run.add_argument("--stop-time", type=float, default=None)
-    run.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
-    run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], default=None)
-    run.add_argument("--output", default="results")
-    run.set_defaults(func=run_scenario)
-    plot = sub.add_parser("plot", help="draw a result CSV")
-    plot.add_argument("result")
-    plot.set_defaults(func=plot_result)
-    check = sub.add_parser("validate", help="validate every built FMU and scenario")
-    check.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
-    check.add_argument("--scenarios", default=str(ROOT / "orchestration"))
-    check.set_defaults(func=validate_all)
-    info = sub.add_parser("info", help="list an FMU's variables")
-    info.add_argument("fmu")
-    info.set_defaults(func=show_info)
+    lines = __doc__.split("\n\n")
+    parser = Parser(prog="cosim", description=" ".join(lines[0].split()),
+                    epilog=" ".join(lines[2].split()),
+                    formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in COMMANDS:
+        register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _raise_stopped)  # as SIGINT: clean up, stop
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except UsageError as error:
         print(f"cosim: {error}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except Stopped as stop:
+        print(f"cosim: stopped by {signal.Signals(stop.signum).name}", file=sys.stderr)
+        return 128 + stop.signum
+    except KeyboardInterrupt:
+        print("cosim: stopped by SIGINT", file=sys.stderr)
+        return 128 + signal.SIGINT
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

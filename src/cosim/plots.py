@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -9,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
+from cosim.results import atomic_path
 
 
 def deployment_figure(columns: dict[str, np.ndarray], path: Path, title: str) -> Path:
@@ -82,27 +86,91 @@ def sweep_figure(sweeps: dict[str, list], limits: dict[str, float], path: Path) 
 
 
 def _save(fig, path: Path) -> Path:
+    """Write the figure atomically (an interrupted save leaves no truncated PNG)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as temporary:
+            fig.savefig(temporary, dpi=120, format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return path
 
 
+AXIS_PREFIXES = ("roll_", "pitch_", "yaw_")
+AXIS_SUFFIX = re.compile(r"_(?:[0-9]+|[xyz]|roll|pitch|yaw)$")
+
+
+def panel_key(column: str) -> str:
+    """The panel a column belongs to: its name with the axis or index it carries replaced
+    by '*' (`tether.att_roll` and `tether.att_pitch` share `tether.att_*`,
+    `roll_sensor.pointing_error` and `pitch_sensor.pointing_error` share
+    `*_sensor.pointing_error`)."""
+    instance, dot, variable = column.rpartition(".")
+    for prefix in AXIS_PREFIXES:
+        if instance.startswith(prefix) and len(instance) > len(prefix):
+            instance = "*_" + instance[len(prefix):]
+            break
+    variable = AXIS_SUFFIX.sub("_*", variable)
+    return f"{instance}{dot}{variable}"
+
+
+def panels(columns: dict[str, np.ndarray]) -> tuple[dict[str, list[str]], list[str]]:
+    """The varying columns grouped into panels (by `panel_key`, in the order of first
+    appearance), and the columns that are constant, which are named, not drawn."""
+    groups: dict[str, list[str]] = {}
+    constant = []
+    for name in columns:
+        if name == "time":
+            continue
+        values = np.asarray(columns[name], float)
+        finite = values[np.isfinite(values)]
+        if len(values) and len(finite) == len(values) and np.all(finite == finite[0]):
+            constant.append(name)
+        else:
+            groups.setdefault(panel_key(name), []).append(name)
+    return groups, constant
+
+
+def _drawable(values: np.ndarray) -> tuple[np.ndarray, str]:
+    """Finite values scaled by a power of ten where their span would overflow the axis
+    arithmetic (near 1e308), with the label's note."""
+    values = np.where(np.isfinite(values), values, np.nan)
+    peak = np.nanmax(np.abs(values)) if np.any(np.isfinite(values)) else 0.0
+    if peak > 1e150:
+        exponent = int(np.floor(np.log10(peak)))
+        return values / 10.0**exponent, f" [x 1e{exponent}]"
+    return values, ""
+
+
 def time_histories(columns: dict[str, np.ndarray], path: Path, title: str) -> Path:
-    """Every recorded variable against time, one panel each (angles in deg)."""
-    names = [n for n in columns if n != "time"]
-    fig, axes = plt.subplots(len(names), 1, figsize=(8, 1.6 * len(names) + 1), sharex=True,
-                             squeeze=False)
+    """Every recorded variable against time: related columns (axes, indices) share a
+    panel; constant columns are listed with their value instead of drawn as flat lines.
+    Non-finite values are left out."""
+    groups, constant = panels(columns)
     t = columns["time"]
-    for ax, name in zip(axes[:, 0], names, strict=True):
-        values = columns[name]
-        ax.plot(t, values, lw=0.6)
-        ax.set_ylabel(name, fontsize=7, rotation=0, ha="right")
+    count = max(len(groups), 1)
+    fig, axes = plt.subplots(count, 1, figsize=(8, 1.8 * count + 1.4), sharex=True,
+                             squeeze=False)
+    for ax, (key, names) in zip(axes[:, 0], groups.items(), strict=False):
+        notes = set()
+        for name in names:
+            values, note = _drawable(np.asarray(columns[name], float))
+            notes.add(note)
+            label = name if len(names) > 1 else None
+            ax.plot(t, values, lw=0.6, label=label)
+        ax.set_ylabel(key + "".join(sorted(notes)), fontsize=7, rotation=0, ha="right")
+        if len(names) > 1:
+            ax.legend(fontsize=6, loc="best")
         ax.grid(alpha=0.3)
+    if not groups:
+        axes[0, 0].set_axis_off()
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title)
-    fig.tight_layout()
+    if constant:
+        listed = ", ".join(f"{n} = {columns[n][0]:g}" for n in constant)
+        fig.text(0.01, 0.005, textwrap.fill(f"constant, not drawn: {listed}", 130),
+                 fontsize=6, va="bottom")
+    fig.tight_layout(rect=(0, 0.02 + 0.012 * (len(constant) // 6) if constant else 0, 1, 1))
     return _save(fig, path)
 
 

@@ -1,19 +1,68 @@
-"""Results as CSV: '# key: value' lines with the run's settings, then a header and rows."""
+"""Results as CSV: '# key: value' lines with the run's settings, then a header and rows.
+
+Every result file is written atomically: into a temporary file beside it, then renamed
+over the target. An interruption while writing leaves the old file or none, never a
+truncated one; the reader also refuses a file whose rows do not match its header.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside `path` to write to; renamed to `path` when the block ends
+    without an exception, removed otherwise."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".part")
+    os.close(handle)
+    os.chmod(temporary, 0o666 & ~_UMASK)  # as an ordinary new file, not mkstemp's 0600
+    try:
+        yield Path(temporary)
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        raise
+
+
+def output_problems(folder: Path, file_names: list[str]) -> list[str]:
+    """Why results could not be written into `folder` as `file_names` (empty if they
+    can): checked before a run, not after it. Creates the folder."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        return [f"--output {folder}: cannot create the folder ({error.strerror})"]
+    if not folder.is_dir():
+        return [f"--output {folder}: not a folder"]
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        return [f"--output {folder}: cannot write there ({error.strerror})"]
+    return [f"--output {folder}: {name} exists and is not a file" for name in file_names
+            if (folder / name).exists() and not (folder / name).is_file()]
+
 
 def write_csv(path: Path, columns: dict[str, np.ndarray], metadata: dict) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     names = list(columns)
-    with path.open("w", newline="") as f:
+    with atomic_path(path) as temporary, temporary.open("w", newline="") as f:
         for key, value in metadata.items():
             f.write(f"# {key}: {json.dumps(value)}\n")
         writer = csv.writer(f)
@@ -23,17 +72,30 @@ def write_csv(path: Path, columns: dict[str, np.ndarray], metadata: dict) -> Pat
 
 
 def read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Columns by name, and the metadata. ValueError for a file that is not a whole
+    result (no header, a row of the wrong length, a value that is not a number)."""
     metadata, header, rows = {}, None, []
     with Path(path).open() as f:
-        for line in f:
+        for number, line in enumerate(f, 1):
             if line.startswith("#"):
                 key, _, value = line[1:].partition(":")
-                metadata[key.strip()] = json.loads(value)
+                try:
+                    metadata[key.strip()] = json.loads(value)
+                except json.JSONDecodeError:
+                    raise ValueError(f"line {number}: metadata '{key.strip()}' is not "
+                                     "JSON") from None
             elif header is None:
                 header = next(csv.reader([line]))
             elif line.strip():
-                rows.append([float(x) for x in line.split(",")])
+                row = line.split(",")
+                if len(row) != len(header):
+                    raise ValueError(f"line {number} has {len(row)} values, the header "
+                                     f"{len(header)}")
+                try:
+                    rows.append([float(x) for x in row])
+                except ValueError:
+                    raise ValueError(f"line {number}: not a number") from None
     if header is None:
-        raise ValueError(f"{path}: no header row")
+        raise ValueError("no header row")
     data = np.array(rows, float).reshape(-1, len(header))
     return {name: data[:, i] for i, name in enumerate(header)}, metadata

@@ -75,6 +75,17 @@ class MasterSettings:
         return out
 
 
+class RunFailedError(Exception):
+    """An FMU failed after the first macro step. `columns` hold what was recorded before
+    the failing step; `metadata["failed"]` gives its start time, the instance and the
+    FMU's message."""
+
+    def __init__(self, error: Exception, columns: dict[str, np.ndarray], metadata: dict):
+        failed = metadata["failed"]
+        super().__init__(f"failed in the step from t = {failed['time']:g} s: {error}")
+        self.error, self.columns, self.metadata = error, columns, metadata
+
+
 class _Reader:
     """One batch of outputs (one FMI get call), into connections idx."""
 
@@ -413,7 +424,9 @@ class Master:
                                                                       dict]:
         """Run to stop_time; record (instance, variable) every output_interval (a whole
         number of macro steps). progress(t) returning False stops the run early (what
-        was recorded is kept and the metadata says so)."""
+        was recorded is kept and the metadata says so). An FMU failing a later macro step
+        raises RunFailedError with what was recorded before it; failing the first, the FMI
+        error itself."""
         H = self.settings.macro_step
         steps, every = self.check_run(stop_time, record, output_interval, start_time)
         read = self._recorder(record)
@@ -429,6 +442,8 @@ class Master:
         times, rows = [], []
         started = clock.perf_counter()
         interrupted = False
+        failure: Exception | None = None
+        failed: dict | bool = False
         for k in range(steps + 1):
             t = start_time + k * H
             if k % every == 0:
@@ -442,20 +457,28 @@ class Master:
             try:
                 new = self.step(t, at_t, before)
             except Exception as error:
-                raise explained(error, self.system.instances.values()) from None
+                error = explained(error, self.system.instances.values())
+                if k == 0:  # nothing computed yet: the FMU refused the set-up
+                    raise error from None
+                failure = error
+                failed = {"time": t, "instance": getattr(error, "instance", None),
+                          "message": str(error)}
+                break
             before, at_t = at_t, new
-        if progress is not None and not interrupted:
+        if progress is not None and not interrupted and failure is None:
             progress(start_time + steps * H)
         data = np.array(rows, float).reshape(len(rows), len(record))
         columns = {"time": np.array(times)}
         columns |= {f"{n}.{v}": data[:, i] for i, (n, v) in enumerate(record)}
         metadata = {"settings": asdict(self.settings), "start_time": start_time,
                     "stop_time": stop_time, "reached_time": float(times[-1]),
-                    "interrupted": interrupted,
+                    "interrupted": interrupted, "failed": failed,
                     "wall_time_s": round(clock.perf_counter() - started, 3),
                     "executor": "C" if self.executor is not None else "Python",
                     "iterations": self.iterations_total,
                     "unconverged_steps": self.unconverged_steps,
                     "connections": [str(c) for c in self.connections],
                     "order": self.system.order}
+        if failure is not None:
+            raise RunFailedError(failure, columns, metadata)
         return columns, metadata

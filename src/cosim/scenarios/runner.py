@@ -1,19 +1,52 @@
-"""Runs an SSP scenario with this project's master: loads the FMUs, checks every name and
-parameter before anything runs, and returns the recorded columns and the run's settings."""
+"""Runs an SSP scenario with this project's master: loads the FMUs, checks every name,
+parameter and setting before anything runs, and returns the recorded columns and the
+run's settings.
+
+A run that an FMU fails after its first macro step raises `RunFailedError`, which carries
+what was recorded up to the failure (the metadata say `failed`, with the time, the
+instance and the FMU's message). A failure before that, in initialisation or the first
+step, is the FMU refusing the set-up (a bad value, a step it cannot take): a
+ScenarioError, reported like any bad input.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
 
+from fmpy.fmi1 import FMICallException
+
 from cosim.master.instance import FmuInstance, model_description
-from cosim.master.master import Master, MasterSettings
+from cosim.master.master import Master, MasterSettings, RunFailedError
 from cosim.master.system import Connection, System
-from cosim.ssp import Scenario, ScenarioError, read_ssd
+from cosim.ssp import Scenario, ScenarioError, read_ssd, typed_value
+
+Overrides = dict[str, dict[str, str | float | int | bool]]
+
+__all__ = ["RunFailedError", "build_system", "check_scenario", "prepare", "run"]
 
 
-def check_scenario(scenario: Scenario, overrides: dict[str, dict[str, float]]) -> None:
-    """Every FMU exists, every parameter and recorded variable is known: before any run."""
+def _description(comp) -> object:
+    try:
+        return model_description(str(comp.source))
+    except Exception as error:  # a zip that is not an FMU, or a broken modelDescription
+        raise ScenarioError(f"{comp.source}: not an FMU ({error or type(error).__name__}) "
+                            f"(component {comp.name})") from None
+
+
+def _settable(variables: dict, component: str, param: str, where: str):
+    v = variables.get(param)
+    if v is None or v.causality not in ("parameter", "input"):
+        raise ScenarioError(f"{where}unknown parameter {component}.{param}")
+    return v
+
+
+def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
+                   ) -> dict[str, dict[str, float | int | bool]]:
+    """Every FMU exists, every parameter, override and recorded variable is known and of
+    its variable's type: before any run. Returns each component's start values, typed
+    (the .ssv values, then the overrides)."""
+    overrides = overrides or {}
     for name, comp in scenario.components.items():
         if not comp.source.is_file():
             raise ScenarioError(f"FMU not found: {comp.source} (component {name}; "
@@ -21,42 +54,67 @@ def check_scenario(scenario: Scenario, overrides: dict[str, dict[str, float]]) -
     for name in overrides:
         if name not in scenario.components:
             raise ScenarioError(f"--set: no component '{name}' in {scenario.path.name}")
+    start_values = {}
     for name, comp in scenario.components.items():
-        variables = {v.name: v for v in model_description(str(comp.source)).modelVariables}
-        for param in {**comp.parameters, **overrides.get(name, {})}:
-            v = variables.get(param)
-            if v is None or v.causality not in ("parameter", "input"):
-                raise ScenarioError(f"unknown parameter {name}.{param}")
+        variables = {v.name: v for v in _description(comp).modelVariables}
+        values = {}
+        for param, value in comp.parameters.items():
+            v = _settable(variables, name, param, "")
+            given = comp.kinds.get(param, v.type)
+            if given != v.type:
+                raise ScenarioError(f"{name}.{param} is an {v.type} variable, given as "
+                                    f"{given} in its parameter set")
+            values[param] = value
+        for param, value in overrides.get(name, {}).items():
+            v = _settable(variables, name, param, "--set: ")
+            values[param] = typed_value(v.type, value, f"--set {name}.{param}")
+        start_values[name] = values
     for element, variable in scenario.outputs:
         if element not in scenario.components:
             raise ScenarioError(f"output {element}.{variable}: no component '{element}'")
+        if variable not in {v.name for v in _description(scenario.components[element])
+                            .modelVariables}:
+            raise ScenarioError(f"output {element}.{variable}: no variable '{variable}' in "
+                                f"{scenario.components[element].source.name}")
+    return start_values
 
 
-def build_system(scenario: Scenario, overrides: dict[str, dict[str, float]] | None = None,
-                 ) -> System:
-    overrides = overrides or {}
+def build_system(scenario: Scenario, overrides: Overrides | None = None) -> System:
     check_scenario(scenario, overrides)
-    instances = {}
+    instances: dict[str, FmuInstance] = {}
     try:
         for name, comp in scenario.components.items():
             instances[name] = FmuInstance(comp.source, name)
         connections = [Connection(*c) for c in scenario.connections]
-        system = System(instances, connections)
+        return System(instances, connections)
     except (KeyError, ValueError) as error:
-        for inst in instances.values():
-            inst.free()
+        _free(instances)
         raise ScenarioError(str(error).strip("'\"")) from None
-    return system
+    except BaseException:  # a signal while loading: leave no extracted FMU behind
+        _free(instances)
+        raise
 
 
-def run(path: str | Path, stop_time: float | None = None,
-        overrides: dict[str, dict[str, float]] | None = None, algorithm: str | None = None,
-        progress: Callable[[Scenario, float], Callable[[float], bool]] | None = None,
-        ) -> tuple[dict, dict]:
-    """Run the scenario. `progress(scenario, stop_time)`, called once everything is set up
-    and checked, returns the per-step callback (False from it stops the run)."""
-    scenario = read_ssd(path)
-    overrides = overrides or {}
+def _free(instances: dict[str, FmuInstance]) -> None:
+    for inst in instances.values():
+        inst.free()
+
+
+def _scenario(source: str | Path | Scenario) -> Scenario:
+    return source if isinstance(source, Scenario) else read_ssd(source)
+
+
+def prepare(source: str | Path | Scenario, stop_time: float | None = None,
+            overrides: Overrides | None = None, algorithm: str | None = None,
+            ) -> tuple[Scenario, System, Master, float]:
+    """Everything a run needs, checked and initialised: the caller frees the system.
+    `cosim validate` calls this too, so it calls valid only what would run."""
+    scenario = _scenario(source)
+    stop = scenario.stop_time if stop_time is None else stop_time
+    problems = scenario.problems(stop)
+    if problems:
+        raise ScenarioError(f"{scenario.path.name}: " + "; ".join(problems))
+    start_values = check_scenario(scenario, overrides)
     system = build_system(scenario, overrides)
     try:
         settings = MasterSettings(macro_step=scenario.macro_step,
@@ -64,16 +122,36 @@ def run(path: str | Path, stop_time: float | None = None,
                                   extrapolation=scenario.extrapolation,
                                   substeps=scenario.substeps())
         master = Master(system, settings)
-        system.initialize({name: comp.parameters | overrides.get(name, {})
-                           for name, comp in scenario.components.items()})
-        stop = stop_time or scenario.stop_time
         master.check_run(stop, scenario.outputs, scenario.output_interval, scenario.start_time)
+        for name, inst in system.instances.items():
+            inst.initialize(start_values[name], scenario.start_time, stop)
+    except (ValueError, KeyError, FMICallException) as error:
+        system.free()
+        raise ScenarioError(str(error).strip("'\"")) from None
+    except BaseException:
+        system.free()
+        raise
+    return scenario, system, master, stop
+
+
+def run(path: str | Path | Scenario, stop_time: float | None = None,
+        overrides: Overrides | None = None, algorithm: str | None = None,
+        progress: Callable[[Scenario, float], Callable[[float], bool]] | None = None,
+        ) -> tuple[dict, dict]:
+    """Run the scenario. `progress(scenario, stop_time)`, called once everything is set up
+    and checked, returns the per-step callback (False from it stops the run)."""
+    overrides = overrides or {}
+    scenario, system, master, stop = prepare(path, stop_time, overrides, algorithm)
+    extra = {"scenario": str(scenario.path), "overrides": overrides}
+    try:
         on_step = progress(scenario, stop) if progress is not None else None
         columns, metadata = master.run(stop, scenario.outputs, scenario.output_interval,
                                        scenario.start_time, on_step)
-    except (ValueError, KeyError) as error:
+    except RunFailedError as failure:
+        failure.metadata |= extra
+        raise
+    except (ValueError, KeyError, FMICallException) as error:
         raise ScenarioError(str(error).strip("'\"")) from None
     finally:
         system.free()
-    metadata |= {"scenario": str(scenario.path), "overrides": overrides}
-    return columns, metadata
+    return columns, metadata | extra
