@@ -113,30 +113,31 @@ class Progress:
     """A progress bar over simulated time, with the real-time factor. Ctrl-C or SIGTERM
     stops the run at the next step and keeps what was recorded."""
 
-    def __init__(self, stop_time: float, label: str):
+    DELAY = 0.5  # s of wall time before the bar shows
+
+    def __init__(self, stop_time: float, label: str, stops: StopRequests):
         from tqdm import tqdm
 
         self.stop_time = stop_time
         self.stream = _Tracked(sys.stderr)
         # delay: a run that fails at once prints its one error line, no bar
-        self.bar = tqdm(total=stop_time, unit="s sim", desc=label, dynamic_ncols=True, delay=0.5,
+        self.bar = tqdm(total=stop_time, unit="s sim", desc=label, dynamic_ncols=True,
+                        delay=self.DELAY,
                         file=self.stream,
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s "
                                    "[{elapsed}<{remaining}{postfix}]")
         self.start = time.perf_counter()
         self.last_update = 0.0
-        self.signal: int | None = None
-        self._previous = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
-
-    def _on_signal(self, signum, frame):
-        self.signal = self.signal or signum
+        self.stops = stops
 
     @property
     def interrupted(self) -> bool:
-        return self.signal is not None
+        return self.stops.signal is not None
 
     def __call__(self, sim_time: float, *_) -> bool:
         now = time.perf_counter()
+        if now - self.start < self.DELAY:  # refresh would draw the bar before its delay
+            return not self.interrupted
         if now - self.last_update > 0.2 or sim_time >= self.stop_time:
             self.bar.n = min(sim_time, self.stop_time)
             self.bar.set_postfix_str(f"{sim_time / max(now - self.start, 1e-9):,.0f}x real time",
@@ -151,6 +152,24 @@ class Progress:
         if self.stream.open_line:
             self.stream.write("\n")
             self.stream.flush()
+
+
+class StopRequests:
+    """Ctrl-C and SIGTERM noted, not raised, while a run is loaded and stepped: loading
+    finishes (no extracted FMU is left behind half-made), the run stops at its next step,
+    and what was recorded is kept."""
+
+    def __init__(self):
+        self.signal: int | None = None
+
+    def _on_signal(self, signum, frame):
+        self.signal = self.signal or signum
+
+    def __enter__(self) -> StopRequests:
+        self._previous = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
 
@@ -188,21 +207,22 @@ def _execute(source, stop: float, overrides: dict, algorithm: str | None, label:
     from cosim.ssp import ScenarioError
 
     bars: list[Progress] = []
-
-    def start_progress(scenario, stop_time):
-        bars.append(Progress(stop_time, label))
-        return bars[0]
     failure = None
-    try:
-        columns, metadata = runner.run(source, stop, overrides, algorithm, start_progress)
-    except runner.RunFailedError as error:
-        columns, metadata, failure = error.columns, error.metadata, str(error)
-    except (ScenarioError, FMICallException) as error:
-        raise UsageError(str(error)) from None
-    finally:
-        for bar in bars:
-            bar.close()
-    signum = bars[0].signal if bars else None
+    with StopRequests() as stops:
+        def start_progress(scenario, stop_time):
+            bars.append(Progress(stop_time, label, stops))
+            return bars[0]
+        try:
+            columns, metadata = runner.run(source, stop, overrides, algorithm,
+                                           start_progress)
+        except runner.RunFailedError as error:
+            columns, metadata, failure = error.columns, error.metadata, str(error)
+        except (ScenarioError, FMICallException) as error:
+            raise UsageError(str(error)) from None
+        finally:
+            for bar in bars:
+                bar.close()
+    signum = stops.signal
     metadata["interrupted"] = signum is not None
     if signum is not None:
         metadata["signal"] = signal.Signals(signum).name
@@ -540,7 +560,7 @@ def build_parser() -> argparse.ArgumentParser:
     lines = __doc__.split("\n\n")
     parser = Parser(prog="cosim", description=" ".join(lines[0].split()),
                     epilog=" ".join(lines[2].split()),
-                    formatter_class=argparse.RawDescriptionHelpFormatter)
+                    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for register in COMMANDS:
         register(sub)

@@ -44,6 +44,8 @@ def output_problems(folder: Path, file_names: list[str]) -> list[str]:
     """Why results could not be written into `folder` as `file_names` (empty if they
     can): checked before a run, not after it. Creates the folder."""
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        return [f"--output {folder}: not a folder"]
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -86,6 +88,8 @@ def read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict]:
                                      "JSON") from None
             elif header is None:
                 header = next(csv.reader([line]))
+            elif not line.endswith("\n"):  # every row the writer writes ends one
+                raise ValueError(f"line {number} is incomplete (a truncated file)")
             elif line.strip():
                 row = line.split(",")
                 if len(row) != len(header):

@@ -77,12 +77,13 @@ class MasterSettings:
 
 class RunFailedError(Exception):
     """An FMU failed after the first macro step. `columns` hold what was recorded before
-    the failing step; `metadata["failed"]` gives its start time, the instance and the
+    the failing call; `metadata["failed"]` gives the time (the start of the failing
+    step, or the output instant whose values could not be read), the instance and the
     FMU's message."""
 
     def __init__(self, error: Exception, columns: dict[str, np.ndarray], metadata: dict):
         failed = metadata["failed"]
-        super().__init__(f"failed in the step from t = {failed['time']:g} s: {error}")
+        super().__init__(f"failed at t = {failed['time']:g} s: {error}")
         self.error, self.columns, self.metadata = error, columns, metadata
 
 
@@ -446,15 +447,16 @@ class Master:
         failed: dict | bool = False
         for k in range(steps + 1):
             t = start_time + k * H
-            if k % every == 0:
-                times.append(t)
-                rows.append(read())
-            if k == steps:
-                break
-            if progress is not None and not progress(t):
-                interrupted = True
-                break
             try:
+                if k % every == 0:
+                    row = read()  # before the time: a failed read records neither
+                    times.append(t)
+                    rows.append(row)
+                if k == steps:
+                    break
+                if progress is not None and not progress(t):
+                    interrupted = True
+                    break
                 new = self.step(t, at_t, before)
             except Exception as error:
                 error = explained(error, self.system.instances.values())
