@@ -356,7 +356,8 @@ def test_the_generic_plot_groups_columns_and_names_the_constant_ones():
                "acs.torque_2": -t, "acs.torque_3": np.zeros(4), "tether.tension": t ** 2,
                "roll_sensor.pointing_error": t, "pitch_sensor.pointing_error": 2 * t}
     groups, constant = plots.panels(columns)
-    assert groups == {"tether.att_*": ["tether.att_pitch"], "acs.torque_*": ["acs.torque_2"],
+    assert groups == {"tether.att_pitch": ["tether.att_pitch"],
+                      "acs.torque_2": ["acs.torque_2"],
                       "tether.tension": ["tether.tension"],
                       "*_sensor.pointing_error": ["roll_sensor.pointing_error",
                                                   "pitch_sensor.pointing_error"]}

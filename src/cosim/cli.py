@@ -233,14 +233,14 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
             draw_figures: Callable[[], list[Path]]) -> int:
     """Write the CSV (whole, whatever signals come), then the figures; say where they are;
     the exit status."""
-    with signals_deferred():
+    with signals_deferred():  # and say where it is before a deferred signal stops us
         results.write_csv(csv_path, columns, metadata)
-    if failure is not None:
-        print(f"cosim: run {failure}", file=sys.stderr)
-    print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
-          + (" - interrupted, partial results kept" if metadata["interrupted"] else "")
-          + (" - failed, results up to the failure kept" if failure else ""))
-    print(f"results: {csv_path}", flush=True)
+        if failure is not None:
+            print(f"cosim: run {failure}", file=sys.stderr)
+        print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
+              + (" - interrupted, partial results kept" if metadata["interrupted"] else "")
+              + (" - failed, results up to the failure kept" if failure else ""))
+        print(f"results: {csv_path}", flush=True)
     for figure in draw_figures():
         print(f"figure:  {figure}")
     if failure is not None:

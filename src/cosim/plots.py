@@ -128,7 +128,9 @@ def panels(columns: dict[str, np.ndarray]) -> tuple[dict[str, list[str]], list[s
             constant.append(name)
         else:
             groups.setdefault(panel_key(name), []).append(name)
-    return groups, constant
+    # a panel left with one varying column is named by it (the others were constant)
+    return {names[0] if len(names) == 1 else key: names for key, names in groups.items()
+            }, constant
 
 
 def _drawable(values: np.ndarray) -> tuple[np.ndarray, str]:

@@ -149,8 +149,8 @@ class Scenario:
             out.append(f"stop time {stop} s must be finite and after the start time "
                        f"{self.start_time} s")
         elif not out and (stop - self.start_time) / self.macro_step > MAX_STEPS:
-            out.append(f"stop time {stop} s is {stop / self.macro_step:.3g} macro steps of "
-                       f"{self.macro_step} s: beyond 2^52, the time grid is not exact")
+            out.append(f"stop time {stop} s needs more than 2^52 macro steps of "
+                       f"{self.macro_step} s (beyond 2^52, the time grid is not exact)")
         if self.output_interval is not None and not (math.isfinite(self.output_interval)
                                                      and self.output_interval > 0):
             out.append(f"outputInterval {self.output_interval} s must be > 0")
