@@ -15,7 +15,7 @@ class AttitudeRamp(CosimSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.rate, self.amplitude, self.frequency = 0.0, 0.0, 0.0
-        self.time = 0.0
+        # theta_s is a function of the communication point (self.time, kept by the base)
         self.parameter("rate", self, "rate", "rad/s", "ramp rate w_m", finite)
         self.parameter("amplitude", self, "amplitude", "rad", "sine amplitude", finite)
         self.parameter("frequency", self, "frequency", "Hz", "sine frequency", non_negative)
@@ -30,5 +30,11 @@ class AttitudeRamp(CosimSlave):
     def build_core(self):
         return self  # a signal, no state but the time
 
+    def save_core(self):
+        return None  # the time is in every FMU state already
+
+    def restore_core(self, saved) -> None:
+        self.core = self
+
     def advance(self, current_time: float, step_size: float) -> None:
-        self.time = current_time + step_size
+        pass

@@ -39,4 +39,6 @@ class PointingElectronics(CosimSlave):
         return Core(self.params)
 
     def advance(self, current_time: float, step_size: float) -> None:
-        self.core.step(current_time, step_size, self.measured_error, self.valid)
+        # sample instants k T_s counted from the start time: the controller starts then
+        self.core.step(current_time - self.start_time, step_size, self.measured_error,
+                       self.valid)

@@ -102,17 +102,18 @@ class TetherSpacecraft(CosimSlave):
         return self._core().outputs()
 
     def advance(self, current_time: float, step_size: float) -> None:
+        # the model's clock starts at the experiment's start time: the deployment begins then
         model = self.core
-        if abs(current_time - model.time) > 1e-9 * max(1.0, abs(current_time)):
-            self.reject(f"doStep at t = {current_time} s but the model is at {model.time} s")
         model.set_torque(self.torque)
         model.set_length_rate_command(self.length_rate_command)
-        model.advance(current_time + step_size)
+        model.advance(current_time + step_size - self.start_time)
 
     # Rollback: the integrator's state by the core's own snapshot (it holds the kernel)
-    def _get_fmu_state(self):
-        return {"inputs": self.input_values(), "core": self._core().snapshot()}
+    def save_core(self):
+        return None if self.core is None else self.core.snapshot()
 
-    def _set_fmu_state(self, state):
-        self.restore_inputs(state["inputs"])
-        self._core().restore(state["core"])
+    def restore_core(self, saved) -> None:
+        if saved is None:
+            self.core = None
+        else:
+            self._core().restore(saved)

@@ -130,7 +130,7 @@ def test_inconsistent_parameters_fail_initialization(fmu):
     ("negative step", lambda i: i.step(0.0, -0.5), "must be > 0"),
     ("NaN torque", lambda i: i.set({"torque_2": math.nan}), "torque_2 = nan is not finite"),
     ("inf rate", lambda i: i.set({"length_rate_command": math.inf}), "is not finite"),
-    ("wrong time", lambda i: i.step(3.0, 0.5), "but the model is at"),
+    ("wrong time", lambda i: i.step(3.0, 0.5), "but the current communication point is"),
     ("parameter after initialisation", lambda i: i.set({"alpha": 0.5}), "fixed parameter"),
     ("an output set", lambda i: i.set({"tension": 1.0}), "tension is an output"),
 ])

@@ -52,7 +52,10 @@ class AttitudeController:
         kp, kd = self._gains[axis]
         name = AXIS_ANGLES[axis]
         limit = self.params.torque_limit
-        return min(limit, max(-limit, -kp * attitude[name] - kd * rates[name]))
+        demand = -kp * attitude[name] - kd * rates[name]
+        if demand != demand:  # nan (inf - inf): saturating it would hide it as a full torque
+            raise ArithmeticError(f"the {name} torque demand is not a number")
+        return min(limit, max(-limit, demand))
 
     def torques(self, attitude: dict[str, float], rates: dict[str, float]) -> list[float]:
         return [self.torque(axis, attitude, rates) for axis in range(3)]

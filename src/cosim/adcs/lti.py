@@ -9,6 +9,8 @@ The step works on plain floats: these systems have two states, and numpy's per-c
 
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -30,7 +32,11 @@ class HeldInputSystem:
             block = np.zeros((n + m, n + m))
             block[:n, :n] = self.A
             block[:n, n:] = self.B
-            phi = expm(block * h)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # overflow is reported below, as an error
+                phi = expm(block * h)
+            if not np.all(np.isfinite(phi)):
+                raise ArithmeticError(f"the exact step over {h} s overflows")
             if len(self._cache) >= CACHE_SIZE:
                 self._cache.clear()
             self._cache[h] = (phi[:n, :n], phi[:n, n:])
@@ -48,12 +54,18 @@ class HeldInputSystem:
         return rows
 
     def step(self, x: Sequence[float], u: Sequence[float], h: float) -> tuple[float, ...]:
+        """The state after h; ArithmeticError if it is not finite (the caller keeps its
+        state: a step either completes or changes nothing)."""
         rows = self._coefficients(h)
         if len(rows) == 2 and len(rows[0]) == 4:  # two states, two inputs: written out
             (a00, a01, b00, b01), (a10, a11, b10, b11) = rows
             x0, x1 = x
             u0, u1 = u
-            return (a00 * x0 + a01 * x1 + b00 * u0 + b01 * u1,
-                    a10 * x0 + a11 * x1 + b10 * u0 + b11 * u1)
-        z = (*x, *u)
-        return tuple(sum(c * v for c, v in zip(row, z, strict=True)) for row in rows)
+            out = (a00 * x0 + a01 * x1 + b00 * u0 + b01 * u1,
+                   a10 * x0 + a11 * x1 + b10 * u0 + b11 * u1)
+        else:
+            z = (*x, *u)
+            out = tuple(sum(c * v for c, v in zip(row, z, strict=True)) for row in rows)
+        if not all(map(math.isfinite, out)):
+            raise ArithmeticError(f"the state diverged over a step of {h} s ({out})")
+        return out

@@ -19,6 +19,7 @@ from cosim.adcs.checks import checked, non_finite
 from cosim.adcs.lti import HeldInputSystem
 
 SUBSTEP_PER_RADIAN = 0.1
+MAX_SUBSTEPS = 10_000_000  # per step: beyond, refuse rather than hang the host
 
 
 @dataclass
@@ -87,6 +88,10 @@ class PointingMechanism:
         self._step_rk4(h, command, tip_acceleration)
 
     def _step_rk4(self, h: float, command: float, tip_acceleration: float) -> None:
+        """RK4 sub-steps with the end stops; commits only a finite result."""
+        if h / self._h_max > MAX_SUBSTEPS:
+            raise ValueError(f"a step of {h:.6g} s needs {h / self._h_max:.3g} RK4 sub-steps "
+                             f"(at most {MAX_SUBSTEPS:.0e}): take shorter communication steps")
         steps = max(1, math.ceil(h / self._h_max - 1e-9))
         dt = h / steps
         a, r = self.angle, self.rate
@@ -103,4 +108,6 @@ class PointingMechanism:
             r += dt / 6 * (k1r + 2 * (k2r + k3r) + k4r)
             if abs(a) > limit:  # end stop
                 a, r = math.copysign(limit, a), 0.0
+        if not (math.isfinite(a) and math.isfinite(r)):
+            raise ArithmeticError(f"the drive's motion diverged over a step of {h} s")
         self.angle, self.rate = a, r

@@ -74,19 +74,23 @@ class RfSensor:
         return core + self.params.bias + self.noise
 
     def step(self, h: float, true_error: float) -> None:
-        """Advance over [t, t + h] with the true error of the inputs at t held."""
-        self.held = self.measured(true_error)
+        """Advance over [t, t + h] with the true error of the inputs at t held. Atomic: a
+        non-finite result changes nothing (ArithmeticError)."""
+        held = self.measured(true_error)
+        lagged = self.lagged
         p = self.params
         if p.bandwidth > 0:
             if not self._primed:
-                self.lagged = true_error  # start settled, as a sensor switched on earlier
+                lagged = true_error  # start settled, as a sensor switched on earlier
             decay = self._decay.get(h)
             if decay is None:
                 if len(self._decay) >= DECAY_CACHE_SIZE:
                     self._decay.clear()
                 decay = self._decay[h] = math.exp(-2 * math.pi * p.bandwidth * h)
-            self.lagged = true_error + (self.lagged - true_error) * decay
-        self._primed = True
+            lagged = true_error + (lagged - true_error) * decay
+        if not (math.isfinite(held) and math.isfinite(lagged)):
+            raise ArithmeticError(f"the measured error is not finite (true error {true_error})")
+        self.held, self.lagged, self._primed = held, lagged, True
         self.noise = p.noise_std * self._standard_normal() if p.noise_std > 0 else 0.0
 
     def _standard_normal(self) -> float:

@@ -10,6 +10,19 @@ writes all of that properly from what each FMU declares:
 - every value set is checked (finite, in range); a bad one is refused, logged, and the
   call returns fmi2Error, leaving the FMU's state as it was.
 
+The FMI 2.0 co-simulation state machine is kept here, for every FMU: setupExperiment and
+enterInitializationMode only when instantiated, exitInitializationMode only in
+initialisation, doStep only in step mode and only at the current communication point,
+terminate only in step mode, nothing but getters, state calls and reset after it. A call
+out of turn is refused with fmi2Error and the instance is as it was. A doStep that fails
+(a diverged step, a step the model cannot take) changes nothing either: the cores step
+atomically (they commit a new state only once it is computed and finite).
+
+FMU states (fmi2GetFMUstate) carry the FMI mode, the time, the inputs and the core's
+state, tagged with the model's name: a state of another model is refused. Serialized
+states are the pickled state behind a header and a SHA-256 checksum; bytes that do not
+check out are refused.
+
 pythonfmu turns any Python exception into fmi2Fatal and drops the instance. So no
 exception leaves these methods: a failure is logged, flagged to the FMU's status shim
 (status_shim.c, the FMU's binary in front of pythonfmu's), and the call returns normally;
@@ -23,7 +36,10 @@ import _ctypes
 import copy
 import ctypes
 import functools
+import hashlib
 import math
+import pickle
+import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -60,6 +76,11 @@ class FmiCallError(Exception):
 
 
 SHIM_PLATFORM = "linux64"
+# The FMI 2.0 co-simulation modes this base keeps (reset is pythonfmu's: a new instance)
+INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
+MODE_NAMES = ("instantiated", "initialization mode", "step mode", "terminated")
+TIME_TOLERANCE = 1e-9  # relative (floor 1 s): "doStep at the current communication point"
+STATE_MAGIC = b"cosim-fmu-state-1\n"
 # Methods pythonfmu's binary calls, and what each returns when the call failed
 FMI_METHODS: dict[str, Callable[[tuple], Any]] = {
     "setup_experiment": lambda args: None,
@@ -102,6 +123,31 @@ def _hot(method: Callable) -> Callable:
     return method
 
 
+def state_problem(state: Any, model: str) -> str | None:
+    """What makes `state` unusable as a state of `model`, or None."""
+    if not isinstance(state, dict) or "model" not in state:
+        return "not an FMU state of this model"
+    if state["model"] != model:
+        return f"a state of {state['model']}, not of {model}"
+    if "refused" in state:
+        return state["refused"]
+    missing = {"mode", "time", "start_time", "stop_time", "values", "core"} - set(state)
+    return f"the state lacks {', '.join(sorted(missing))}" if missing else None
+
+
+def flag_failure(shim: Path) -> bool:
+    """Tell the FMU's status shim that the current FMI call failed; False without a shim
+    (a plain pythonfmu binary, or the class used from Python)."""
+    try:
+        library = ctypes.CDLL(str(shim))  # already loaded by the host: same handle
+        library.cosim_fmi_flag_error()
+    except (OSError, AttributeError):
+        return False
+    # give the reference back, or the host's unloading of the FMU leaves it loaded
+    _ctypes.dlclose(library._handle)
+    return True
+
+
 class CosimSlave(Fmi2Slave):
     """Subclasses declare ports in __init__ and say how to build their core (`build_core`,
     from the parameters, when initialisation ends) and how to step it (`advance`)."""
@@ -121,8 +167,19 @@ class CosimSlave(Fmi2Slave):
         kinds = ("Real", "Integer", "Boolean", "String")
         self._getters: dict[str, dict[int, Callable[[], Any]]] = {k: {} for k in kinds}
         self._setters: dict[str, dict[int, tuple[Callable, Callable]]] = {k: {} for k in kinds}
-        self.initialized = False
+        self.mode = INSTANTIATED
+        self.start_time = 0.0
+        self.stop_time: float | None = None
+        self.time = 0.0  # the current communication point
         self.core: Any = None
+        # the shim of this FMU (all instances of a model share it): the static state
+        # (de)serializers flag their failures through it too
+        type(self)._shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
+                            / f"{self.modelName}.so")
+
+    @property
+    def initialized(self) -> bool:
+        return self.mode >= STEP
 
     def _fail(self, name: str, error: Exception) -> None:
         """The FMI call `name` failed: log why (a refusal was logged already) and tell the
@@ -132,15 +189,14 @@ class CosimSlave(Fmi2Slave):
         self._flag_failure()
 
     def _flag_failure(self) -> None:
-        shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
-                / f"{self.modelName}.so")
-        try:
-            library = ctypes.CDLL(str(shim))  # already loaded by the host: same handle
-            library.cosim_fmi_flag_error()
-        except (OSError, AttributeError):
-            raise FmiCallError(f"{self.instance_name}: FMI call failed (see log)") from None
-        # give the reference back, or the host's unloading of the FMU leaves it loaded
-        _ctypes.dlclose(library._handle)
+        if not flag_failure(self._shim):
+            raise FmiCallError(f"{self.instance_name}: FMI call failed (see log)")
+
+    def require_mode(self, call: str, *allowed: int) -> None:
+        """Refuse `call` unless the FMI state machine allows it now."""
+        if self.mode not in allowed:
+            where = " or ".join(MODE_NAMES[m] for m in allowed)
+            self.reject(f"{call} is not allowed in {MODE_NAMES[self.mode]} (only in {where})")
 
     # ---- declaring ports ----------------------------------------------------------------
     def parameter(self, name: str, owner: Any, attribute: str, unit: str | None,
@@ -257,50 +313,127 @@ class CosimSlave(Fmi2Slave):
         """The core, built from the parameters as they are (outputs may be asked for during
         initialisation, before the parameters are final)."""
         if self.core is None:
-            self.core = self.run_guarded("parameters", self.build_core)
+            self.core = self.run_guarded("parameters", self._build_core_logging_warnings)
         return self.core
 
-    def exit_initialization_mode(self):
+    def _build_core_logging_warnings(self) -> Any:
+        """build_core, with any Python warning sent to the FMI logger: nothing of ours
+        prints on the host's stderr."""
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            core = self.build_core()
+        for warning in caught:
+            self.log(f"{self.instance_name}: {warning.message}", Fmi2Status.warning)
+        return core
+
+    # ---- the FMI state machine ----------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self.require_mode("setupExperiment", INSTANTIATED)
+        if not math.isfinite(start_time):
+            self.reject(f"setupExperiment: start time {start_time} is not finite")
+        if stop_time is not None and not (math.isfinite(stop_time) and stop_time >= start_time):
+            self.reject(f"setupExperiment: stop time {stop_time} must be finite and not "
+                        f"before the start time {start_time}")
+        self.start_time = self.time = start_time
+        self.stop_time = stop_time
+
+    def enter_initialization_mode(self) -> None:
+        self.require_mode("enterInitializationMode", INSTANTIATED)
+        self.mode = INITIALIZATION
+
+    def exit_initialization_mode(self) -> None:
+        self.require_mode("exitInitializationMode", INITIALIZATION)
         self.core = None  # parameters are fixed from here on
         self._core()
-        self.initialized = True
+        self.mode = STEP
+
+    def terminate(self) -> None:
+        self.require_mode("terminate", STEP)
+        self.mode = TERMINATED
 
     @_hot
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
-            if not (self.initialized and step_size > 0 and math.isfinite(step_size)):
+            if not (self.mode == STEP and 0 < step_size < math.inf
+                    and abs(current_time - self.time)
+                    <= TIME_TOLERANCE * max(1.0, abs(current_time))):
                 self.check_step(current_time, step_size)
-            self.advance(current_time, step_size)
+            self.advance(current_time, step_size)  # atomic: a failure changes nothing
+            self.time = current_time + step_size
         except (ValueError, RuntimeError, ArithmeticError) as error:  # the model's failure
-            self._fail("do_step", self._refusal(f"doStep: {error}"))
+            self._fail("do_step", self._refusal(f"doStep at t = {current_time} s: {error}"))
         except Exception as error:
             self._fail("do_step", error)
         return True  # the shim turns a flagged failure into fmi2Error
 
-    # Rollback (fmi2Get/SetFMUstate): the core's whole state and the inputs (parameters are
-    # fixed, outputs follow from the core)
-    def _get_fmu_state(self):
-        return {"inputs": self.input_values(), "core": copy.deepcopy(self._core())}
-
-    def _set_fmu_state(self, state):
-        self.restore_inputs(state["inputs"])
-        self.core = copy.deepcopy(state["core"])
-
-    def input_values(self) -> dict[int, Any]:
-        return {vr: v.getter() for vr, v in self.vars.items()
-                if v.causality == Fmi2Causality.input}
-
-    def restore_inputs(self, values: dict[int, Any]) -> None:
-        for vr, value in values.items():
-            self.vars[vr].setter(value)
-
-    # ---- FMI calls with checks ----------------------------------------------------------
     def check_step(self, current_time: float, step_size: float) -> None:
+        """Refuse a doStep the state machine or the communication point does not allow."""
+        self.require_mode("doStep", STEP)
         if not (math.isfinite(step_size) and step_size > 0):
             self.reject(f"communication step {step_size} s must be > 0")
-        if not self.initialized:
-            self.reject("doStep before exitInitializationMode")
+        if not math.isfinite(current_time) or abs(current_time - self.time) > (
+                TIME_TOLERANCE * max(1.0, abs(current_time))):
+            self.reject(f"doStep at t = {current_time} s, but the current communication "
+                        f"point is {self.time} s")
 
+    # ---- FMU states (fmi2Get/SetFMUstate, serialization) --------------------------------
+    # A state holds everything a later call can see: the mode, the time, every settable
+    # value (parameters change until initialisation ends) and the core's state.
+    def save_core(self) -> Any:
+        return copy.deepcopy(self.core)
+
+    def restore_core(self, saved: Any) -> None:
+        self.core = copy.deepcopy(saved)
+
+    def _get_fmu_state(self):
+        values = {(kind, vr): self._getters[kind][vr]()
+                  for kind, setters in self._setters.items() for vr in setters}
+        return {"model": self.modelName, "mode": self.mode, "time": self.time,
+                "start_time": self.start_time, "stop_time": self.stop_time,
+                "values": values, "core": self.save_core()}
+
+    def _set_fmu_state(self, state):
+        problem = state_problem(state, self.modelName)
+        if problem:
+            self.reject(f"setFMUstate: {problem}")
+        for (kind, vr), value in state["values"].items():
+            self._setters[kind][vr][1](value)  # checked when first set
+        self.mode, self.time = state["mode"], state["time"]
+        self.start_time, self.stop_time = state["start_time"], state["stop_time"]
+        self.restore_core(state["core"])
+
+    @classmethod
+    def _fmu_state_to_bytes(cls, state) -> bytes:
+        try:
+            payload = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # never an exception into pythonfmu: it would be fmi2Fatal
+            flag_failure(getattr(cls, "_shim", Path("none")))
+            return b""
+        return STATE_MAGIC + hashlib.sha256(payload).digest() + payload
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes):
+        """The state, or a placeholder that fmi2SetFMUstate refuses with the reason (this
+        call has no instance to log through; the shim is told that it failed)."""
+        state, problem = None, None
+        digest_end = len(STATE_MAGIC) + hashlib.sha256().digest_size
+        if not data.startswith(STATE_MAGIC) or len(data) <= digest_end:
+            problem = "the bytes are not a serialized cosim FMU state"
+        elif hashlib.sha256(data[digest_end:]).digest() != data[len(STATE_MAGIC):digest_end]:
+            problem = "the serialized state is corrupted (checksum mismatch)"
+        else:
+            try:
+                state = pickle.loads(data[digest_end:])
+            except Exception as error:
+                problem = f"the serialized state cannot be read ({error})"
+        problem = problem or state_problem(state, cls.__name__)
+        if problem is None:
+            return state
+        flag_failure(getattr(cls, "_shim", Path("none")))
+        return {"model": cls.__name__, "refused": problem}
+
+    # ---- FMI calls with checks ----------------------------------------------------------
     def run_guarded(self, what: str, action: Callable[[], Any]) -> Any:
         """Run `action`; a model error (bad values, diverged motion) fails the FMI call."""
         try:
@@ -323,9 +456,15 @@ class CosimSlave(Fmi2Slave):
                                       "it cannot be set")
         self._fail(name, error)
 
+    def _check_readable(self, kind: str) -> None:
+        if self.mode == INSTANTIATED:
+            self.reject(f"get{kind} is not allowed before enterInitializationMode")
+
     @_hot
     def get_real(self, vrs):
         try:
+            if self.mode == INSTANTIATED:
+                self._check_readable("Real")
             getters = self._getters["Real"]
             values = [float(getters[vr]()) for vr in vrs]
             if not math.isfinite(sum(values)):  # one test for all; then find the culprit
@@ -339,6 +478,8 @@ class CosimSlave(Fmi2Slave):
 
     def _get(self, kind: str, convert: type, vrs) -> list:
         try:
+            if self.mode == INSTANTIATED:
+                self._check_readable(kind)
             getters = self._getters[kind]
             return [convert(getters[vr]()) for vr in vrs]
         except Exception as error:
@@ -359,6 +500,8 @@ class CosimSlave(Fmi2Slave):
 
     def _set(self, kind: str, vrs, values) -> None:
         try:
+            if self.mode == TERMINATED:
+                self.reject(f"set{kind} is not allowed after terminate")
             setters = self._setters[kind]
             checked = []
             for vr, value in zip(vrs, values, strict=True):
@@ -392,7 +535,12 @@ class CosimSlave(Fmi2Slave):
 
     # ---- model description --------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
-        root = super().to_xml(model_options or {})
+        # pythonfmu reads the start values through the FMI getters (at build time only)
+        mode, self.mode = self.mode, INITIALIZATION
+        try:
+            root = super().to_xml(model_options or {})
+        finally:
+            self.mode = mode
         variables = root.find("ModelVariables")
         index_of: dict[str, int] = {}
         for index, node in enumerate(variables, start=1):

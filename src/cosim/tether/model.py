@@ -19,6 +19,9 @@ from cosim.tether.parameters import Mode, TetherParameters
 from cosim.vector import cross, norm
 
 SUBSTEP_PER_RADIAN = 0.1  # omega h of the stiffest chain mode, for RK4 accuracy over hours
+# RK4 sub-steps one advance may take: about a minute of computing (the note's whole 6 h run
+# is 2.2 million). Past it the call is refused at once rather than hanging its host.
+MAX_SUBSTEPS_PER_ADVANCE = 100_000_000
 
 
 @dataclass
@@ -121,9 +124,23 @@ class TetherModel:
 
     # ---- time stepping ------------------------------------------------------------------
     def advance(self, t_end: float) -> None:
-        """Integrate from self.time to t_end, stopping at every event on the way."""
+        """Integrate from self.time to t_end, stopping at every event on the way. Atomic: if
+        the motion diverges on the way, the model is left as it was, and raises."""
         if not (math.isfinite(t_end) and t_end > self.time):
             raise ValueError(f"end time {t_end} must be after the current time {self.time}")
+        substeps = (t_end - self.time) / self.substep()
+        if substeps > MAX_SUBSTEPS_PER_ADVANCE:
+            raise ValueError(f"a step of {t_end - self.time:.6g} s needs {substeps:.3g} RK4 "
+                             f"sub-steps (at most {MAX_SUBSTEPS_PER_ADVANCE:.0e} per call): "
+                             "take shorter communication steps")
+        before = self.snapshot()
+        try:
+            self._advance(t_end)
+        except Exception:
+            self.restore(before)
+            raise
+
+    def _advance(self, t_end: float) -> None:
         p = self.params
         if p.mode == Mode.EXTERNAL_RATE:
             self.pieces = deployment.held_rate(self.time, t_end, self.length(),
