@@ -88,6 +88,8 @@ def invalid_accesses_in_fmu_code(path: Path, stop_time: float, step: float) -> l
     "corrupted double-linked list" aborts."""
     valgrind = shutil.which("valgrind")
     if valgrind is None:
+        if os.environ.get("CI") == "true":  # CI installs it (.ci/run): missing is a failure
+            pytest.fail("valgrind is not installed, and CI must run this check")
         pytest.skip("valgrind is not installed")
     result = subprocess.run([valgrind, sys.executable, "-c", EXIT_SCRIPT, str(path),
                              str(stop_time), str(step)], capture_output=True, text=True,

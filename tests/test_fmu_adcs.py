@@ -126,7 +126,7 @@ def test_non_finite_input_and_bad_step_are_fmi_errors(name):
         assert all(math.isfinite(x) for x in inst.get(outputs))
 
 
-@pytest.mark.parametrize("name", ["RfSensor", "PointingMechanism", "BoomMode"])
+@pytest.mark.parametrize("name", NAMES)
 def test_instances_in_one_process_are_independent(name):
     _, inputs, outputs, _ = FMUS[name]
     doubled = {k: 2 * v for k, v in inputs.items()}
@@ -144,8 +144,7 @@ def test_instances_in_one_process_are_independent(name):
         assert b.get(outputs) == pytest.approx(alone_doubled, rel=1e-14)
 
 
-@pytest.mark.parametrize("name", ["RfSensor", "PointingElectronics", "PointingMechanism",
-                                  "BoomMode"])
+@pytest.mark.parametrize("name", NAMES)
 def test_state_rollback_repeats_the_step(name):
     _, inputs, outputs, _ = FMUS[name]
     with FmuInstance(fmu_path(name), "roll") as inst:

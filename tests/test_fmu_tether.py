@@ -157,14 +157,21 @@ def test_a_set_call_with_one_bad_value_stores_none(fmu):
 
 
 def test_diverged_motion_is_an_error_not_nan(fmu):
+    """fmi2Error (not fmi2Fatal) with the reason, and the instance stays usable: the
+    diverged step changed nothing, so with the torque gone it steps on."""
     with FmuInstance(fmu, "wild") as inst:
-        # a torque of 1e9 N m spins B up until the state overflows
+        # a torque of 1e12 N m spins B up until the state overflows
         inst.initialize()
         inst.set({"torque_1": 1e12, "torque_2": 1e12})
-        with pytest.raises(FMICallException):
+        with pytest.raises(FMICallException) as info:
             for k in range(2000):
                 inst.step(k * 0.5, 0.5)
-        assert inst.errors()
+        assert info.value.status == 3
+        assert any("diverged" in m for m in inst.errors()), inst.errors()
+        inst.set({"torque_1": 0.0, "torque_2": 0.0})
+        for j in range(k, k + 4):
+            inst.step(j * 0.5, 0.5)
+        assert all(math.isfinite(x) for x in inst.get(OUTPUTS))
 
 
 def test_state_rollback_repeats_the_step(fmu):

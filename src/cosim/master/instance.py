@@ -30,6 +30,33 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 C_TYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)  # fmi2Integer is a C int
+
+
+def exact_integer(name: str, value) -> int:
+    """`value` as an fmi2Integer, or ValueError: a non-whole or out-of-range value is
+    refused here, where it would otherwise be truncated or wrapped by ctypes."""
+    low, high = FMI2_INTEGER_RANGE
+    if isinstance(value, bool) or not isinstance(value, int):
+        try:
+            whole = float(value).is_integer()
+        except (TypeError, ValueError, OverflowError):
+            whole = False
+        if not whole:
+            raise ValueError(f"{name} = {value} is an Integer: it must be a whole number")
+        value = int(float(value))
+    if not low <= value <= high:
+        raise ValueError(f"{name} = {value} is outside the fmi2Integer range [{low}, {high}]")
+    return value
+
+
+def exact_boolean(name: str, value) -> bool:
+    """`value` as an fmi2Boolean: true/false or 1/0, nothing else."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int | float) and value in (0, 1):
+        return bool(value)
+    raise ValueError(f"{name} = {value} is a Boolean: it must be true or false (1 or 0)")
 
 
 def explained(error: Exception, instances) -> Exception:
@@ -173,11 +200,14 @@ def model_description(path: str) -> ModelDescription:
 
 @dataclass
 class FmuInstance:
-    """An instantiated FMU. `log` collects everything the FMU said."""
+    """An instantiated FMU. `log` collects everything the FMU said. Given `unzipped` (the
+    FMU extracted already, e.g. once for many instances), it uses that folder and leaves
+    it; otherwise it extracts the FMU itself and deletes the copy when freed."""
 
     path: Path
     name: str
     log: list[LogMessage] = field(default_factory=list)
+    unzipped: Path | None = None
 
     def __post_init__(self):
         self.path = Path(self.path)
@@ -186,13 +216,16 @@ class FmuInstance:
         self.description = model_description(str(self.path))
         self.variables: dict[str, ScalarVariable] = {
             v.name: v for v in self.description.modelVariables}
-        self._unzipped = extract(str(self.path))
+        self._owns_unzipped = self.unzipped is None
+        self._unzipped = (extract(str(self.path)) if self._owns_unzipped
+                          else str(self.unzipped))
         self.slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzipped,
                                modelIdentifier=self.description.coSimulation.modelIdentifier,
                                instanceName=self.name)
         self._callbacks = self._make_callbacks()
         self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.calls = RawCalls(self.slave)
+        self._initialized = False  # FMI allows terminate only in step mode
         self._freed = False
         self._log_seen = 0
 
@@ -223,16 +256,18 @@ class FmuInstance:
             v = self.variable(name)
             refs, vals = by_type.setdefault(v.type, ([], []))
             refs.append(v.valueReference)
+            where = f"{self.name}.{name}"
+            if v.type == "Integer":
+                value = exact_integer(where, value)
+            elif v.type == "Boolean":
+                value = exact_boolean(where, value)
+            elif v.type == "Real":
+                value = float(value)
+            else:
+                raise TypeError(f"{self.name}: cannot set {v.type} variable {name}")
             vals.append(value)
         for kind, (refs, vals) in by_type.items():
-            if kind == "Real":
-                self.slave.setReal(refs, [float(x) for x in vals])
-            elif kind == "Integer":
-                self.slave.setInteger(refs, [int(x) for x in vals])
-            elif kind == "Boolean":
-                self.slave.setBoolean(refs, [bool(x) for x in vals])
-            else:
-                raise TypeError(f"{self.name}: cannot set {kind} variables")
+            getattr(self.slave, f"set{kind}")(refs, vals)
 
     def get(self, names) -> list[float]:
         out = []
@@ -255,6 +290,7 @@ class FmuInstance:
                 self._set(parameters)
             self.slave.enterInitializationMode()
             self.slave.exitInitializationMode()
+            self._initialized = True
         except Exception as error:
             raise explained(error, [self]) from None
 
@@ -273,12 +309,14 @@ class FmuInstance:
         if not self._freed:
             self._freed = True
             try:
-                self.slave.terminate()
+                if self._initialized:
+                    self.slave.terminate()
             except Exception:
                 pass
             finally:
                 self.slave.freeInstance()
-                shutil.rmtree(self._unzipped, ignore_errors=True)
+                if self._owns_unzipped:
+                    shutil.rmtree(self._unzipped, ignore_errors=True)
                 if _LOGS.get(self.name) is self.log:
                     del _LOGS[self.name]
 
