@@ -118,6 +118,18 @@ def test_bad_scenarios_are_refused_in_one_line_and_validate_agrees(tmp_path, nam
     assert status == 1 and says in out and "valid (" not in out, out + err
 
 
+def test_validate_finds_a_step_the_fmu_refuses(tmp_path):
+    """`run` refuses it at the first step (exit 2); `validate` must not call it valid."""
+    path = mutated(tmp_path, "pointing", {"pointing.ssd": ('baseStepSize="0.02"',
+                                                           'baseStepSize="0.03"')})
+    path.write_text(path.read_text().replace('outputInterval="0.02"', 'outputInterval="0.03"')
+                    .replace('stopTime="30.0"', 'stopTime="0.03"'))
+    says = "communication step 0.03 s must divide the sample period 0.02 s"
+    assert_refused(*cosim("run", path, "--output", tmp_path / "out")[::2], says)
+    status, out, err = cosim("validate", path)
+    assert status == 1 and says in out and "valid (" not in out, out + err
+
+
 def test_a_boolean_is_read_as_xs_boolean_spells_it(tmp_path):
     path = tmp_path / "b.ssv"
     body = "".join(f'<ssv:Parameter name="p{i}"><ssv:Boolean value="{v}"/></ssv:Parameter>'

@@ -2,9 +2,11 @@
 random `--set` values through `cosim run`, in this process.
 
 The property: exit 0 with a result that honours the input (the recorded columns are the
-scenario's outputs, the run reached the stop time), exit 2 with one line naming the
-problem, or exit 3 (an FMU failed during the run) with the CSV marked `failed`; never a
-traceback, never another status. The tallies are printed at the end (pytest -s)."""
+scenario's outputs, the run reached the stop time); exit 2 with one line naming the
+problem, and then `cosim validate` does not call the file valid (unless the run's short
+--stop-time was the reason); or exit 3, an FMU failed during the run, with the CSV
+marked `failed`. Never a traceback, never another status. The tallies are printed at
+the end (pytest -s)."""
 
 from __future__ import annotations
 
@@ -66,24 +68,26 @@ def mutate(data, path: Path) -> str:
     tree = etree.parse(str(path))
     nodes = [n for n in tree.getroot().iter() if isinstance(n.tag, str)]
     node = data.draw(st.sampled_from(nodes))
-    operation = data.draw(st.sampled_from(["drop", "duplicate", "drop attribute",
-                                           "set attribute", "retype"]))
+    applicable = ["retype"]
+    if node.getparent() is not None:
+        applicable += ["drop", "duplicate"]
+    if node.attrib:
+        applicable += ["drop attribute", "set attribute", "set attribute"]
+    operation = data.draw(st.sampled_from(applicable))
     local = etree.QName(node).localname
-    if operation == "drop" and node.getparent() is not None:
+    if operation == "drop":
         node.getparent().remove(node)
-    elif operation == "duplicate" and node.getparent() is not None:
+    elif operation == "duplicate":
         node.addnext(copy.deepcopy(node))
-    elif operation in ("drop attribute", "set attribute") and node.attrib:
+    elif operation in ("drop attribute", "set attribute"):
         attribute = data.draw(st.sampled_from(sorted(node.attrib)))
         if operation == "drop attribute":
             del node.attrib[attribute]
         else:
             node.set(attribute, data.draw(st.sampled_from(EXTREMES)))
         local += f"@{attribute}"
-    elif operation == "retype":
-        node.tag = data.draw(st.sampled_from(TAGS))
     else:
-        operation = "none"
+        node.tag = data.draw(st.sampled_from(TAGS))
     tree.write(str(path), xml_declaration=True, encoding="UTF-8")
     return f"{operation} {local}"
 
@@ -126,7 +130,14 @@ def test_mutated_scenarios_run_or_are_refused_in_one_line(tmp_path, name, stop):
         outcome = check_outcome(status, out, err, out_dir / f"{read_name(ssd)}.csv",
                                 ssd if status == 0 else None, stop)
         TALLY[f"scenario mutation, {outcome}"] += 1
-        TALLY[f"scenario mutation ({target.suffix}), {what.split()[0]}"] += 1
+        TALLY[f"scenario mutation ({target.suffix}), {what.rsplit(' ', 1)[0]}"] += 1
+        if status == 2:  # validate must not call it valid, unless --stop-time was why
+            verdict, _, trouble = main("validate", ssd)
+            assert verdict in (0, 1) and "Traceback" not in trouble, trouble
+            if verdict == 0:
+                assert "divide the run" in err or "stop time" in err, err
+            TALLY["refused mutation, validate " + ("says not valid" if verdict else
+                                                   "valid (the run's --stop-time)")] += 1
     run()
 
 

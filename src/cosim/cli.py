@@ -13,9 +13,9 @@ disturbs (FMI 2.0 FMUs, SSP scenarios, this project's master).
     cosim plot RESULT.csv
         Draws a result file's time histories (and pointing figures where they apply).
     cosim validate [PATH ...]
-        Checks FMUs (fmpy validate) and scenarios (SSP 1.0 schema, then everything a run
-        checks before its first step); by default every built FMU and every scenario in
-        orchestration/.
+        Checks FMUs (fmpy validate) and scenarios (SSP 1.0 schema, everything a run checks,
+        then the first output interval run); by default every built FMU and every scenario
+        in orchestration/.
     cosim info X.fmu
         Lists an FMU's variables.
 
@@ -417,8 +417,8 @@ def plot_result(args) -> int:
 
 def validate_all(args) -> int:
     """Each FMU: fmpy's validation. Each scenario: the SSP schema, then everything `run`
-    checks before its first step (`runner.prepare`: names, types, steps, the output
-    grid, the FMUs' own refusal of the parameter values)."""
+    checks (`runner.check`: names, types, steps, the output grid, the FMUs' own refusal
+    of the parameter values, and its first output interval run: a step an FMU refuses)."""
     from fmpy.validation import validate_fmu
 
     from cosim.scenarios import runner
@@ -444,11 +444,10 @@ def validate_all(args) -> int:
             verdict = "valid" if not problems else "; ".join(problems)
         else:
             try:
-                _, system, _, _ = runner.prepare(path)
-                system.free()
+                _, instances, connections = runner.check(path)
                 problems = []
-                verdict = (f"valid (SSP 1.0 schema; {len(system.instances)} components, "
-                           f"{len(system.connections)} connections, no algebraic loop)")
+                verdict = (f"valid (SSP 1.0 schema; {instances} components, {connections} "
+                           "connections, no algebraic loop; its first output interval runs)")
             except ScenarioError as error:
                 problems = [str(error)]
                 verdict = str(error)
@@ -531,8 +530,8 @@ def register_plot(sub) -> None:
 def register_validate(sub) -> None:
     check = sub.add_parser("validate", help="check FMUs and scenarios",
                            description="Check FMUs (fmpy validate) and scenarios (SSP 1.0 "
-                                       "schema, then all a run checks before its first step). "
-                                       "Exit status 1 if any is not valid.")
+                                       "schema, all a run checks, then the first output "
+                                       "interval run). Exit status 1 if any is not valid.")
     check.add_argument("paths", nargs="*", metavar="PATH",
                        help=".fmu or .ssd files (default: every FMU in --fmu-dir and every "
                             "scenario in --scenarios)")

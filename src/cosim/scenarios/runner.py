@@ -23,7 +23,7 @@ from cosim.ssp import Scenario, ScenarioError, read_ssd, typed_value
 
 Overrides = dict[str, dict[str, str | float | int | bool]]
 
-__all__ = ["RunFailedError", "build_system", "check_scenario", "prepare", "run"]
+__all__ = ["RunFailedError", "build_system", "check", "check_scenario", "prepare", "run"]
 
 
 def _description(comp) -> object:
@@ -155,3 +155,24 @@ def run(path: str | Path | Scenario, stop_time: float | None = None,
     finally:
         system.free()
     return columns, metadata | extra
+
+
+def check(source: str | Path | Scenario) -> tuple[Scenario, int, int]:
+    """What `cosim validate` says of a scenario: everything `prepare` checks, then its
+    first output interval run, so that a step an FMU refuses (a bad input, which `run`
+    refuses at its first step) is found too. Returns the scenario and its numbers of
+    instances and connections; ScenarioError for any problem."""
+    scenario, system, master, stop = prepare(source)
+    try:
+        steps, every = master.check_run(stop, scenario.outputs, scenario.output_interval,
+                                        scenario.start_time)
+        master.run(scenario.start_time + min(every, steps) * master.settings.macro_step,
+                   scenario.outputs, scenario.output_interval, scenario.start_time)
+    except RunFailedError as failure:
+        raise ScenarioError(f"{scenario.path.name}: its first output interval "
+                            f"{failure}") from None
+    except (ValueError, KeyError, FMICallException) as error:
+        raise ScenarioError(str(error).strip("'\"")) from None
+    finally:
+        system.free()
+    return scenario, len(system.instances), len(system.connections)
