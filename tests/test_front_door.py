@@ -332,6 +332,19 @@ def test_result_files_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
     assert oct(target.stat().st_mode & 0o777) != oct(0o600)  # an ordinary file's mode
 
 
+def test_an_interrupted_figure_leaves_no_png(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    def half_then_interrupted(self, path, **kwargs):
+        Path(path).write_bytes(b"\x89PNG\r\n\x1a\n half")
+        raise KeyboardInterrupt
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", half_then_interrupted)
+    columns = {"time": np.arange(3.0), "a.x": np.arange(3.0)}
+    with pytest.raises(KeyboardInterrupt):
+        plots.time_histories(columns, tmp_path / "r.png", "r")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_truncated_csv_is_refused_by_cosim_plot(tmp_path):
     good = tmp_path / "good.csv"
     results.write_csv(good, {"time": np.arange(3.0), "a.x": np.ones(3)}, {"k": 1})
