@@ -252,3 +252,20 @@ def test_whole_floats_are_accepted_as_integers():
         inst.set({"seed": 7.0})
         inst.initialize()
         assert inst.get(["seed"]) == [7.0]
+
+
+def test_outputs_during_initialisation_follow_the_parameters():
+    """Found by the property tests: an output read in initialisation mode built the core,
+    and a parameter set afterwards did not reach the outputs until exit."""
+    with Instance("AttitudeRamp", "init") as inst:
+        assert inst.call("setupExperiment", None, 2.0) == OK
+        assert inst.call("enterInitializationMode") == OK
+        assert inst.get(["attitude"]) == [0.0]
+        inst.set({"rate": 0.25})
+        assert inst.get(["attitude"]) == [0.5]
+    with Instance("BoomMode", "init") as inst:
+        assert inst.call("enterInitializationMode") == OK
+        inst.set({"drive_torque": 1.0})
+        first = inst.get(["tip_angular_acceleration"])
+        inst.set({"modal_slope": 2 * 1.7320508075688772})
+        assert inst.get(["tip_angular_acceleration"])[0] == pytest.approx(4 * first[0])

@@ -29,7 +29,7 @@ from hypothesis.stateful import (
 )
 
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
-EXAMPLES = 40  # per FMU; each runs up to STEPS calls on two instances
+EXAMPLES = 50  # per FMU; each runs up to STEPS calls on two instances
 STEPS = 30
 SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 1e-3, 100.0, 1e308, -1e308, 5e-324, math.nan,
            math.inf, -math.inf]
@@ -166,11 +166,14 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
                 self.time = t + h
 
         @precondition(lambda self: self.mode == STEP)
-        @rule(factor=st.sampled_from([1.0, 0.5]))
-        def step_on(self, factor):
-            """A correct step (most of a host's calls): the sequences get somewhere."""
-            if self.both("doStep", "doStep", self.time, case.step * factor, must_fail=False):
-                self.time += case.step * factor
+        @rule(factor=st.sampled_from([1.0, 0.5]), steps=st.integers(1, 5))
+        def step_on(self, factor, steps):
+            """Correct steps (most of a host's calls): the sequences get somewhere."""
+            for _ in range(steps):
+                h = case.step * factor
+                if not self.both("doStep", "doStep", self.time, h, must_fail=False):
+                    break
+                self.time += h
 
         @rule()
         def terminate(self):

@@ -213,6 +213,7 @@ class CosimSlave(Fmi2Slave):
 
         def store(value: Any) -> None:
             setattr(owner, attribute, value)
+            self.core = None  # outputs read during initialisation follow the new value
         self._register(kind(name, causality=Fmi2Causality.parameter,
                             variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                             description=description, getter=lambda: getattr(owner, attribute),
