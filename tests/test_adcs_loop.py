@@ -17,7 +17,8 @@ from cosim.adcs.attitude_control import AcsParameters
 from cosim.adcs.boom import BoomParameters
 from cosim.adcs.drives import MAIN_REFLECTOR, SUBREFLECTOR
 from cosim.master import FmuInstance, Master, MasterSettings
-from cosim.scenarios import pointing
+from cosim.scenarios import pointing, pointing_study
+from cosim.scenarios.pointing_study import TARGET_DEG
 from cosim.tether import TetherParameters
 
 RATES_DEG = [0.0005, 0.001, 0.002]
@@ -33,14 +34,15 @@ def loop_run(drive, f_a, rate, duration, step, **options):
 
 @pytest.mark.parametrize("f_a", CONTROL_FREQUENCIES)
 def test_eq1_steady_pointing_error(f_a):
-    """Rigid boom, ideal sensor, ramp w_m t: steady error = w_m / (2 pi f_a) within 2 %."""
+    """Rigid boom, ideal sensor, ramp w_m t: at the sample instants the steady error is
+    w_m / (2 pi f_a) to 1e-12 relative (measured: at worst 2.4e-13, at f_a = 0.1 Hz)."""
     ts = SUBREFLECTOR.sample_period
     duration = 10.0 + 10.0 / f_a  # ten closed-loop time constants 1/(2 pi f_a) and more
     for rate_deg in RATES_DEG:
         rate = math.radians(rate_deg)
         run = loop_run(SUBREFLECTOR, f_a, rate, duration, ts, rigid=True, ideal_sensor=True)
         steady = run["sensor.pointing_error"][-1]  # at a sample instant
-        assert steady == pytest.approx(analysis.eq1_error(rate, f_a), rel=0.02), rate_deg
+        assert steady == pytest.approx(analysis.eq1_error(rate, f_a), rel=1e-12), rate_deg
 
 
 def ape_alone(step: float, duration: float = 2.0) -> np.ndarray:
@@ -83,34 +85,73 @@ def test_ape_refuses_a_step_that_does_not_divide_its_period(step):
 
 
 RAMP = math.radians(0.001)
+BEACON_LOST_DEG = 0.5  # the rf sensor's range: beyond it the measured error is invalid
 
 
-def simulated_stable(drive, ratio, rate=RAMP) -> bool:
-    """Flexible boom, lagged noise-free sensor, coupled at T_s / 8: does the sampled
-    measured error settle on Eq. (1)?"""
+def flexible_loop_run(drive, ratio: float, sub: int = 8, duration: float | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Flexible boom, lagged noise-free sensor, the ramp from rest, coupled at T_s / sub.
+    Returns the sample times, the sampled measured error relative to Eq. (1) minus one,
+    and the run."""
     f_a = ratio * drive.boom_frequency
     system = pointing.pointing_loop(drive, f_a, overrides={"sensor": {"noise_std": 0.0}},
-                                    rate=rate)
-    sub = 8
-    step = drive.sample_period / sub
-    run = pointing.run_loop(system, step, 100.0 / drive.boom_frequency,
-                            [("sensor", "measured_error")])
-    sampled = run["sensor.measured_error"][::sub]
-    tail = sampled[-len(sampled) // 10:]
-    return bool(np.all(np.abs(tail / analysis.eq1_error(rate, f_a) - 1) < 0.01))
+                                    rate=RAMP)
+    run = pointing.run_loop(system, drive.sample_period / sub,
+                            duration or 100.0 / drive.boom_frequency,
+                            [("sensor", "measured_error"), ("sensor", "pointing_error"),
+                             ("sensor", "valid")])
+    deviation = run["sensor.measured_error"][::sub] / analysis.eq1_error(RAMP, f_a) - 1
+    return run["time"][::sub], deviation, run
+
+
+def simulated_outcome(drive, ratio) -> str:
+    """'settles' on Eq. (1) (the last tenth of the samples within 1e-6 of it), 'diverges'
+    (the error grows past the sensor's range and the beacon is lost), or 'neither'."""
+    _, deviation, run = flexible_loop_run(drive, ratio)
+    if np.all(np.abs(deviation[-len(deviation) // 10:]) < 1e-6):
+        return "settles"
+    peak_deg = np.degrees(np.max(np.abs(run["sensor.pointing_error"])))
+    if peak_deg > BEACON_LOST_DEG and not np.all(run["sensor.valid"]):
+        return "diverges"
+    return "neither"
+
+
+# the README's figures, from the linear analysis on the study's grid (step 0.001)
+STABILITY_LIMITS = {"subreflector": 0.49, "main reflector": 0.26}
 
 
 @pytest.mark.parametrize("drive", [SUBREFLECTOR, MAIN_REFLECTOR], ids=lambda d: d.name)
 def test_stability_limit_matches_linear_analysis(drive):
+    """The analysis puts the limit at 0.49 (subreflector) and 0.26 (main reflector):
+    measured 0.4905 and 0.2593 on the grid. The simulated loop settles at 0.3x and 0.8x of
+    it (to 3e-13 of Eq. (1)) and diverges at 1.2x (peaks 1.0 and 0.56 deg, beacon lost)."""
     limit = analysis.stability_limit(drive, np.linspace(0.01, 0.9, 890))
-    assert 0.1 < limit < 0.9
+    assert limit == pytest.approx(STABILITY_LIMITS[drive.name], abs=0.005)
     for factor in (0.3, 0.8, 1.2):
         ratio = factor * limit
         loop = analysis.Loop(drive.boom(), drive.apm(ratio * drive.boom_frequency),
                              drive.ape(ratio * drive.boom_frequency),
                              drive.sensor(noise_std=0.0))
         assert loop.stable() == (factor < 1)
-        assert simulated_stable(drive, ratio) == loop.stable(), (drive.name, ratio)
+        expected = "settles" if factor < 1 else "diverges"
+        assert simulated_outcome(drive, ratio) == expected, (drive.name, ratio)
+
+
+def test_main_reflector_near_its_limit_is_stabilised_by_the_explicit_coupling():
+    """At f_a / f_n = 0.275 the analysis has a spectral radius of 1.02, yet the loop
+    coupled at T_s / 8 settles (measured: from 5e-2 of Eq. (1) at 20-40 s to 1e-5 at
+    100-120 s). Coupled at T_s / 16 it diverges, as the analysis says (from 1 to 9 times
+    Eq. (1)): the explicit APM/boom coupling at T_s / 8 is what stabilises it."""
+    drive, ratio = MAIN_REFLECTOR, 0.275
+    f_a = ratio * drive.boom_frequency
+    loop = analysis.Loop(drive.boom(), drive.apm(f_a), drive.ape(f_a),
+                         drive.sensor(noise_std=0.0))
+    assert loop.spectral_radius() == pytest.approx(1.02, abs=0.005)
+    for sub, settles in ((8, True), (16, False)):
+        times, deviation, _ = flexible_loop_run(drive, ratio, sub, duration=120.0)
+        early = np.max(np.abs(deviation[(times >= 20) & (times < 40)]))
+        late = np.max(np.abs(deviation[times >= 100]))
+        assert (late < early / 100) if settles else (late > 2 * early), (sub, early, late)
 
 
 def test_linear_analysis_rigid_limit_is_the_sampled_integrators():
@@ -128,28 +169,27 @@ def test_linear_analysis_rigid_limit_is_the_sampled_integrators():
         assert (np.max(np.abs(interesting)) < 1) == expected
 
 
-def steady_pointing_error(drive, rate_deg: float) -> tuple[float, float]:
-    """Peak and RMS true pointing error (deg) in steady state: flexible boom, the real
-    sensor (lag, 1e-4 deg noise), the drive's own f_a = f_n / 10, coupled at T_s / 4."""
-    rate = math.radians(rate_deg)
-    step = drive.sample_period / 4
-    duration = 20.0 + 12.0 / drive.control_frequency
-    run = loop_run(drive, None, rate, duration, step)
-    error = np.degrees(run["sensor.pointing_error"])
-    steady = error[run["time"] > duration / 2]
-    return float(np.max(np.abs(steady))), float(np.sqrt(np.mean(steady**2)))
+# the README's table: drive -> (Eq. (1), steady peak, steady RMS [deg], margin to 0.001 deg)
+CONCLUSION = {"subreflector": (1.6e-4, 2.5e-4, 1.6e-4, 4.1),
+              "main reflector": (8.0e-4, 8.7e-4, 8.0e-4, 1.16)}
 
 
-def test_fragment_conclusion_subreflector_holds_0_001_deg_with_margin():
-    peak, _ = steady_pointing_error(SUBREFLECTOR, 0.001)
-    assert peak < 0.5 * 0.001  # measured: peak 2.5e-4 deg, RMS 1.6e-4 deg, a margin of 4
-
-
-def test_fragment_conclusion_main_reflector_only_just():
-    peak, rms = steady_pointing_error(MAIN_REFLECTOR, 0.001)
-    eq1 = 0.001 / (2 * math.pi * MAIN_REFLECTOR.control_frequency)  # 7.96e-4 deg
-    assert rms == pytest.approx(eq1, rel=0.1)  # the error Eq. (1) predicts, near the target
-    assert peak > 0.7 * 0.001  # no margin: measured peak 8.7e-4 deg, 13 % short of 0.001
+@pytest.mark.parametrize("drive", [SUBREFLECTOR, MAIN_REFLECTOR], ids=lambda d: d.name)
+def test_fragment_conclusion_each_drive_holds_0_001_deg(drive):
+    """Flexible boom, the real sensor (lag, 1e-4 deg noise), each drive at its own
+    f_a = f_n / 10, coupled at T_s / 4, under 0.001 deg/s: the steady true pointing error
+    (second half of the run) stays below 0.001 deg. Each figure of the README's table,
+    to the digits it gives (measured: subreflector peak 2.47e-4, RMS 1.58e-4, margin
+    4.06; main reflector peak 8.65e-4, RMS 7.95e-4, margin 1.156)."""
+    eq1, peak, rms, margin = CONCLUSION[drive.name]
+    result = pointing_study.conclusion(drive)
+    assert result["peak_deg"] < TARGET_DEG  # holds 0.001 deg
+    assert result["eq1_deg"] == pytest.approx(eq1, abs=0.05e-4)
+    assert result["peak_deg"] == pytest.approx(peak, abs=0.05e-4)
+    assert result["rms_deg"] == pytest.approx(rms, abs=0.05e-4)
+    assert result["margin"] == pytest.approx(margin, abs=0.05 if margin > 2 else 0.005)
+    # the RMS is the error Eq. (1) predicts: the noise averages out
+    assert result["rms_deg"] == pytest.approx(result["eq1_deg"], rel=0.02)
 
 
 def test_boom_mode_is_exact_at_a_0_02_s_step():

@@ -95,11 +95,61 @@ def test_iterative_coupling_reaches_the_monolithic_solution(mass_fmu):
     assert math.log(error / finer, 2) == pytest.approx(2.0, abs=0.25)
 
 
-def test_multirate_substeps(mass_fmu):
+def oscillator_columns(fmu, step: float, **settings) -> dict[str, np.ndarray]:
+    system = oscillator(fmu)
+    try:
+        columns, _ = Master(system, MasterSettings(macro_step=step, **settings)).run(
+            STOP, [("m1", "x"), ("m2", "x")])
+    finally:
+        system.free()
+    return columns
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("extrapolation", ["zoh", "linear"])
+def test_multirate_at_one_common_rate_is_the_single_rate_run_at_that_step(
+        mass_fmu, algorithm, extrapolation):
+    """Both instances at 2 substeps of H = 0.02 s: the same run as H = 0.01 s, at the
+    macro points, bit for bit with zoh (roundoff, 1e-16 m, with linear). Ignoring the
+    substeps would give the H = 0.02 s run: twice (zoh) or four times (linear) the error."""
+    settings = {"algorithm": algorithm, "extrapolation": extrapolation}
+    multirate = oscillator_columns(mass_fmu, 0.02, substeps={"m1": 2, "m2": 2}, **settings)
+    single = oscillator_columns(mass_fmu, 0.01, **settings)
+    coarse = oscillator_columns(mass_fmu, 0.02, **settings)
+    assert np.array_equal(multirate["time"], single["time"][::2])
+    for name in ("m1.x", "m2.x"):
+        difference = np.max(np.abs(multirate[name] - single[name][::2]))
+        assert difference == 0.0 if extrapolation == "zoh" else difference < 1e-14, name
+        assert np.max(np.abs(coarse[name] - single[name][::2])) > 1e-6, name
+
+
+def test_multirate_jacobi_is_coupled_at_the_slower_instances_rate(mass_fmu):
+    """m1 at H / 4, m2 at H / 2, H = 0.02 s: every value m1 sees is m2's, held over m2's
+    0.01 s step, so the coupling error is that of the single-rate run at H / 2 (measured
+    0.9999 of it with zoh, 0.5 of the H run's; with linear 0.23 of the H run's: second
+    order at H / 2)."""
+    substeps = {"m1": 4, "m2": 2}
     coarse, _ = coupled_error(mass_fmu, 0.02, algorithm="jacobi")
-    sub, meta = coupled_error(mass_fmu, 0.02, algorithm="jacobi", substeps={"m1": 4, "m2": 2})
-    assert meta["settings"]["substeps"] == {"m1": 4, "m2": 2}
-    assert math.isfinite(sub) and sub < 2 * coarse  # same coupling order, no harm done
+    half, _ = coupled_error(mass_fmu, 0.01, algorithm="jacobi")
+    sub, meta = coupled_error(mass_fmu, 0.02, algorithm="jacobi", substeps=substeps)
+    assert meta["settings"]["substeps"] == substeps
+    assert sub == pytest.approx(half, rel=0.01)
+    assert sub / coarse == pytest.approx(0.5, abs=0.02)
+    coarse_linear, _ = coupled_error(mass_fmu, 0.02, algorithm="jacobi", extrapolation="linear")
+    sub_linear, _ = coupled_error(mass_fmu, 0.02, algorithm="jacobi", extrapolation="linear",
+                                  substeps=substeps)
+    assert sub_linear / coarse_linear == pytest.approx(0.25, abs=0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="master: multi-rate Gauss-Seidel with linear takes a "
+                   "fresh input at the source's step midpoint (FRESH_MIDPOINT averages start "
+                   "and fresh values), not the target's: first order")
+def test_multirate_gauss_seidel_linear_keeps_second_order(mass_fmu):
+    """Measured today: order 1.01 (errors 3.1e-4, 1.5e-4, 7.6e-5 m at H = 0.04, 0.02,
+    0.01 s), against 1.98 single-rate and 2.00 for multi-rate Jacobi with linear."""
+    order = measured_order(mass_fmu, algorithm="gauss-seidel", extrapolation="linear",
+                           substeps={"m1": 4, "m2": 2})
+    assert order == pytest.approx(2, abs=0.25)
 
 
 def oscillator_run(fmu, native: bool, **settings) -> tuple[dict, dict]:

@@ -1,15 +1,21 @@
 """The mission scenario against a monolithic integration of the same equations: the cores
 of every FMU stepped together at 1 ms, every value exchanged at every step (no hold), over
-a window around the first particle insertion."""
+a window around the first particle insertion. Then the full mission, run once as
+`cosim run orchestration/mission.ssd` (about 2 minutes), against each figure the README
+gives for it, to the digits it gives them."""
 
 from __future__ import annotations
 
+import math
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, fmu_path
 
+from cosim import results
 from cosim.adcs.attitude_control import AcsParameters, AttitudeController
 from cosim.adcs.boom import BoomMode
 from cosim.adcs.drives import SUBREFLECTOR
@@ -17,6 +23,7 @@ from cosim.adcs.pointing_electronics import PointingElectronics
 from cosim.adcs.pointing_mechanism import PointingMechanism
 from cosim.adcs.rf_sensor import RfSensor
 from cosim.scenarios import runner
+from cosim.scenarios.pointing_study import TARGET_DEG
 from cosim.tether import TetherModel, TetherParameters
 
 START_LENGTH = 249.0  # m: the first insertion (250.1 m) comes 6.5 s into the run
@@ -95,3 +102,81 @@ def test_mission_pointing_error_matches_monolithic_integration(cosimulated):
     # the scenario's linear extrapolation of the 0.1 s attitude into the 0.02 s loops:
     # measured 3.1 % of the peak (holding it instead: 27 %)
     assert np.max(np.abs(ours - theirs)) < 0.05 * scale
+
+
+# ---- the full mission ------------------------------------------------------------------
+AFTER_INSERTION = 60.0  # s: the window after an insertion where its peak falls
+
+
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory):
+    """The full run, as `make run` does it: 21 600 s, recorded every 0.2 s."""
+    fmu_path("TetherSpacecraft")
+    out = tmp_path_factory.mktemp("mission")
+    run = subprocess.run([sys.executable, "-m", "cosim.cli", "run",
+                          str(ROOT / "orchestration" / "mission.ssd"), "--output", str(out)],
+                         capture_output=True, text=True, timeout=1800)
+    assert run.returncode == 0, run.stderr[-2000:]
+    columns, metadata = results.read_csv(out / "mission.csv")
+    assert metadata["interrupted"] is False
+    assert columns["time"][-1] == pytest.approx(21600.0)
+    return columns
+
+
+def insertions(columns) -> np.ndarray:
+    return columns["time"][1:][np.diff(columns["tether.n_particles"]) > 0]
+
+
+def after_insertions(columns) -> list[np.ndarray]:
+    t = columns["time"]
+    return [(t >= ti) & (t < ti + AFTER_INSERTION) for ti in insertions(columns)]
+
+
+def peak(values: np.ndarray) -> float:
+    return float(np.max(np.abs(values)))
+
+
+@pytest.mark.slow
+def test_full_mission_attitude(mission):
+    """The ACS holds pitch within 0.030 deg of LVLH (measured peak 0.0296 deg, at
+    t = 9647 s) with a peak torque of 0.0302 N m (limit 0.1 N m); the pitch rate peaks at
+    8.1e-4 deg/s. The deployment stays in the orbit plane: roll and yaw stay zero."""
+    assert math.degrees(peak(mission["tether.att_pitch"])) < 0.030
+    assert math.degrees(peak(mission["tether.att_pitch"])) == pytest.approx(0.0296, abs=5e-5)
+    assert peak(mission["acs.torque_3"]) == pytest.approx(0.0302, abs=5e-5)
+    assert peak(mission["acs.torque_3"]) < AcsParameters().torque_limit
+    assert math.degrees(peak(mission["tether.rate_pitch"])) == pytest.approx(8.1e-4,
+                                                                             abs=0.05e-4)
+    for name in ("tether.att_roll", "tether.att_yaw", "acs.torque_1", "acs.torque_2"):
+        assert peak(mission[name]) < 1e-15, name
+
+
+@pytest.mark.slow
+def test_full_mission_pointing_error_at_the_insertions(mission):
+    """Three insertions (t = 8098, 9565, 11031 s). In the minute after each, the pitch
+    pointing error peaks at 1.8e-4, 1.6e-4 and 1.1e-4 deg (measured 1.80e-4, 1.64e-4,
+    1.13e-4); roll, which sees only the sensor noise, at 0.9 to 1.1e-4 deg (measured
+    1.07e-4, 0.86e-4, 0.92e-4). The worst error of the run on either axis is the first
+    pitch peak: a margin of 5.6 on the 0.001 deg target."""
+    assert len(insertions(mission)) == 3
+    pitch = np.degrees(mission["pitch_sensor.pointing_error"])
+    roll = np.degrees(mission["roll_sensor.pointing_error"])
+    windows = after_insertions(mission)
+    pitch_peaks = [peak(pitch[w]) for w in windows]
+    assert pitch_peaks == pytest.approx([1.8e-4, 1.6e-4, 1.1e-4], abs=0.05e-4)
+    assert all(0.85e-4 <= peak(roll[w]) < 1.15e-4 for w in windows)
+    worst = max(peak(pitch), peak(roll))
+    assert worst == pitch_peaks[0]
+    assert TARGET_DEG / worst == pytest.approx(5.6, abs=0.05)
+
+
+@pytest.mark.slow
+def test_full_mission_pointing_error_between_insertions(mission):
+    """Outside the minute after each insertion the error is mostly the sensor's noise
+    (1e-4 deg per sample, filtered by the loop): RMS 3.1e-5 deg in roll, 3.3e-5 deg in
+    pitch, where the attitude's slow recovery after each insertion adds to it (measured
+    3.11e-5 and 3.27e-5)."""
+    quiet = ~np.logical_or.reduce(after_insertions(mission))
+    for axis, rms in (("roll", 3.1e-5), ("pitch", 3.3e-5)):
+        error = np.degrees(mission[f"{axis}_sensor.pointing_error"][quiet])
+        assert float(np.sqrt(np.mean(error**2))) == pytest.approx(rms, abs=0.05e-5), axis

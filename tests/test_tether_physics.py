@@ -252,8 +252,36 @@ def test_default_alpha_0_7_run_never_goes_slack_and_leads_by_34_deg(default_run)
     assert peak == pytest.approx(steady, abs=1.0)
 
 
+def test_alpha_0_8_with_the_notes_defaults_does_not_go_slack():
+    """The note's defaults (1 m exit offset, l0 = 1 m, a free spacecraft) at alpha = 0.8:
+    the in-plane angle passes 45 deg only at t = 6364 s and peaks at 48.05 deg at
+    t = 7463 s, after the exponential phase has ended at l1 (t = 7085 s); the deploying
+    segment's tension stays positive over the whole 6 h. Closest to slack: just after l1,
+    where l'' drops and the chain rings; sampled at 1 ms it comes within 8 uN of zero
+    (measured 7.5e-6 N at t = 7085.85 s)."""
+    params = TetherParameters(alpha=0.8)
+    run = record(TetherModel(params), np.arange(0.5, 21600.01, 0.5))
+    assert not run["slack"].any()
+    t_l1 = deployment.rate_law(0, params.initial_length, params.alpha, params.orbit_rate,
+                               params.l1, params.l2, params.tether_length)[0].t_end
+    assert t_l1 == pytest.approx(7085.3, abs=0.05)
+    angle = np.degrees(run["in_plane_angle"])
+    peak = int(np.argmax(angle))
+    assert angle[peak] == pytest.approx(48.05, abs=0.005)
+    assert run["time"][peak] == pytest.approx(7463.0, abs=1.0)
+    assert run["time"][np.argmax(angle > 45.0)] > 6000.0  # measured 6364 s
+    model = TetherModel(params)  # the ringing after l1, finely sampled
+    model.advance(t_l1)
+    ringing = record(model, t_l1 + 0.001 * np.arange(1, 2001), fields=("tension", "slack"))
+    assert not ringing["slack"].any()
+    assert 0.0 < ringing["tension"].min() < 1e-5
+
+
 # ---- libration and the chain --------------------------------------------------------------
 def test_small_libration_period():
+    """From 2 deg, stationkeeping at 1 km: each period between downward zero crossings lies
+    in 3722-3727 s (measured 3722.1 and 3726.9), their mean within 1 s of
+    2 pi / (sqrt 3 Omega) = 3724.0 s (measured 3724.5). The note's 3750 s is rejected."""
     params = TetherParameters(mode=Mode.STATIONKEEPING, initial_in_plane_angle=math.radians(2))
     omega = params.orbit_rate
     expected = 2 * math.pi / (math.sqrt(3) * omega)
@@ -263,9 +291,10 @@ def test_small_libration_period():
     # downward zero crossings, interpolated
     idx = np.where((angle[:-1] > 0) & (angle[1:] <= 0))[0]
     crossings = times[idx] + LIBRATION_SAMPLE * angle[idx] / (angle[idx] - angle[idx + 1])
-    assert len(crossings) >= 2
-    period = float(np.mean(np.diff(crossings)))
-    assert period == pytest.approx(expected, rel=0.01)
+    periods = np.diff(crossings)
+    assert len(periods) >= 2
+    assert np.all((periods >= 3722.0) & (periods <= 3727.0)), periods
+    assert float(np.mean(periods)) == pytest.approx(expected, abs=1.0)
 
 
 def chain_frequencies(params: TetherParameters) -> np.ndarray:
