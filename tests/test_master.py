@@ -47,29 +47,46 @@ def oscillator(fmu) -> System:
     return system
 
 
-def coupled_error(fmu, step: float, **settings) -> tuple[float, dict]:
+def oscillator_run(fmu, stop: float = STOP, record=(("m1", "x"),), **settings,
+                   ) -> tuple[dict, dict]:
+    """The split oscillator run by the master with `settings` (MasterSettings' fields)."""
     system = oscillator(fmu)
     try:
-        columns, meta = Master(system, MasterSettings(macro_step=step, **settings)).run(
-            STOP, [("m1", "x")])
+        return Master(system, MasterSettings(**settings)).run(stop, list(record))
     finally:
         system.free()
+
+
+def coupled_error(fmu, step: float, **settings) -> tuple[float, dict]:
+    columns, meta = oscillator_run(fmu, macro_step=step, **settings)
     return float(np.max(np.abs(columns["m1.x"] - monolithic(columns["time"])))), meta
 
 
-def measured_order(fmu, **settings) -> float:
+def to_two_digits(value: float):
+    """Equal to `value` as written with two significant digits: within half a unit of the
+    second."""
+    return pytest.approx(value, abs=0.05 * 10 ** math.floor(math.log10(abs(value))))
+
+
+def measured_order(fmu, **settings) -> tuple[float, float]:
+    """The slope of log error against log H over H = 0.04, 0.02, 0.01 s, and the error at
+    0.01 s."""
     steps = [0.04, 0.02, 0.01]
     errors = [coupled_error(fmu, h, **settings)[0] for h in steps]
-    return float(np.polyfit(np.log(steps), np.log(errors), 1)[0])
+    return float(np.polyfit(np.log(steps), np.log(errors), 1)[0]), errors[-1]
 
 
-@pytest.mark.parametrize(("algorithm", "extrapolation", "expected"), [
-    ("jacobi", "zoh", 1), ("gauss-seidel", "zoh", 1),
-    ("jacobi", "linear", 2), ("gauss-seidel", "linear", 2),
+@pytest.mark.parametrize(("algorithm", "extrapolation", "expected", "error_at_0_01"), [
+    ("jacobi", "zoh", 1, 1.6e-3), ("gauss-seidel", "zoh", 1, 7.0e-4),
+    ("jacobi", "linear", 2, 3.0e-5), ("gauss-seidel", "linear", 2, 9.6e-6),
 ])
-def test_coupling_converges_at_its_order(mass_fmu, algorithm, extrapolation, expected):
-    order = measured_order(mass_fmu, algorithm=algorithm, extrapolation=extrapolation)
-    assert order == pytest.approx(expected, abs=0.25)
+def test_coupling_converges_at_its_order(mass_fmu, algorithm, extrapolation, expected,
+                                         error_at_0_01):
+    """The README's table: each scheme's order, and its error at H = 0.01 s to the digits
+    given (measured orders 1.007, 0.996, 1.999, 1.983)."""
+    order, error = measured_order(mass_fmu, algorithm=algorithm, extrapolation=extrapolation)
+    assert order == pytest.approx(expected, abs=0.05)
+    assert error == to_two_digits(error_at_0_01)
 
 
 def test_gauss_seidel_is_more_accurate_than_jacobi(mass_fmu):
@@ -90,19 +107,9 @@ def test_iterative_coupling_reaches_the_monolithic_solution(mass_fmu):
     jacobi, _ = coupled_error(mass_fmu, 0.01, algorithm="jacobi")
     assert meta["unconverged_steps"] == 0
     assert meta["iterations"] > 2 * 400  # it iterated: several passes per macro step
-    assert error < 2e-4 * abs(X1_0)
+    assert error == to_two_digits(1.5e-5)  # the README's table
     assert error < jacobi / 100
-    assert math.log(error / finer, 2) == pytest.approx(2.0, abs=0.25)
-
-
-def oscillator_columns(fmu, step: float, **settings) -> dict[str, np.ndarray]:
-    system = oscillator(fmu)
-    try:
-        columns, _ = Master(system, MasterSettings(macro_step=step, **settings)).run(
-            STOP, [("m1", "x"), ("m2", "x")])
-    finally:
-        system.free()
-    return columns
+    assert math.log(error / finer, 2) == pytest.approx(2.0, abs=0.05)
 
 
 @pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
@@ -113,9 +120,11 @@ def test_multirate_at_one_common_rate_is_the_single_rate_run_at_that_step(
     macro points, bit for bit with zoh (roundoff, 1e-16 m, with linear). Ignoring the
     substeps would give the H = 0.02 s run: twice (zoh) or four times (linear) the error."""
     settings = {"algorithm": algorithm, "extrapolation": extrapolation}
-    multirate = oscillator_columns(mass_fmu, 0.02, substeps={"m1": 2, "m2": 2}, **settings)
-    single = oscillator_columns(mass_fmu, 0.01, **settings)
-    coarse = oscillator_columns(mass_fmu, 0.02, **settings)
+    both = (("m1", "x"), ("m2", "x"))
+    multirate, _ = oscillator_run(mass_fmu, record=both, macro_step=0.02,
+                                  substeps={"m1": 2, "m2": 2}, **settings)
+    single, _ = oscillator_run(mass_fmu, record=both, macro_step=0.01, **settings)
+    coarse, _ = oscillator_run(mass_fmu, record=both, macro_step=0.02, **settings)
     assert np.array_equal(multirate["time"], single["time"][::2])
     for name in ("m1.x", "m2.x"):
         difference = np.max(np.abs(multirate[name] - single[name][::2]))
@@ -147,18 +156,9 @@ def test_multirate_jacobi_is_coupled_at_the_slower_instances_rate(mass_fmu):
 def test_multirate_gauss_seidel_linear_keeps_second_order(mass_fmu):
     """Measured today: order 1.01 (errors 3.1e-4, 1.5e-4, 7.6e-5 m at H = 0.04, 0.02,
     0.01 s), against 1.98 single-rate and 2.00 for multi-rate Jacobi with linear."""
-    order = measured_order(mass_fmu, algorithm="gauss-seidel", extrapolation="linear",
-                           substeps={"m1": 4, "m2": 2})
+    order, _ = measured_order(mass_fmu, algorithm="gauss-seidel", extrapolation="linear",
+                              substeps={"m1": 4, "m2": 2})
     assert order == pytest.approx(2, abs=0.25)
-
-
-def oscillator_run(fmu, native: bool, **settings) -> tuple[dict, dict]:
-    system = oscillator(fmu)
-    try:
-        return Master(system, MasterSettings(native=native, **settings)).run(
-            1.0, [("m1", "x"), ("m2", "x"), ("m2", "v")])
-    finally:
-        system.free()
 
 
 @pytest.mark.parametrize("settings", [
@@ -172,8 +172,9 @@ def oscillator_run(fmu, native: bool, **settings) -> tuple[dict, dict]:
 def test_c_executor_gives_the_python_loops_numbers(mass_fmu, settings):
     """The macro steps run in C (executor.c) by default; the Python loop is the reference.
     Same arithmetic in the same order: the results are identical, not merely close."""
-    c_columns, c_meta = oscillator_run(mass_fmu, True, **settings)
-    py_columns, py_meta = oscillator_run(mass_fmu, False, **settings)
+    record = (("m1", "x"), ("m2", "x"), ("m2", "v"))
+    c_columns, c_meta = oscillator_run(mass_fmu, 1.0, record, native=True, **settings)
+    py_columns, py_meta = oscillator_run(mass_fmu, 1.0, record, native=False, **settings)
     assert (c_meta["executor"], py_meta["executor"]) == ("C", "Python")
     for name, values in py_columns.items():
         assert np.array_equal(c_columns[name], values), name

@@ -246,10 +246,17 @@ def test_slack_for_alpha_0_8_near_omega_t_4_53_and_none_for_0_7():
 
 
 def test_default_alpha_0_7_run_never_goes_slack_and_leads_by_34_deg(default_run):
+    """The tether leads by up to 33.9 deg (measured 33.885 deg at l1, where the exponential
+    phase ends, and 33.904 deg 100 s later), below the equation's steady 34.5 deg."""
     assert not default_run["slack"].any()
-    peak = np.degrees(default_run["in_plane_angle"].max())
+    angle = np.degrees(default_run["in_plane_angle"])
+    p = TetherParameters()
+    t_l1 = math.log(p.l1 / p.initial_length) / (p.alpha * p.orbit_rate)
+    exponential = default_run["time"] < t_l1
     steady = np.degrees(0.5 * math.asin(4 * 0.7 / 3))  # sin 2 theta = 4 alpha / 3
-    assert peak == pytest.approx(steady, abs=1.0)
+    assert steady == pytest.approx(34.5, abs=0.05)
+    assert angle[exponential].max() == pytest.approx(33.9, abs=0.05)
+    assert angle.max() == pytest.approx(33.9, abs=0.05)
 
 
 def test_alpha_0_8_with_the_notes_defaults_does_not_go_slack():
@@ -312,17 +319,20 @@ def chain_frequencies(params: TetherParameters) -> np.ndarray:
 
 
 def test_dominant_tension_frequency_is_the_chains_eigenfrequency():
+    """Fully deployed, 1000 s of tension at 20 Hz: the spectrum's peak above 0.1 Hz,
+    refined by a parabola through the log spectrum's three bins around it (0.001 Hz apart),
+    is the chain's second mode to 1e-4 Hz (measured 1.36067 Hz against 1.36067 Hz; the modes
+    0.273, 1.361, 2.289 Hz)."""
     model = TetherModel()
     model.advance(20000.0)  # fully deployed
     dt = 0.05
     run = record(model, 20000.0 + dt * np.arange(1, 20001), fields=("tension",))
     signal = run["tension"] - run["tension"].mean()
     freqs = np.fft.rfftfreq(signal.size, dt)
-    spectrum = np.abs(np.fft.rfft(signal * np.hanning(signal.size)))
-    band = freqs > 0.1  # above libration and the deployment's slow drift
-    dominant = freqs[band][np.argmax(spectrum[band])]
+    spectrum = np.log(np.abs(np.fft.rfft(signal * np.hanning(signal.size))))
+    k = int(np.argmax(np.where(freqs > 0.1, spectrum, -np.inf)))  # above libration, drift
+    below, at, above = spectrum[k - 1:k + 2]
+    dominant = freqs[k] + 0.5 * (below - above) / (below - 2 * at + above) * freqs[1]
     modes = chain_frequencies(model.params)
-    nearest = modes[np.argmin(np.abs(modes - dominant))]
-    assert modes[1] == pytest.approx(1.36, abs=0.01)  # why tether_mass defaults to 21.8 kg
-    assert dominant == pytest.approx(nearest, rel=0.02)
-    assert nearest == modes[1]  # the note's 1.36 Hz band
+    assert modes[:3] == pytest.approx([0.273, 1.361, 2.289], abs=5e-4)  # why 21.8 kg
+    assert dominant == pytest.approx(modes[1], abs=1e-4)  # the note's 1.36 Hz band
