@@ -246,14 +246,49 @@ def test_slack_for_alpha_0_8_near_omega_t_4_53_and_none_for_0_7():
 
 
 def test_default_alpha_0_7_run_never_goes_slack_and_leads_by_34_deg(default_run):
+    """The tether leads by up to 33.9 deg (measured 33.885 deg at l1, where the exponential
+    phase ends, and 33.904 deg 100 s later), below the equation's steady 34.5 deg."""
     assert not default_run["slack"].any()
-    peak = np.degrees(default_run["in_plane_angle"].max())
+    angle = np.degrees(default_run["in_plane_angle"])
+    p = TetherParameters()
+    t_l1 = math.log(p.l1 / p.initial_length) / (p.alpha * p.orbit_rate)
+    exponential = default_run["time"] < t_l1
     steady = np.degrees(0.5 * math.asin(4 * 0.7 / 3))  # sin 2 theta = 4 alpha / 3
-    assert peak == pytest.approx(steady, abs=1.0)
+    assert steady == pytest.approx(34.5, abs=0.05)
+    assert angle[exponential].max() == pytest.approx(33.9, abs=0.05)
+    assert angle.max() == pytest.approx(33.9, abs=0.05)
+
+
+def test_alpha_0_8_with_the_notes_defaults_does_not_go_slack():
+    """The note's defaults (1 m exit offset, l0 = 1 m, a free spacecraft) at alpha = 0.8:
+    the in-plane angle passes 45 deg only at t = 6364 s and peaks at 48.05 deg at
+    t = 7463 s, after the exponential phase has ended at l1 (t = 7085 s); the deploying
+    segment's tension stays positive over the whole 6 h. Closest to slack: just after l1,
+    where l'' drops and the chain rings; sampled at 1 ms it comes within 8 uN of zero
+    (measured 7.5e-6 N at t = 7085.85 s)."""
+    params = TetherParameters(alpha=0.8)
+    run = record(TetherModel(params), np.arange(0.5, 21600.01, 0.5))
+    assert not run["slack"].any()
+    t_l1 = deployment.rate_law(0, params.initial_length, params.alpha, params.orbit_rate,
+                               params.l1, params.l2, params.tether_length)[0].t_end
+    assert t_l1 == pytest.approx(7085.3, abs=0.05)
+    angle = np.degrees(run["in_plane_angle"])
+    peak = int(np.argmax(angle))
+    assert angle[peak] == pytest.approx(48.05, abs=0.005)
+    assert run["time"][peak] == pytest.approx(7463.0, abs=1.0)
+    assert run["time"][np.argmax(angle > 45.0)] > 6000.0  # measured 6364 s
+    model = TetherModel(params)  # the ringing after l1, finely sampled
+    model.advance(t_l1)
+    ringing = record(model, t_l1 + 0.001 * np.arange(1, 2001), fields=("tension", "slack"))
+    assert not ringing["slack"].any()
+    assert 0.0 < ringing["tension"].min() < 1e-5
 
 
 # ---- libration and the chain --------------------------------------------------------------
 def test_small_libration_period():
+    """From 2 deg, stationkeeping at 1 km: each period between downward zero crossings lies
+    in 3722-3727 s (measured 3722.1 and 3726.9), their mean within 1 s of
+    2 pi / (sqrt 3 Omega) = 3724.0 s (measured 3724.5). The note's 3750 s is rejected."""
     params = TetherParameters(mode=Mode.STATIONKEEPING, initial_in_plane_angle=math.radians(2))
     omega = params.orbit_rate
     expected = 2 * math.pi / (math.sqrt(3) * omega)
@@ -263,9 +298,10 @@ def test_small_libration_period():
     # downward zero crossings, interpolated
     idx = np.where((angle[:-1] > 0) & (angle[1:] <= 0))[0]
     crossings = times[idx] + LIBRATION_SAMPLE * angle[idx] / (angle[idx] - angle[idx + 1])
-    assert len(crossings) >= 2
-    period = float(np.mean(np.diff(crossings)))
-    assert period == pytest.approx(expected, rel=0.01)
+    periods = np.diff(crossings)
+    assert len(periods) >= 2
+    assert np.all((periods >= 3722.0) & (periods <= 3727.0)), periods
+    assert float(np.mean(periods)) == pytest.approx(expected, abs=1.0)
 
 
 def chain_frequencies(params: TetherParameters) -> np.ndarray:
@@ -283,17 +319,20 @@ def chain_frequencies(params: TetherParameters) -> np.ndarray:
 
 
 def test_dominant_tension_frequency_is_the_chains_eigenfrequency():
+    """Fully deployed, 1000 s of tension at 20 Hz: the spectrum's peak above 0.1 Hz,
+    refined by a parabola through the log spectrum's three bins around it (0.001 Hz apart),
+    is the chain's second mode to 1e-4 Hz (measured 1.36067 Hz against 1.36067 Hz; the modes
+    0.273, 1.361, 2.289 Hz)."""
     model = TetherModel()
     model.advance(20000.0)  # fully deployed
     dt = 0.05
     run = record(model, 20000.0 + dt * np.arange(1, 20001), fields=("tension",))
     signal = run["tension"] - run["tension"].mean()
     freqs = np.fft.rfftfreq(signal.size, dt)
-    spectrum = np.abs(np.fft.rfft(signal * np.hanning(signal.size)))
-    band = freqs > 0.1  # above libration and the deployment's slow drift
-    dominant = freqs[band][np.argmax(spectrum[band])]
+    spectrum = np.log(np.abs(np.fft.rfft(signal * np.hanning(signal.size))))
+    k = int(np.argmax(np.where(freqs > 0.1, spectrum, -np.inf)))  # above libration, drift
+    below, at, above = spectrum[k - 1:k + 2]
+    dominant = freqs[k] + 0.5 * (below - above) / (below - 2 * at + above) * freqs[1]
     modes = chain_frequencies(model.params)
-    nearest = modes[np.argmin(np.abs(modes - dominant))]
-    assert modes[1] == pytest.approx(1.36, abs=0.01)  # why tether_mass defaults to 21.8 kg
-    assert dominant == pytest.approx(nearest, rel=0.02)
-    assert nearest == modes[1]  # the note's 1.36 Hz band
+    assert modes[:3] == pytest.approx([0.273, 1.361, 2.289], abs=5e-4)  # why 21.8 kg
+    assert dominant == pytest.approx(modes[1], abs=1e-4)  # the note's 1.36 Hz band
