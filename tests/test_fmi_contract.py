@@ -232,13 +232,13 @@ def test_a_state_of_another_model_is_refused():
 
 # ---- exact Integer and Boolean values at the master -------------------------------------
 @pytest.mark.parametrize(("fmu", "name", "value", "says"), [
-    ("TetherSpacecraft", "mode", 1.99, "must be a whole number"),
-    ("RfSensor", "seed", 1.5, "must be a whole number"),
-    ("RfSensor", "seed", 2**32 + 1, "outside the fmi2Integer range"),
-    ("RfSensor", "seed", 1e30, "outside the fmi2Integer range"),
-    ("RfSensor", "seed", math.nan, "must be a whole number"),
-    ("PointingElectronics", "valid", 0.5, "must be true or false"),
-    ("PointingElectronics", "valid", 2, "must be true or false"),
+    ("TetherSpacecraft", "mode", 1.99, "is not a whole number"),
+    ("RfSensor", "seed", 1.5, "is not a whole number"),
+    ("RfSensor", "seed", 2**32 + 1, "outside the 32-bit fmi2Integer range"),
+    ("RfSensor", "seed", 1e30, "outside the 32-bit fmi2Integer range"),
+    ("RfSensor", "seed", math.nan, "is not finite"),
+    ("PointingElectronics", "valid", 0.5, "is not a Boolean"),
+    ("PointingElectronics", "valid", 2, "is not a Boolean"),
 ])
 def test_integer_and_boolean_values_are_exact_at_the_master(fmu, name, value, says):
     """Found: mode = 1.99 ran stationkeeping (truncated) while the CSV recorded 1.99; a seed

@@ -87,8 +87,6 @@ NO_OUTPUTS: dict = {}  # marks the scenario with every cosim:Output removed
     ("mission", {"mission.ssd": ('<osp:StepSizeHint value="0.1" />',
                                  '<osp:StepSizeHint value="0" />')},
      "StepSizeHint of tether is 0.0 s, must be > 0"),
-    ("pointing", {"pointing.ssd": ('startTime="0.0"', 'startTime="10.0"')},
-     "startTime 10.0 s: only 0 is supported"),
     ("pointing", {"pointing.ssd": ('stopTime="30.0"', 'stopTime="1e308"')},
      "beyond 2^52"),
     ("pointing", {"pointing.ssd": ("RfSensor.fmu", "../../orchestration/pointing.ssd")},
@@ -116,6 +114,21 @@ def test_bad_scenarios_are_refused_in_one_line_and_validate_agrees(tmp_path, nam
     assert not (tmp_path / "out" / f"{name}.csv").exists()
     status, out, err = cosim("validate", path)
     assert status == 1 and says in out and "valid (" not in out, out + err
+
+
+def test_a_start_time_reaches_the_fmus(tmp_path):
+    """Found: a non-zero startTime never reached the FMUs (the pointing loop wrote t = 0
+    values at t = 10). It is passed through fmi2SetupExperiment: the run starts at 10 s,
+    with the ramp's attitude at 10 s."""
+    path = mutated(tmp_path, "pointing", {"pointing.ssd": ('startTime="0.0"',
+                                                           'startTime="10.0"')})
+    status, _, err = cosim("run", path, "--stop-time", "10.5", "--output", tmp_path / "out")
+    assert status == 0, err
+    columns, _ = results.read_csv(tmp_path / "out" / "pointing.csv")
+    assert columns["time"][0] == 10.0 and columns["time"][-1] == pytest.approx(10.5)
+    rate = read_parameter_set(ROOT / "orchestration" / "pointing" / "ramp.ssv")[0]["rate"]
+    # at the first instant the loop has not moved yet: the error is the attitude, rate t
+    assert columns["sensor.pointing_error"][0] == pytest.approx(rate * 10.0, rel=1e-12)
 
 
 def test_validate_finds_a_step_the_fmu_refuses(tmp_path):

@@ -20,10 +20,8 @@ Reading checks, in this order, and stops at the first file that fails:
    the 32-bit fmi2Integer range and whole, Boolean values as xs:boolean spells them
    (true, false, 1, 0). Every such complaint of a scenario is reported at once.
 
-startTime must be 0. The FMI start time reaches an FMU only through
-fmi2SetupExperiment, and this project's FMUs keep their own clock from 0 (the tether
-refuses a step at another time; the loop's FMUs would compute t = 0 values at t = 10).
-Shifting the clock silently would be worse than refusing it, so another start is refused.
+startTime reaches every FMU through fmi2SetupExperiment: it is their first communication
+point (docs/fmi-contract.md says what each model makes of it).
 """
 
 from __future__ import annotations
@@ -142,9 +140,6 @@ class Scenario:
         for comp in self.components.values():
             if comp.step is not None and not (math.isfinite(comp.step) and comp.step > 0):
                 out.append(f"StepSizeHint of {comp.name} is {comp.step} s, must be > 0")
-        if self.start_time != 0:
-            out.append(f"startTime {self.start_time} s: only 0 is supported (the FMUs keep "
-                       "their own clock from 0)")
         if not (math.isfinite(stop) and stop > self.start_time):
             out.append(f"stop time {stop} s must be finite and after the start time "
                        f"{self.start_time} s")

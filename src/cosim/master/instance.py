@@ -28,37 +28,10 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription, ScalarVariable
 
+from cosim.ssp import typed_value
+
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 C_TYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
-FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)  # fmi2Integer is a C int
-
-
-def exact_integer(name: str, value) -> int:
-    """`value` as an fmi2Integer, or ValueError: a non-whole or out-of-range value is
-    refused here, where it would otherwise be truncated or wrapped by ctypes."""
-    low, high = FMI2_INTEGER_RANGE
-    if isinstance(value, bool) or not isinstance(value, int):
-        try:
-            whole = float(value).is_integer()
-        except (TypeError, ValueError, OverflowError):
-            whole = False
-        if not whole:
-            raise ValueError(f"{name} = {value} is an Integer: it must be a whole number")
-        value = int(float(value))
-    if not low <= value <= high:
-        raise ValueError(f"{name} = {value} is outside the fmi2Integer range [{low}, {high}]")
-    return value
-
-
-def exact_boolean(name: str, value) -> bool:
-    """`value` as an fmi2Boolean: true/false or 1/0, nothing else."""
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, int | float) and value in (0, 1):
-        return bool(value)
-    raise ValueError(f"{name} = {value} is a Boolean: it must be true or false (1 or 0)")
-
-
 def explained(error: Exception, instances) -> Exception:
     """The FMI call error with what the failing FMU logged about it, naming the instance."""
     if not isinstance(error, FMICallException):
@@ -256,16 +229,8 @@ class FmuInstance:
             v = self.variable(name)
             refs, vals = by_type.setdefault(v.type, ([], []))
             refs.append(v.valueReference)
-            where = f"{self.name}.{name}"
-            if v.type == "Integer":
-                value = exact_integer(where, value)
-            elif v.type == "Boolean":
-                value = exact_boolean(where, value)
-            elif v.type == "Real":
-                value = float(value)
-            else:
-                raise TypeError(f"{self.name}: cannot set {v.type} variable {name}")
-            vals.append(value)
+            # exactly, or ValueError: ctypes would truncate 1.99 and wrap 2^32 + 1
+            vals.append(typed_value(v.type, value, f"{self.name}.{name}"))
         for kind, (refs, vals) in by_type.items():
             getattr(self.slave, f"set{kind}")(refs, vals)
 
