@@ -150,12 +150,10 @@ def test_multirate_jacobi_is_coupled_at_the_slower_instances_rate(mass_fmu):
     assert sub_linear / coarse_linear == pytest.approx(0.25, abs=0.05)
 
 
-@pytest.mark.xfail(strict=True, reason="master: multi-rate Gauss-Seidel with linear takes a "
-                   "fresh input at the source's step midpoint (FRESH_MIDPOINT averages start "
-                   "and fresh values), not the target's: first order")
 def test_multirate_gauss_seidel_linear_keeps_second_order(mass_fmu):
-    """Measured today: order 1.01 (errors 3.1e-4, 1.5e-4, 7.6e-5 m at H = 0.04, 0.02,
-    0.01 s), against 1.98 single-rate and 2.00 for multi-rate Jacobi with linear."""
+    """Found: order 1.01 (errors 3.1e-4, 1.5e-4, 7.6e-5 m at H = 0.04, 0.02, 0.01 s): the
+    fresh value was taken at the midpoint of the source's step, not the target's. Now
+    order 2.00 (8.6e-5, 2.2e-5, 5.4e-6 m)."""
     order, _ = measured_order(mass_fmu, algorithm="gauss-seidel", extrapolation="linear",
                               substeps={"m1": 4, "m2": 2})
     assert order == pytest.approx(2, abs=0.25)
@@ -168,7 +166,10 @@ def test_multirate_gauss_seidel_linear_keeps_second_order(mass_fmu):
      "substeps": {"m1": 4, "m2": 2}},
     {"macro_step": 0.04, "algorithm": "gauss-seidel", "extrapolation": "zoh",
      "substeps": {"m2": 4}},
-], ids=["jacobi-zoh", "seidel-linear", "jacobi-linear-multirate", "seidel-zoh-multirate"])
+    {"macro_step": 0.04, "algorithm": "gauss-seidel", "extrapolation": "linear",
+     "substeps": {"m1": 4, "m2": 2}},
+], ids=["jacobi-zoh", "seidel-linear", "jacobi-linear-multirate", "seidel-zoh-multirate",
+        "seidel-linear-multirate"])
 def test_c_executor_gives_the_python_loops_numbers(mass_fmu, settings):
     """The macro steps run in C (executor.c) by default; the Python loop is the reference.
     Same arithmetic in the same order: the results are identical, not merely close."""

@@ -47,6 +47,8 @@ typedef struct {
     const unsigned *refs;
     const int *connections;
     const int *rules;  /* per value, for WRITE */
+    const double *fractions;  /* per value, for FRESH_MIDPOINT: the midpoint in the
+                                 source's step */
     double *last;      /* the values last written (shared by a writer's batches) */
     int *written;      /* last is valid */
 } Batch;
@@ -120,7 +122,9 @@ static int write_by_rules(const Executor *x, Batch *b, double t_mid) {
         switch (b->rules[k]) {
             case EXTRAPOLATE: v = x->current[i] + x->slope[i] * (t_mid - x->when[i]); break;
             case FRESH: v = x->fresh[i]; break;
-            case FRESH_MIDPOINT: v = 0.5 * (x->current[i] + x->fresh[i]); break;
+            case FRESH_MIDPOINT:
+                v = x->current[i] + (x->fresh[i] - x->current[i]) * b->fractions[k];
+                break;
             default: v = x->current[i];
         }
         x->real_buffer[k] = v;

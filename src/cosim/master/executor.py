@@ -40,7 +40,8 @@ class _Instance(ctypes.Structure):
 class _Batch(ctypes.Structure):
     _fields_ = [("instance", c_int), ("kind", c_int), ("count", c_int),
                 ("refs", POINTER(c_uint)), ("connections", POINTER(c_int)),
-                ("rules", POINTER(c_int)), ("last", POINTER(c_double)),
+                ("rules", POINTER(c_int)), ("fractions", POINTER(c_double)),
+                ("last", POINTER(c_double)),
                 ("written", POINTER(c_int))]
 
 
@@ -107,7 +108,8 @@ class NativeExecutor:
         self._written: dict[int, np.ndarray] = {}
         self._last: dict[int, np.ndarray] = {}
 
-        def batch(io: _Reader | _Writer, rules: list[int] | None = None) -> int:
+        def batch(io: _Reader | _Writer, rules: list[int] | None = None,
+                  fractions: list[float] | None = None) -> int:
             b = _Batch(instance=number[io.instance], kind=KIND_CODE[io.kind],
                        count=len(io.idx))
             refs, idx = _ints(io.refs, c_uint), _ints(io.idx)
@@ -115,8 +117,9 @@ class NativeExecutor:
             self._keep += [refs, idx]
             if rules is not None:
                 rule_array = _ints(rules)
-                b.rules = rule_array
-                self._keep.append(rule_array)  # the C side points into it
+                fraction_array = (c_double * len(fractions))(*fractions)
+                b.rules, b.fractions = rule_array, fraction_array
+                self._keep += [rule_array, fraction_array]  # the C side points into them
             if hasattr(io, "put"):  # a writer: its batches share what was last written
                 if id(io) not in self._written:
                     self._written[id(io)] = np.zeros(1, np.int32)
@@ -137,7 +140,7 @@ class NativeExecutor:
                 program.append((FRESH_COPY, 0))
             for turn in plan.turns:
                 program.append((TURN, number[turn.name]))
-                program += [(WRITE, batch(b.writer, b.rules)) for b in turn.batches]
+                program += [(WRITE, batch(b.writer, b.rules, b.fractions)) for b in turn.batches]
                 program.append((STEP, number[turn.name]))
                 if seidel:
                     program += [(READ_FRESH, batch(r)) for r in turn.ports.readers]

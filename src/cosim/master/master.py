@@ -168,10 +168,13 @@ HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
 class _Batch:
     """One input batch of one instance in one micro step, with each value's rule."""
 
-    __slots__ = ("idx", "rules", "uniform", "writer")
+    __slots__ = ("fractions", "idx", "rules", "uniform", "writer")
 
-    def __init__(self, writer: _Writer, rules: list[int]):
+    def __init__(self, writer: _Writer, rules: list[int], fractions: list[float]):
+        """fractions: for FRESH_MIDPOINT, where the target's step midpoint lies in the
+        source's step just taken (0.5 when both step alike)."""
         self.writer, self.rules, self.idx = writer, rules, writer.idx
+        self.fractions = fractions
         self.uniform = rules[0] if len(set(rules)) == 1 else None
 
     def values(self, current: list, slope: list, when: list, fresh: list | None,
@@ -181,7 +184,7 @@ class _Batch:
         if self.uniform == EXTRAPOLATE:
             return [current[i] + slope[i] * (t_mid - when[i]) for i in self.idx]
         out = []
-        for rule, i in zip(self.rules, self.idx, strict=True):
+        for rule, i, fraction in zip(self.rules, self.idx, self.fractions, strict=True):
             if rule == HOLD:
                 out.append(current[i])
             elif rule == EXTRAPOLATE:
@@ -189,7 +192,7 @@ class _Batch:
             elif rule == FRESH:
                 out.append(fresh[i])
             else:
-                out.append(0.5 * (current[i] + fresh[i]))
+                out.append(current[i] + (fresh[i] - current[i]) * fraction)
         return out
 
 
@@ -253,18 +256,24 @@ class Master:
         for name in due:
             ports = self.ports[name]
             batches = []
+            h = s.macro_step / s.substeps.get(name, 1)
             for writer in ports.writers:
-                rules = []
+                rules, fractions = [], []
                 for i in writer.idx:
+                    source = self.connections[i].source
                     if self.discrete[i]:
                         rules.append(HOLD)  # it changes only at the ends of steps
-                    elif seidel and self.connections[i].source in stepped:
+                    elif seidel and source in stepped:
                         rules.append(FRESH_MIDPOINT if linear else FRESH)
                     else:
                         rules.append(EXTRAPOLATE if linear else HOLD)
-                batches.append(_Batch(writer, rules))
-            turns.append(_Turn(name, self.system.instances[name].calls.do_step,
-                               s.macro_step / s.substeps.get(name, 1), batches, ports))
+                    # the source stepped from the same instant: this step's midpoint, as a
+                    # fraction of the source's step (not 0.5 when the rates differ)
+                    h_source = s.macro_step / s.substeps.get(source, 1)
+                    fractions.append(0.5 * h / h_source)
+                batches.append(_Batch(writer, rules, fractions))
+            turns.append(_Turn(name, self.system.instances[name].calls.do_step, h, batches,
+                               ports))
             stepped.add(name)
         return _MicroStep([self.ports[n] for n in due] if j else [], turns)
 
