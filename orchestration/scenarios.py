@@ -103,8 +103,11 @@ def scenario(name: str, description: str, components: dict, connections: list,
     write(root, HERE / f"{name}.ssd")
 
 
-def loop_components(prefix: str, step: float | None) -> tuple[dict, list]:
+def loop_components(prefix: str, step: float | None, seed: int = 1) -> tuple[dict, list]:
+    """One pointing loop's components; `seed` is its sensor's noise seed (two loops with
+    one seed would see the very same noise)."""
     params = pointing.loop_parameters(SUBREFLECTOR)
+    params["sensor"] = params["sensor"] | {"seed": seed}
     components = {f"{prefix}{name}": (fmu, params[name], step)
                   for name, fmu in pointing.FMUS.items()}
     connections = [(f"{prefix}{c.source}", c.output, f"{prefix}{c.target}", c.input)
@@ -128,8 +131,8 @@ def main() -> None:
               "apm.drive_torque", "boom.tip_rotation"], SUBREFLECTOR.sample_period)
 
     ts = SUBREFLECTOR.sample_period
-    roll, roll_links = loop_components("roll_", ts)
-    pitch, pitch_links = loop_components("pitch_", ts)
+    roll, roll_links = loop_components("roll_", ts, seed=2)
+    pitch, pitch_links = loop_components("pitch_", ts, seed=1)
     acs = asdict(AcsParameters())
     attitude = ["att_roll", "att_pitch", "att_yaw", "rate_roll", "rate_pitch", "rate_yaw"]
     scenario(

@@ -155,9 +155,9 @@ def test_full_mission_attitude(mission):
 def test_full_mission_pointing_error_at_the_insertions(mission):
     """Three insertions (t = 8098, 9565, 11031 s). In the minute after each, the pitch
     pointing error peaks at 1.8e-4, 1.6e-4 and 1.1e-4 deg (measured 1.80e-4, 1.64e-4,
-    1.13e-4); roll, which sees only the sensor noise, at 0.9 to 1.1e-4 deg (measured
-    1.07e-4, 0.86e-4, 0.92e-4). The worst error of the run on either axis is the first
-    pitch peak: a margin of 5.6 on the 0.001 deg target."""
+    1.13e-4); roll, which sees only its own sensor's noise (seed 2), at 0.9 to 1.1e-4 deg
+    (measured 0.93e-4, 0.97e-4, 0.86e-4). The worst error of the run on either axis is the
+    first pitch peak: a margin of 5.6 on the 0.001 deg target."""
     assert len(insertions(mission)) == 3
     pitch = np.degrees(mission["pitch_sensor.pointing_error"])
     roll = np.degrees(mission["roll_sensor.pointing_error"])
@@ -175,7 +175,7 @@ def test_full_mission_pointing_error_between_insertions(mission):
     """Outside the minute after each insertion the error is mostly the sensor's noise
     (1e-4 deg per sample, filtered by the loop): RMS 3.1e-5 deg in roll, 3.3e-5 deg in
     pitch, where the attitude's slow recovery after each insertion adds to it (measured
-    3.11e-5 and 3.27e-5)."""
+    3.10e-5 and 3.27e-5)."""
     quiet = ~np.logical_or.reduce(after_insertions(mission))
     for axis, rms in (("roll", 3.1e-5), ("pitch", 3.3e-5)):
         error = np.degrees(mission[f"{axis}_sensor.pointing_error"][quiet])
