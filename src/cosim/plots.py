@@ -169,7 +169,7 @@ def time_histories(columns: dict[str, np.ndarray], path: Path, title: str) -> Pa
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title)
     if constant:
-        listed = ", ".join(f"{n} = {columns[n][0]:g}" for n in constant)
+        listed = ", ".join(f"{n} = {columns[n][0] + 0.0:g}" for n in constant)  # no -0
         fig.text(0.01, 0.005, textwrap.fill(f"constant, not drawn: {listed}", 130),
                  fontsize=6, va="bottom")
     fig.tight_layout(rect=(0, 0.02 + 0.012 * (len(constant) // 6) if constant else 0, 1, 1))
