@@ -346,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="list an FMU's variables")
     info.add_argument("fmu")
     info.set_defaults(func=show_info)
+    __import__("cosim.studies.cli", fromlist=["register"]).register(sub)  # cosim study
     return parser
 
 

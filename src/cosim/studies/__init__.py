@@ -1,0 +1,1 @@
+"""Studies: parameter sweeps and Monte Carlo of the scenarios, run on Dask."""

@@ -1,0 +1,89 @@
+"""`cosim study` and `cosim study-plot`: the studies' thin face on the command line.
+
+    cosim study orchestration/studies/NAME.toml [--workers N] [--scheduler ADDRESS]
+                [--output DIR] [--no-progress]
+        Runs the study's missing runs on Dask into DIR/NAME/ (default results/NAME/), then
+        draws its picture. A bad study file or argument: one line, exit status 2.
+    cosim study-plot RESULTS
+        Draws the picture of a study's results folder (or its results.csv) again.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    study = subparsers.add_parser("study", help="run a study (sweep, Monte Carlo) on Dask")
+    study.add_argument("study_file", metavar="STUDY.toml")
+    study.add_argument("--workers", type=int, default=None,
+                       help="local worker processes (default: one per core)")
+    study.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="an existing Dask scheduler, tcp://host:8786")
+    study.add_argument("--output", default="results",
+                       help="parent folder of the study's folder (default results)")
+    study.add_argument("--no-progress", action="store_true", help="no progress bar")
+    study.set_defaults(func=run_study_command)
+    plot = subparsers.add_parser("study-plot", help="draw a study's results again")
+    plot.add_argument("results", metavar="RESULTS")
+    plot.set_defaults(func=plot_command)
+
+
+def fail(message: str) -> int:
+    print(f"cosim: {message}", file=sys.stderr)
+    return 2
+
+
+def run_study_command(args) -> int:
+    from cosim.ssp import ScenarioError
+    from cosim.studies.dask_run import StudySettings, run_study
+    from cosim.studies.study import StudyError, read_study
+
+    try:
+        study = read_study(args.study_file)
+    except (StudyError, ScenarioError) as error:
+        return fail(str(error))
+    settings = StudySettings(Path(args.output) / study.name, args.workers, args.scheduler,
+                             not args.no_progress)
+    if problems := settings.problems():
+        return fail("; ".join(problems))
+    try:
+        outcome = run_study(study, settings)
+    except KeyboardInterrupt:  # before the runs started: nothing half-written
+        print("cosim: interrupted", file=sys.stderr)
+        return 130
+    except ScenarioError as error:
+        return fail(str(error))
+    except OSError as error:  # the scheduler cannot be reached
+        return fail(f"cannot reach the scheduler {args.scheduler}: {error}")
+    print(f"{study.name}: {outcome.total} runs, {outcome.skipped} done before, "
+          f"{outcome.ran} ran now ({outcome.failed} failed) in {outcome.wall_time_s:.1f} s"
+          + (" - interrupted, finished runs kept" if outcome.interrupted else ""))
+    print(f"results: {outcome.table}")
+    if not outcome.interrupted:
+        draw_folder(outcome.folder)
+    return 130 if outcome.interrupted else 0
+
+
+def draw_folder(folder: Path) -> None:
+    from cosim.studies import plots, store, summaries
+
+    info = json.loads((folder / "study.json").read_text())
+    rows = store.read_table(folder / "results.csv")
+    settings = info.get("plot_settings", {})
+    for line in summaries.report(info.get("plot", ""), rows, settings):
+        print(line)
+    for figure in plots.draw(info.get("plot", ""), rows, info, settings, folder):
+        print(f"figure:  {figure}")
+
+
+def plot_command(args) -> int:
+    folder = Path(args.results)
+    if folder.name == "results.csv":
+        folder = folder.parent
+    if not (folder / "study.json").is_file() or not (folder / "results.csv").is_file():
+        return fail(f"{args.results}: not a study's results (no study.json and results.csv)")
+    draw_folder(folder)
+    return 0

@@ -1,0 +1,213 @@
+"""Running a study on Dask (dask.distributed): a LocalCluster of single-threaded worker
+processes, one per core, or an existing cluster by its scheduler's address.
+
+1. Read the design; write design.csv and study.json; find the runs already done
+   (runs/ID.json) and keep only the others.
+2. Start (or connect to) the cluster. The bundle (scenario files and FMUs as bytes) goes to
+   the workers once, as a worker plugin: each worker, and any that joins or restarts later,
+   writes it into its own local directory.
+3. Submit one task per missing run, keyed by the run's ID (so Dask never merges two runs,
+   and a run's seed is in its arguments, not left to Dask's purity).
+4. As each finishes, write its row (runs/ID.json), then the study's table, atomically, and
+   move the progress bar (done, failed, remaining, ETA).
+5. A run whose worker process died (a segfault in native code) comes back as KilledWorker:
+   it is recorded as failed, "worker died", and the study goes on. For that to blame the
+   run that crashed and no neighbour, the scheduler must run with
+   `distributed.scheduler.allowed-failures = 0` (no retry of a task whose worker died) and
+   `worker-saturation = 1.0` (a one-thread worker holds only the task it runs). The
+   LocalCluster is made so; for an existing scheduler this module says so if it is not.
+6. Ctrl-C cancels the runs in flight and keeps every finished one; the next run of the
+   study resumes with the missing runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cosim.studies import execute
+from cosim.studies.store import StudyFolder
+from cosim.studies.study import Run, Study
+
+SCHEDULER_CONFIG = {"distributed.scheduler.allowed-failures": 0,
+                    "distributed.scheduler.worker-saturation": 1.0}
+WORKER_DIED = "worker died"
+
+
+@dataclass
+class StudySettings:
+    output: Path
+    workers: int | None = None  # LocalCluster worker processes (default: one per core)
+    scheduler: str | None = None  # an existing cluster, tcp://host:8786
+    progress: bool = True
+
+    def problems(self) -> list[str]:
+        out = []
+        if self.workers is not None and self.workers < 1:
+            out.append(f"--workers must be >= 1, got {self.workers}")
+        if self.workers is not None and self.scheduler:
+            out.append("--workers and --scheduler exclude each other (the cluster has its "
+                       "own workers)")
+        if self.scheduler and "://" not in self.scheduler:
+            out.append(f"--scheduler expects an address like tcp://host:8786, got "
+                       f"'{self.scheduler}'")
+        return out
+
+
+@dataclass
+class StudyOutcome:
+    folder: Path
+    table: Path
+    total: int
+    skipped: int  # already done before this call
+    ran: int = 0
+    failed: int = 0
+    interrupted: bool = False
+    wall_time_s: float = 0.0
+    startup_s: float = 0.0  # cluster start or connection, and the bundle's shipping
+    warnings: list[str] = field(default_factory=list)
+
+
+def run_study(study: Study, settings: StudySettings,
+              warn: Callable[[str], None] = lambda m: print(f"cosim: {m}", file=sys.stderr),
+              ) -> StudyOutcome:
+    started = time.perf_counter()
+    bundle = study.bundle()
+    runs = study.design(bundle)
+    folder = StudyFolder(Path(settings.output), study, bundle, runs)
+    folder.prepare()
+    done = folder.done()
+    todo = [r for r in runs if r.id not in done]
+    table = folder.write_table(done)
+    outcome = StudyOutcome(folder.out, table, len(runs), len(runs) - len(todo))
+    if not todo:
+        return outcome
+    with cluster_client(settings, warn) as client:
+        client.register_plugin(execute.BundlePlugin(bundle))
+        outcome.startup_s = time.perf_counter() - started
+        with Progress(len(runs), outcome.skipped, settings.progress, study.name) as bar:
+            futures = {client.submit(execute.run_on_worker, bundle.digest, run, study.metrics,
+                                     key=f"cosim-run-{run.id}", retries=0): run
+                       for run in todo}
+            try:
+                for row in finished_rows(futures):
+                    folder.record(row)
+                    done[row["id"]] = row
+                    folder.write_table(done)
+                    outcome.ran += 1
+                    outcome.failed += row["status"] != "ok"
+                    bar.advance(row["status"] != "ok")
+            except KeyboardInterrupt:
+                outcome.interrupted = True
+                client.cancel(list(futures))
+    outcome.wall_time_s = time.perf_counter() - started
+    return outcome
+
+
+def finished_rows(futures: dict):
+    """Each run's row as it finishes; a dead worker's run becomes a failed row."""
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    for future in as_completed(futures):
+        run: Run = futures[future]
+        try:
+            yield future.result()
+        except KilledWorker:
+            yield execute.failed_row(run, WORKER_DIED, math.nan)
+        except Exception as error:
+            yield execute.failed_row(run, f"{type(error).__name__}: {error}", math.nan)
+        finally:
+            future.release()
+
+
+class cluster_client:  # noqa: N801 - used as a context manager, like open()
+    """A Client on the LocalCluster this makes, or on the scheduler given."""
+
+    def __init__(self, settings: StudySettings, warn: Callable[[str], None]):
+        self.settings, self.warn = settings, warn
+        self.cluster = self.client = None
+
+    def __enter__(self):
+        import dask
+        from distributed import Client, LocalCluster
+
+        if self.settings.scheduler:
+            self.client = Client(self.settings.scheduler, timeout="20s")
+            check_scheduler(self.client, self.warn)
+            return self.client
+        # Ctrl-C at a terminal reaches the whole process group: the worker processes,
+        # started with SIGINT ignored, keep it ignored and finish or drop their run as the
+        # client says, instead of dying and being recorded as "worker died"
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            with dask.config.set(SCHEDULER_CONFIG):
+                self.cluster = LocalCluster(
+                    n_workers=self.settings.workers or os.cpu_count() or 1,
+                    threads_per_worker=1, processes=True, dashboard_address=":0",
+                    silence_logs=logging.ERROR)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        self.client = Client(self.cluster)
+        return self.client
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+
+def check_scheduler(client, warn: Callable[[str], None]) -> None:
+    """Say so when an existing scheduler would retry crashed runs or queue two per worker."""
+    def read_config():
+        import dask
+
+        return {key: dask.config.get(key) for key in SCHEDULER_CONFIG}
+    try:
+        found = client.run_on_scheduler(read_config)
+    except Exception:
+        return
+    for key, wanted in SCHEDULER_CONFIG.items():
+        if float(found[key]) != wanted:
+            env = "DASK_" + key.upper().replace(".", "__").replace("-", "_")
+            warn(f"the scheduler has {key} = {found[key]}: a crashing run may be retried or "
+                 f"blame a neighbour; start it with {env}={wanted}")
+
+
+class Progress:
+    """done, failed, remaining and the time left (tqdm's estimate over this session)."""
+
+    def __init__(self, total: int, skipped: int, show: bool, label: str):
+        from tqdm import tqdm
+
+        self.label, self.total, self.done, self.failed = label, total, skipped, 0
+        self.bar = tqdm(total=total, initial=skipped, unit="run", dynamic_ncols=True,
+                        disable=not show, bar_format="{desc} {percentage:3.0f}%|{bar}| "
+                                                     "[{elapsed}<{remaining} left]")
+        self._show()
+
+    def _show(self) -> None:
+        self.bar.set_description_str(f"{self.label}: done {self.done}, failed {self.failed}, "
+                                     f"remaining {self.total - self.done}", refresh=False)
+
+    def advance(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += failed
+        self._show()
+        self.bar.update()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.bar.close()
+        return False

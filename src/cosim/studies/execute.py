@@ -1,0 +1,79 @@
+"""One run of a study, where it runs (a Dask worker, or this process): the scenario from
+the worker's own copy of the bundle, through the runner, reduced to its metrics.
+
+An FMU error (fmi2Error: a bad value, diverged motion) or a scenario error is the run's
+result, status "failed" with the message, not an exception: it is data, and running it
+again would fail the same way. Only a dying process escapes this; the scheduler sees it
+(see dask_run.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from cosim.studies.bundle import Bundle
+from cosim.studies.metrics import Metric, evaluate_all
+from cosim.studies.study import Run
+
+EXTRACTED: dict[str, Path] = {}  # bundle digest -> this process's copy
+
+
+class BundlePlugin(WorkerPlugin):
+    """Ships the bundle's bytes to each worker once (workers that join or restart later
+    too) and writes them into the worker's local directory."""
+
+    def __init__(self, bundle: Bundle):
+        self.bundle = bundle
+        self.name = f"cosim-bundle-{bundle.digest}"
+
+    def setup(self, worker) -> None:
+        EXTRACTED[self.bundle.digest] = self.bundle.extract(Path(worker.local_directory))
+
+
+def where_am_i() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().name)
+    except ValueError:  # not in a worker
+        return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def run_on_worker(digest: str, run: Run, metrics: list[Metric]) -> dict:
+    """The task a worker runs: its copy of the bundle must be there (BundlePlugin)."""
+    folder = EXTRACTED.get(digest)
+    if folder is None:
+        return failed_row(run, "the scenario files did not reach this worker", 0.0)
+    return run_in(folder, run, metrics)
+
+
+def run_in(folder: Path, run: Run, metrics: list[Metric]) -> dict:
+    """Run `run` from the bundle extracted in `folder`; one row of the results."""
+    from cosim.scenarios import runner
+
+    started = time.perf_counter()
+    try:
+        columns, _ = runner.run(folder / run.scenario, run.stop_time, run.overrides)
+        values = run.values | {"stop_time": run.stop_time}
+        measured = evaluate_all(metrics, columns, values)
+    except Exception as error:
+        return failed_row(run, f"{type(error).__name__}: {error}",
+                          time.perf_counter() - started)
+    return base_row(run, "ok", "", time.perf_counter() - started) | {
+        "metrics": {k: (float(v) if v is not None else math.nan) for k, v in measured.items()},
+        "ran_from": str(folder)}
+
+
+def base_row(run: Run, status: str, message: str, wall: float) -> dict:
+    return {"id": run.id, "index": run.index, "case": run.case, "status": status,
+            "message": message, "wall_time_s": round(wall, 4), "worker": where_am_i()}
+
+
+def failed_row(run: Run, message: str, wall: float) -> dict:
+    return base_row(run, "failed", message, wall) | {"metrics": {}}

@@ -1,0 +1,97 @@
+"""Arithmetic expressions in study files: a parameter derived from the varied ones
+(`"ape.control_frequency" = "ratio * 10.0"`), a stop time that depends on the run, a
+metric derived from other metrics (`"peak > 2 * eq1"`).
+
+Parsed with `ast` and evaluated over a small whitelist (numbers, names, + - * / ** %,
+comparisons, and/or/not, a few math functions): a study file cannot run code.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import operator
+from collections.abc import Mapping
+
+FUNCTIONS = {"sqrt": math.sqrt, "exp": math.exp, "log": math.log, "abs": abs,
+             "min": min, "max": max, "radians": math.radians, "degrees": math.degrees,
+             "isnan": math.isnan, "sin": math.sin, "cos": math.cos}
+CONSTANTS = {"pi": math.pi, "inf": math.inf, "nan": math.nan}
+BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+          ast.Div: operator.truediv, ast.Pow: operator.pow, ast.Mod: operator.mod}
+COMPARE = {ast.Lt: operator.lt, ast.LtE: operator.le, ast.Gt: operator.gt,
+           ast.GtE: operator.ge, ast.Eq: operator.eq, ast.NotEq: operator.ne}
+
+
+class ExpressionError(ValueError):
+    """The expression is not one this evaluator accepts, or names an unknown value."""
+
+
+def parse(text: str) -> ast.Expression:
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError:
+        raise ExpressionError(f"'{text}' is not an expression") from None
+    for node in ast.walk(tree):
+        allowed = (ast.Expression, ast.Constant, ast.Name, ast.Load, ast.BinOp, ast.UnaryOp,
+                   ast.USub, ast.UAdd, ast.Not, ast.BoolOp, ast.And, ast.Or, ast.Compare,
+                   ast.Call, ast.IfExp, *BINARY, *COMPARE)
+        if not isinstance(node, allowed):
+            raise ExpressionError(f"'{text}': {type(node).__name__} is not allowed")
+        if isinstance(node, ast.Call) and not (isinstance(node.func, ast.Name)
+                                               and node.func.id in FUNCTIONS):
+            raise ExpressionError(f"'{text}': only {', '.join(FUNCTIONS)} may be called")
+        if isinstance(node, ast.Constant) and not isinstance(node.value, int | float):
+            raise ExpressionError(f"'{text}': only numbers are allowed")
+    return tree
+
+
+def names(text: str) -> set[str]:
+    """The value names an expression uses (functions and constants excluded)."""
+    return {n.id for n in ast.walk(parse(text)) if isinstance(n, ast.Name)
+            and n.id not in FUNCTIONS and n.id not in CONSTANTS}
+
+
+def evaluate(text: str, values: Mapping[str, float]) -> float:
+    """The expression's value; comparisons give 1.0 or 0.0."""
+    def ev(node):
+        match node:
+            case ast.Expression():
+                return ev(node.body)
+            case ast.Constant():
+                return node.value
+            case ast.Name():
+                if node.id in values:
+                    return values[node.id]
+                if node.id in CONSTANTS:
+                    return CONSTANTS[node.id]
+                raise ExpressionError(f"'{text}': unknown name '{node.id}'")
+            case ast.BinOp():
+                return BINARY[type(node.op)](ev(node.left), ev(node.right))
+            case ast.UnaryOp():
+                operand = ev(node.operand)
+                return (not operand) if isinstance(node.op, ast.Not) else (
+                    -operand if isinstance(node.op, ast.USub) else operand)
+            case ast.BoolOp():
+                results = [bool(ev(v)) for v in node.values]
+                return all(results) if isinstance(node.op, ast.And) else any(results)
+            case ast.Compare():
+                left = ev(node.left)
+                for op, right_node in zip(node.ops, node.comparators, strict=True):
+                    right = ev(right_node)
+                    if not COMPARE[type(op)](left, right):
+                        return False
+                    left = right
+                return True
+            case ast.Call():
+                return FUNCTIONS[node.func.id](*(ev(a) for a in node.args))
+            case ast.IfExp():
+                return ev(node.body) if ev(node.test) else ev(node.orelse)
+        raise ExpressionError(f"'{text}': cannot evaluate")  # parse() refused the rest
+
+    try:
+        return float(ev(parse(text)))
+    except (ZeroDivisionError, OverflowError, ValueError) as error:
+        if isinstance(error, ExpressionError):
+            raise
+        raise ExpressionError(f"'{text}': {error}") from None

@@ -1,0 +1,320 @@
+"""A study file (TOML) and the design it describes: every run's parameters and seeds.
+
+A study names one scenario (or several `[[cases]]`, each with its scenario and constants),
+a stop time, fixed `instance.param` overrides, the varied parameters and the metrics:
+
+    [study]      name, description, scenario (relative to the file), stop_time (a number or
+                 an expression of the run's values), plot (which picture fits)
+    [fixed]      "instance.param" = value, for every run
+    [design]     type = "grid" (every combination), "list" (rows), "lhs" or "sobol"
+                 (scipy.stats.qmc, with samples and seed); [design.parameters] gives each
+                 varied name: values = [...], or from/to/count (grid), or low/high
+                 (uniform) or mean/std (normal) for a sampled design
+    [derived]    "instance.param" = "expression of the varied names and the case's values"
+    [replicates] count, seed, seed_parameters: each run's seeds come from
+                 numpy.random.SeedSequence(seed).spawn(runs), one integer per seed parameter
+    [[metrics]]  name, kind, variable, unit, ... (metrics.py)
+
+A name with a dot is an FMU parameter; a name without one is a study value, usable in the
+expressions. `extends = "other.toml"` starts from another study file and overrides tables
+of it key by key (a shortened version of a study, say).
+
+Each run's ID is a stable hash of the scenario files, the FMUs' SHA-256, the run's
+parameters, stop time and seeds, so a study run again into the same folder can tell
+what is missing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cosim.studies import expressions
+from cosim.studies.bundle import Bundle
+from cosim.studies.metrics import Metric, metric_from_table
+
+DESIGN_TYPES = ("grid", "list", "lhs", "sobol")
+
+
+class StudyError(ValueError):
+    """The study file is not usable: says every problem found, at once."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of the design: what the worker needs, nothing else."""
+
+    id: str
+    index: int
+    case: str
+    scenario: str  # the .ssd, relative to the bundle's root
+    stop_time: float
+    overrides: dict[str, dict[str, float]]  # instance -> parameter -> value
+    values: dict[str, float]  # the varied study values and the case's constants
+    seed_index: int | None  # which child of the study's SeedSequence
+
+    def flat_parameters(self) -> dict[str, float]:
+        return {f"{inst}.{name}": value for inst, params in self.overrides.items()
+                for name, value in params.items()}
+
+
+@dataclass
+class Case:
+    name: str
+    scenario: Path
+    values: dict[str, float] = field(default_factory=dict)
+    fixed: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Study:
+    name: str
+    path: Path
+    text: str  # the study file (and what it extends), as read: for the metadata
+    description: str
+    plot: str
+    cases: list[Case]
+    stop_time: str  # an expression (a number is one)
+    fixed: dict[str, float]
+    design_type: str
+    parameters: dict[str, dict]
+    derived: dict[str, str]
+    samples: int | None
+    design_seed: int | None
+    replicates: int
+    seed: int | None
+    seed_parameters: list[str]
+    metrics: list[Metric]
+    settings: dict = field(default_factory=dict)  # [plot] and other free tables
+
+    def bundle(self) -> Bundle:
+        return Bundle.from_scenarios([c.scenario for c in self.cases])
+
+    def design(self, bundle: Bundle | None = None) -> list[Run]:
+        """Every run, in a fixed order: case, design point, replicate."""
+        bundle = bundle or self.bundle()
+        points = self.design_points()
+        n_seeded = len(self.cases) * len(points) * self.replicates
+        children = (np.random.SeedSequence(self.seed).spawn(n_seeded)
+                    if self.seed_parameters else [])
+        runs = []
+        for case, point, _replicate in itertools.product(self.cases, points,
+                                                        range(self.replicates)):
+            index = len(runs)
+            values = case.values | {k: v for k, v in point.items() if "." not in k}
+            flat = dict(self.fixed) | dict(case.fixed)
+            flat |= {k: v for k, v in point.items() if "." in k}
+            for name, text in self.derived.items():
+                flat[name] = expressions.evaluate(text, values | flat)
+            seed_index = None
+            if children:
+                seed_index = index
+                seeds = children[index].generate_state(len(self.seed_parameters))
+                flat |= {name: int(s) for name, s in zip(self.seed_parameters, seeds,
+                                                         strict=True)}
+            stop = expressions.evaluate(self.stop_time, values | flat)
+            overrides: dict[str, dict[str, float]] = {}
+            for name, value in flat.items():
+                instance, _, param = name.partition(".")
+                overrides.setdefault(instance, {})[param] = value
+            scenario = bundle.relative(case.scenario)
+            runs.append(Run(run_id(bundle, scenario, overrides, stop, seed_index), index,
+                            case.name, scenario, stop, overrides, values, seed_index))
+        return runs
+
+    def design_points(self) -> list[dict[str, float]]:
+        names = list(self.parameters)
+        if self.design_type == "grid":
+            axes = [grid_values(self.parameters[n]) for n in names]
+            return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*axes)]
+        if self.design_type == "list":
+            columns = [self.parameters[n]["values"] for n in names]
+            return [dict(zip(names, row, strict=True)) for row in zip(*columns, strict=True)]
+        from scipy.stats import norm, qmc
+
+        if not names:
+            return [{} for _ in range(self.samples)]
+        engine = (qmc.LatinHypercube(d=len(names), seed=self.design_seed)
+                  if self.design_type == "lhs"
+                  else qmc.Sobol(d=len(names), scramble=True, seed=self.design_seed))
+        unit = engine.random(self.samples)
+        points = []
+        for row in unit:
+            point = {}
+            for name, u in zip(names, row, strict=True):
+                spec = self.parameters[name]
+                if "mean" in spec:
+                    point[name] = float(number(spec["mean"])
+                                        + number(spec["std"]) * norm.ppf(u))
+                else:
+                    low, high = number(spec["low"]), number(spec["high"])
+                    point[name] = float(low + (high - low) * u)
+            points.append(point)
+        return points
+
+
+def number(value) -> float:
+    """A number in a study file: a TOML number or an expression without names."""
+    return expressions.evaluate(value, {}) if isinstance(value, str) else float(value)
+
+
+def grid_values(spec: dict) -> list[float]:
+    if "values" in spec:
+        return [v if isinstance(v, int) else number(v) for v in spec["values"]]
+    start, stop, count = number(spec["from"]), number(spec["to"]), int(spec["count"])
+    # rounded so that 0.6 + k * 0.01 is the 0.61 a reader expects, in IDs and tables
+    return [round(float(v), 12) for v in np.linspace(start, stop, count)]
+
+
+def run_id(bundle: Bundle, scenario: str, overrides: dict, stop_time: float,
+           seed_index: int | None) -> str:
+    """Stable across processes and machines: JSON of sorted keys, floats by repr."""
+    payload = json.dumps({"scenario": bundle.scenario_hash(scenario),
+                          "fmus": bundle.fmu_hashes(scenario), "overrides": overrides,
+                          "stop_time": stop_time, "seed": seed_index}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def merged(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(
+            out.get(key), dict) else value
+    return out
+
+
+def read_table(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
+    if not path.is_file():
+        raise StudyError(f"study file not found: {path}")
+    if path.resolve() in seen:
+        raise StudyError(f"{path.name}: extends itself")
+    text = path.read_text()
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise StudyError(f"{path.name}: not valid TOML ({error})") from None
+    parent = table.pop("extends", None)
+    if parent is None:
+        return table, text
+    base, base_text = read_table(path.parent / parent, (*seen, path.resolve()))
+    # relative paths in the base stay relative to the base's folder
+    if "scenario" in base.get("study", {}):
+        base["study"]["scenario"] = str((path.parent / parent).parent
+                                        / base["study"]["scenario"])
+    for case in base.get("cases", []):
+        if "scenario" in case:
+            case["scenario"] = str((path.parent / parent).parent / case["scenario"])
+    combined = merged(base, table)
+    # a varied parameter given again is given whole (values replace from/to/count)
+    for name, spec in table.get("design", {}).get("parameters", {}).items():
+        combined["design"]["parameters"][name] = spec
+    return combined, base_text + "\n# ---- extended by " + path.name + "\n" + text
+
+
+def read_study(path: str | Path) -> Study:
+    """Read and check a study file; every problem in one StudyError."""
+    path = Path(path)
+    table, text = read_table(path)
+    problems: list[str] = []
+    head = table.get("study", {})
+    name = head.get("name", path.stem)
+    design = table.get("design", {})
+    design_type = design.get("type", "grid")
+    if design_type not in DESIGN_TYPES:
+        problems.append(f"design type '{design_type}' (one of {', '.join(DESIGN_TYPES)})")
+    parameters = design.get("parameters", {})
+    for pname, spec in parameters.items():
+        problems += parameter_problems(pname, spec, design_type)
+    samples = design.get("samples")
+    if design_type in ("lhs", "sobol") and not (isinstance(samples, int) and samples > 0):
+        problems.append(f"design type {design_type} needs samples = a positive integer")
+    cases = read_cases(path, head, table.get("cases"), problems)
+    replicates = table.get("replicates", {})
+    count = replicates.get("count", 1)
+    if not (isinstance(count, int) and count >= 1):
+        problems.append(f"replicates count = {count} must be a positive integer")
+    seed_parameters = list(replicates.get("seed_parameters", []))
+    if seed_parameters and not isinstance(replicates.get("seed"), int):
+        problems.append("replicates: seed_parameters need an integer study seed")
+    stop_time = str(head.get("stop_time", ""))
+    if not stop_time:
+        problems.append("study: no stop_time")
+    metrics = []
+    for i, spec in enumerate(table.get("metrics", [])):
+        try:
+            metrics.append(metric_from_table(spec))
+        except ValueError as error:
+            problems.append(f"metric {spec.get('name', i + 1)}: {error}")
+    if not metrics:
+        problems.append("no [[metrics]]: a run would measure nothing")
+    names = [m.name for m in metrics]
+    if len(set(names)) != len(names):
+        problems.append(f"metric names repeat: {names}")
+    for key in [*table.get("fixed", {}), *table.get("derived", {}), *seed_parameters]:
+        if "." not in key:
+            problems.append(f"'{key}' is not instance.param")
+    for key, text_value in table.get("derived", {}).items():
+        try:
+            expressions.parse(str(text_value))
+        except expressions.ExpressionError as error:
+            problems.append(f"derived {key}: {error}")
+    if problems:
+        raise StudyError(f"{path.name}: " + "; ".join(problems))
+    study = Study(name=name, path=path, text=text, description=head.get("description", ""),
+                  plot=head.get("plot", ""), cases=cases, stop_time=stop_time,
+                  fixed=dict(table.get("fixed", {})), design_type=design_type,
+                  parameters=parameters, derived=dict(table.get("derived", {})),
+                  samples=samples, design_seed=design.get("seed"), replicates=count,
+                  seed=replicates.get("seed"), seed_parameters=seed_parameters,
+                  metrics=metrics, settings=table.get("plot", {}))
+    try:  # every expression evaluates on the first run of each case
+        study.design()
+    except (expressions.ExpressionError, ValueError, KeyError) as error:
+        raise StudyError(f"{path.name}: {error}") from None
+    return study
+
+
+def parameter_problems(name: str, spec, design_type: str) -> list[str]:
+    if not isinstance(spec, dict):
+        return [f"parameter {name}: a table is expected (values = [...], from/to/count, ...)"]
+    keys = set(spec)
+    if design_type == "grid":
+        ok = keys == {"values"} or keys == {"from", "to", "count"}
+        return [] if ok else [f"parameter {name}: give values = [...] or from, to, count"]
+    if design_type == "list":
+        return [] if keys == {"values"} else [f"parameter {name}: give values = [...]"]
+    if keys in ({"low", "high"}, {"mean", "std"}):
+        return []
+    return [f"parameter {name}: give low, high (uniform) or mean, std (normal)"]
+
+
+def read_cases(path: Path, head: dict, tables: list | None, problems: list[str]) -> list[Case]:
+    tables = tables or [{"name": head.get("name", path.stem),
+                         "scenario": head.get("scenario", "")}]
+    cases = []
+    for table in tables:
+        scenario = (path.parent / str(table.get("scenario", ""))).resolve()
+        if not table.get("scenario") or not scenario.is_file():
+            problems.append(f"scenario not found: {table.get('scenario') or '(none named)'}"
+                            f" (case {table.get('name', '?')})")
+        values = {k: number(v) for k, v in table.get("values", {}).items()}
+        cases.append(Case(str(table.get("name", scenario.stem)), scenario, values,
+                          dict(table.get("fixed", {}))))
+    return cases
+
+
+def describe(run: Run) -> str:
+    parts = [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+             for k, v in run.values.items()]
+    return f"{run.case} " + " ".join(parts) if parts else run.case
+
+
+def finite_or_nan(value: float) -> float:
+    return value if math.isfinite(value) else math.nan

@@ -1,0 +1,357 @@
+"""Studies on Dask: the design and its seeds, failures as data (an FMU error, a worker that
+dies, and no neighbour blamed), resume after Ctrl-C, a real distributed run equal to the
+LocalCluster's, and the three studies against their references."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from cosim.fmi.build import FmuSpec, build
+from cosim.studies import execute, expressions, references, store, summaries
+from cosim.studies.dask_run import WORKER_DIED, StudySettings, run_study
+from cosim.studies.study import StudyError, read_study
+
+STUDIES = ROOT / "orchestration" / "studies"
+COSIM = [sys.executable, "-m", "cosim.cli"]
+VARYING = ("wall_time_s", "worker")  # what may differ between two runs of one study
+
+CRASHER_SSD = """<?xml version='1.0' encoding='UTF-8'?>
+<ssd:SystemStructureDescription xmlns:cosim="urn:cosim:run-settings"
+  xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"
+  xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+  xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" name="crash" version="1.0">
+  <ssd:System name="crash"><ssd:Elements>
+    <ssd:Component name="x" source="../fmus/Crasher.fmu" />
+  </ssd:Elements><ssd:Connections /></ssd:System>
+  <ssd:DefaultExperiment startTime="0.0" stopTime="1.0"><ssd:Annotations>
+    <ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>
+      <osp:FixedStepAlgorithm baseStepSize="0.05" /></osp:Algorithm></ssc:Annotation>
+    <ssc:Annotation type="org.cosim.run">
+      <cosim:Run algorithm="jacobi" extrapolation="zoh" outputInterval="0.05">
+        <cosim:Output variable="x.y" /></cosim:Run></ssc:Annotation>
+  </ssd:Annotations></ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+
+
+def crasher_study(folder: Path, values: list[float], step_delay: float = 0.05,
+                  crash: float = -1.0, fail: float = -2.0, name: str = "crash") -> Path:
+    path = folder / "studies" / f"{name}.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f"""
+[study]
+name = "{name}"
+scenario = "../scenarios/crash.ssd"
+stop_time = 1.0
+[fixed]
+"x.crash_value" = {crash}
+"x.fail_value" = {fail}
+"x.step_delay" = {step_delay}
+[design.parameters]
+"x.value" = {{ values = {values} }}
+[[metrics]]
+name = "y_end"
+kind = "final"
+variable = "x.y"
+unit = "1"
+""")
+    return path
+
+
+@pytest.fixture(scope="module")
+def crash_folder(tmp_path_factory) -> Path:
+    """A scenario of the Crasher FMU, built for these tests, in a folder of its own."""
+    folder = tmp_path_factory.mktemp("crash")
+    build("Crasher", folder / "fmus", spec=FmuSpec("crasher.py", ()),
+          script_dir=Path(__file__).parent / "fmus")
+    (folder / "scenarios").mkdir()
+    (folder / "scenarios" / "crash.ssd").write_text(CRASHER_SSD)
+    return folder
+
+
+def table(folder: Path) -> list[dict]:
+    return store.read_table(folder / "results.csv")
+
+
+def same_results(a: list[dict], b: list[dict]) -> bool:
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in VARYING}  # noqa: E731
+                          for r in rows]
+    return json.dumps(strip(a)) == json.dumps(strip(b))  # NaN == NaN, floats by repr
+
+
+def study_in(path: Path, out: Path, workers: int = 2, **settings):
+    return run_study(read_study(path), StudySettings(out, workers, progress=False, **settings))
+
+
+# ---- the study file, the design, the seeds --------------------------------------------------
+def test_expressions_compute_and_refuse_code():
+    assert expressions.evaluate("5 * ratio * f_n", {"ratio": 0.1, "f_n": 10.0}) == 5.0
+    assert expressions.evaluate("isnan(a) or a < 2", {"a": math.nan}) == 1.0
+    assert expressions.evaluate("2 * pi / radians(0.001)", {}) == pytest.approx(
+        2 * math.pi / math.radians(0.001))
+    for bad in ("__import__('os')", "a.b", "[1, 2]", "open('x')", "lambda: 1"):
+        with pytest.raises(expressions.ExpressionError):
+            expressions.evaluate(bad, {"a": 1.0})
+
+
+def test_design_seeds_come_from_one_seed_sequence_and_ids_are_stable():
+    study = read_study(STUDIES / "mission-monte-carlo.toml")
+    runs = study.design()
+    assert len(runs) == 64
+    children = np.random.SeedSequence(2026).spawn(64)
+    for run in (runs[0], runs[17], runs[63]):
+        roll, pitch = children[run.seed_index].generate_state(2)
+        assert run.overrides["roll_sensor"]["seed"] == int(roll)
+        assert run.overrides["pitch_sensor"]["seed"] == int(pitch)
+    # the Latin hypercube fills each stratum of every dispersed parameter once
+    frequencies = np.array([r.overrides["roll_boom"]["frequency"] for r in runs])
+    assert np.array_equal(np.sort(np.floor((frequencies - 9.0) / 2.0 * 64)), np.arange(64))
+    assert len({r.id for r in runs}) == 64
+    again = read_study(STUDIES / "mission-monte-carlo.toml").design()
+    assert [r.id for r in again] == [r.id for r in runs]
+
+
+def test_run_id_changes_with_parameters_fmu_and_scenario(crash_folder, tmp_path):
+    first = read_study(crasher_study(crash_folder, [1.0, 2.0], name="ids")).design()
+    other = read_study(crasher_study(crash_folder, [1.0, 2.5], name="ids")).design()
+    assert first[0].id == other[0].id and first[1].id != other[1].id
+    copy = tmp_path / "copy"
+    shutil.copytree(crash_folder, copy)
+    with open(copy / "fmus" / "Crasher.fmu", "ab") as f:  # another FMU, same name
+        f.write(b"\0")
+    changed = read_study(crasher_study(copy, [1.0, 2.0], name="ids")).design()
+    assert {r.id for r in changed}.isdisjoint({r.id for r in first})
+
+
+def test_bad_study_files_get_one_line_and_status_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[study]\nscenario = "nowhere.ssd"\nstop_time = 1\n'
+                   '[design]\ntype = "random"\n')
+    result = subprocess.run([*COSIM, "study", str(bad)], capture_output=True, text=True)
+    assert result.returncode == 2
+    line, = result.stderr.strip().splitlines()
+    assert "design type 'random'" in line and "nowhere.ssd" in line and "no [[metrics]]" in line
+    result = subprocess.run([*COSIM, "study", str(STUDIES / "slack-boundary.toml"),
+                             "--workers", "0"], capture_output=True, text=True)
+    assert result.returncode == 2 and "--workers must be >= 1" in result.stderr
+
+
+# ---- failures are data ----------------------------------------------------------------------
+def test_fmu_error_and_dead_worker_fail_their_run_only(crash_folder, tmp_path, monkeypatch):
+    """Eight runs on two single-thread workers; run 3 segfaults its worker half-way, run 5
+    fails with fmi2Error. Neighbours queued behind the crash still run."""
+    log = tmp_path / "crashes.log"
+    monkeypatch.setenv("COSIM_CRASHER_LOG", str(log))  # the workers inherit it
+    values = [float(v) for v in range(8)]
+    path = crasher_study(crash_folder, values, crash=3.0, fail=5.0)
+    outcome = study_in(path, tmp_path / "out")
+    rows = {r["x.value"]: r for r in table(tmp_path / "out")}
+    assert outcome.ran == 8 and outcome.failed == 2
+    assert rows[3.0]["status"] == "failed" and rows[3.0]["message"] == WORKER_DIED
+    assert rows[5.0]["status"] == "failed"
+    assert "diverged at t = 0.5 s (value 5)" in rows[5.0]["message"]
+    for value in set(values) - {3.0, 5.0}:  # no neighbour blamed, each value as computed
+        assert rows[value]["status"] == "ok", rows[value]
+        assert rows[value]["y_end"] == pytest.approx(value * 1.0, rel=1e-12)
+    assert len(log.read_text().splitlines()) == 1  # the crashing run was not retried
+
+
+# ---- resume ---------------------------------------------------------------------------------
+def test_interrupted_study_resumes_with_only_the_missing_runs(crash_folder, tmp_path):
+    path = crasher_study(crash_folder, [float(v) for v in range(10)], step_delay=0.05,
+                         name="resume")
+    out = tmp_path / "interrupted"
+    # Ctrl-C at a terminal reaches the whole process group: the workers too
+    process = subprocess.Popen([*COSIM, "study", str(path), "--workers", "2", "--output",
+                                str(out), "--no-progress"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    runs = out / "resume" / "runs"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(runs.glob("*.json"))) < 3:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr[-2000:]
+    first = {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")}
+    assert 3 <= len(first) < 10
+    assert all(r["status"] == "ok" for r in table(out / "resume"))  # none blamed by Ctrl-C
+    outcome = study_in(path, out)
+    assert outcome.skipped == len(first) and outcome.ran == 10 - len(first)
+    assert {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")
+            if p.name in first} == first  # the finished ones were not run again
+    whole = tmp_path / "whole"
+    study_in(path, whole)
+    assert same_results(table(out / "resume"), table(whole / "resume"))
+    assert len(table(whole / "resume")) == 10
+
+
+# ---- a real distributed run -----------------------------------------------------------------
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """`dask scheduler` and two `dask worker` processes on 127.0.0.1, each worker in a fresh
+    folder with no build/; the scheduler fails a task whose worker died at once."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    env = os.environ | {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",
+                        "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
+    address_file = tmp_path / "scheduler.json"
+    processes = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                   "--no-dashboard", "--scheduler-file", str(address_file)],
+                                  env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not address_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(address_file.read_text())["address"]
+        folders = []
+        for i in (1, 2):
+            folder = tmp_path / f"worker{i}"
+            folder.mkdir()
+            folders.append(folder)
+            processes.append(subprocess.Popen(
+                [dask, "worker", address, "--nthreads", "1", "--nworkers", "1",
+                 "--name", f"w{i}", "--local-directory", str(folder), "--no-dashboard",
+                 "--host", "127.0.0.1"], env=env, cwd=folder, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address, folders
+    finally:
+        for process in reversed(processes):
+            process.terminate()
+        for process in processes:
+            process.wait(timeout=30)
+
+
+def test_study_on_a_real_cluster_equals_the_local_cluster(dask_cluster, tmp_path):
+    address, worker_folders = dask_cluster
+    for folder in worker_folders:
+        assert not (folder / "build").exists() and not (folder / "orchestration").exists()
+    path = tmp_path / "small.toml"
+    path.write_text(f'extends = "{STUDIES / "stability-map.toml"}"\n[study]\nname = "small"\n'
+                    '[design.parameters]\nratio = { values = [0.1, 0.3, 0.55] }\n'
+                    '"boom.damping" = { values = [0.005] }\n')
+    result = subprocess.run([*COSIM, "study", str(path), "--scheduler", address, "--output",
+                             str(tmp_path / "remote"), "--no-progress"],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "allowed-failures" not in result.stderr  # the scheduler is set as it must be
+    local = study_in(path, tmp_path / "local")
+    remote_rows, local_rows = table(tmp_path / "remote" / "small"), table(local.folder)
+    assert len(remote_rows) == 6 and all(r["status"] == "ok" for r in remote_rows)
+    assert {r["worker"] for r in remote_rows} == {"w1", "w2"}
+    assert same_results(remote_rows, local_rows)  # bit for bit
+    for record in (tmp_path / "remote" / "small" / "runs").glob("*.json"):
+        ran_from = Path(json.loads(record.read_text())["ran_from"])
+        # each worker ran from its own copy of the files, in its own folder
+        assert any(ran_from.is_relative_to(f) for f in worker_folders), ran_from
+
+
+# ---- the three studies ----------------------------------------------------------------------
+def coarse(path: Path, tmp_path: Path, **parameters: str) -> Path:
+    lines = [f'extends = "{path}"', "[design.parameters]"]
+    lines += [f'"{name}" = {{ values = {values} }}' for name, values in parameters.items()]
+    out = tmp_path / path.name
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+@pytest.mark.slow
+def test_slack_boundary_matches_the_massless_tether_equation(tmp_path):
+    """Every 0.025 in alpha (the shipped study: 0.01), both offsets."""
+    step = 0.025
+    alphas = [round(0.6 + step * k, 3) for k in range(13)]
+    outcome = study_in(coarse(STUDIES / "slack-boundary.toml", tmp_path,
+                              **{"tether.alpha": alphas}), tmp_path / "out")
+    rows = table(outcome.folder)
+    assert outcome.failed == 0 and len(rows) == 26
+    from cosim.tether import TetherParameters
+
+    params = TetherParameters()
+    equation = references.massless_slack_boundary(params.orbit_rate, params.initial_length,
+                                                  params.l1)
+    assert 0.76 < equation < 0.78  # between the grid's 0.75 and 0.8
+    boundaries = summaries.slack_boundaries(rows)
+    assert abs(boundaries[-1e-6] - equation) <= step  # within one grid step
+    negligible = {r["tether.alpha"]: r for r in rows if r["tether.exit_offset_1"] == -1e-6}
+    expected = references.first_slack_time(0.9, params.orbit_rate, 5000.0)
+    assert negligible[0.9]["first_slack_time"] == pytest.approx(expected, rel=0.01)
+    # the note's 1 m offset: alpha = 0.8 does not go slack (README, findings)
+    note = {r["tether.alpha"]: r for r in rows if r["tether.exit_offset_1"] == -1.0}
+    assert not note[0.8]["slack_in_exponential_phase"]
+    assert note[0.8]["exponential_ends_before_slack"]
+    assert boundaries[-1.0] > boundaries[-1e-6]
+
+
+@pytest.mark.slow
+def test_stability_map_matches_the_linear_analysis(tmp_path):
+    """Every 0.05 in f_a / f_n (the shipped study: 0.025), two of its dampings."""
+    step = 0.05
+    ratios = [round(0.05 + step * k, 3) for k in range(12)]
+    outcome = study_in(coarse(STUDIES / "stability-map.toml", tmp_path, ratio=ratios,
+                              **{"boom.damping": [0.005, 0.1]}), tmp_path / "out")
+    rows = table(outcome.folder)
+    assert outcome.failed == 0 and len(rows) == 48
+    fine = np.round(np.linspace(0.01, 0.9, 891), 4)
+    for (case, damping), boundary in summaries.stability_boundaries(rows).items():
+        linear = references.stability_boundary(case, damping, fine)
+        assert abs(boundary - linear) <= step, (case, damping, boundary, linear)
+    # well inside the boundary the loop settles on Eq. (1)
+    settled = [r["steady_peak_over_eq1"] for r in rows if r["ratio"] <= 0.2]
+    assert np.allclose(settled, 1.0, atol=0.05), settled
+
+
+@pytest.mark.slow
+def test_mission_monte_carlo_short_states_percentiles_and_reproduces_a_run(tmp_path):
+    study = read_study(STUDIES / "mission-monte-carlo-short.toml")
+    outcome = run_study(study, StudySettings(tmp_path / "out", 2, progress=False))
+    rows = table(outcome.folder)
+    assert outcome.failed == 0 and len(rows) == 16
+    assert len({(r["roll_sensor.seed"], r["pitch_sensor.seed"]) for r in rows}) == 16
+    for r in rows:  # one insertion in the window, 6.5 s in
+        assert math.isfinite(r["pitch_worst_after_insertion_1"])
+        assert math.isnan(r["pitch_worst_after_insertion_2"])
+        assert r["pitch_worst_after_insertion"] == r["pitch_worst_after_insertion_1"]
+        assert 0 < r["pitch_rms_between_insertions"] < r["pitch_worst_after_insertion"]
+    lines = summaries.report("monte-carlo", rows, study.settings)
+    assert len(lines) == 2 and all("p99" in line for line in lines)
+    p = summaries.percentiles(rows, "pitch_worst_after_insertion")
+    assert p[50] <= p[95] <= p[99] < 0.001
+    # any run alone, in this process, from its row's design: the same numbers
+    run = study.design()[5]
+    folder = study.bundle().extract(tmp_path / "alone")
+    alone = execute.run_in(folder, run, study.metrics)["metrics"]
+    row = next(r for r in rows if r["id"] == run.id)
+    assert all(alone[k] == row[k] or (math.isnan(alone[k]) and math.isnan(row[k]))
+               for k in alone)
+    result = subprocess.run([*COSIM, "study-plot", str(outcome.folder)], capture_output=True,
+                            text=True)
+    assert result.returncode == 0 and (outcome.folder / "monte-carlo.png").is_file()
+    assert "p99" in result.stdout
+
+
+def test_study_plot_of_a_folder_that_is_not_a_study_is_status_2(tmp_path):
+    result = subprocess.run([*COSIM, "study-plot", str(tmp_path)], capture_output=True,
+                            text=True)
+    assert result.returncode == 2 and "not a study's results" in result.stderr
+
+
+def test_study_file_with_a_design_error_is_refused_before_any_run(tmp_path):
+    path = coarse(STUDIES / "stability-map.toml", tmp_path)
+    path.write_text(path.read_text() + '[derived]\n"apm.servo_bandwidth" = "5 * nope"\n')
+    with pytest.raises(StudyError, match="unknown name 'nope'"):
+        read_study(path)
