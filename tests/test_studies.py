@@ -299,17 +299,20 @@ def test_slack_boundary_matches_the_massless_tether_equation(tmp_path):
 
 @pytest.mark.slow
 def test_stability_map_matches_the_linear_analysis(tmp_path):
-    """Every 0.05 in f_a / f_n (the shipped study: 0.025), two of its dampings."""
+    """Every 0.05 in f_a / f_n (the shipped study: 0.025), two of its dampings, coupled at
+    T_s / 16 (at T_s / 8 the main reflector's boundary moves by 0.04: docs/studies.md)."""
     step = 0.05
     ratios = [round(0.05 + step * k, 3) for k in range(12)]
     outcome = study_in(coarse(STUDIES / "stability-map.toml", tmp_path, ratio=ratios,
                               **{"boom.damping": [0.005, 0.1]}), tmp_path / "out")
     rows = table(outcome.folder)
     assert outcome.failed == 0 and len(rows) == 48
-    fine = np.round(np.linspace(0.01, 0.9, 891), 4)
-    for (case, damping), boundary in summaries.stability_boundaries(rows).items():
-        linear = references.stability_boundary(case, damping, fine)
-        assert abs(boundary - linear) <= step, (case, damping, boundary, linear)
+    boundaries = summaries.stability_boundaries(rows)
+    assert len(boundaries) == 4
+    for (case, damping), boundary in boundaries.items():
+        # the analysis on the same grid: the first ratio whose loop it calls unstable
+        linear = references.stability_boundary(case, damping, np.array(ratios))
+        assert abs(boundary - linear) <= step + 1e-9, (case, damping, boundary, linear)
     # well inside the boundary the loop settles on Eq. (1)
     settled = [r["steady_peak_over_eq1"] for r in rows if r["ratio"] <= 0.2]
     assert np.allclose(settled, 1.0, atol=0.05), settled

@@ -1,11 +1,14 @@
 """Writes the scenarios the studies add (beside this script): one pointing loop per drive,
-coupled at T_s / 8, for the stability map.
+coupled at T_s / 16, for the stability map.
 
     python orchestration/studies/scenarios.py [OUT_DIR]   (default: beside this script)
 
-Why T_s / 8: coupled at T_s / 4, the APM and the boom's one-step hold destabilises a loop
-the linear analysis calls stable (README, the 1/10 rule); at T_s / 8 the co-simulated
-loop settles where the analysis says. It reuses orchestration/scenarios.py's writer.
+Why T_s / 16: the APM and the boom exchange torque and tip acceleration with a one-step
+hold, which moves the stability boundary. At T_s / 4 it destabilises a loop the linear
+analysis calls stable (README, the 1/10 rule). At T_s / 8 the boundary in f_a / f_n is
+still off by up to 0.04 (the main reflector's loop more stable than the analysis says,
+the subreflector's less: docs/studies.md); at T_s / 16 and finer the co-simulated loop
+diverges where the analysis says. It reuses orchestration/scenarios.py's writer.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 OUT = Path(sys.argv[1]).resolve() if __name__ == "__main__" and len(sys.argv) > 1 else HERE
-SUBSTEPS = 8  # coupling steps per APE sample
+SUBSTEPS = 16  # coupling steps per APE sample
 
 spec = importlib.util.spec_from_file_location("scenarios", HERE.parent / "scenarios.py")
 writer = importlib.util.module_from_spec(spec)

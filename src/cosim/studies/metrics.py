@@ -2,7 +2,7 @@
 
 Kinds (`window = [from, to]` in s limits the samples; `factor` multiplies the result, an
 expression of the run's values, e.g. "degrees(1)" to report radians in degrees):
-- `max_abs`, `max`, `min`, `rms`, `mean`: over the window;
+- `max_abs`, `max`, `min`, `rms`, `mean`, `swing` (max - min): over the window;
 - `final`: the last recorded value;
 - `first_time`: the first time `variable condition` holds (condition "> 0", "<= 1e-3"...);
   NaN if it never does;
@@ -23,7 +23,7 @@ import numpy as np
 
 from cosim.studies import expressions
 
-KINDS = ("max_abs", "max", "min", "rms", "mean", "final", "first_time", "after_insertions",
+KINDS = ("max_abs", "max", "min", "rms", "mean", "swing", "final", "first_time", "after_insertions",
          "rms_between_insertions", "expression")
 CONDITIONS = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le,
               "==": operator.eq, "!=": operator.ne}
@@ -84,7 +84,7 @@ class Metric:
         if x.size == 0:
             return {self.name: math.nan}
         reduce = {"max_abs": lambda v: np.max(np.abs(v)), "max": np.max, "min": np.min,
-                  "rms": rms, "mean": np.mean, "final": lambda v: v[-1]}[self.kind]
+                  "rms": rms, "mean": np.mean, "swing": np.ptp, "final": lambda v: v[-1]}[self.kind]
         return {self.name: float(reduce(x)) * factor}
 
 

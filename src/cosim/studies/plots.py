@@ -77,10 +77,9 @@ def stability_map(rows, info, settings, out: Path) -> list[Path]:
         level = {z: i for i, z in enumerate(dampings)}
         ratio = np.array([r["ratio"] for r in group])
         y = np.array([level[r["boom.damping"]] for r in group])
-        value = np.log10(np.clip([r["steady_peak_over_eq1"] for r in group], 1e-1, 1e3))
         diverged = np.array([bool(r["diverged"]) for r in group])
-        points = axis.scatter(ratio[~diverged], y[~diverged], c=value[~diverged], vmin=-0.2,
-                              vmax=3, cmap="viridis", marker="o", s=40)
+        axis.scatter(ratio[~diverged], y[~diverged], c="C2", marker="o", s=30,
+                     label="co-simulated: settles on Eq. (1)")
         axis.scatter(ratio[diverged], y[diverged], c="C3", marker="x", s=40,
                      label="co-simulated: diverged")
         linear = [references.stability_boundary(case, z, fine) for z in dampings]
@@ -91,9 +90,9 @@ def stability_map(rows, info, settings, out: Path) -> list[Path]:
         axis.set_xlabel("f_a / f_n")
         axis.set_ylabel("boom damping ratio")
         axis.set_title(case.replace("_", " "))
-        axis.legend(fontsize=8, loc="upper left")
-        fig.colorbar(points, ax=axis, label="log10 steady peak / Eq. (1)")
-    fig.suptitle("Pointing loop stability: co-simulated (T_s / 8) against the analysis")
+        axis.set_ylim(-0.5, len(dampings) - 0.5 + 0.8)  # room for the legend
+        axis.legend(fontsize=7, loc="upper left", ncol=2)
+    fig.suptitle("Pointing loop stability: co-simulated (T_s / 16) against the analysis")
     fig.tight_layout()
     return [save(fig, out / "stability-map.png")]
 
