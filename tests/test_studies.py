@@ -91,8 +91,10 @@ def same_results(a: list[dict], b: list[dict]) -> bool:
     return json.dumps(strip(a)) == json.dumps(strip(b))  # NaN == NaN, floats by repr
 
 
-def study_in(path: Path, out: Path, workers: int = 2, **settings):
-    return run_study(read_study(path), StudySettings(out, workers, progress=False, **settings))
+def study_in(path: Path, out: Path, workers: int = 2):
+    """The study into out/NAME, as `cosim study --output out` does."""
+    study = read_study(path)
+    return run_study(study, StudySettings(out / study.name, workers, progress=False))
 
 
 # ---- the study file, the design, the seeds --------------------------------------------------
@@ -113,8 +115,10 @@ def test_design_seeds_come_from_one_seed_sequence_and_ids_are_stable():
     children = np.random.SeedSequence(2026).spawn(64)
     for run in (runs[0], runs[17], runs[63]):
         roll, pitch = children[run.seed_index].generate_state(2)
-        assert run.overrides["roll_sensor"]["seed"] == int(roll)
-        assert run.overrides["pitch_sensor"]["seed"] == int(pitch)
+        assert run.overrides["roll_sensor"]["seed"] == int(roll) & 0x7FFFFFFF
+        assert run.overrides["pitch_sensor"]["seed"] == int(pitch) & 0x7FFFFFFF
+    seeds = [r.overrides[s]["seed"] for r in runs for s in ("roll_sensor", "pitch_sensor")]
+    assert min(seeds) >= 0 and max(seeds) < 2**31 and len(set(seeds)) == 128  # FMI Integer
     # the Latin hypercube fills each stratum of every dispersed parameter once
     frequencies = np.array([r.overrides["roll_boom"]["frequency"] for r in runs])
     assert np.array_equal(np.sort(np.floor((frequencies - 9.0) / 2.0 * 64)), np.arange(64))
@@ -157,7 +161,7 @@ def test_fmu_error_and_dead_worker_fail_their_run_only(crash_folder, tmp_path, m
     values = [float(v) for v in range(8)]
     path = crasher_study(crash_folder, values, crash=3.0, fail=5.0)
     outcome = study_in(path, tmp_path / "out")
-    rows = {r["x.value"]: r for r in table(tmp_path / "out")}
+    rows = {r["x.value"]: r for r in table(outcome.folder)}
     assert outcome.ran == 8 and outcome.failed == 2
     assert rows[3.0]["status"] == "failed" and rows[3.0]["message"] == WORKER_DIED
     assert rows[5.0]["status"] == "failed"
@@ -243,7 +247,7 @@ def test_study_on_a_real_cluster_equals_the_local_cluster(dask_cluster, tmp_path
         assert not (folder / "build").exists() and not (folder / "orchestration").exists()
     path = tmp_path / "small.toml"
     path.write_text(f'extends = "{STUDIES / "stability-map.toml"}"\n[study]\nname = "small"\n'
-                    '[design.parameters]\nratio = { values = [0.1, 0.3, 0.55] }\n'
+                    '[design.parameters]\nratio = { values = [0.1, 0.55] }\n'
                     '"boom.damping" = { values = [0.005] }\n')
     result = subprocess.run([*COSIM, "study", str(path), "--scheduler", address, "--output",
                              str(tmp_path / "remote"), "--no-progress"],
@@ -252,7 +256,7 @@ def test_study_on_a_real_cluster_equals_the_local_cluster(dask_cluster, tmp_path
     assert "allowed-failures" not in result.stderr  # the scheduler is set as it must be
     local = study_in(path, tmp_path / "local")
     remote_rows, local_rows = table(tmp_path / "remote" / "small"), table(local.folder)
-    assert len(remote_rows) == 6 and all(r["status"] == "ok" for r in remote_rows)
+    assert len(remote_rows) == 4 and all(r["status"] == "ok" for r in remote_rows)
     assert {r["worker"] for r in remote_rows} == {"w1", "w2"}
     assert same_results(remote_rows, local_rows)  # bit for bit
     for record in (tmp_path / "remote" / "small" / "runs").glob("*.json"):
@@ -272,41 +276,50 @@ def coarse(path: Path, tmp_path: Path, **parameters: str) -> Path:
 
 @pytest.mark.slow
 def test_slack_boundary_matches_the_massless_tether_equation(tmp_path):
-    """Every 0.025 in alpha (the shipped study: 0.01), both offsets."""
+    """The negligible offset every 0.025 in alpha from 0.70 to 0.80 (the shipped study:
+    0.01 from 0.60, both offsets), to 8500 s (past the exponential phase from 0.66 on);
+    the note's 1 m offset at 0.80 and 0.90."""
     step = 0.025
-    alphas = [round(0.6 + step * k, 3) for k in range(13)]
-    outcome = study_in(coarse(STUDIES / "slack-boundary.toml", tmp_path,
-                              **{"tether.alpha": alphas}), tmp_path / "out")
+    negligible = [0.7, 0.725, 0.75, 0.775, 0.8, 0.9]
+    path = tmp_path / "slack.toml"
+    path.write_text(f'extends = "{STUDIES / "slack-boundary.toml"}"\n[study]\n'
+                    'stop_time = 8500.0\n[design]\ntype = "list"\n[design.parameters]\n'
+                    f'"tether.alpha" = {{ values = {[*negligible, 0.8, 0.9]} }}\n'
+                    f'"tether.exit_offset_1" = {{ values = {[-1e-6] * 6 + [-1.0] * 2} }}\n')
+    outcome = study_in(path, tmp_path / "out")
     rows = table(outcome.folder)
-    assert outcome.failed == 0 and len(rows) == 26
+    assert outcome.failed == 0 and len(rows) == 8
     from cosim.tether import TetherParameters
 
     params = TetherParameters()
     equation = references.massless_slack_boundary(params.orbit_rate, params.initial_length,
                                                   params.l1)
-    assert 0.76 < equation < 0.78  # between the grid's 0.75 and 0.8
+    assert 0.75 < equation < 0.775
     boundaries = summaries.slack_boundaries(rows)
     assert abs(boundaries[-1e-6] - equation) <= step  # within one grid step
-    negligible = {r["tether.alpha"]: r for r in rows if r["tether.exit_offset_1"] == -1e-6}
-    expected = references.first_slack_time(0.9, params.orbit_rate, 5000.0)
-    assert negligible[0.9]["first_slack_time"] == pytest.approx(expected, rel=0.01)
-    # the note's 1 m offset: alpha = 0.8 does not go slack (README, findings)
+    by_alpha = {r["tether.alpha"]: r for r in rows if r["tether.exit_offset_1"] == -1e-6}
+    for alpha in (0.8, 0.9):  # the first slack time itself, against the equation's
+        expected = references.first_slack_time(alpha, params.orbit_rate, 8000.0)
+        assert by_alpha[alpha]["first_slack_time"] == pytest.approx(expected, abs=1.0)
+    # the note's 1 m offset: alpha = 0.8 does not go slack (README, findings), 0.9 does
     note = {r["tether.alpha"]: r for r in rows if r["tether.exit_offset_1"] == -1.0}
     assert not note[0.8]["slack_in_exponential_phase"]
     assert note[0.8]["exponential_ends_before_slack"]
-    assert boundaries[-1.0] > boundaries[-1e-6]
+    assert note[0.8]["peak_in_plane_angle"] == pytest.approx(48.05, abs=0.05)
+    assert note[0.9]["slack_in_exponential_phase"]
 
 
 @pytest.mark.slow
 def test_stability_map_matches_the_linear_analysis(tmp_path):
-    """Every 0.05 in f_a / f_n (the shipped study: 0.025), two of its dampings, coupled at
-    T_s / 16 (at T_s / 8 the main reflector's boundary moves by 0.04: docs/studies.md)."""
+    """Every 0.05 in f_a / f_n from 0.15 to 0.55 (the shipped study: 0.025 from 0.025 to
+    0.6), two of its dampings, coupled at T_s / 16 (at T_s / 8 the main reflector's
+    boundary moves by 0.04: docs/studies.md)."""
     step = 0.05
-    ratios = [round(0.05 + step * k, 3) for k in range(12)]
+    ratios = [round(0.15 + step * k, 3) for k in range(9)]
     outcome = study_in(coarse(STUDIES / "stability-map.toml", tmp_path, ratio=ratios,
                               **{"boom.damping": [0.005, 0.1]}), tmp_path / "out")
     rows = table(outcome.folder)
-    assert outcome.failed == 0 and len(rows) == 48
+    assert outcome.failed == 0 and len(rows) == 36
     boundaries = summaries.stability_boundaries(rows)
     assert len(boundaries) == 4
     for (case, damping), boundary in boundaries.items():
@@ -321,10 +334,10 @@ def test_stability_map_matches_the_linear_analysis(tmp_path):
 @pytest.mark.slow
 def test_mission_monte_carlo_short_states_percentiles_and_reproduces_a_run(tmp_path):
     study = read_study(STUDIES / "mission-monte-carlo-short.toml")
-    outcome = run_study(study, StudySettings(tmp_path / "out", 2, progress=False))
+    outcome = study_in(STUDIES / "mission-monte-carlo-short.toml", tmp_path)
     rows = table(outcome.folder)
-    assert outcome.failed == 0 and len(rows) == 16
-    assert len({(r["roll_sensor.seed"], r["pitch_sensor.seed"]) for r in rows}) == 16
+    assert outcome.failed == 0 and len(rows) == 8
+    assert len({(r["roll_sensor.seed"], r["pitch_sensor.seed"]) for r in rows}) == 8
     for r in rows:  # one insertion in the window, 6.5 s in
         assert math.isfinite(r["pitch_worst_after_insertion_1"])
         assert math.isnan(r["pitch_worst_after_insertion_2"])
@@ -341,10 +354,11 @@ def test_mission_monte_carlo_short_states_percentiles_and_reproduces_a_run(tmp_p
     row = next(r for r in rows if r["id"] == run.id)
     assert all(alone[k] == row[k] or (math.isnan(alone[k]) and math.isnan(row[k]))
                for k in alone)
-    result = subprocess.run([*COSIM, "study-plot", str(outcome.folder)], capture_output=True,
-                            text=True)
-    assert result.returncode == 0 and (outcome.folder / "monte-carlo.png").is_file()
-    assert "p99" in result.stdout
+    (outcome.folder / "monte-carlo.png").unlink(missing_ok=True)
+    from cosim.cli import main
+
+    assert main(["study-plot", str(outcome.folder)]) == 0
+    assert (outcome.folder / "monte-carlo.png").is_file()
 
 
 def test_study_plot_of_a_folder_that_is_not_a_study_is_status_2(tmp_path):

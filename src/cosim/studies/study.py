@@ -13,6 +13,7 @@ a stop time, fixed `instance.param` overrides, the varied parameters and the met
     [derived]    "instance.param" = "expression of the varied names and the case's values"
     [replicates] count, seed, seed_parameters: each run's seeds come from
                  numpy.random.SeedSequence(seed).spawn(runs), one integer per seed parameter
+                 (31 bits of generate_state: an FMI Integer is signed 32-bit)
     [[metrics]]  name, kind, variable, unit, ... (metrics.py)
 
 A name with a dot is an FMU parameter; a name without one is a study value, usable in the
@@ -116,9 +117,8 @@ class Study:
             seed_index = None
             if children:
                 seed_index = index
-                seeds = children[index].generate_state(len(self.seed_parameters))
-                flat |= {name: int(s) for name, s in zip(self.seed_parameters, seeds,
-                                                         strict=True)}
+                seeds = run_seeds(children[index], len(self.seed_parameters))
+                flat |= dict(zip(self.seed_parameters, seeds, strict=True))
             stop = expressions.evaluate(self.stop_time, values | flat)
             overrides: dict[str, dict[str, float]] = {}
             for name, value in flat.items():
@@ -158,6 +158,12 @@ class Study:
                     point[name] = float(low + (high - low) * u)
             points.append(point)
         return points
+
+
+def run_seeds(child: np.random.SeedSequence, count: int) -> list[int]:
+    """`count` integers from one run's SeedSequence, in [0, 2^31): an FMI Integer is a
+    signed 32-bit value, and a uint32 above 2^31 - 1 would arrive negative."""
+    return [int(s) & 0x7FFFFFFF for s in child.generate_state(count, np.uint32)]
 
 
 def number(value) -> float:
