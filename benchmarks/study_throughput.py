@@ -7,11 +7,12 @@ this 2-core machine).
 - study: the same runs through `run_study` on a LocalCluster of --workers single-thread
   workers (cluster start, shipping the bundle, scheduling, result return included).
 
-Dask's added time per run = (study wall after start-up x workers - the runs' own wall
-times) / runs: what a worker spends per run outside the run itself (scheduling, shipping,
-returning the row, writing the table; and the idle tail at the end). Targets: throughput
->= 1.8x serial on 2 workers; added time < 2 % of a 10 s run. Writes
-benchmarks/results/study_throughput.json.
+Dask's added time per run: on each worker, from the end of one run to the start of the
+next (the row's return, the scheduler's answer, the next task's arguments). Beside it,
+each worker's idle time per run after start-up, (study wall after start-up x workers - the
+runs' own wall times) / runs, which adds the tail (the last runs, when fewer remain than
+workers). Targets: throughput >= 1.8x serial on 2 workers; added time < 2 % of a 10 s
+run. Writes benchmarks/results/study_throughput.json.
 
     python benchmarks/study_throughput.py [--runs N] [--stop-time S] [--workers W]
 """
@@ -19,6 +20,7 @@ benchmarks/results/study_throughput.json.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import tempfile
@@ -63,7 +65,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"{len(failed)} runs failed: {failed[0]['message']}")
     worker_run_s = sum(r["wall_time_s"] for r in rows)
     after_startup = outcome.wall_time_s - outcome.startup_s
-    added = (after_startup * args.workers - worker_run_s) / len(rows)
+    idle = (after_startup * args.workers - worker_run_s) / len(rows)
+    gaps = []
+    for worker in {r["worker"] for r in rows}:
+        mine = sorted((r for r in rows if r["worker"] == worker),
+                      key=lambda r: r["started_unix"])
+        gaps += [b["started_unix"] - a["started_unix"] - a["wall_time_s"]
+                 for a, b in itertools.pairwise(mine)]
+    added = statistics.mean(gaps) if gaps else float("nan")
     mean_run = statistics.mean(r["wall_time_s"] for r in serial_rows)
     result = {
         "runs": len(rows), "stop_time_s": args.stop_time, "workers": args.workers,
@@ -73,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         "throughput_ratio": serial_s / outcome.wall_time_s,
         "throughput_ratio_after_startup": serial_s / after_startup,
         "dask_added_per_run_s": added, "dask_added_fraction_of_10s": added / 10.0,
+        "dask_added_max_s": max(gaps, default=float("nan")),
+        "worker_idle_per_run_s": idle,
         "dask_added_fraction_of_run": added / mean_run}
     print(f"{'':34} {'serial, 1 process':>18} {f'study, {args.workers} workers':>18}")
     print(f"{'wall time [s]':34} {serial_s:18.1f} {outcome.wall_time_s:18.1f}")
@@ -85,7 +96,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{TARGET_RATIO}x: {'met' if result['throughput_ratio'] >= TARGET_RATIO else 'NOT met'}")
     print(f"Dask's added time per run: {added:.3f} s = {100 * added / 10.0:.2f} % of a 10 s "
           f"run ({100 * added / mean_run:.2f} % of these runs); target < 2 %: "
-          f"{'met' if added / 10.0 < TARGET_ADDED else 'NOT met'}")
+          f"{'met' if added / 10.0 < TARGET_ADDED else 'NOT met'} (largest "
+          f"{result['dask_added_max_s']:.3f} s)")
+    print(f"each worker's idle time per run after start-up, the tail included: {idle:.3f} s")
     out = ROOT / "benchmarks" / "results" / "study_throughput.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))

@@ -25,7 +25,7 @@ from cosim.studies.study import StudyError, read_study
 
 STUDIES = ROOT / "orchestration" / "studies"
 COSIM = [sys.executable, "-m", "cosim.cli"]
-VARYING = ("wall_time_s", "worker")  # what may differ between two runs of one study
+VARYING = ("wall_time_s", "started_unix", "worker")  # what may differ between two runs of one study
 
 CRASHER_SSD = """<?xml version='1.0' encoding='UTF-8'?>
 <ssd:SystemStructureDescription xmlns:cosim="urn:cosim:run-settings"
@@ -170,6 +170,21 @@ def test_fmu_error_and_dead_worker_fail_their_run_only(crash_folder, tmp_path, m
         assert rows[value]["status"] == "ok", rows[value]
         assert rows[value]["y_end"] == pytest.approx(value * 1.0, rel=1e-12)
     assert len(log.read_text().splitlines()) == 1  # the crashing run was not retried
+
+
+def test_with_dask_default_saturation_a_crash_blames_a_queued_neighbour(crash_folder, tmp_path,
+                                                                     monkeypatch):
+    """The control of the test above: allowed-failures 0 but Dask's default
+    worker-saturation (1.1: a one-thread worker holds two tasks) fails the run queued
+    behind the crash too, though it never ran. So the setting is what protects them."""
+    from cosim.studies import dask_run
+
+    monkeypatch.setitem(dask_run.SCHEDULER_CONFIG, "distributed.scheduler.worker-saturation",
+                        1.1)
+    path = crasher_study(crash_folder, [float(v) for v in range(8)], crash=3.0, name="blame")
+    outcome = study_in(path, tmp_path / "out")
+    died = [r["x.value"] for r in table(outcome.folder) if r["message"] == WORKER_DIED]
+    assert 3.0 in died and len(died) >= 2, died
 
 
 # ---- resume ---------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ class BundlePlugin(WorkerPlugin):
 
     def setup(self, worker) -> None:
         EXTRACTED[self.bundle.digest] = self.bundle.extract(Path(worker.local_directory))
+        import cosim.scenarios.runner  # noqa: F401 - warm: the first run pays no imports
 
 
 def where_am_i() -> str:
@@ -49,7 +50,8 @@ def run_on_worker(digest: str, run: Run, metrics: list[Metric]) -> dict:
     """The task a worker runs: its copy of the bundle must be there (BundlePlugin)."""
     folder = EXTRACTED.get(digest)
     if folder is None:
-        return failed_row(run, "the scenario files did not reach this worker", 0.0)
+        return failed_row(run, "the scenario files did not reach this worker", 0.0,
+                          time.time())
     return run_in(folder, run, metrics)
 
 
@@ -57,23 +59,25 @@ def run_in(folder: Path, run: Run, metrics: list[Metric]) -> dict:
     """Run `run` from the bundle extracted in `folder`; one row of the results."""
     from cosim.scenarios import runner
 
-    started = time.perf_counter()
+    started, started_unix = time.perf_counter(), time.time()
     try:
         columns, _ = runner.run(folder / run.scenario, run.stop_time, run.overrides)
         values = run.values | {"stop_time": run.stop_time}
         measured = evaluate_all(metrics, columns, values)
     except Exception as error:
         return failed_row(run, f"{type(error).__name__}: {error}",
-                          time.perf_counter() - started)
-    return base_row(run, "ok", "", time.perf_counter() - started) | {
+                          time.perf_counter() - started, started_unix)
+    return base_row(run, "ok", "", time.perf_counter() - started, started_unix) | {
         "metrics": {k: (float(v) if v is not None else math.nan) for k, v in measured.items()},
         "ran_from": str(folder)}
 
 
-def base_row(run: Run, status: str, message: str, wall: float) -> dict:
+def base_row(run: Run, status: str, message: str, wall: float,
+             started_unix: float = math.nan) -> dict:
     return {"id": run.id, "index": run.index, "case": run.case, "status": status,
-            "message": message, "wall_time_s": round(wall, 4), "worker": where_am_i()}
+            "message": message, "wall_time_s": round(wall, 4), "started_unix": started_unix,
+            "worker": where_am_i()}
 
 
-def failed_row(run: Run, message: str, wall: float) -> dict:
-    return base_row(run, "failed", message, wall) | {"metrics": {}}
+def failed_row(run: Run, message: str, wall: float, started_unix: float = math.nan) -> dict:
+    return base_row(run, "failed", message, wall, started_unix) | {"metrics": {}}

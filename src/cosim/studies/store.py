@@ -129,14 +129,14 @@ class StudyFolder:
     def write_table(self, done: dict[str, dict]) -> Path:
         header = ["id", "index", "case", *self.value_names, *self.parameter_names,
                   "seed_index", "stop_time", "status", "message", *self.metric_names,
-                  "wall_time_s", "worker"]
+                  "wall_time_s", "started_unix", "worker"]
         rows = []
         for run in self.runs:
             row = done.get(run.id)
             if row is None:
                 continue
             metrics = {k: row["metrics"].get(k, math.nan) for k in self.metric_names}
-            rows.append(self.design_row(run) | metrics | {k: row[k] for k in (
-                "status", "message", "wall_time_s", "worker")})
+            rows.append(self.design_row(run) | metrics | {k: row.get(k) for k in (
+                "status", "message", "wall_time_s", "started_unix", "worker")})
         write_atomically(self.table_path, to_csv(header, rows))
         return self.table_path
