@@ -127,6 +127,13 @@ def test_design_seeds_come_from_one_seed_sequence_and_ids_are_stable():
     assert [r.id for r in again] == [r.id for r in runs]
 
 
+def test_an_extended_study_read_by_a_relative_path_finds_its_scenario(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    study = read_study("orchestration/studies/mission-monte-carlo-short.toml")
+    assert study.cases[0].scenario == ROOT / "orchestration" / "mission.ssd"
+    assert study.stop_time == "300.0" and study.samples == 8 and study.replicates == 1
+
+
 def test_run_id_changes_with_parameters_fmu_and_scenario(crash_folder, tmp_path):
     first = read_study(crasher_study(crash_folder, [1.0, 2.0], name="ids")).design()
     other = read_study(crasher_study(crash_folder, [1.0, 2.5], name="ids")).design()

@@ -104,17 +104,22 @@ def monte_carlo(rows, info, settings, out: Path) -> list[Path]:
     for axis, metric in zip(axes[0], metrics, strict=True):
         values = np.array([r[metric] for r in summaries.ok_rows(rows)], float)
         values = values[np.isfinite(values)]
-        axis.hist(values, bins=max(5, min(30, values.size // 3)), color="C0", alpha=0.8)
-        for p, v in summaries.percentiles(rows, metric).items():
-            axis.axvline(v, color="k", lw=1, ls=":")
-            axis.annotate(f"p{p} {v:.2e}", (v, 0.95), xycoords=("data", "axes fraction"),
-                          rotation=90, va="top", ha="right", fontsize=8)
+        top = max(requirement, values.max() if values.size else 0) * 1.1
+        axis.hist(values, bins=np.linspace(0, top, 56), color="C0", alpha=0.8)
+        stated = summaries.percentiles(rows, metric)
+        for v in stated.values():
+            axis.axvline(v, color="k", lw=0.8, ls=":")
         axis.axvline(requirement, color="C3", lw=2, label=f"requirement {requirement:g} deg")
-        axis.set_xlim(0, max(requirement, values.max() if values.size else 0) * 1.1)
+        axis.text(0.97, 0.95, "\n".join(f"p{p}: {v:.2e} deg" for p, v in stated.items()),
+                  transform=axis.transAxes, ha="right", va="top", fontsize=9,
+                  bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
+        axis.set_xlim(0, top)
         axis.set_xlabel(f"{metric.replace('_', ' ')} [deg]")
         axis.set_ylabel("runs")
         axis.legend(fontsize=8, loc="center right")
-    fig.suptitle(f"{info.get('study', 'Monte Carlo')}: {len(summaries.ok_rows(rows))} runs")
+    stop = rows[0].get("stop_time", math.nan)
+    fig.suptitle(f"{info.get('study', 'Monte Carlo')}: {len(summaries.ok_rows(rows))} runs "
+                 f"of {stop:g} s, the worst pointing error after each insertion")
     fig.tight_layout()
     return [save(fig, out / "monte-carlo.png")]
 

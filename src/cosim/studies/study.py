@@ -210,13 +210,11 @@ def read_table(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
     if parent is None:
         return table, text
     base, base_text = read_table(path.parent / parent, (*seen, path.resolve()))
-    # relative paths in the base stay relative to the base's folder
-    if "scenario" in base.get("study", {}):
-        base["study"]["scenario"] = str((path.parent / parent).parent
-                                        / base["study"]["scenario"])
-    for case in base.get("cases", []):
-        if "scenario" in case:
-            case["scenario"] = str((path.parent / parent).parent / case["scenario"])
+    # relative paths in the base stay relative to the base's folder: made absolute here
+    base_folder = (path.parent / parent).resolve().parent
+    for table_ in [base.get("study", {}), *base.get("cases", [])]:
+        if "scenario" in table_:
+            table_["scenario"] = str(base_folder / table_["scenario"])
     combined = merged(base, table)
     # a varied parameter given again is given whole (values replace from/to/count)
     for name, spec in table.get("design", {}).get("parameters", {}).items():
