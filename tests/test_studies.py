@@ -157,6 +157,16 @@ def test_bad_study_files_get_one_line_and_status_2(tmp_path):
     result = subprocess.run([*COSIM, "study", str(STUDIES / "slack-boundary.toml"),
                              "--workers", "0"], capture_output=True, text=True)
     assert result.returncode == 2 and "--workers must be >= 1" in result.stderr
+    for extra, says in (('[fixed]\n"tether.nope" = 1.0\n', "unknown parameter tether.nope"),
+                        ('[[metrics]]\nname = "t"\nkind = "max"\nvariable = "tether.tension2"'
+                         '\nunit = "N"\n', "tether.tension2 is not recorded")):
+        path = tmp_path / "wrong.toml"
+        path.write_text(f'extends = "{STUDIES / "slack-boundary.toml"}"\n{extra}')
+        result = subprocess.run([*COSIM, "study", str(path), "--output", str(tmp_path)],
+                                capture_output=True, text=True)
+        assert result.returncode == 2 and says in result.stderr, result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "slack-boundary").exists()  # refused before anything ran
 
 
 # ---- failures are data ----------------------------------------------------------------------

@@ -81,6 +81,7 @@ def run_study(study: Study, settings: StudySettings,
     started = time.perf_counter()
     bundle = study.bundle()
     runs = study.design(bundle)
+    preflight(study, bundle, runs)
     folder = StudyFolder(Path(settings.output), study, bundle, runs)
     folder.prepare()
     done = folder.done()
@@ -109,6 +110,25 @@ def run_study(study: Study, settings: StudySettings,
                 client.cancel(list(futures))
     outcome.wall_time_s = time.perf_counter() - started
     return outcome
+
+
+def preflight(study: Study, bundle, runs: list[Run]) -> None:
+    """Before any cluster starts: the first run of each case names only parameters its
+    FMUs have, and every metric reduces a variable the scenario records (ScenarioError)."""
+    from cosim.scenarios import runner
+    from cosim.ssp import ScenarioError, read_ssd
+
+    for case in study.cases:
+        first = next(r for r in runs if r.case == case.name)
+        scenario = read_ssd(bundle.root / first.scenario)
+        runner.check_scenario(scenario, first.overrides)
+        recorded = {f"{e}.{v}" for e, v in scenario.outputs}
+        for metric in study.metrics:
+            for name in filter(None, (metric.variable, metric.counter)):
+                if name not in recorded:
+                    raise ScenarioError(f"metric {metric.name}: {name} is not recorded by "
+                                        f"{scenario.path.name} (its outputs: "
+                                        f"{', '.join(sorted(recorded))})")
 
 
 def finished_rows(futures: dict):
