@@ -29,7 +29,8 @@ def test_scenario_files_are_what_the_generator_writes(tmp_path):
     subprocess.run([sys.executable, str(ORCHESTRATION / "scenarios.py"), str(tmp_path)],
                    check=True, timeout=120)
     written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.ss?"))
-    committed = sorted(p.relative_to(ORCHESTRATION) for p in ORCHESTRATION.rglob("*.ss?"))
+    committed = sorted(p.relative_to(ORCHESTRATION) for p in ORCHESTRATION.rglob("*.ss?")
+                       if "studies" not in p.relative_to(ORCHESTRATION).parts)  # their own
     assert written == committed
     for rel in written:
         assert (tmp_path / rel).read_bytes() == (ORCHESTRATION / rel).read_bytes(), rel

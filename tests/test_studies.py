@@ -127,6 +127,16 @@ def test_design_seeds_come_from_one_seed_sequence_and_ids_are_stable():
     assert [r.id for r in again] == [r.id for r in runs]
 
 
+def test_the_studies_scenario_files_are_what_their_generator_writes(tmp_path):
+    subprocess.run([sys.executable, str(STUDIES / "scenarios.py"), str(tmp_path)], check=True,
+                   timeout=120)
+    written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.ss?"))
+    assert written == sorted(p.relative_to(STUDIES) for p in STUDIES.rglob("*.ss?"))
+    assert len(written) == 12
+    for rel in written:
+        assert (tmp_path / rel).read_bytes() == (STUDIES / rel).read_bytes(), rel
+
+
 def test_an_extended_study_read_by_a_relative_path_finds_its_scenario(monkeypatch):
     monkeypatch.chdir(ROOT)
     study = read_study("orchestration/studies/mission-monte-carlo-short.toml")

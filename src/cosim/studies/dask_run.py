@@ -29,7 +29,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from cosim.studies import execute
@@ -72,7 +72,6 @@ class StudyOutcome:
     interrupted: bool = False
     wall_time_s: float = 0.0
     startup_s: float = 0.0  # cluster start or connection, and the bundle's shipping
-    warnings: list[str] = field(default_factory=list)
 
 
 def run_study(study: Study, settings: StudySettings,

@@ -46,12 +46,6 @@ def parse(text: str) -> ast.Expression:
     return tree
 
 
-def names(text: str) -> set[str]:
-    """The value names an expression uses (functions and constants excluded)."""
-    return {n.id for n in ast.walk(parse(text)) if isinstance(n, ast.Name)
-            and n.id not in FUNCTIONS and n.id not in CONSTANTS}
-
-
 def evaluate(text: str, values: Mapping[str, float]) -> float:
     """The expression's value; comparisons give 1.0 or 0.0."""
     def ev(node):

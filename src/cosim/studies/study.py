@@ -30,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -312,13 +311,3 @@ def read_cases(path: Path, head: dict, tables: list | None, problems: list[str])
         cases.append(Case(str(table.get("name", scenario.stem)), scenario, values,
                           dict(table.get("fixed", {}))))
     return cases
-
-
-def describe(run: Run) -> str:
-    parts = [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-             for k, v in run.values.items()]
-    return f"{run.case} " + " ".join(parts) if parts else run.case
-
-
-def finite_or_nan(value: float) -> float:
-    return value if math.isfinite(value) else math.nan
