@@ -551,8 +551,14 @@ def register_info(sub) -> None:
 
 
 # One line per command: a module with its own commands adds its `register` here.
+def register_study(sub) -> None:
+    from cosim.studies.cli import register  # the studies' own commands (Dask inside)
+
+    register(sub)
+
+
 COMMANDS = [register_run, register_deployment, register_pointing_study, register_plot,
-            register_validate, register_info]
+            register_validate, register_info, register_study]
 
 
 def build_parser() -> argparse.ArgumentParser:
