@@ -34,7 +34,7 @@ CRASHER_SSD = """<?xml version='1.0' encoding='UTF-8'?>
   xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" name="crash" version="1.0">
   <ssd:System name="crash"><ssd:Elements>
     <ssd:Component name="x" source="../fmus/Crasher.fmu" />
-  </ssd:Elements><ssd:Connections /></ssd:System>
+  </ssd:Elements></ssd:System>
   <ssd:DefaultExperiment startTime="0.0" stopTime="1.0"><ssd:Annotations>
     <ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>
       <osp:FixedStepAlgorithm baseStepSize="0.05" /></osp:Algorithm></ssc:Annotation>
