@@ -1,21 +1,36 @@
 """Builds every FMU of the project into build/fmus/ (what `make fmus` runs).
 
-Each FMU carries in its resources the FMU side of `cosim`, the same for every FMU: the
-cores (tether with its compiled kernel, adcs), the slave base class, and a
-requirements.txt with its third-party needs (pythonfmu's convention, installed by
-`pythonfmu deploy`). So it runs where this package is not installed.
+Each FMU carries in its resources the FMU side of `cosim`: the cores (tether with its
+compiled kernel, adcs), the slave base class, and a requirements.txt with its third-party
+needs (pythonfmu's convention, installed by `pythonfmu deploy`). So it runs where this
+package is not installed.
 
-Why the same set everywhere: a process imports the package `cosim` once, from whichever
-FMU it loads first. Had the ramp FMU carried only its own part, an rf sensor loaded next
-in the same host would find no `cosim.adcs` (seen in libcosim: fmi2Fatal, then a crash).
+Isolation in one process (hosts load many FMUs, from several builds, extract and delete
+them as they like): the bundled copy of `cosim` is renamed `cosim_fmu_<digest>` and the
+slave module `<script>_<digest>`, the digest (12 hex digits of SHA-256) taken over every
+bundled source and the slave script. The imports of the copies are rewritten to that
+name; the source tree is untouched. Two different FMUs, or two builds that differ in any
+bundled source, so never share a module, and an installed `cosim` in the host is neither
+used nor disturbed. Two copies of one FMU (same digest) extracted in two folders are kept
+apart at instantiate by the shim (fmu_python.prepare).
+
+Running in any host: the FMU's binary is the status shim (status_shim.c) in front of
+pythonfmu's. The build records the interpreter that can run the FMU (fmu_python.py's
+record of this python: libpython, home, site-packages) in resources/cosim_python.txt, and
+ships fmu_python.py, which the shim uses to start and check that interpreter in a process
+without Python.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
+import re
 import shutil
+import subprocess
 import sys
+import sysconfig
 import tempfile
 import zipfile
 from dataclasses import dataclass
@@ -33,7 +48,11 @@ BASE_MODULES = ["__init__.py", "constants.py", "native.py", "vector.py", "fmi/__
 CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
 SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
+FMU_PYTHON = Path(__file__).with_name("fmu_python.py")  # the shim's Python half
+PYTHON_RECORD = "cosim_python.txt"  # in resources: the interpreter the shim starts
+BUNDLE_PREFIX = "cosim_fmu_"  # as fmu_python.BUNDLE_PREFIX
 PLATFORM = "linux64"
+IMPORT_OF_COSIM = re.compile(r"^(\s*(?:from|import)\s+)cosim\b", re.MULTILINE)
 
 
 @dataclass(frozen=True)
@@ -55,24 +74,70 @@ FMUS = {
 }
 
 
-def stage(spec: FmuSpec, where: Path) -> list[Path]:
-    """The project files of one FMU: a trimmed copy of cosim, and requirements.txt."""
-    package = where / "cosim"
-    for module in BASE_MODULES:
-        (package / module).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(PACKAGE / module, package / module)
+def bundled_sources() -> list[Path]:
+    """The files of `cosim` every FMU carries (relative to src/cosim)."""
+    files = [Path(module) for module in BASE_MODULES]
     for sub in CORE_PACKAGES:
-        shutil.copytree(PACKAGE / sub, package / sub,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.tmp"))
+        files += sorted(path.relative_to(PACKAGE) for path in (PACKAGE / sub).rglob("*")
+                        if path.is_file() and "__pycache__" not in path.parts
+                        and path.suffix not in (".so", ".tmp"))
+    return files
+
+
+def digest(script: Path) -> str:
+    """Names the bundle: changes with any bundled source or the slave script."""
+    hashed = hashlib.sha256()
+    for relative in bundled_sources():
+        hashed.update(str(relative).encode() + b"\0" + (PACKAGE / relative).read_bytes())
+    hashed.update(b"script\0" + script.read_bytes())
+    return hashed.hexdigest()[:12]
+
+
+def rename_imports(text: str, package: str) -> str:
+    return IMPORT_OF_COSIM.sub(lambda match: match.group(1) + package, text)
+
+
+def copy_renamed(source: Path, target: Path, package: str) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if source.suffix == ".py":
+        target.write_text(rename_imports(source.read_text(), package))
+    else:
+        shutil.copy2(source, target)
+
+
+def python_record() -> str:
+    """This interpreter's record, as the shim will read it (fmu_python.py's own output)."""
+    return subprocess.run([sys.executable, "-I", str(FMU_PYTHON)], check=True,
+                          capture_output=True, text=True).stdout
+
+
+def stage(spec: FmuSpec, where: Path, script: Path) -> tuple[Path, list[Path]]:
+    """The files of one FMU: its slave script and a copy of cosim, both renamed to the
+    build's digest, requirements.txt, the Python record and the shim's Python half.
+    Returns the staged script and the project files."""
+    name = digest(script)
+    package = where / f"{BUNDLE_PREFIX}{name}"
+    for relative in bundled_sources():
+        copy_renamed(PACKAGE / relative, package / relative, package.name)
     tether_kernel.build(package / "tether" / tether_kernel.LIBRARY.name)
+    staged_script = where / "script" / f"{script.stem}_{name}.py"
+    copy_renamed(script, staged_script, package.name)
     requirements = where / "requirements.txt"
     requirements.write_text("".join(PINS[name] + "\n" for name in spec.requirements))
-    return [package, requirements]
+    record = where / PYTHON_RECORD
+    record.write_text(python_record())
+    helper = where / FMU_PYTHON.name
+    shutil.copy2(FMU_PYTHON, helper)
+    return staged_script, [package, requirements, record, helper]
 
 
 def compile_shim(output: Path) -> Path:
-    return native.compile_library(SHIM_SOURCE, output, flags=("-fvisibility=hidden",),
-                                  libraries=("-ldl",))
+    """The shim, against this Python's headers (for PyConfig's layout: the FMU needs this
+    Python's major.minor); it calls libpython only through dlsym, so it loads anywhere."""
+    include = sysconfig.get_paths()["include"]
+    return native.compile_library(SHIM_SOURCE, output,
+                                  flags=("-fvisibility=hidden", f"-I{include}"),
+                                  libraries=("-ldl", "-lpthread"))
 
 
 def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
@@ -98,16 +163,23 @@ def build(name: str, out_dir: Path, spec: FmuSpec | None = None,
     spec = spec or FMUS[name]
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"stage_{name}_") as tmp:
-        files = stage(spec, Path(tmp))
-        sys.path.insert(0, tmp)  # the builder imports the script, which imports cosim
+        script, files = stage(spec, Path(tmp), Path(script_dir) / spec.script)
+        sys.path.insert(0, tmp)  # the builder imports the script, which imports the bundle
         try:
-            fmu = FmuBuilder.build_FMU(Path(script_dir) / spec.script,
-                                       dest=out_dir / f"{name}.fmu", project_files=files,
-                                       canGetAndSetFMUstate=True)
+            fmu = FmuBuilder.build_FMU(script, dest=out_dir / f"{name}.fmu",
+                                       project_files=files, canGetAndSetFMUstate=True,
+                                       canSerializeFMUstate=True)
         finally:
             sys.path.remove(tmp)
+            forget_bundle(files[0].name, script.stem)
         install_shim(Path(fmu), name, compile_shim(Path(tmp) / "shim.so"))
         return Path(fmu)
+
+
+def forget_bundle(package: str, module: str) -> None:
+    """The builder imported the staged copies: drop them, their folder is going."""
+    for loaded in [m for m in sys.modules if m == module or m.split(".")[0] == package]:
+        del sys.modules[loaded]
 
 
 def main(argv: list[str] | None = None) -> int:

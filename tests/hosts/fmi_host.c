@@ -1,0 +1,225 @@
+/* A plain C FMI 2.0 co-simulation host, for the tests: no Python in it, as a C simulator
+ * or an embedded tool would load an FMU.
+ *
+ *   fmi_host [--unescaped] [--log-all] FMU... where each FMU is 8 arguments:
+ *     DIR MODEL GUID INSTANCES STEP STEPS OUTPUTS SETS
+ *   DIR: the extracted FMU; OUTPUTS: Real value references to print after each step
+ *   ("1,2,5" or "-"); SETS: Real values set before initialisation ("3=0.5,4=1" or "-").
+ *
+ * Every FMU is loaded (dlopen, RTLD_LOCAL) and all its instances created first, so the
+ * FMUs and instances live side by side; then they are initialised and stepped in lock
+ * step. Each step prints "OUT fmu instance step time values..." with values in C's exact
+ * hexadecimal notation (%a), so a test can compare to the bit. The resource location is
+ * the folder's file: URI, percent-encoded as RFC 3986 says (--unescaped: "file://" and
+ * the path as it is, as careless hosts do). Logger messages print as "LOG ..." lines,
+ * with logging off unless --log-all. Exit status: 0 all calls fmi2OK, 3 an instantiate
+ * returned NULL, 4 another call failed, 5 a library did not load, 2 bad arguments.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Boolean;
+typedef const char *fmi2String;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String,
+                   ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+typedef fmi2Component (*Instantiate)(fmi2String, int, fmi2String, fmi2String,
+                                     const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
+typedef fmi2Status (*Setup)(fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean,
+                            fmi2Real);
+typedef fmi2Status (*Plain)(fmi2Component);
+typedef fmi2Status (*Reals)(fmi2Component, const fmi2ValueReference *, size_t, fmi2Real *);
+typedef fmi2Status (*DoStep)(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
+typedef void (*Free)(fmi2Component);
+
+#define MAX_VALUES 64
+#define MAX_INSTANCES 8
+
+typedef struct {
+    const char *dir, *model, *guid;
+    int instances, steps;
+    double step;
+    fmi2ValueReference outputs[MAX_VALUES], set_refs[MAX_VALUES];
+    double set_values[MAX_VALUES];
+    size_t n_outputs, n_sets;
+    void *library;
+    fmi2Component components[MAX_INSTANCES];
+    Instantiate instantiate;
+    Setup setup;
+    Plain enter, exit_init, terminate;
+    Reals get_real, set_real;
+    DoStep do_step;
+    Free free_instance;
+} Fmu;
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    va_list args;
+    (void)env;
+    printf("LOG %s %d %s: ", name ? name : "?", (int)status, category ? category : "-");
+    va_start(args, message);
+    vprintf(message, args);
+    va_end(args);
+    printf("\n");
+    fflush(stdout);
+}
+
+static size_t parse_refs(const char *text, fmi2ValueReference *refs, double *values) {
+    size_t n = 0;
+    char *copy, *item, *save = NULL;
+    if (strcmp(text, "-") == 0) return 0;
+    copy = strdup(text);
+    for (item = strtok_r(copy, ",", &save); item && n < MAX_VALUES;
+         item = strtok_r(NULL, ",", &save)) {
+        char *equals = strchr(item, '=');
+        refs[n] = (fmi2ValueReference)strtoul(item, NULL, 10);
+        if (values != NULL) values[n] = equals ? strtod(equals + 1, NULL) : 0.0;
+        n++;
+    }
+    free(copy);
+    return n;
+}
+
+/* The folder's file: URI, every byte outside RFC 3986's unreserved set and '/' escaped. */
+static char *file_uri(const char *dir, int escaped) {
+    static const char *unreserved = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                    "0123456789-._~/";
+    size_t n = strlen(dir) + strlen("/resources");
+    char *uri = malloc(8 + 3 * n + 1), *o = uri;
+    char *path = malloc(n + 1);
+    const unsigned char *p;
+    sprintf(path, "%s/resources", dir);
+    o += sprintf(o, "file://");
+    for (p = (const unsigned char *)path; *p; p++) {
+        if (!escaped || strchr(unreserved, *p)) *o++ = (char)*p;
+        else o += sprintf(o, "%%%02X", *p);
+    }
+    *o = '\0';
+    free(path);
+    return uri;
+}
+
+static void *symbol(Fmu *fmu, const char *name) {
+    void *found = dlsym(fmu->library, name);
+    if (found == NULL) {
+        printf("ERROR %s lacks %s\n", fmu->model, name);
+        exit(5);
+    }
+    return found;
+}
+
+int main(int argc, char **argv) {
+    Fmu fmus[8];
+    int n_fmus = 0, escaped = 1, log_all = 0, a = 1, f, k, s, max_steps = 0, failed = 0;
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
+        if (strcmp(argv[a], "--unescaped") == 0) escaped = 0;
+        else if (strcmp(argv[a], "--log-all") == 0) log_all = 1;
+        else return 2;
+    }
+    if ((argc - a) % 8 != 0 || argc == a) {
+        fprintf(stderr, "usage: fmi_host [--unescaped] [--log-all] (DIR MODEL GUID INSTANCES "
+                        "STEP STEPS OUTPUTS SETS)...\n");
+        return 2;
+    }
+    for (; a < argc && n_fmus < 8; a += 8, n_fmus++) {
+        Fmu *fmu = &fmus[n_fmus];
+        char library[4096];
+        memset(fmu, 0, sizeof *fmu);
+        fmu->dir = argv[a];
+        fmu->model = argv[a + 1];
+        fmu->guid = argv[a + 2];
+        fmu->instances = atoi(argv[a + 3]);
+        fmu->step = strtod(argv[a + 4], NULL);
+        fmu->steps = atoi(argv[a + 5]);
+        fmu->n_outputs = parse_refs(argv[a + 6], fmu->outputs, NULL);
+        fmu->n_sets = parse_refs(argv[a + 7], fmu->set_refs, fmu->set_values);
+        if (fmu->instances < 1 || fmu->instances > MAX_INSTANCES) return 2;
+        if (fmu->steps > max_steps) max_steps = fmu->steps;
+        snprintf(library, sizeof library, "%s/binaries/linux64/%s.so", fmu->dir, fmu->model);
+        fmu->library = dlopen(library, RTLD_NOW | RTLD_LOCAL);
+        if (fmu->library == NULL) {
+            printf("ERROR cannot load %s: %s\n", library, dlerror());
+            return 5;
+        }
+        fmu->instantiate = (Instantiate)symbol(fmu, "fmi2Instantiate");
+        fmu->setup = (Setup)symbol(fmu, "fmi2SetupExperiment");
+        fmu->enter = (Plain)symbol(fmu, "fmi2EnterInitializationMode");
+        fmu->exit_init = (Plain)symbol(fmu, "fmi2ExitInitializationMode");
+        fmu->terminate = (Plain)symbol(fmu, "fmi2Terminate");
+        fmu->get_real = (Reals)symbol(fmu, "fmi2GetReal");
+        fmu->set_real = (Reals)symbol(fmu, "fmi2SetReal");
+        fmu->do_step = (DoStep)symbol(fmu, "fmi2DoStep");
+        fmu->free_instance = (Free)symbol(fmu, "fmi2FreeInstance");
+    }
+    for (f = 0; f < n_fmus; f++) {
+        Fmu *fmu = &fmus[f];
+        char *uri = file_uri(fmu->dir, escaped);
+        for (k = 0; k < fmu->instances; k++) {
+            char name[256];
+            snprintf(name, sizeof name, "%s_%d", fmu->model, k);
+            fmu->components[k] = fmu->instantiate(name, 1, fmu->guid, uri, &callbacks, 0,
+                                                   log_all);
+            if (fmu->components[k] == NULL) {
+                printf("NULL %s\n", name);
+                fflush(stdout);
+                return 3;
+            }
+        }
+        free(uri);
+    }
+#define CHECK(CALL)                                                                          \
+    do {                                                                                     \
+        fmi2Status status_ = (CALL);                                                         \
+        if (status_ != fmi2OK) {                                                             \
+            printf("FAILED %s %d: %s -> %d\n", fmus[f].model, k, #CALL, (int)status_);       \
+            failed = 1;                                                                      \
+        }                                                                                    \
+    } while (0)
+    for (f = 0; f < n_fmus; f++)
+        for (k = 0; k < fmus[f].instances; k++) {
+            fmi2Component c = fmus[f].components[k];
+            CHECK(fmus[f].setup(c, 0, 0.0, 0.0, 0, 0.0));
+            if (fmus[f].n_sets)
+                CHECK(fmus[f].set_real(c, fmus[f].set_refs, fmus[f].n_sets,
+                                       fmus[f].set_values));
+            CHECK(fmus[f].enter(c));
+            CHECK(fmus[f].exit_init(c));
+        }
+    for (s = 0; s < max_steps && !failed; s++)
+        for (f = 0; f < n_fmus; f++)
+            for (k = 0; k < fmus[f].instances && s < fmus[f].steps; k++) {
+                fmi2Component c = fmus[f].components[k];
+                double values[MAX_VALUES], t = s * fmus[f].step;
+                size_t v;
+                CHECK(fmus[f].do_step(c, t, fmus[f].step, 1));
+                CHECK(fmus[f].get_real(c, fmus[f].outputs, fmus[f].n_outputs, values));
+                printf("OUT %d %d %d %a", f, k, s, t + fmus[f].step);
+                for (v = 0; v < fmus[f].n_outputs; v++) printf(" %a", values[v]);
+                printf("\n");
+            }
+    for (f = 0; f < n_fmus; f++) {
+        for (k = 0; k < fmus[f].instances; k++) {
+            CHECK(fmus[f].terminate(fmus[f].components[k]));
+            fmus[f].free_instance(fmus[f].components[k]);
+        }
+        dlclose(fmus[f].library);
+    }
+    fflush(stdout);
+    return failed ? 4 : 0;
+}
