@@ -124,8 +124,31 @@ static char *format(const char *fmt, va_list args) {
     return text;
 }
 
-/* A message of the shim itself, to the host's logger (the message is passed as "%s": FMI
- * loggers take a format string, and paths may hold '%'). */
+/* The text as a format string that prints as itself: FMI loggers take a printf format,
+ * many hosts (FMPy among them) print it as it is, and paths may hold '%'. Each '%' is
+ * doubled: a printf host prints the text, a literal one shows "%%". */
+static char *as_format(const char *text) {
+    size_t n = strlen(text), percents = 0, k;
+    char *out, *o;
+    for (k = 0; k < n; k++) percents += text[k] == '%';
+    if ((out = malloc(n + percents + 1)) == NULL) return NULL;
+    for (k = 0, o = out; k < n; k++) {
+        *o++ = text[k];
+        if (text[k] == '%') *o++ = '%';
+    }
+    *o = '\0';
+    return out;
+}
+
+static void to_host(const fmi2CallbackFunctions *host, fmi2String name, fmi2Status status,
+                    fmi2String category, const char *text) {
+    char *escaped = as_format(text);
+    host->logger(host->componentEnvironment, name ? name : "", status, category,
+                 escaped ? escaped : "(cosim FMU: out of memory for a message)");
+    free(escaped);
+}
+
+/* A message of the shim itself, to the host's logger. */
 static void say(const fmi2CallbackFunctions *host, fmi2String name, fmi2Status status,
                 const char *fmt, ...) {
     va_list args;
@@ -134,9 +157,8 @@ static void say(const fmi2CallbackFunctions *host, fmi2String name, fmi2Status s
     va_start(args, fmt);
     text = format(fmt, args);
     va_end(args);
-    host->logger(host->componentEnvironment, name ? name : "", status,
-                 status >= fmi2Error ? "logStatusError" : "logAll", "%s",
-                 text ? text : fmt);
+    to_host(host, name, status, status >= fmi2Error ? "logStatusError" : "logAll",
+            text ? text : fmt);
     free(text);
 }
 
@@ -150,14 +172,14 @@ static int wanted(const Instance *self, fmi2String category) {
 }
 
 /* pythonfmu's messages: errors always reach the host, the rest as the host asked.
- * pythonfmu passes the message as the format with no arguments; it is text. */
+ * pythonfmu passes the message as the format with no arguments: it is text (a '%' in it
+ * would make a printf host read arguments that are not there). */
 static void forward_log(fmi2ComponentEnvironment environment, fmi2String name,
                         fmi2Status status, fmi2String category, fmi2String message, ...) {
     Instance *self = environment;
     if (self == NULL || self->host.logger == NULL) return;
     if (status < fmi2Error && !wanted(self, category)) return;
-    self->host.logger(self->host.componentEnvironment, name, status, category, "%s",
-                      message ? message : "");
+    to_host(&self->host, name, status, category, message ? message : "");
 }
 
 /* ---- small file helpers -------------------------------------------------------------- */

@@ -1,0 +1,124 @@
+"""`cosim pack SCENARIO.ssd`: one SSP 1.0 archive (.ssp) that any SSP tool can run.
+
+The archive holds `SystemStructure.ssd` (the scenario, its sources rewritten), the FMUs
+under `resources/` (one file per distinct FMU, named after it) and the parameter sets
+under `resources/` too, keeping their paths below the scenario's folder. Every parameter
+set is renamed after the scenario: SSP names the sets a component's bindings form, and a
+tool applies one name (ecos: `--parameterSet pointing`), so one name applies them all.
+Nothing else changes: elements, connections, values, the default experiment and the
+annotations (OSP's and this master's) are copied as they are. The scenario is checked first (it must
+read as this master reads it, and every FMU and parameter set must exist), and the
+archive is written to a temporary file and renamed, so a failure leaves no partial file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path, PurePosixPath
+
+from cosim.ssp import NS, ScenarioError, read_ssd
+
+SYSTEM_STRUCTURE = "SystemStructure.ssd"  # the name SSP 1.0 gives the archive's root
+RESOURCES = PurePosixPath("resources")
+
+
+class PackError(ValueError):
+    """The scenario cannot be packed: says what."""
+
+
+def archive_name(source: Path, scenario_folder: Path, taken: dict[str, Path]) -> str:
+    """The archive path of a file a scenario refers to: below resources/, its path below
+    the scenario's folder when it is there, else its name (made unique)."""
+    try:
+        relative = PurePosixPath(source.relative_to(scenario_folder).as_posix())
+    except ValueError:
+        relative = PurePosixPath(source.name)
+    if ".." in relative.parts:
+        relative = PurePosixPath(source.name)
+    name, k = str(RESOURCES / relative), 1
+    while name in taken and taken[name] != source:
+        k += 1
+        name = str(RESOURCES / relative.with_stem(f"{relative.stem}_{k}"))
+    taken[name] = source
+    return name
+
+
+def renamed_parameter_set(source: Path, name: str) -> bytes:
+    try:
+        tree = ET.parse(source)
+    except ET.ParseError as error:
+        raise PackError(f"{source.name}: not valid XML ({error})") from None
+    tree.getroot().set("name", name)
+    return ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True)
+
+
+def pack(ssd: Path, output: Path) -> Path:
+    """Writes the archive of scenario `ssd` to `output`; returns it."""
+    ssd = Path(ssd)
+    try:
+        read_ssd(ssd)  # the checks this master applies before a run
+        tree = ET.parse(ssd)
+    except (ScenarioError, ET.ParseError) as error:
+        raise PackError(str(error)) from None
+    for prefix, uri in NS.items():
+        ET.register_namespace(prefix, uri)
+    folder = ssd.resolve().parent
+    members: dict[str, Path] = {}
+    references = [(node, "source") for node in tree.getroot().iter(f"{{{NS['ssd']}}}Component")]
+    references += [(node, "source")
+                   for node in tree.getroot().iter(f"{{{NS['ssd']}}}ParameterBinding")
+                   if node.get("source")]
+    for node, attribute in references:
+        source = (folder / node.get(attribute, "")).resolve()
+        if not source.is_file():
+            what = node.get("name") or node.tag.rpartition("}")[2]
+            raise PackError(f"{ssd.name}: {what} refers to {source}, which does not exist")
+        node.set(attribute, archive_name(source, folder, members))
+    set_name = tree.getroot().get("name") or ssd.stem
+    output = Path(output)
+    if not output.parent.is_dir():
+        raise PackError(f"output folder {output.parent} does not exist")
+    temporary = output.with_name(f".{output.name}.{os.getpid()}.tmp")
+    try:
+        with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr(SYSTEM_STRUCTURE,
+                             ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
+            for name, source in members.items():
+                if source.suffix == ".ssv":
+                    archive.writestr(name, renamed_parameter_set(source, set_name))
+                else:
+                    archive.write(source, name)
+        os.replace(temporary, output)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise PackError(f"cannot write {output}: {error.strerror or error}") from None
+    return output
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = Path(args.scenario)
+    output = Path(args.output) if args.output else Path(scenario.stem + ".ssp")
+    try:
+        written = pack(scenario, output)
+    except PackError as error:
+        print(f"cosim pack: {error}", file=sys.stderr)
+        return 2
+    with zipfile.ZipFile(written) as archive:
+        count = len(archive.namelist())
+    print(f"wrote {written} ({count} files: {SYSTEM_STRUCTURE} and its resources)")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "pack", help="pack a scenario (.ssd) with its FMUs and parameter sets into one .ssp",
+        description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", help="the scenario's .ssd file")
+    parser.add_argument("--output", default=None,
+                        help="the archive to write (default: SCENARIO's name with .ssp, in "
+                             "the current folder)")
+    parser.set_defaults(func=run)
