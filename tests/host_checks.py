@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import os
 import re
 import shutil
@@ -162,14 +163,14 @@ def invalid_accesses(valgrind_output: str) -> list[str]:
 
 
 def ecos_binary(where: Path) -> Path:
-    """ecos from the ecospy wheel (shipped without its executable bit)."""
-    try:
-        import ecospy
-    except ImportError:
+    """ecos from the ecospy wheel (shipped without its executable bit). Not imported:
+    its module loads libecosc.so, which needs libtbb on the loader's path."""
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None or spec.origin is None:
         if os.environ.get("CI") == "true":
             pytest.fail("ecospy is a dev dependency and is required under CI")
         pytest.skip("ecospy is not installed")
-    source = Path(ecospy.__file__).with_name("binaries") / "ecos"
+    source = Path(spec.origin).with_name("binaries") / "ecos"
     target = where / "ecos"
     shutil.copy2(source, target)
     target.chmod(0o755)

@@ -38,6 +38,8 @@ FMU_DIR = ROOT / "build" / "fmus"
 NAMES = list(build.FMUS)
 ORCHESTRATION = ROOT / "orchestration"
 FRESH_RUNS = int(os.environ.get("COSIM_HOST_RUNS", "20"))
+QUIET = {"PointingElectronics", "PointingMechanism", "BoomMode", "AttitudeControl",
+         "AttitudeRamp"}  # at rest with their start values (the .ssp test moves them)
 WEIRD = "dir with spaces + 100% #hash José"  # every character pythonfmu 0.7 crashed on
 OK, ERROR = 0, 3  # fmi2OK, fmi2Error
 
@@ -308,11 +310,17 @@ def test_ecos_runs_each_fmu(name, extracted, tmp_path):
     reference = hc.fmpy_reference(plan)
     names = [v.name for v in plan.description.modelVariables
              if v.valueReference in plan.outputs and v.type == "Real"]
-    assert len(columns["time"]) == plan.steps + 1, "ecos did not step the FMU"
+    # ecos's rows: t = 0 after initialisation, then after each step (the last step's row
+    # it may leave out): each matched with FMPy's row of that time
+    times = columns["time"][1:]
+    assert len(times) >= plan.steps - 1, "ecos did not step the FMU"
+    rows = [int(np.argmin(np.abs(reference[:, 0] - t))) for t in times]
+    assert np.allclose(reference[rows, 0], times, rtol=0, atol=1e-9)
     for k, variable in enumerate(names):
         theirs = columns[f"instance::{variable}"][1:]
-        ours = reference[:, 1 + k]
+        ours = reference[rows, 1 + k]
         assert np.all(np.abs(theirs - ours) <= hc.printed_precision(ours)), variable
+    assert any(np.any(columns[f"instance::{v}"] != 0) for v in names) or name in QUIET
 
 
 def test_ecos_runs_the_packed_pointing_scenario(tmp_path):

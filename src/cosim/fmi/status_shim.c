@@ -552,25 +552,35 @@ done:
  * Returns NULL or the one message of the refusal (malloc'd). */
 static char *ensure_python(const char *resources, char **first_record) {
     __typeof__(&Py_IsInitialized) running = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    char *built = read_file(resources, PYTHON_RECORD), *built_version, *refusal = NULL;
+    __typeof__(&Py_GetVersion) version = dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    char *built, *built_version, *refusal = NULL;
     const char *chosen = getenv(OVERRIDE);
     Record record = {NULL, ""};
     *first_record = NULL;
-    if (py.ready) goto out;
+    if (py.ready) return NULL;
+    built = read_file(resources, PYTHON_RECORD);
+    built_version = built ? record_value(built, "version") : NULL;
     if (running != NULL && running()) { /* the host runs Python: use it as it is */
-        if (!bind_python(RTLD_DEFAULT)) {
+        size_t n = built_version ? strlen(built_version) : 0;
+        const char *running_version = version ? version() : "";
+        if (built_version != NULL && (strncmp(running_version, built_version, n) != 0 ||
+                                      running_version[n] != '.')) {
+            if (asprintf(&refusal, "the host runs Python %.16s; the FMU was built for Python "
+                         "%s (its compiled parts need that version)", running_version,
+                         built_version) < 0)
+                refusal = NULL;
+        } else if (!bind_python(RTLD_DEFAULT)) {
             refusal = strdup("the host's Python lacks the functions of Python's C API");
-            goto out;
+        } else {
+            py.IsInitialized = running;
+            py.ready = 1;
         }
-        py.IsInitialized = running;
-        py.ready = 1;
         goto out;
     }
     if (py.refusal != NULL) {
         refusal = strdup(py.refusal);
         goto out;
     }
-    built_version = built ? record_value(built, "version") : NULL;
     if (built_version == NULL) {
         if (asprintf(&refusal, "no usable Python: the FMU's record %s/" PYTHON_RECORD
                      " is missing or unreadable; set " OVERRIDE " to a python executable or "
@@ -601,9 +611,9 @@ static char *ensure_python(const char *resources, char **first_record) {
             record.text = NULL;
         }
     }
-    free(built_version);
     free(record.text);
 out:
+    free(built_version);
     free(built);
     return refusal;
 }
@@ -729,6 +739,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                             const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
     char why[PATH_MAX * 3 + 256], *resources = NULL, *given = NULL, *refusal = NULL;
     char *record = NULL;
+    int loaded;
     Instance *self;
     if (functions == NULL || functions->logger == NULL) return NULL; /* FMI requires both */
     self = calloc(1, sizeof *self);
@@ -748,7 +759,10 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
         say(&self->host, name, fmi2Error, "cosim FMU: %s", refusal);
         goto failed;
     }
-    if (load_inner(why, sizeof why) == NULL) goto refused;
+    pthread_mutex_lock(&python_lock); /* instances may be created on several threads */
+    loaded = load_inner(why, sizeof why) != NULL;
+    pthread_mutex_unlock(&python_lock);
+    if (!loaded) goto refused;
     target = (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean))
         inner_symbol("fmi2Instantiate");
