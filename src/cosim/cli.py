@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim import plots, results
+from cosim.scenarios import pack
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
@@ -346,6 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="list an FMU's variables")
     info.add_argument("fmu")
     info.set_defaults(func=show_info)
+    pack.register(sub)
     return parser
 
 
