@@ -98,26 +98,21 @@ def invalid_accesses_in_fmu_code(path: Path, stop_time: float, step: float) -> l
 
 
 ISOLATED_SCRIPT = textwrap.dedent("""
-    # Load the FMU where `cosim` can come only from the FMU's own resources.
-    import importlib.machinery, sys, tempfile
-    resources = []
-    class OnlyFromFmu:
+    # Load the FMU where the package `cosim` cannot be imported at all: the FMU runs on its
+    # own bundled copy (renamed cosim_fmu_<digest> at build), from its own resources.
+    import sys
+    class NoCosim:
         def find_spec(self, name, path=None, target=None):
-            if name != "cosim":
-                return None
-            spec = importlib.machinery.PathFinder.find_spec(name, resources)
-            if spec is None:
-                raise ImportError("cosim is importable only from an FMU's resources here")
-            return spec
-    sys.meta_path.insert(0, OnlyFromFmu())
+            if name == "cosim" or name.startswith("cosim."):
+                raise ImportError("the cosim package is not installed here")
+    sys.meta_path.insert(0, NoCosim())
     from fmpy import extract, simulate_fmu
-    unzipped = extract(sys.argv[1])
-    unzipped = str(unzipped)
-    resources.append(unzipped + "/resources")
+    unzipped = str(extract(sys.argv[1]))
     result = simulate_fmu(unzipped, stop_time=float(sys.argv[2]),
                           output_interval=float(sys.argv[3]))
-    import cosim
-    assert cosim.__file__.startswith(unzipped), cosim.__file__
+    bundles = [m for name, m in sys.modules.items() if name.startswith("cosim_fmu_")]
+    assert bundles and all(m.__file__.startswith(unzipped) for m in bundles), bundles
+    assert "cosim" not in sys.modules
     print("ok", len(result))
 """)
 
