@@ -606,3 +606,52 @@ def test_serialized_states_round_trip(pair):
     assert a.step(3) == expected
     for s in (state, copy):
         assert a.call("fmi2FreeFMUstate", ctypes.byref(s)) == OK
+
+
+# ---- cosim pack ---------------------------------------------------------------------------
+def cosim_pack(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim.cli", "pack", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("scenario", ["pointing", "mission", "deployment"])
+def test_pack_gives_an_archive_that_reads_as_the_scenario(scenario, tmp_path):
+    from cosim.ssp import read_ssd
+
+    archive = tmp_path / f"{scenario}.ssp"
+    run = cosim_pack(str(ORCHESTRATION / f"{scenario}.ssd"), "--output", str(archive))
+    assert run.returncode == 0, run.stderr
+    unpacked = tmp_path / "unpacked"
+    with zipfile.ZipFile(archive) as files:
+        names = files.namelist()
+        files.extractall(unpacked)
+    assert names[0] == "SystemStructure.ssd"
+    assert all(n == "SystemStructure.ssd" or n.startswith("resources/") for n in names)
+    original = read_ssd(ORCHESTRATION / f"{scenario}.ssd")
+    packed = read_ssd(unpacked / "SystemStructure.ssd")
+    assert packed.connections == original.connections
+    assert (packed.start_time, packed.stop_time, packed.base_step) == (
+        original.start_time, original.stop_time, original.base_step)
+    assert (packed.algorithm, packed.extrapolation, packed.outputs) == (
+        original.algorithm, original.extrapolation, original.outputs)
+    for name, component in original.components.items():
+        copy = packed.components[name]
+        assert copy.parameters == component.parameters and copy.step == component.step
+        assert copy.source.read_bytes() == component.source.read_bytes()
+
+
+def test_pack_refuses_bad_input_in_one_line(tmp_path):
+    broken = tmp_path / "broken.ssd"
+    broken.write_text((ORCHESTRATION / "pointing.ssd").read_text()
+                      .replace("../build/fmus/BoomMode.fmu", "nowhere/BoomMode.fmu")
+                      .replace("../build", str(ROOT / "build")))
+    shutil.copytree(ORCHESTRATION / "pointing", tmp_path / "pointing")
+    cases = [(str(tmp_path / "none.ssd"), str(tmp_path / "a.ssp"), "not found"),
+             (str(broken), str(tmp_path / "b.ssp"), "BoomMode.fmu"),
+             (str(ORCHESTRATION / "pointing.ssd"), str(tmp_path / "no" / "c.ssp"),
+              "does not exist")]
+    for scenario, output, expected in cases:
+        run = cosim_pack(scenario, "--output", output)
+        assert run.returncode == 2, run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1 and expected in run.stderr, run.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.ssd", "pointing"]
