@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim import plots, results
+from cosim.scenarios import pack
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
@@ -558,7 +559,7 @@ def register_study(sub) -> None:
 
 
 COMMANDS = [register_run, register_deployment, register_pointing_study, register_plot,
-            register_validate, register_info, register_study]
+            register_validate, register_info, pack.register, register_study]
 
 
 def build_parser() -> argparse.ArgumentParser:
