@@ -150,10 +150,10 @@ def test_a_set_with_a_non_finite_value_changes_nothing(name):
     if not inputs:
         pytest.skip(f"{name} has no inputs")
     with stepped(name, "subject") as subject, stepped(name, "shadow") as shadow:
-        first = next(iter(inputs))
-        with pytest.raises(FMICallException) as info:
-            subject.set(dict.fromkeys(inputs, 0.5) | {first: math.nan})
-        assert info.value.status == ERROR
+        values = dict.fromkeys(inputs, 0.5) | {next(iter(inputs)): math.nan}
+        refs = subject.refs(values)
+        # straight to the FMU (the master would refuse the NaN before it)
+        assert subject.call("setReal", refs, list(values.values())) == ERROR
         h = CASES[name].step
         assert subject.call("doStep", 4 * h, h) == shadow.call("doStep", 4 * h, h) == OK
         assert subject.real_outputs() == shadow.real_outputs()
@@ -217,6 +217,20 @@ def test_corrupted_serialized_state_is_refused(damage):
         assert inst.call("doStep", 0.08, 0.02) == OK
 
 
+def test_a_serialized_state_of_another_model_is_refused():
+    with stepped("BoomMode", "boom") as boom, stepped("PointingMechanism", "apm") as apm:
+        state = boom.slave.getFMUstate()
+        data = boom.slave.serializeFMUstate(state)
+        boom.slave.freeFMUstate(state)
+        before, seen = apm.real_outputs(), len(apm.log)
+        with pytest.raises(FMICallException) as info:
+            apm.slave.deSerializeFMUstate(data)
+        assert info.value.status == ERROR
+        assert any("not a serialized state of this FMU" in m for m in apm.errors_since(seen))
+        assert apm.real_outputs() == before
+        assert apm.call("doStep", 0.08, 0.02) == OK
+
+
 def test_a_state_of_another_model_is_refused():
     with stepped("BoomMode", "boom") as boom, stepped("PointingMechanism", "apm") as apm:
         foreign = boom.slave.getFMUstate()
@@ -225,7 +239,9 @@ def test_a_state_of_another_model_is_refused():
         with pytest.raises(FMICallException) as info:
             apm.slave.setFMUstate(foreign)
         assert info.value.status == ERROR
-        assert any("BoomMode" in m for m in apm.errors_since(seen)), apm.log
+        # the shim's registry refuses it before Python sees it
+        assert any("not an FMU state this instance handed out" in m
+                   for m in apm.errors_since(seen)), apm.log
         assert apm.real_outputs() == before
         boom.slave.freeFMUstate(foreign)
 

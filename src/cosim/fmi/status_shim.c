@@ -1030,6 +1030,11 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[
     status = inner_fmi2DeSerializeFMUstate(c, bytes, size, &inner_state);
     if (status >= fmi2Error) { /* bad bytes: the Python side returned a placeholder */
         if (inner_state != NULL) free_inner_state(self, inner_state);
+        /* the Python side has no instance to log through in this call: say it here */
+        say(&self->host, self->name, fmi2Error,
+            "fmi2DeSerializeFMUstate: %zu bytes that are not a serialized state of this FMU "
+            "(another model's, or truncated or corrupted); refused",
+            size);
         return status; /* *state as it was: NULL, or the caller's state, unchanged */
     }
     return hand_out(self, state, inner_state, "fmi2DeSerializeFMUstate");
