@@ -533,6 +533,20 @@ class CosimSlave(Fmi2Slave):
     def set_string(self, vrs, values):
         self._set("String", vrs, values)
 
+    # ---- the cosim bridge's step path (bridge.c) ----------------------------------------
+    def _bridge_ports(self) -> tuple:
+        """What the bridge may buffer in step mode: (the value of `mode` in step mode,
+        ((vr, store), ...) for the Real inputs whose only check is finiteness, which the
+        bridge checks, and ((vr, getter, has direct feedthrough), ...) for the Real outputs).
+        The bridge calls the stores before the step and the getters after it; anything
+        else, and any value these refuse, goes through the methods above."""
+        inputs = tuple((vr, store) for vr, (validate, store) in self._setters["Real"].items()
+                       if validate is None and self.vars[vr].causality == Fmi2Causality.input)
+        outputs = tuple((vr, getter, bool(self._feedthrough[self.vars[vr].name]))
+                        for vr, getter in self._getters["Real"].items()
+                        if self.vars[vr].causality == Fmi2Causality.output)
+        return STEP, inputs, outputs
+
     # ---- model description --------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         # pythonfmu reads the start values through the FMI getters (at build time only)
