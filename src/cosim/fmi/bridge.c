@@ -1,0 +1,931 @@
+/* cosim's FMI 2.0 bridge into Python: a drop-in for pythonfmu's binary (pythonfmu_export.so)
+ * behind the status shim, speaking to the same Python slave classes (pythonfmu's Fmi2Slave
+ * protocol: the class named in resources/slavemodule.txt, created with instance_name,
+ * resources, visible and logger; do_step, get_real, ..., _get_fmu_state, the log queue).
+ *
+ * The algorithm (docs/fmi-bridge.md has the measurements and the reasons):
+ *
+ * 1. Thin calls. Each instance resolves its bound methods and its log queue once, at
+ *    fmi2Instantiate, and calls them by vectorcall; value references and values travel as
+ *    tuples built directly from the C arrays. The log queue's length is read before any log
+ *    work. The GIL is taken per call with PyGILState_Ensure/Release, as pythonfmu does, so
+ *    hosts may call from threads Python never saw (libcosim's workers).
+ *
+ * 2. The step path. A slave that offers `_bridge_ports()` (cosim.fmi.slave.CosimSlave does)
+ *    gives its Real inputs whose only check is finiteness (value reference and store
+ *    function) and its Real outputs (value reference, getter, direct feedthrough or not).
+ *    In step mode:
+ *    - fmi2SetReal on such inputs with finite values stores them in a C buffer, marked
+ *      pending: no Python, no GIL;
+ *    - fmi2DoStep enters Python once: it stores the pending inputs, calls do_step, and then
+ *      calls every output getter, keeping the values in a C buffer;
+ *    - fmi2GetReal on outputs is served from that buffer, no Python, no GIL. An output with
+ *      direct feedthrough, asked for while inputs are pending, first has the pending inputs
+ *      stored and the outputs read again (one Python entry).
+ *    Anything else goes the thin way, with the exact Python behaviour (checks, refusals,
+ *    messages): a value that is not finite, a value reference the buffers do not hold, an
+ *    output whose getter failed or gave a non-finite value (the slow call then refuses it
+ *    with the slave's own message), other types, other modes, FMU states. Before any thin
+ *    call the pending inputs are stored, and after one that may change the slave the
+ *    buffered outputs are marked stale and the slave's mode read again, so the order of
+ *    calls the slave sees is the host's order, only its stores of inputs later (they are
+ *    pure stores: FMI leaves an input's effect undefined until the next get or step).
+ *    Messages the eager getter calls log are dropped: the host did not ask for them.
+ *
+ * 3. Failures. A Python exception that escapes a method is logged and the call returns
+ *    fmi2Error (the instance stays; pythonfmu returns fmi2Fatal and drops it). A failure the
+ *    slave flags through the shim's cosim_fmi_flag_error() is the shim's to turn into
+ *    fmi2Error, as with pythonfmu's binary.
+ *
+ * 4. The interpreter. In a Python host it is there. Elsewhere (libpython loaded globally,
+ *    e.g. preloaded or by the shim) the first fmi2Instantiate initialises it and releases
+ *    the GIL. It is never finalised here: the process's exit does that, and there is no
+ *    C++ static to run after it (pythonfmu 0.7's exit heap corruption has no counterpart).
+ *
+ * One FMI instance is called by one thread at a time (FMI 2.0, 2.1.3); the buffers are the
+ * instance's own, so the GIL-free paths need no lock.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef char fmi2Char;
+typedef const fmi2Char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime,
+               fmi2Terminated } fmi2StatusKind;
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String,
+                   ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+#define EXPORT __attribute__((visibility("default")))
+
+/* The slave's methods, resolved once per instance (bound) */
+enum {
+    M_SETUP, M_ENTER_INIT, M_EXIT_INIT, M_DO_STEP, M_TERMINATE,
+    M_GET_REAL, M_GET_INTEGER, M_GET_BOOLEAN, M_GET_STRING,
+    M_SET_REAL, M_SET_INTEGER, M_SET_BOOLEAN, M_SET_STRING,
+    M_GET_STATE, M_SET_STATE, N_METHODS
+};
+static const char *const METHOD_NAMES[N_METHODS] = {
+    "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
+    "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
+    "set_integer", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state"};
+
+typedef struct {
+    /* the host's side */
+    char *instance_name;
+    char *resources;  /* a folder path, decoded from the URI */
+    int visible;
+    fmi2CallbackFunctions functions;
+    int logging_on;
+    size_t n_categories;
+    char **categories;
+    double last_successful_time;
+    int wants_to_terminate;
+    /* the Python side */
+    PyObject *cls, *slave, *log_queue, *method[N_METHODS];
+    PyObject *strings;  /* the last fmi2GetString's values, alive until the next call */
+    /* the step path (empty when the slave offers no _bridge_ports) */
+    long step_mode;     /* the slave's value of `mode` in step mode */
+    int in_step;        /* the slave's mode, as read after the last call that may change it */
+    int max_vr;         /* slot tables are indexed by value reference, 0..max_vr */
+    int *input_slot, *output_slot;  /* -1: not buffered */
+    size_t n_inputs, n_outputs;
+    PyObject **stores, **getters;
+    double *input_value, *output_value;
+    unsigned char *pending, *output_ok, *feedthrough;
+    int any_pending, outputs_fresh;
+} Bridge;
+
+/* ---- logging ---------------------------------------------------------------------------- */
+static int category_enabled(const Bridge *b, const char *category) {
+    size_t i;
+    if (!b->logging_on) return 0;
+    if (b->n_categories == 0) return 1;
+    for (i = 0; i < b->n_categories; i++)
+        if (category != NULL && strcmp(b->categories[i], category) == 0) return 1;
+    return 0;
+}
+
+/* As pythonfmu: only with logging on, only the categories asked for. */
+static void log_message(const Bridge *b, fmi2Status status, const char *category,
+                        const char *message) {
+    if (b->functions.logger == NULL || !category_enabled(b, category)) return;
+    b->functions.logger(b->functions.componentEnvironment, b->instance_name, status, category,
+                        message);
+}
+
+static void log_format(const Bridge *b, const char *format, ...) {
+    char message[1024];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    log_message(b, fmi2Error, "logStatusError", message);
+}
+
+/* Send the slave's queued messages to the host (GIL held). */
+static void drain_log(Bridge *b) {
+    Py_ssize_t i, n;
+    if (b->log_queue == NULL || !PyList_Check(b->log_queue)) return;
+    n = PyList_GET_SIZE(b->log_queue);
+    if (n == 0) return;  /* the common case: nothing to do */
+    for (i = 0; i < n; i++) {
+        PyObject *entry = PyList_GET_ITEM(b->log_queue, i);
+        PyObject *msg = PyObject_GetAttrString(entry, "msg");
+        PyObject *category = PyObject_GetAttrString(entry, "category");
+        PyObject *status = PyObject_GetAttrString(entry, "status");
+        const char *msg_text = msg ? PyUnicode_AsUTF8(msg) : NULL;
+        const char *category_text =
+            (category && category != Py_None) ? PyUnicode_AsUTF8(category) : NULL;
+        long status_value = status ? PyLong_AsLong(status) : (long)fmi2Error;
+        if (PyErr_Occurred()) PyErr_Clear();
+        if (msg_text != NULL)
+            log_message(b, (fmi2Status)status_value, category_text ? category_text : "",
+                        msg_text);
+        Py_XDECREF(msg);
+        Py_XDECREF(category);
+        Py_XDECREF(status);
+    }
+    PyList_SetSlice(b->log_queue, 0, n, NULL);
+}
+
+/* A Python exception escaped a method: log it; the call is fmi2Error (GIL held). */
+static fmi2Status python_failed(Bridge *b, const char *what) {
+    PyObject *type, *value, *traceback, *text;
+    PyErr_Fetch(&type, &value, &traceback);
+    text = value ? PyObject_Repr(value) : NULL;
+    log_format(b, "%s: Python exception in %s: %s", b->instance_name, what,
+               text ? PyUnicode_AsUTF8(text) : "unknown error");
+    Py_XDECREF(text);
+    Py_XDECREF(type);
+    Py_XDECREF(value);
+    Py_XDECREF(traceback);
+    PyErr_Clear();
+    return fmi2Error;
+}
+
+/* ---- the interpreter and the slave class ----------------------------------------------- */
+static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static void ensure_python(void) {
+    pthread_mutex_lock(&python_lock);
+    if (!Py_IsInitialized()) {
+        Py_InitializeEx(0);
+        PyEval_SaveThread();  /* the GIL is taken per call, from whatever thread */
+    }
+    pthread_mutex_unlock(&python_lock);
+}
+
+/* The slave class: put the resources on sys.path, import the module slavemodule.txt names,
+ * take the Fmi2Slave subclass defined there that is deepest in the hierarchy (pythonfmu's
+ * rule). Run once per instance, in Python for clarity (instantiation is not a hot path). */
+static const char FIND_CLASS[] =
+    "def find_class(resources):\n"
+    "    import importlib, os, sys\n"
+    "    from pythonfmu import Fmi2Slave\n"
+    "    if resources not in sys.path:\n"
+    "        sys.path.insert(0, resources)\n"
+    "    with open(os.path.join(resources, 'slavemodule.txt')) as f:\n"
+    "        name = f.readline().strip()\n"
+    "    module = importlib.import_module(name)\n"
+    "    found = [c for c in vars(module).values() if isinstance(c, type)\n"
+    "             and issubclass(c, Fmi2Slave) and c.__module__ == module.__name__]\n"
+    "    if not found:\n"
+    "        raise ImportError(f'no Fmi2Slave subclass in {name}')\n"
+    "    return max(found, key=lambda c: len(c.__mro__))\n";
+
+static PyObject *find_class(const char *resources) {
+    PyObject *globals = PyDict_New(), *code, *function, *cls = NULL;
+    if (globals == NULL) return NULL;
+    PyDict_SetItemString(globals, "__builtins__", PyEval_GetBuiltins());
+    code = PyRun_String(FIND_CLASS, Py_file_input, globals, globals);
+    Py_XDECREF(code);
+    function = code ? PyDict_GetItemString(globals, "find_class") : NULL;
+    if (function != NULL) cls = PyObject_CallFunction(function, "s", resources);
+    Py_DECREF(globals);
+    return cls;
+}
+
+/* ---- the step path's buffers ----------------------------------------------------------- */
+static void free_ports(Bridge *b) {
+    size_t i;
+    for (i = 0; i < b->n_inputs; i++) Py_XDECREF(b->stores[i]);
+    for (i = 0; i < b->n_outputs; i++) Py_XDECREF(b->getters[i]);
+    free(b->input_slot);
+    free(b->output_slot);
+    free(b->stores);
+    free(b->getters);
+    free(b->input_value);
+    free(b->output_value);
+    free(b->pending);
+    free(b->output_ok);
+    free(b->feedthrough);
+    b->input_slot = b->output_slot = NULL;
+    b->stores = b->getters = NULL;
+    b->input_value = b->output_value = NULL;
+    b->pending = b->output_ok = b->feedthrough = NULL;
+    b->n_inputs = b->n_outputs = 0;
+    b->max_vr = -1;
+    b->any_pending = b->outputs_fresh = b->in_step = 0;
+}
+
+/* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough), ...)).
+ * A slave without it, or with a table this code cannot read, takes the thin path only. */
+static void read_ports(Bridge *b) {
+    PyObject *ports, *inputs, *outputs;
+    Py_ssize_t i, n_in, n_out;
+    int max_vr = -1, ok = 1;
+    free_ports(b);
+    if (!PyObject_HasAttrString(b->slave, "_bridge_ports")) return;
+    ports = PyObject_CallMethod(b->slave, "_bridge_ports", NULL);
+    if (ports == NULL || !PyArg_ParseTuple(ports, "lO!O!", &b->step_mode, &PyTuple_Type,
+                                           &inputs, &PyTuple_Type, &outputs)) {
+        PyErr_Clear();
+        Py_XDECREF(ports);
+        return;
+    }
+    n_in = PyTuple_GET_SIZE(inputs);
+    n_out = PyTuple_GET_SIZE(outputs);
+    for (i = 0; i < n_in + n_out; i++) {
+        PyObject *row = PyTuple_GET_ITEM(i < n_in ? inputs : outputs, i < n_in ? i : i - n_in);
+        long vr = PyTuple_Check(row) ? PyLong_AsLong(PyTuple_GET_ITEM(row, 0)) : -1;
+        if (vr < 0 || vr > 1000000) ok = 0;
+        else if (vr > max_vr) max_vr = (int)vr;
+    }
+    if (PyErr_Occurred()) { PyErr_Clear(); ok = 0; }
+    if (!ok) { Py_DECREF(ports); return; }
+    b->max_vr = max_vr;
+    b->input_slot = malloc(sizeof(int) * (size_t)(max_vr + 1));
+    b->output_slot = malloc(sizeof(int) * (size_t)(max_vr + 1));
+    b->stores = calloc((size_t)n_in + 1, sizeof(PyObject *));
+    b->getters = calloc((size_t)n_out + 1, sizeof(PyObject *));
+    b->input_value = calloc((size_t)n_in + 1, sizeof(double));
+    b->output_value = calloc((size_t)n_out + 1, sizeof(double));
+    b->pending = calloc((size_t)n_in + 1, 1);
+    b->output_ok = calloc((size_t)n_out + 1, 1);
+    b->feedthrough = calloc((size_t)n_out + 1, 1);
+    for (i = 0; i <= max_vr; i++) b->input_slot[i] = b->output_slot[i] = -1;
+    for (i = 0; i < n_in; i++) {
+        PyObject *row = PyTuple_GET_ITEM(inputs, i);
+        b->input_slot[PyLong_AsLong(PyTuple_GET_ITEM(row, 0))] = (int)i;
+        b->stores[i] = PyTuple_GET_ITEM(row, 1);
+        Py_INCREF(b->stores[i]);
+    }
+    b->n_inputs = (size_t)n_in;
+    for (i = 0; i < n_out; i++) {
+        PyObject *row = PyTuple_GET_ITEM(outputs, i);
+        b->output_slot[PyLong_AsLong(PyTuple_GET_ITEM(row, 0))] = (int)i;
+        b->getters[i] = PyTuple_GET_ITEM(row, 1);
+        Py_INCREF(b->getters[i]);
+        b->feedthrough[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 2));
+    }
+    b->n_outputs = (size_t)n_out;
+    Py_DECREF(ports);
+}
+
+/* After a call that may have changed the slave: is it in step mode? (GIL held) */
+static void read_mode(Bridge *b) {
+    PyObject *mode;
+    b->outputs_fresh = 0;
+    if (b->max_vr < 0) return;
+    mode = PyObject_GetAttrString(b->slave, "mode");
+    b->in_step = mode != NULL && PyLong_Check(mode) && PyLong_AsLong(mode) == b->step_mode;
+    Py_XDECREF(mode);
+    if (PyErr_Occurred()) PyErr_Clear();
+}
+
+/* Store the pending inputs in the slave, in slot order (GIL held). */
+static fmi2Status store_pending(Bridge *b) {
+    size_t i;
+    fmi2Status status = fmi2OK;
+    if (!b->any_pending) return fmi2OK;
+    for (i = 0; i < b->n_inputs; i++) {
+        PyObject *value, *result;
+        if (!b->pending[i]) continue;
+        b->pending[i] = 0;
+        value = PyFloat_FromDouble(b->input_value[i]);
+        result = value ? PyObject_CallOneArg(b->stores[i], value) : NULL;
+        Py_XDECREF(value);
+        if (result == NULL) status = python_failed(b, "storing an input");
+        Py_XDECREF(result);
+    }
+    b->any_pending = 0;
+    return status;
+}
+
+/* Read every buffered output from the slave (GIL held). A getter that fails or gives a
+ * non-finite value leaves its slot to the thin path; what the getters log is dropped. */
+static void read_outputs(Bridge *b) {
+    size_t i;
+    Py_ssize_t queued = b->log_queue && PyList_Check(b->log_queue)
+                            ? PyList_GET_SIZE(b->log_queue) : 0;
+    for (i = 0; i < b->n_outputs; i++) {
+        PyObject *result = PyObject_CallNoArgs(b->getters[i]);
+        double value = result ? PyFloat_AsDouble(result) : NAN;
+        Py_XDECREF(result);
+        if (PyErr_Occurred()) PyErr_Clear();
+        b->output_value[i] = value;
+        b->output_ok[i] = (unsigned char)isfinite(value);
+    }
+    if (b->log_queue && PyList_Check(b->log_queue) && PyList_GET_SIZE(b->log_queue) > queued)
+        PyList_SetSlice(b->log_queue, queued, PyList_GET_SIZE(b->log_queue), NULL);
+    b->outputs_fresh = 1;
+}
+
+/* ---- thin calls ------------------------------------------------------------------------ */
+/* Call method `m` with `args` (stolen, may be NULL for none); the result, or NULL with the
+ * failure logged in *status. Pending inputs are stored first. (GIL held) */
+static PyObject *call(Bridge *b, int m, PyObject *args, fmi2Status *status) {
+    PyObject *result;
+    *status = store_pending(b);
+    result = args ? PyObject_Call(b->method[m], args, NULL) : PyObject_CallNoArgs(b->method[m]);
+    Py_XDECREF(args);
+    if (result == NULL) *status = python_failed(b, METHOD_NAMES[m]);
+    return result;
+}
+
+/* A call whose result is not needed, and which may change the slave; releases the GIL. */
+static fmi2Status call_and_release(Bridge *b, int m, PyObject *args, PyGILState_STATE gil) {
+    fmi2Status status;
+    PyObject *result = call(b, m, args, &status);
+    Py_XDECREF(result);
+    read_mode(b);
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+static fmi2Status call_and_forget(Bridge *b, int m) {
+    return call_and_release(b, m, NULL, PyGILState_Ensure());
+}
+
+static PyObject *references(const fmi2ValueReference vr[], size_t n) {
+    PyObject *tuple = PyTuple_New((Py_ssize_t)n);
+    size_t i;
+    if (tuple == NULL) return NULL;
+    for (i = 0; i < n; i++) PyTuple_SET_ITEM(tuple, (Py_ssize_t)i, PyLong_FromUnsignedLong(vr[i]));
+    return tuple;
+}
+
+/* ---- instances ------------------------------------------------------------------------- */
+static char *copy_string(const char *s) {
+    char *copy = malloc(strlen(s) + 1);
+    if (copy != NULL) strcpy(copy, s);
+    return copy;
+}
+
+/* file:///path%20x -> /path x (percent-decoding; a plain path is taken as it is) */
+static char *resource_folder(const char *uri) {
+    const char *p = uri;
+    char *out = malloc(strlen(uri) + 1), *q = out;
+    if (out == NULL) return NULL;
+    if (strncmp(p, "file://", 7) == 0) {
+        p += 7;
+        if (strncmp(p, "localhost/", 10) == 0) p += 9;
+    } else if (strncmp(p, "file:/", 6) == 0) {
+        p += 5;
+    }
+    while (*p) {
+        unsigned hex;
+        if (p[0] == '%' && p[1] && p[2] && sscanf(p + 1, "%2x", &hex) == 1) {
+            *q++ = (char)hex;
+            p += 3;
+        } else {
+            *q++ = *p++;
+        }
+    }
+    *q = '\0';
+    return out;
+}
+
+static void drop_slave(Bridge *b) {
+    int m;
+    free_ports(b);
+    for (m = 0; m < N_METHODS; m++) Py_CLEAR(b->method[m]);
+    Py_CLEAR(b->log_queue);
+    Py_CLEAR(b->strings);
+    Py_CLEAR(b->slave);
+}
+
+/* Create the slave object and resolve what the calls need (GIL held); 0 on failure. */
+static int make_slave(Bridge *b) {
+    PyObject *args = PyTuple_New(0), *kwargs, *queue;
+    int m;
+    drop_slave(b);
+    kwargs = Py_BuildValue("{ss,ss,sO,si}", "instance_name", b->instance_name, "resources",
+                           b->resources, "logger", Py_None, "visible", b->visible);
+    b->slave = (args && kwargs) ? PyObject_Call(b->cls, args, kwargs) : NULL;
+    Py_XDECREF(args);
+    Py_XDECREF(kwargs);
+    if (b->slave == NULL) return 0;
+    for (m = 0; m < N_METHODS; m++) {
+        b->method[m] = PyObject_GetAttrString(b->slave, METHOD_NAMES[m]);
+        if (b->method[m] == NULL) return 0;
+    }
+    queue = PyObject_CallMethod(b->slave, "_get_log_queue", NULL);
+    if (queue == NULL) return 0;
+    b->log_queue = queue;
+    read_ports(b);
+    read_mode(b);
+    return 1;
+}
+
+static void free_bridge(Bridge *b) {
+    size_t i;
+    if (b == NULL) return;
+    for (i = 0; i < b->n_categories; i++) free(b->categories[i]);
+    free(b->categories);
+    free(b->instance_name);
+    free(b->resources);
+    free(b);
+}
+
+EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
+                                     fmi2String resources,
+                                     const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn) {
+    Bridge *b;
+    PyGILState_STATE gil;
+    int made;
+    (void)guid;
+    if (functions == NULL || name == NULL || resources == NULL) return NULL;
+    b = calloc(1, sizeof *b);
+    if (b == NULL) return NULL;
+    b->functions = *functions;
+    b->instance_name = copy_string(name);
+    b->resources = resource_folder(resources);
+    b->visible = visible != 0;
+    b->logging_on = loggingOn != 0;
+    b->last_successful_time = NAN;
+    b->max_vr = -1;
+    if (b->instance_name == NULL || b->resources == NULL) {
+        free_bridge(b);
+        return NULL;
+    }
+    if (type != fmi2CoSimulation) {
+        log_message(b, fmi2Error, "logStatusError", "only co-simulation is supported");
+        free_bridge(b);
+        return NULL;
+    }
+    ensure_python();
+    gil = PyGILState_Ensure();
+    b->cls = find_class(b->resources);
+    made = b->cls != NULL && make_slave(b);
+    if (!made) {
+        python_failed(b, "fmi2Instantiate");
+        drop_slave(b);
+        Py_CLEAR(b->cls);
+    } else {
+        drain_log(b);
+    }
+    PyGILState_Release(gil);
+    if (!made) {
+        free_bridge(b);
+        return NULL;
+    }
+    return b;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c) {
+    Bridge *b = c;
+    PyGILState_STATE gil;
+    if (b == NULL) return;
+    gil = PyGILState_Ensure();
+    drain_log(b);
+    drop_slave(b);
+    Py_CLEAR(b->cls);
+    PyGILState_Release(gil);
+    free_bridge(b);
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                      const fmi2String categories[]) {
+    Bridge *b = c;
+    size_t i;
+    for (i = 0; i < b->n_categories; i++) free(b->categories[i]);
+    free(b->categories);
+    b->categories = NULL;
+    b->n_categories = 0;
+    b->logging_on = on != 0;
+    if (n > 0 && categories != NULL) {
+        b->categories = calloc(n, sizeof(char *));
+        if (b->categories == NULL) return fmi2Error;
+        for (i = 0; i < n; i++) b->categories[i] = copy_string(categories[i]);
+        b->n_categories = n;
+    }
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                                      fmi2Real tolerance, fmi2Real startTime,
+                                      fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    Bridge *b = c;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *stop = stopTimeDefined ? PyFloat_FromDouble(stopTime) : Py_NewRef(Py_None);
+    PyObject *tol = toleranceDefined ? PyFloat_FromDouble(tolerance) : Py_NewRef(Py_None);
+    return call_and_release(b, M_SETUP, Py_BuildValue("(dNN)", startTime, stop, tol), gil);
+}
+
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    return call_and_forget(c, M_ENTER_INIT);
+}
+
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    return call_and_forget(c, M_EXIT_INIT);
+}
+
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
+    return call_and_forget(c, M_TERMINATE);
+}
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    Bridge *b = c;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    drain_log(b);
+    if (!make_slave(b)) status = python_failed(b, "fmi2Reset");
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
+    Bridge *b = c;
+    fmi2Status status;
+    PyObject *args[2], *result;
+    int accepted = 0, fast = b->in_step;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    (void)noSetPrior;
+    status = store_pending(b);
+    args[0] = PyFloat_FromDouble(t);
+    args[1] = PyFloat_FromDouble(h);
+    result = (args[0] && args[1]) ? PyObject_Vectorcall(b->method[M_DO_STEP], args, 2, NULL)
+                                  : NULL;
+    Py_XDECREF(args[0]);
+    Py_XDECREF(args[1]);
+    if (result == NULL) {
+        status = python_failed(b, "do_step");
+    } else {
+        accepted = PyObject_IsTrue(result) == 1;
+        Py_DECREF(result);
+    }
+    if (fast) {
+        read_outputs(b);  /* a refused step changed nothing; reading again is harmless */
+    } else {
+        read_mode(b);
+    }
+    drain_log(b);
+    PyGILState_Release(gil);
+    if (status != fmi2OK) return status;
+    if (accepted) {
+        b->last_successful_time = t + h;
+        return fmi2OK;
+    }
+    b->last_successful_time = t;
+    b->wants_to_terminate = 1;
+    return fmi2Discard;
+}
+
+/* ---- values ---------------------------------------------------------------------------- */
+/* Can fmi2GetReal be served from the buffer? 1 yes, 0 no (thin path), -1 after storing the
+ * pending inputs and reading the outputs again. */
+static int outputs_buffered(const Bridge *b, const fmi2ValueReference vr[], size_t n,
+                            int *needs_refresh) {
+    size_t i;
+    *needs_refresh = !b->outputs_fresh;
+    for (i = 0; i < n; i++) {
+        int slot = vr[i] <= (unsigned)b->max_vr ? b->output_slot[vr[i]] : -1;
+        if (slot < 0) return 0;
+        if (b->any_pending && b->feedthrough[slot]) *needs_refresh = 1;
+        else if (!*needs_refresh && !b->output_ok[slot]) return 0;
+    }
+    return 1;
+}
+
+static int serve_outputs(const Bridge *b, const fmi2ValueReference vr[], size_t n,
+                         fmi2Real value[]) {
+    size_t i;
+    for (i = 0; i < n; i++) {
+        int slot = b->output_slot[vr[i]];
+        if (!b->output_ok[slot]) return 0;
+        value[i] = b->output_value[slot];
+    }
+    return 1;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                              fmi2Real value[]) {
+    Bridge *b = c;
+    fmi2Status status;
+    PyObject *result;
+    PyGILState_STATE gil;
+    size_t i;
+    int needs_refresh = 0;
+    if (b->in_step && outputs_buffered(b, vr, n, &needs_refresh)) {
+        if (!needs_refresh && serve_outputs(b, vr, n, value)) return fmi2OK;
+        if (needs_refresh) {
+            gil = PyGILState_Ensure();
+            status = store_pending(b);
+            read_outputs(b);
+            drain_log(b);
+            PyGILState_Release(gil);
+            if (status == fmi2OK && serve_outputs(b, vr, n, value)) return fmi2OK;
+        }
+    }
+    gil = PyGILState_Ensure();
+    result = call(b, M_GET_REAL, Py_BuildValue("(N)", references(vr, n)), &status);
+    for (i = 0; result != NULL && i < n; i++) {
+        PyObject *item = PySequence_GetItem(result, (Py_ssize_t)i);
+        value[i] = item ? PyFloat_AsDouble(item) : NAN;
+        Py_XDECREF(item);
+    }
+    if (result != NULL && PyErr_Occurred()) status = python_failed(b, "get_real's result");
+    Py_XDECREF(result);
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+#define GET_NUMBERS(NAME, TYPE, METHOD, CONVERT)                                             \
+    EXPORT fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n,         \
+                           TYPE value[]) {                                                   \
+        Bridge *b = c;                                                                       \
+        fmi2Status status;                                                                   \
+        size_t i;                                                                            \
+        PyGILState_STATE gil = PyGILState_Ensure();                                          \
+        PyObject *result = call(b, METHOD, Py_BuildValue("(N)", references(vr, n)), &status); \
+        for (i = 0; result != NULL && i < n; i++) {                                          \
+            PyObject *item = PySequence_GetItem(result, (Py_ssize_t)i);                      \
+            value[i] = item ? (TYPE)CONVERT(item) : 0;                                       \
+            Py_XDECREF(item);                                                                \
+        }                                                                                    \
+        if (result != NULL && PyErr_Occurred()) status = python_failed(b, #METHOD);          \
+        Py_XDECREF(result);                                                                  \
+        drain_log(b);                                                                        \
+        PyGILState_Release(gil);                                                             \
+        return status;                                                                       \
+    }
+
+GET_NUMBERS(fmi2GetInteger, fmi2Integer, M_GET_INTEGER, PyLong_AsLong)
+GET_NUMBERS(fmi2GetBoolean, fmi2Boolean, M_GET_BOOLEAN, PyObject_IsTrue)
+
+EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                fmi2String value[]) {
+    Bridge *b = c;
+    fmi2Status status;
+    size_t i;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *result = call(b, M_GET_STRING, Py_BuildValue("(N)", references(vr, n)), &status);
+    Py_CLEAR(b->strings);
+    if (result != NULL) {
+        b->strings = PyTuple_New((Py_ssize_t)n);  /* the UTF-8 bytes the host points into */
+        for (i = 0; b->strings != NULL && i < n; i++) {
+            PyObject *item = PySequence_GetItem(result, (Py_ssize_t)i);
+            PyObject *bytes = item ? PyUnicode_AsUTF8String(item) : NULL;
+            Py_XDECREF(item);
+            value[i] = bytes ? PyBytes_AS_STRING(bytes) : "";
+            PyTuple_SET_ITEM(b->strings, (Py_ssize_t)i, bytes ? bytes : Py_NewRef(Py_None));
+        }
+        if (PyErr_Occurred()) status = python_failed(b, "get_string's result");
+        Py_DECREF(result);
+    }
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+/* fmi2SetReal: finite values for buffered inputs, in step mode, wait in the buffer. */
+static int buffer_inputs(Bridge *b, const fmi2ValueReference vr[], size_t n,
+                         const fmi2Real value[]) {
+    size_t i;
+    if (!b->in_step) return 0;
+    for (i = 0; i < n; i++)  /* all checked before any is kept: a refused call keeps none */
+        if (vr[i] > (unsigned)b->max_vr || b->input_slot[vr[i]] < 0 || !isfinite(value[i]))
+            return 0;
+    for (i = 0; i < n; i++) {
+        int slot = b->input_slot[vr[i]];
+        b->input_value[slot] = value[i];
+        b->pending[slot] = 1;
+    }
+    if (n > 0) b->any_pending = 1;
+    return 1;
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                              const fmi2Real value[]) {
+    Bridge *b = c;
+    PyObject *values;
+    PyGILState_STATE gil;
+    size_t i;
+    if (buffer_inputs(b, vr, n, value)) return fmi2OK;
+    gil = PyGILState_Ensure();
+    values = PyTuple_New((Py_ssize_t)n);
+    for (i = 0; values != NULL && i < n; i++)
+        PyTuple_SET_ITEM(values, (Py_ssize_t)i, PyFloat_FromDouble(value[i]));
+    return call_and_release(b, M_SET_REAL, Py_BuildValue("(NN)", references(vr, n), values),
+                            gil);
+}
+
+#define SET_VALUES(NAME, TYPE, METHOD, MAKE)                                                 \
+    EXPORT fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n,         \
+                           const TYPE value[]) {                                             \
+        PyObject *values;                                                                    \
+        size_t i;                                                                            \
+        PyGILState_STATE gil = PyGILState_Ensure();                                          \
+        values = PyTuple_New((Py_ssize_t)n);                                                 \
+        for (i = 0; values != NULL && i < n; i++)                                            \
+            PyTuple_SET_ITEM(values, (Py_ssize_t)i, MAKE(value[i]));                         \
+        return call_and_release(c, METHOD, Py_BuildValue("(NN)", references(vr, n), values), \
+                                gil);                                                        \
+    }
+
+SET_VALUES(fmi2SetInteger, fmi2Integer, M_SET_INTEGER, PyLong_FromLong)
+SET_VALUES(fmi2SetBoolean, fmi2Boolean, M_SET_BOOLEAN, PyBool_FromLong)
+SET_VALUES(fmi2SetString, fmi2String, M_SET_STRING, PyUnicode_FromString)
+
+/* ---- FMU states: the slave's Python objects, owned by the host until freed -------------- */
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Bridge *b = c;
+    fmi2Status status;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *result = call(b, M_GET_STATE, NULL, &status);
+    if (result != NULL) {
+        if (*state != NULL) Py_DECREF((PyObject *)*state);  /* FMI: overwrite a given state */
+        *state = result;
+    }
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    Bridge *b = c;
+    PyGILState_STATE gil;
+    PyObject *args;
+    if (state == NULL) return fmi2Error;
+    gil = PyGILState_Ensure();
+    args = PyTuple_Pack(1, (PyObject *)state);
+    return call_and_release(b, M_SET_STATE, args, gil);
+}
+
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    PyGILState_STATE gil;
+    (void)c;
+    if (state == NULL || *state == NULL) return fmi2OK;
+    gil = PyGILState_Ensure();
+    Py_DECREF((PyObject *)*state);
+    PyGILState_Release(gil);
+    *state = NULL;
+    return fmi2OK;
+}
+
+/* The state's bytes from the class's _fmu_state_to_bytes (GIL held); NULL on failure. */
+static PyObject *state_bytes(Bridge *b, fmi2FMUstate state) {
+    PyObject *bytes = PyObject_CallMethod(b->cls, "_fmu_state_to_bytes", "(O)",
+                                          (PyObject *)state);
+    if (bytes != NULL && !PyBytes_Check(bytes)) {
+        Py_DECREF(bytes);
+        PyErr_SetString(PyExc_TypeError, "_fmu_state_to_bytes did not return bytes");
+        bytes = NULL;
+    }
+    return bytes;
+}
+
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
+    Bridge *b = c;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil;
+    PyObject *bytes;
+    if (state == NULL) return fmi2Error;
+    gil = PyGILState_Ensure();
+    bytes = state_bytes(b, state);
+    if (bytes == NULL) status = python_failed(b, "_fmu_state_to_bytes");
+    else *size = (size_t)PyBytes_GET_SIZE(bytes);
+    Py_XDECREF(bytes);
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte data[],
+                                        size_t size) {
+    Bridge *b = c;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil;
+    PyObject *bytes;
+    if (state == NULL) return fmi2Error;
+    gil = PyGILState_Ensure();
+    bytes = state_bytes(b, state);
+    if (bytes == NULL) {
+        status = python_failed(b, "_fmu_state_to_bytes");
+    } else if ((size_t)PyBytes_GET_SIZE(bytes) > size) {
+        log_format(b, "%s: fmi2SerializeFMUstate: %zu bytes given, the state needs %zd",
+                   b->instance_name, size, PyBytes_GET_SIZE(bytes));
+        status = fmi2Error;
+    } else {
+        memcpy(data, PyBytes_AS_STRING(bytes), (size_t)PyBytes_GET_SIZE(bytes));
+    }
+    Py_XDECREF(bytes);
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
+                                          fmi2FMUstate *state) {
+    Bridge *b = c;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *result = PyObject_CallMethod(b->cls, "_fmu_state_from_bytes", "(y#)", data,
+                                           (Py_ssize_t)size);
+    if (result == NULL) {
+        status = python_failed(b, "_fmu_state_from_bytes");
+    } else {
+        if (*state != NULL) Py_DECREF((PyObject *)*state);
+        *state = result;
+    }
+    drain_log(b);
+    PyGILState_Release(gil);
+    return status;
+}
+
+/* ---- what pythonfmu does not support either --------------------------------------------- */
+static fmi2Status unsupported(fmi2Component c, const char *what) {
+    log_format(c, "%s: %s is not supported", ((Bridge *)c)->instance_name, what);
+    return fmi2Error;
+}
+
+EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
+                                               size_t nu, const fmi2ValueReference z[],
+                                               size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                              size_t n, const fmi2Integer order[],
+                                              const fmi2Real v[]) {
+    (void)vr, (void)n, (void)order, (void)v;
+    return unsupported(c, "fmi2SetRealInputDerivatives");
+}
+
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                               size_t n, const fmi2Integer order[],
+                                               fmi2Real v[]) {
+    (void)vr, (void)n, (void)order, (void)v;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
+
+EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep"); }
+
+EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) {
+    (void)k, (void)v;
+    return unsupported(c, "fmi2GetStatus");
+}
+
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
+    if (k != fmi2LastSuccessfulTime) return unsupported(c, "this fmi2GetRealStatus kind");
+    *v = ((Bridge *)c)->last_successful_time;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
+    (void)k, (void)v;
+    return unsupported(c, "fmi2GetIntegerStatus");
+}
+
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
+    if (k != fmi2Terminated) return unsupported(c, "this fmi2GetBooleanStatus kind");
+    *v = ((Bridge *)c)->wants_to_terminate;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
+    (void)k, (void)v;
+    return unsupported(c, "fmi2GetStringStatus");
+}
