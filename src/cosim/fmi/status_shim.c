@@ -8,6 +8,10 @@
  * cosim_fmi_flag_error() (cosim.fmi.slave does, after logging why).
  *
  * The flag is thread-local: the Python code runs on the thread that made the FMI call.
+ *
+ * The inner library, the bridge into Python, is cosim's (cosim_bridge.so, bridge.c) unless
+ * the environment says COSIM_FMU_BRIDGE=pythonfmu (pythonfmu's binary, for comparison);
+ * read once, when this library first forwards a call. Any other value is refused.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -71,16 +75,28 @@ __attribute__((destructor)) static void unload_inner(void) {
     inner = NULL;
 }
 
+/* The inner library's file name, from COSIM_FMU_BRIDGE; NULL (and a message) if unknown. */
+static const char *inner_name(void) {
+    const char *choice = getenv("COSIM_FMU_BRIDGE");
+    if (choice == NULL || *choice == '\0' || strcmp(choice, "cosim") == 0)
+        return "cosim_bridge.so";
+    if (strcmp(choice, "pythonfmu") == 0) return "pythonfmu_export.so";
+    fprintf(stderr, "cosim FMU: COSIM_FMU_BRIDGE=%s: use cosim or pythonfmu\n", choice);
+    return NULL;
+}
+
 static void *inner_symbol(const char *name) {
     if (inner == NULL) {
         Dl_info info;
         char path[PATH_MAX];
         char *slash;
+        const char *file = inner_name();
+        if (file == NULL) return NULL;
         if (!dladdr((void *)&cosim_fmi_flag_error, &info) || info.dli_fname == NULL) return NULL;
         snprintf(path, sizeof path, "%s", info.dli_fname);
         slash = strrchr(path, '/');
         if (slash == NULL) return NULL;
-        snprintf(slash + 1, sizeof path - (size_t)(slash + 1 - path), "pythonfmu_export.so");
+        snprintf(slash + 1, sizeof path - (size_t)(slash + 1 - path), "%s", file);
         inner = dlopen(path, RTLD_NOW | RTLD_LOCAL);
         if (inner == NULL) {
             fprintf(stderr, "cosim FMU: cannot load %s: %s\n", path, dlerror());
