@@ -16,6 +16,7 @@ import argparse
 import os
 import shutil
 import sys
+import sysconfig
 import tempfile
 import zipfile
 from dataclasses import dataclass
@@ -33,6 +34,8 @@ BASE_MODULES = ["__init__.py", "constants.py", "native.py", "vector.py", "fmi/__
 CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
 SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
+BRIDGE_SOURCE = Path(__file__).with_name("bridge.c")
+BRIDGE_BINARY = "cosim_bridge.so"  # the shim's default inner library (docs/fmi-bridge.md)
 PLATFORM = "linux64"
 
 
@@ -75,9 +78,19 @@ def compile_shim(output: Path) -> Path:
                                   libraries=("-ldl",))
 
 
-def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
-    """Put the status shim in front of pythonfmu's binary: pythonfmu's becomes
-    pythonfmu_export.so, the shim takes the model identifier's name."""
+def compile_bridge(output: Path) -> Path:
+    """cosim's bridge into Python: Python's headers, no link to libpython (the host has it,
+    as for pythonfmu's binary)."""
+    return native.compile_library(BRIDGE_SOURCE, output,
+                                  flags=("-std=gnu11", "-fvisibility=hidden", "-pthread",
+                                         f"-I{sysconfig.get_paths()['include']}"),
+                                  libraries=("-lm",))
+
+
+def install_shim(fmu: Path, model_identifier: str, shim: Path, bridge: Path) -> None:
+    """Put the status shim in front of the two bridges into Python: pythonfmu's binary
+    becomes pythonfmu_export.so, cosim's is cosim_bridge.so, the shim takes the model
+    identifier's name."""
     binary = f"binaries/{PLATFORM}/{model_identifier}.so"
     rewritten = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(rewritten, "w",
@@ -86,6 +99,7 @@ def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
             data = source.read(item)
             if item.filename == binary:
                 target.writestr(f"binaries/{PLATFORM}/pythonfmu_export.so", data)
+                target.write(bridge, f"binaries/{PLATFORM}/{BRIDGE_BINARY}")
                 target.write(shim, binary)
             else:
                 target.writestr(item, data)
@@ -106,7 +120,8 @@ def build(name: str, out_dir: Path, spec: FmuSpec | None = None,
                                        canGetAndSetFMUstate=True)
         finally:
             sys.path.remove(tmp)
-        install_shim(Path(fmu), name, compile_shim(Path(tmp) / "shim.so"))
+        install_shim(Path(fmu), name, compile_shim(Path(tmp) / "shim.so"),
+                     compile_bridge(Path(tmp) / BRIDGE_BINARY))
         return Path(fmu)
 
 
