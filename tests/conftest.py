@@ -9,6 +9,23 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "build" / "fmus"
+# The FMUs' bridges into Python, chosen by the status shim from COSIM_FMU_BRIDGE when it
+# first loads (docs/fmi-bridge.md): cosim's own (the default) and pythonfmu's
+BRIDGES = ("cosim", "pythonfmu")
+
+
+def current_bridge() -> str:
+    import os
+
+    return os.environ.get("COSIM_FMU_BRIDGE") or "cosim"
+
+
+@pytest.fixture(params=BRIDGES)
+def fmu_bridge(request, monkeypatch) -> str:
+    """Run the test once per bridge. FMUs loaded while it runs take that bridge; a folder an
+    FMU was extracted to keeps the bridge its first load chose (see fmi_contract.unzipped)."""
+    monkeypatch.setenv("COSIM_FMU_BRIDGE", request.param)
+    return request.param
 
 
 def fmu_path(name: str) -> Path:

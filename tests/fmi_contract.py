@@ -7,7 +7,7 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-from conftest import fmu_path
+from conftest import current_bridge, fmu_path
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
 
@@ -36,8 +36,9 @@ NAMES = list(CASES)
 
 
 @functools.cache
-def unzipped(name: str) -> Path:
-    """The FMU extracted once per test session (instances are many, extraction is slow)."""
+def unzipped(name: str, bridge: str) -> Path:
+    """The FMU extracted once per test session and bridge (instances are many, extraction is
+    slow; the shim in a folder keeps the bridge it first loaded)."""
     return Path(extract(str(fmu_path(name))))
 
 
@@ -45,7 +46,7 @@ class Instance(FmuInstance):
     """An FmuInstance whose FMI calls return the status (0 OK ... 4 fatal)."""
 
     def __init__(self, name: str, instance_name: str):
-        super().__init__(fmu_path(name), instance_name, unzipped=unzipped(name))
+        super().__init__(fmu_path(name), instance_name, unzipped=unzipped(name, current_bridge()))
         self.model = name
         md = self.description
         self.outputs = [v for v in md.modelVariables if v.causality == "output"]

@@ -14,6 +14,8 @@ from fmpy.fmi1 import FMICallException
 
 from cosim.master import FmuInstance
 
+pytestmark = pytest.mark.usefixtures("fmu_bridge")  # every test on both bridges
+
 
 def stepped(name: str, label: str, steps: int = 4) -> Instance:
     """An instance in step mode, its inputs set, `steps` steps taken."""

@@ -28,6 +28,8 @@ from hypothesis.stateful import (
     rule,
 )
 
+pytestmark = pytest.mark.usefixtures("fmu_bridge")  # every test on both bridges
+
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
 EXAMPLES = 40  # per FMU; each runs up to STEPS calls on two instances
 STEPS = 30
