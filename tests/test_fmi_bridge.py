@@ -1,0 +1,168 @@
+"""The FMUs' two bridges into Python (docs/fmi-bridge.md): cosim's (bridge.c, the default)
+and pythonfmu's binary (COSIM_FMU_BRIDGE=pythonfmu). The switch picks the library; the
+scenarios give bit-identical results through both; hosts that call from several threads
+(two FMPy instances in two Python threads, libcosim's worker threads) get the same numbers
+as one thread, with no deadlock. The FMI contract on both is tests/test_fmi_contract.py and
+tests/test_fmi_properties.py."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import BRIDGES, ROOT, fmu_path
+from fmi_contract import CASES, OK, Instance
+from fmpy.fmi1 import FMICallException
+
+from cosim.master import FmuInstance
+
+ORCHESTRATION = ROOT / "orchestration"
+INNER = {"cosim": "cosim_bridge.so", "pythonfmu": "pythonfmu_export.so"}
+
+RUN = """
+import json, sys
+from cosim.scenarios import runner
+inner = set()
+
+
+def progress(scenario, stop_time):  # once the FMUs are loaded: which bridges are mapped
+    inner.update(line.split("/")[-1].strip() for line in open("/proc/self/maps")
+                 if line.rstrip().endswith(("cosim_bridge.so", "pythonfmu_export.so")))
+    return lambda t: True
+
+
+columns, _ = runner.run(sys.argv[1], float(sys.argv[2]), progress=progress)
+print(json.dumps({"inner": sorted(inner), "columns": {k: [float(x) for x in v]
+                                                      for k, v in columns.items()}}))
+"""
+
+
+def run_scenario(scenario: str, stop_time: float, bridge: str) -> dict:
+    """The scenario run by the master in a fresh process on `bridge`: its columns, and the
+    inner libraries that process had loaded."""
+    run = subprocess.run([sys.executable, "-c", RUN, str(ORCHESTRATION / scenario),
+                          str(stop_time)], capture_output=True, text=True, timeout=900,
+                         env=os.environ | {"COSIM_FMU_BRIDGE": bridge})
+    assert run.returncode == 0, run.stderr[-2000:]
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def test_the_switch_picks_the_inner_library(fmu_bridge):
+    with Instance("BoomMode", "switch") as inst:
+        inst.setup()
+        maps = Path("/proc/self/maps").read_text()
+        folder = Path(inst._unzipped) / "binaries" / "linux64"
+        assert str(folder / INNER[fmu_bridge]) in maps
+        other, = set(INNER.values()) - {INNER[fmu_bridge]}
+        assert str(folder / other) not in maps
+
+
+def test_an_unknown_bridge_is_refused_with_its_name():
+    script = ("import sys; sys.path.insert(0, 'tests')\n"
+              "from cosim.master import FmuInstance\n"
+              f"FmuInstance({str(fmu_path('BoomMode'))!r}, 'x')\n")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT, env=os.environ | {"COSIM_FMU_BRIDGE": "cpp"})
+    assert run.returncode != 0
+    assert "COSIM_FMU_BRIDGE=cpp" in run.stderr
+
+
+@pytest.mark.parametrize(("scenario", "stop_time"), [
+    ("mission.ssd", 300.0),  # the first insertion at 6.5 s: both loops, the ACS, the tether
+    ("deployment.ssd", 21600.0),  # the note's whole run
+    ("pointing.ssd", 30.0),  # the pointing loop, with the sensor's noise
+])
+def test_results_are_bit_identical_through_both_bridges(scenario, stop_time):
+    runs = {bridge: run_scenario(scenario, stop_time, bridge) for bridge in BRIDGES}
+    for bridge, result in runs.items():
+        assert result["inner"] == [INNER[bridge]], result["inner"]
+    ours, theirs = runs["cosim"]["columns"], runs["pythonfmu"]["columns"]
+    assert ours.keys() == theirs.keys()
+    assert len(ours["time"]) > 100
+    for name in ours:
+        a, b = np.array(ours[name]), np.array(theirs[name])
+        assert a.tobytes() == b.tobytes(), f"{scenario}: {name} differs"
+    assert any(np.ptp(v) > 0 for k, v in ours.items() if k != "time")  # the run moves
+
+
+# ---- several threads --------------------------------------------------------------------
+def drive(inst: FmuInstance, name: str, steps: int, phase: float) -> list[list[float]]:
+    """Step an initialised instance with inputs that change every step; its outputs."""
+    case = CASES[name]
+    outputs = [v.name for v in inst.description.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    rows = []
+    for k in range(steps):
+        if case.inputs:
+            inst.set({n: v * (1 + 0.1 * np.sin(0.3 * k + phase)) for n, v in case.inputs.items()})
+        inst.slave.doStep(k * case.step, case.step)
+        rows.append(inst.get(outputs))
+    return rows
+
+
+@pytest.mark.parametrize("name", ["TetherSpacecraft", "RfSensor", "BoomMode"])
+def test_two_instances_in_two_python_threads(fmu_bridge, name):
+    """Each thread steps its own instance (FMPy releases the GIL in every FMI call, so the
+    bridges' C runs in both threads at once): the same numbers as one thread, no deadlock."""
+    steps = 200
+    instances = [Instance(name, f"thread-{k}") for k in range(4)]
+    for inst in instances:
+        inst.setup()
+    alone = [drive(instances[k], name, steps, phase=k) for k in (0, 1)]
+    results: dict[int, list] = {}
+
+    def work(k: int) -> None:
+        results[k] = drive(instances[k + 2], name, steps, phase=k)
+
+    threads = [threading.Thread(target=work, args=(k,), daemon=True) for k in (0, 1)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    assert not any(t.is_alive() for t in threads), "deadlock: a thread did not finish"
+    assert results[0] == alone[0] and results[1] == alone[1]
+    assert alone[0] != alone[1]  # the phases differ: the threads did different work
+    for inst in instances:
+        inst.free()
+
+
+LOOP_VARIABLES = ["sensor.measured_error", "ape.drive_command", "apm.drive_angle",
+                  "boom.tip_rotation"]
+
+
+def test_libcosim_worker_threads_on_both_bridges():
+    """libcosim steps the pointing loop's five FMUs from its worker threads: both bridges
+    give the same numbers, and the process exits cleanly within the time limit."""
+    rows = {}
+    for bridge in BRIDGES:
+        run = subprocess.run([sys.executable, str(Path(__file__).with_name("lc_run.py")),
+                              str(ORCHESTRATION / "pointing.ssd"), "500", *LOOP_VARIABLES],
+                             capture_output=True, text=True, timeout=300, cwd=ORCHESTRATION,
+                             env=os.environ | {"COSIM_FMU_BRIDGE": bridge})
+        assert run.returncode == 0, run.stderr[-2000:]
+        rows[bridge] = json.loads(run.stdout.strip().splitlines()[-1])
+    assert rows["cosim"] == rows["pythonfmu"]
+    assert np.ptp(np.array(rows["cosim"])) > 0
+
+
+def test_a_refused_buffered_input_changes_nothing(fmu_bridge):
+    """The step path keeps inputs in C: a set with one non-finite value goes to the slave,
+    which refuses it whole, and the buffered values set before it still reach the step."""
+    with Instance("BoomMode", "buffered") as subject, Instance("BoomMode", "plain") as shadow:
+        for inst in (subject, shadow):
+            inst.setup()
+        subject.set({"drive_torque": 0.02})
+        with pytest.raises(FMICallException):
+            subject.set({"drive_torque": 0.5, "attitude_acceleration": float("nan")})
+        shadow.set({"drive_torque": 0.02})
+        for k in range(3):
+            assert subject.call("doStep", k * 0.02, 0.02) == OK
+            assert shadow.call("doStep", k * 0.02, 0.02) == OK
+        assert subject.real_outputs() == shadow.real_outputs()
+        assert subject.real_outputs()[1] != [0.0] * len(subject.reals)
