@@ -1,12 +1,16 @@
-"""The master's own cost per FMU step, on a trivial pythonfmu FMU (y = u + h).
+"""The master's own cost per FMU step, on a trivial pythonfmu FMU (y = u + current time).
+
+The instances form a ring: each u is fed by the previous instance's y, the first by the
+last one's (1 instance: its own y). Every coupled value, the first instance's input
+included, changes at every step, so the master sets every input the bare loop sets.
 
 In one run, each measured as the median of repeated batches:
-- bare FMU2Slave calls (setReal, doStep, getReal per step), as FMPy's methods make them;
-- this master on 1 instance and on a chain of 10 (each u fed by the previous y), Jacobi:
-  its macro steps in C (the default), and its Python loop (the reference and fallback);
-- the bare calls that same 10-chain needs (per step: getReal, setReal, doStep each);
-- fmpy.simulate_fmu on 1 instance;
-- libcosimpy on the same 1 and 10 instances.
+- bare FMU2Slave calls (per instance and step: setReal, doStep, getReal), as FMPy's
+  methods make them, on 1 instance and on a ring of 10;
+- this master on the same 1 and 10, Jacobi: its macro steps in C (the default), and its
+  Python loop (the reference and fallback);
+- fmpy.simulate_fmu on 1 instance (its input held: it has no connections);
+- libcosimpy on the same 1 and 10 instances, in the same ring.
 Prints a table and writes benchmarks/results/master_overhead.json.
 
     python benchmarks/master_overhead.py [--steps N]
@@ -48,8 +52,8 @@ def bare(fmu: Path, steps: int, count: int) -> float:
     u, y = instances[0].refs(["u"])[0], instances[0].refs(["y"])[0]
 
     def run():
+        value = 0.0  # the last instance's y, into the first instance at the next step
         for k in range(steps):
-            value = 1.0
             for inst in instances:
                 inst.slave.setReal([u], [value])
                 inst.slave.doStep(k * H, H)
@@ -63,7 +67,8 @@ def bare(fmu: Path, steps: int, count: int) -> float:
 def ours(fmu: Path, steps: int, count: int, native: bool = True) -> float:
     def run():
         instances = {f"m{i}": FmuInstance(fmu, f"m{i}") for i in range(count)}
-        connections = [Connection(f"m{i}", "y", f"m{i + 1}", "u") for i in range(count - 1)]
+        connections = [Connection(f"m{i}", "y", f"m{(i + 1) % count}", "u")
+                       for i in range(count)]
         system = System(instances, connections)
         system.initialize()
         master = Master(system, MasterSettings(macro_step=H, native=native))
@@ -93,7 +98,7 @@ LIBCOSIM = textwrap.dedent("""
         ex = CosimExecution.from_step_size(step_size=int(h * 1e9))
         idx = [ex.add_local_slave(CosimLocalSlave(fmu_path=fmu, instance_name=f"s{i}"))
                for i in range(count)]
-        for a, b in zip(idx, idx[1:]):
+        for a, b in zip(idx, idx[1:] + idx[:1]):
             ex.connect_real_variables(a, 1, b, 0)
         start = time.perf_counter()
         ex.step(steps)
@@ -120,14 +125,14 @@ def main() -> None:
         n = args.steps
         rows = {
             "bare FMU2Slave calls, 1 instance": bare(fmu, n, 1),
-            "bare FMU2Slave calls, 10-chain": bare(fmu, n, 10),
+            "bare FMU2Slave calls, 10-ring": bare(fmu, n, 10),
             "this master, 1 instance": ours(fmu, n, 1),
-            "this master, 10-chain": ours(fmu, n, 10),
+            "this master, 10-ring": ours(fmu, n, 10),
             "this master's Python loop, 1 instance": ours(fmu, n, 1, native=False),
-            "this master's Python loop, 10-chain": ours(fmu, n, 10, native=False),
+            "this master's Python loop, 10-ring": ours(fmu, n, 10, native=False),
             "fmpy.simulate_fmu, 1 instance": simulate(fmu, n),
             "libcosimpy, 1 instance": libcosim(fmu, n, 1),
-            "libcosimpy, 10-chain": libcosim(fmu, n, 10),
+            "libcosimpy, 10-ring": libcosim(fmu, n, 10),
         }
     out = ROOT / "benchmarks" / "results" / "master_overhead.json"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -137,11 +142,11 @@ def main() -> None:
     print("|---|---:|")
     for name, value in rows.items():
         print(f"| {name} | {value * 1e6:.1f} |")
-    b1, b10 = rows["bare FMU2Slave calls, 1 instance"], rows["bare FMU2Slave calls, 10-chain"]
-    m1, m10 = rows["this master, 1 instance"], rows["this master, 10-chain"]
+    b1, b10 = rows["bare FMU2Slave calls, 1 instance"], rows["bare FMU2Slave calls, 10-ring"]
+    m1, m10 = rows["this master, 1 instance"], rows["this master, 10-ring"]
     print(f"\nthis master / bare calls: {m1 / b1:.2f} (1), {m10 / b10:.2f} (10); "
           f"simulate_fmu / this master (1): {rows['fmpy.simulate_fmu, 1 instance'] / m1:.2f}; "
-          f"libcosimpy / this master (10): {rows['libcosimpy, 10-chain'] / m10:.1f}")
+          f"libcosimpy / this master (10): {rows['libcosimpy, 10-ring'] / m10:.1f}")
 
 
 if __name__ == "__main__":

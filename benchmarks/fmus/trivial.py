@@ -1,6 +1,10 @@
-"""Trivial: a plain pythonfmu FMU (y = u + h at each step, nothing else), to measure what a
-master costs. The output changes at every step, so a master that skips unchanged inputs
-skips nothing here."""
+"""Trivial: a plain pythonfmu FMU (y = u + current time at each step, nothing else), to
+measure what a master or a bridge costs. Its output changes at every step whatever the
+input, so a master that skips unchanged inputs skips nothing here.
+
+y is computed in the step, so it does not depend on u directly; the ModelStructure says so
+(pythonfmu 0.7 writes no dependencies, which importers read as dependent on every input),
+and a chain of these closed into a ring is no algebraic loop."""
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
@@ -16,5 +20,11 @@ class Trivial(Fmi2Slave):
                                     variability=Fmi2Variability.continuous))
 
     def do_step(self, current_time, step_size):
-        self.y = self.u + step_size
+        self.y = self.u + current_time
         return True
+
+    def to_xml(self, model_options=None):
+        root = super().to_xml(model_options or {})
+        for unknown in root.find("ModelStructure").iter("Unknown"):
+            unknown.set("dependencies", "")
+        return root
