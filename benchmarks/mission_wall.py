@@ -28,10 +28,12 @@ print(json.dumps({"wall_s": time.perf_counter() - start, "master_s": metadata["w
 """
 
 
-def one_run(stop_time: float) -> dict:
+def one_run(stop_time: float, env: dict[str, str] | None = None) -> dict:
+    """One run in a fresh process (`env`: its environment, e.g. COSIM_FMU_BRIDGE)."""
     started = time.perf_counter()
     run = subprocess.run([sys.executable, "-c", ONE_RUN, str(ROOT / "orchestration" /
-                          "mission.ssd"), str(stop_time)], capture_output=True, text=True)
+                          "mission.ssd"), str(stop_time)], capture_output=True, text=True,
+                         env=env)
     if run.returncode:
         raise RuntimeError(f"mission run failed (status {run.returncode}): {run.stderr[-2000:]}")
     result = json.loads(run.stdout.strip().splitlines()[-1])
