@@ -335,14 +335,18 @@ static fmi2Status store_pending(Bridge *b) {
     return status;
 }
 
-/* Read every buffered output from the slave (GIL held). A getter that fails or gives a
- * non-finite value leaves its slot to the thin path; what the getters log is dropped. */
-static void read_outputs(Bridge *b) {
+/* Read the buffered outputs from the slave (GIL held): all of them, or after inputs were
+ * stored between steps only those with direct feedthrough (the others cannot have changed).
+ * A getter that fails or gives a non-finite value leaves its slot to the thin path; what
+ * the getters log is dropped. */
+static void read_outputs(Bridge *b, int only_feedthrough) {
     size_t i;
     Py_ssize_t queued = b->log_queue && PyList_Check(b->log_queue)
                             ? PyList_GET_SIZE(b->log_queue) : 0;
     for (i = 0; i < b->n_outputs; i++) {
-        PyObject *result = PyObject_CallNoArgs(b->getters[i]);
+        PyObject *result;
+        if (only_feedthrough && !b->feedthrough[i]) continue;
+        result = PyObject_CallNoArgs(b->getters[i]);
         double value = result ? PyFloat_AsDouble(result) : NAN;
         Py_XDECREF(result);
         if (PyErr_Occurred()) PyErr_Clear();
@@ -595,7 +599,7 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
         Py_DECREF(result);
     }
     if (fast) {
-        read_outputs(b);  /* a refused step changed nothing; reading again is harmless */
+        read_outputs(b, 0);  /* a refused step changed nothing; reading again is harmless */
     } else {
         read_mode(b);
     }
@@ -612,8 +616,8 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
 }
 
 /* ---- values ---------------------------------------------------------------------------- */
-/* Can fmi2GetReal be served from the buffer? 1 yes, 0 no (thin path), -1 after storing the
- * pending inputs and reading the outputs again. */
+/* Can fmi2GetReal be served from the buffer? 1 yes (*needs_refresh: once the pending inputs
+ * are stored and the outputs read again), 0 no (the thin path). */
 static int outputs_buffered(const Bridge *b, const fmi2ValueReference vr[], size_t n,
                             int *needs_refresh) {
     size_t i;
@@ -649,9 +653,10 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     if (b->in_step && outputs_buffered(b, vr, n, &needs_refresh)) {
         if (!needs_refresh && serve_outputs(b, vr, n, value)) return fmi2OK;
         if (needs_refresh) {
+            int fresh = b->outputs_fresh;
             gil = PyGILState_Ensure();
             status = store_pending(b);
-            read_outputs(b);
+            read_outputs(b, fresh);
             drain_log(b);
             PyGILState_Release(gil);
             if (status == fmi2OK && serve_outputs(b, vr, n, value)) return fmi2OK;
