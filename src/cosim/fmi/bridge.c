@@ -18,10 +18,12 @@
  *    - fmi2SetReal on such inputs with finite values stores them in a C buffer, marked
  *      pending: no Python, no GIL;
  *    - fmi2DoStep enters Python once: it stores the pending inputs, calls do_step, and then
- *      calls every output getter, keeping the values in a C buffer;
- *    - fmi2GetReal on outputs is served from that buffer, no Python, no GIL. An output with
- *      direct feedthrough, asked for while inputs are pending, first has the pending inputs
- *      stored and the outputs read again (one Python entry).
+ *      calls the getters of the outputs the host has asked for before (a master asks for
+ *      the same ones at every step), keeping the values in a C buffer;
+ *    - fmi2GetReal on outputs is served from that buffer, no Python, no GIL. An output not
+ *      read since the step (asked for the first time), or one with direct feedthrough asked
+ *      for while inputs are pending, is read first, after the pending inputs are stored
+ *      (one Python entry for the call).
  *    Anything else goes the thin way, with the exact Python behaviour (checks, refusals,
  *    messages): a value that is not finite, a value reference the buffers do not hold, an
  *    output whose getter failed or gave a non-finite value (the slow call then refuses it
@@ -80,6 +82,8 @@ typedef struct {
 
 #define EXPORT __attribute__((visibility("default")))
 
+enum { FRESH, STALE, BAD };
+
 /* The slave's methods, resolved once per instance (bound) */
 enum {
     M_SETUP, M_ENTER_INIT, M_EXIT_INIT, M_DO_STEP, M_TERMINATE,
@@ -114,8 +118,10 @@ typedef struct {
     size_t n_inputs, n_outputs;
     PyObject **stores, **getters;
     double *input_value, *output_value;
-    unsigned char *pending, *output_ok, *feedthrough;
-    int any_pending, outputs_fresh;
+    unsigned char *pending, *feedthrough;
+    unsigned char *output_state;  /* FRESH, STALE (to read) or BAD (the thin path serves it) */
+    unsigned char *wanted;        /* asked for by the host once: read after every step */
+    int any_pending;
 } Bridge;
 
 /* ---- logging ---------------------------------------------------------------------------- */
@@ -240,15 +246,16 @@ static void free_ports(Bridge *b) {
     free(b->input_value);
     free(b->output_value);
     free(b->pending);
-    free(b->output_ok);
+    free(b->output_state);
+    free(b->wanted);
     free(b->feedthrough);
     b->input_slot = b->output_slot = NULL;
     b->stores = b->getters = NULL;
     b->input_value = b->output_value = NULL;
-    b->pending = b->output_ok = b->feedthrough = NULL;
+    b->pending = b->output_state = b->wanted = b->feedthrough = NULL;
     b->n_inputs = b->n_outputs = 0;
     b->max_vr = -1;
-    b->any_pending = b->outputs_fresh = b->in_step = 0;
+    b->any_pending = b->in_step = 0;
 }
 
 /* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough), ...)).
@@ -284,7 +291,8 @@ static void read_ports(Bridge *b) {
     b->input_value = calloc((size_t)n_in + 1, sizeof(double));
     b->output_value = calloc((size_t)n_out + 1, sizeof(double));
     b->pending = calloc((size_t)n_in + 1, 1);
-    b->output_ok = calloc((size_t)n_out + 1, 1);
+    b->output_state = malloc((size_t)n_out + 1);
+    b->wanted = calloc((size_t)n_out + 1, 1);
     b->feedthrough = calloc((size_t)n_out + 1, 1);
     for (i = 0; i <= max_vr; i++) b->input_slot[i] = b->output_slot[i] = -1;
     for (i = 0; i < n_in; i++) {
@@ -300,15 +308,22 @@ static void read_ports(Bridge *b) {
         b->getters[i] = PyTuple_GET_ITEM(row, 1);
         Py_INCREF(b->getters[i]);
         b->feedthrough[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 2));
+        b->output_state[i] = STALE;
     }
     b->n_outputs = (size_t)n_out;
     Py_DECREF(ports);
 }
 
 /* After a call that may have changed the slave: is it in step mode? (GIL held) */
+static void mark_stale(Bridge *b, int only_feedthrough) {
+    size_t i;
+    for (i = 0; i < b->n_outputs; i++)
+        if (!only_feedthrough || b->feedthrough[i]) b->output_state[i] = STALE;
+}
+
 static void read_mode(Bridge *b) {
     PyObject *mode;
-    b->outputs_fresh = 0;
+    mark_stale(b, 0);
     if (b->max_vr < 0) return;
     mode = PyObject_GetAttrString(b->slave, "mode");
     b->in_step = mode != NULL && PyLong_Check(mode) && PyLong_AsLong(mode) == b->step_mode;
@@ -332,30 +347,30 @@ static fmi2Status store_pending(Bridge *b) {
         Py_XDECREF(result);
     }
     b->any_pending = 0;
+    mark_stale(b, 1);  /* outputs with direct feedthrough may have changed */
     return status;
 }
 
-/* Read the buffered outputs from the slave (GIL held): all of them, or after inputs were
- * stored between steps only those with direct feedthrough (the others cannot have changed).
- * A getter that fails or gives a non-finite value leaves its slot to the thin path; what
- * the getters log is dropped. */
-static void read_outputs(Bridge *b, int only_feedthrough) {
+/* Read the stale outputs the host wants from the slave (GIL held). A getter that fails or
+ * gives a non-finite value leaves its slot to the thin path (BAD); what getters log here is
+ * dropped (the thin path logs it if the host asks for that output). */
+static void read_outputs(Bridge *b) {
     size_t i;
     Py_ssize_t queued = b->log_queue && PyList_Check(b->log_queue)
                             ? PyList_GET_SIZE(b->log_queue) : 0;
     for (i = 0; i < b->n_outputs; i++) {
         PyObject *result;
-        if (only_feedthrough && !b->feedthrough[i]) continue;
+        double value;
+        if (!b->wanted[i] || b->output_state[i] != STALE) continue;
         result = PyObject_CallNoArgs(b->getters[i]);
-        double value = result ? PyFloat_AsDouble(result) : NAN;
+        value = result ? PyFloat_AsDouble(result) : NAN;
         Py_XDECREF(result);
         if (PyErr_Occurred()) PyErr_Clear();
         b->output_value[i] = value;
-        b->output_ok[i] = (unsigned char)isfinite(value);
+        b->output_state[i] = isfinite(value) ? FRESH : BAD;
     }
     if (b->log_queue && PyList_Check(b->log_queue) && PyList_GET_SIZE(b->log_queue) > queued)
         PyList_SetSlice(b->log_queue, queued, PyList_GET_SIZE(b->log_queue), NULL);
-    b->outputs_fresh = 1;
 }
 
 /* ---- thin calls ------------------------------------------------------------------------ */
@@ -598,8 +613,9 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
         accepted = PyObject_IsTrue(result) == 1;
         Py_DECREF(result);
     }
-    if (fast) {
-        read_outputs(b, 0);  /* a refused step changed nothing; reading again is harmless */
+    if (fast) {  /* a refused step changed nothing; reading again is harmless */
+        mark_stale(b, 0);
+        read_outputs(b);
     } else {
         read_mode(b);
     }
@@ -616,17 +632,17 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
 }
 
 /* ---- values ---------------------------------------------------------------------------- */
-/* Can fmi2GetReal be served from the buffer? 1 yes (*needs_refresh: once the pending inputs
- * are stored and the outputs read again), 0 no (the thin path). */
-static int outputs_buffered(const Bridge *b, const fmi2ValueReference vr[], size_t n,
-                            int *needs_refresh) {
+/* Are these outputs all buffered (then they are wanted from now on)? *stale: some must be
+ * read first (after storing the pending inputs, which outputs with feedthrough see). */
+static int outputs_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int *stale) {
     size_t i;
-    *needs_refresh = !b->outputs_fresh;
+    *stale = 0;
     for (i = 0; i < n; i++) {
         int slot = vr[i] <= (unsigned)b->max_vr ? b->output_slot[vr[i]] : -1;
         if (slot < 0) return 0;
-        if (b->any_pending && b->feedthrough[slot]) *needs_refresh = 1;
-        else if (!*needs_refresh && !b->output_ok[slot]) return 0;
+        b->wanted[slot] = 1;
+        if (b->output_state[slot] == STALE || (b->any_pending && b->feedthrough[slot]))
+            *stale = 1;
     }
     return 1;
 }
@@ -636,7 +652,7 @@ static int serve_outputs(const Bridge *b, const fmi2ValueReference vr[], size_t 
     size_t i;
     for (i = 0; i < n; i++) {
         int slot = b->output_slot[vr[i]];
-        if (!b->output_ok[slot]) return 0;
+        if (b->output_state[slot] != FRESH) return 0;
         value[i] = b->output_value[slot];
     }
     return 1;
@@ -649,14 +665,13 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     PyObject *result;
     PyGILState_STATE gil;
     size_t i;
-    int needs_refresh = 0;
-    if (b->in_step && outputs_buffered(b, vr, n, &needs_refresh)) {
-        if (!needs_refresh && serve_outputs(b, vr, n, value)) return fmi2OK;
-        if (needs_refresh) {
-            int fresh = b->outputs_fresh;
+    int stale = 0;
+    if (b->in_step && outputs_buffered(b, vr, n, &stale)) {
+        if (!stale && serve_outputs(b, vr, n, value)) return fmi2OK;
+        if (stale) {
             gil = PyGILState_Ensure();
             status = store_pending(b);
-            read_outputs(b, fresh);
+            read_outputs(b);
             drain_log(b);
             PyGILState_Release(gil);
             if (status == fmi2OK && serve_outputs(b, vr, n, value)) return fmi2OK;
