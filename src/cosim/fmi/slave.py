@@ -537,13 +537,15 @@ class CosimSlave(Fmi2Slave):
     def _bridge_ports(self) -> tuple:
         """What the bridge may buffer in step mode: (the value of `mode` in step mode,
         ((vr, store), ...) for the Real inputs whose only check is finiteness, which the
-        bridge checks, and ((vr, getter, has direct feedthrough), ...) for the Real outputs).
-        The bridge calls the stores before the step and the getters after it; anything
-        else, and any value these refuse, goes through the methods above."""
+        bridge checks, and ((vr, getter, has direct feedthrough, kind), ...) for the outputs,
+        kind 0 Real, 1 Integer, 2 Boolean). The bridge calls the stores before the step and
+        the getters after it, converting as get_real/_get do; anything else, and any value
+        these refuse, goes through the methods above."""
         inputs = tuple((vr, store) for vr, (validate, store) in self._setters["Real"].items()
                        if validate is None and self.vars[vr].causality == Fmi2Causality.input)
-        outputs = tuple((vr, getter, bool(self._feedthrough[self.vars[vr].name]))
-                        for vr, getter in self._getters["Real"].items()
+        outputs = tuple((vr, getter, bool(self._feedthrough[self.vars[vr].name]), kind)
+                        for kind, name in enumerate(("Real", "Integer", "Boolean"))
+                        for vr, getter in self._getters[name].items()
                         if self.vars[vr].causality == Fmi2Causality.output)
         return STEP, inputs, outputs
 
