@@ -13,14 +13,17 @@
  *
  * 2. The step path. A slave that offers `_bridge_ports()` (cosim.fmi.slave.CosimSlave does)
  *    gives its Real inputs whose only check is finiteness (value reference and store
- *    function) and its Real outputs (value reference, getter, direct feedthrough or not).
+ *    function) and its outputs (value reference, getter, direct feedthrough or not, type:
+ *    Real, Integer or Boolean).
  *    In step mode:
  *    - fmi2SetReal on such inputs with finite values stores them in a C buffer, marked
  *      pending: no Python, no GIL;
  *    - fmi2DoStep enters Python once: it stores the pending inputs, calls do_step, and then
- *      calls the getters of the outputs the host has asked for before (a master asks for
- *      the same ones at every step), keeping the values in a C buffer;
- *    - fmi2GetReal on outputs is served from that buffer, no Python, no GIL. An output not
+ *      calls the getters of the outputs the host asked for since the last step (a master
+ *      asks for the same ones at every step), keeping the values in a C buffer; not those
+ *      with direct feedthrough, which a master reads after it has set the next inputs;
+ *    - fmi2GetReal/Integer/Boolean on outputs are served from that buffer, no Python, no
+ *      GIL (a Real that is not finite is refused by the thin path). An output not
  *      read since the step (asked for the first time), or one with direct feedthrough asked
  *      for while inputs are pending, is read first, after the pending inputs are stored
  *      (one Python entry for the call).
@@ -50,6 +53,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -82,7 +86,8 @@ typedef struct {
 
 #define EXPORT __attribute__((visibility("default")))
 
-enum { FRESH, STALE, BAD };
+enum { FRESH, STALE, BAD };  /* a buffered output's state */
+enum { REAL, INTEGER, BOOLEAN };  /* its type, as _bridge_ports numbers them */
 
 /* The slave's methods, resolved once per instance (bound) */
 enum {
@@ -118,9 +123,9 @@ typedef struct {
     size_t n_inputs, n_outputs;
     PyObject **stores, **getters;
     double *input_value, *output_value;
-    unsigned char *pending, *feedthrough;
+    unsigned char *pending, *feedthrough, *output_kind;
     unsigned char *output_state;  /* FRESH, STALE (to read) or BAD (the thin path serves it) */
-    unsigned char *wanted;        /* asked for by the host once: read after every step */
+    unsigned char *wanted;        /* asked for since the last step: read after the next */
     int any_pending;
 } Bridge;
 
@@ -249,16 +254,18 @@ static void free_ports(Bridge *b) {
     free(b->output_state);
     free(b->wanted);
     free(b->feedthrough);
+    free(b->output_kind);
     b->input_slot = b->output_slot = NULL;
     b->stores = b->getters = NULL;
     b->input_value = b->output_value = NULL;
-    b->pending = b->output_state = b->wanted = b->feedthrough = NULL;
+    b->pending = b->output_state = b->wanted = b->feedthrough = b->output_kind = NULL;
     b->n_inputs = b->n_outputs = 0;
     b->max_vr = -1;
     b->any_pending = b->in_step = 0;
 }
 
-/* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough), ...)).
+/* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough, kind),
+ * ...)).
  * A slave without it, or with a table this code cannot read, takes the thin path only. */
 static void read_ports(Bridge *b) {
     PyObject *ports, *inputs, *outputs;
@@ -293,6 +300,7 @@ static void read_ports(Bridge *b) {
     b->pending = calloc((size_t)n_in + 1, 1);
     b->output_state = malloc((size_t)n_out + 1);
     b->wanted = calloc((size_t)n_out + 1, 1);
+    b->output_kind = calloc((size_t)n_out + 1, 1);
     b->feedthrough = calloc((size_t)n_out + 1, 1);
     for (i = 0; i <= max_vr; i++) b->input_slot[i] = b->output_slot[i] = -1;
     for (i = 0; i < n_in; i++) {
@@ -308,6 +316,8 @@ static void read_ports(Bridge *b) {
         b->getters[i] = PyTuple_GET_ITEM(row, 1);
         Py_INCREF(b->getters[i]);
         b->feedthrough[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 2));
+        b->output_kind[i] = (unsigned char)(PyTuple_GET_SIZE(row) > 3
+                                            ? PyLong_AsLong(PyTuple_GET_ITEM(row, 3)) : REAL);
         b->output_state[i] = STALE;
     }
     b->n_outputs = (size_t)n_out;
@@ -351,10 +361,26 @@ static fmi2Status store_pending(Bridge *b) {
     return status;
 }
 
+/* A getter's result as get_real (float), _get (int, bool) convert it, held in a double
+ * (exact for any fmi2Integer); NAN if it cannot be converted (GIL held). */
+static double converted(PyObject *result, int kind) {
+    if (kind == REAL) return PyFloat_AsDouble(result);
+    if (kind == BOOLEAN) {
+        int truth = PyObject_IsTrue(result);
+        return truth < 0 ? NAN : truth;
+    } else {
+        PyObject *whole = PyNumber_Long(result);
+        long value = whole ? PyLong_AsLong(whole) : 0;
+        Py_XDECREF(whole);
+        return (whole == NULL || PyErr_Occurred() || value < INT_MIN || value > INT_MAX)
+                   ? NAN : (double)value;
+    }
+}
+
 /* Read the stale outputs the host wants from the slave (GIL held). A getter that fails or
  * gives a non-finite value leaves its slot to the thin path (BAD); what getters log here is
  * dropped (the thin path logs it if the host asks for that output). */
-static void read_outputs(Bridge *b) {
+static void read_outputs(Bridge *b, int skip_feedthrough) {
     size_t i;
     Py_ssize_t queued = b->log_queue && PyList_Check(b->log_queue)
                             ? PyList_GET_SIZE(b->log_queue) : 0;
@@ -362,8 +388,9 @@ static void read_outputs(Bridge *b) {
         PyObject *result;
         double value;
         if (!b->wanted[i] || b->output_state[i] != STALE) continue;
+        if (skip_feedthrough && b->feedthrough[i]) continue;
         result = PyObject_CallNoArgs(b->getters[i]);
-        value = result ? PyFloat_AsDouble(result) : NAN;
+        value = result ? converted(result, b->output_kind[i]) : NAN;
         Py_XDECREF(result);
         if (PyErr_Occurred()) PyErr_Clear();
         b->output_value[i] = value;
@@ -615,7 +642,8 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     }
     if (fast) {  /* a refused step changed nothing; reading again is harmless */
         mark_stale(b, 0);
-        read_outputs(b);
+        read_outputs(b, 1);  /* feedthrough: the host sets new inputs before it reads them */
+        memset(b->wanted, 0, b->n_outputs);  /* from now on, what the host asks for again */
     } else {
         read_mode(b);
     }
@@ -632,14 +660,15 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
 }
 
 /* ---- values ---------------------------------------------------------------------------- */
-/* Are these outputs all buffered (then they are wanted from now on)? *stale: some must be
- * read first (after storing the pending inputs, which outputs with feedthrough see). */
-static int outputs_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int *stale) {
+/* Are these outputs of this type all buffered (then they are wanted from now on)? *stale:
+ * some must be read first (after storing the pending inputs, which feedthrough sees). */
+static int outputs_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int kind,
+                            int *stale) {
     size_t i;
     *stale = 0;
     for (i = 0; i < n; i++) {
         int slot = vr[i] <= (unsigned)b->max_vr ? b->output_slot[vr[i]] : -1;
-        if (slot < 0) return 0;
+        if (slot < 0 || b->output_kind[slot] != kind) return 0;
         b->wanted[slot] = 1;
         if (b->output_state[slot] == STALE || (b->any_pending && b->feedthrough[slot]))
             *stale = 1;
@@ -647,15 +676,34 @@ static int outputs_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, 
     return 1;
 }
 
-static int serve_outputs(const Bridge *b, const fmi2ValueReference vr[], size_t n,
-                         fmi2Real value[]) {
+static int serve_outputs(const Bridge *b, const fmi2ValueReference vr[], size_t n, int kind,
+                         void *value) {
     size_t i;
+    for (i = 0; i < n; i++)
+        if (b->output_state[b->output_slot[vr[i]]] != FRESH) return 0;
     for (i = 0; i < n; i++) {
-        int slot = b->output_slot[vr[i]];
-        if (b->output_state[slot] != FRESH) return 0;
-        value[i] = b->output_value[slot];
+        double v = b->output_value[b->output_slot[vr[i]]];
+        if (kind == REAL) ((fmi2Real *)value)[i] = v;
+        else ((int *)value)[i] = (int)v;  /* fmi2Integer and fmi2Boolean are both int */
     }
     return 1;
+}
+
+/* The step path of the getters: 1 if the values were served from the buffer. */
+static int get_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int kind,
+                        void *value) {
+    int stale, served = 0;
+    PyGILState_STATE gil;
+    if (!b->in_step || !outputs_buffered(b, vr, n, kind, &stale)) return 0;
+    if (!stale) return serve_outputs(b, vr, n, kind, value);
+    gil = PyGILState_Ensure();
+    if (store_pending(b) == fmi2OK) {
+        read_outputs(b, 0);
+        served = serve_outputs(b, vr, n, kind, value);
+    }
+    drain_log(b);
+    PyGILState_Release(gil);
+    return served;
 }
 
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
@@ -665,18 +713,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     PyObject *result;
     PyGILState_STATE gil;
     size_t i;
-    int stale = 0;
-    if (b->in_step && outputs_buffered(b, vr, n, &stale)) {
-        if (!stale && serve_outputs(b, vr, n, value)) return fmi2OK;
-        if (stale) {
-            gil = PyGILState_Ensure();
-            status = store_pending(b);
-            read_outputs(b);
-            drain_log(b);
-            PyGILState_Release(gil);
-            if (status == fmi2OK && serve_outputs(b, vr, n, value)) return fmi2OK;
-        }
-    }
+    if (get_buffered(b, vr, n, REAL, value)) return fmi2OK;
     gil = PyGILState_Ensure();
     result = call(b, M_GET_REAL, Py_BuildValue("(N)", references(vr, n)), &status);
     for (i = 0; result != NULL && i < n; i++) {
@@ -691,13 +728,15 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     return status;
 }
 
-#define GET_NUMBERS(NAME, TYPE, METHOD, CONVERT)                                             \
+#define GET_NUMBERS(NAME, TYPE, METHOD, KIND, CONVERT)                                       \
     EXPORT fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n,         \
                            TYPE value[]) {                                                   \
         Bridge *b = c;                                                                       \
         fmi2Status status;                                                                   \
         size_t i;                                                                            \
-        PyGILState_STATE gil = PyGILState_Ensure();                                          \
+        PyGILState_STATE gil;                                                                \
+        if (get_buffered(b, vr, n, KIND, value)) return fmi2OK;                              \
+        gil = PyGILState_Ensure();                                                           \
         PyObject *result = call(b, METHOD, Py_BuildValue("(N)", references(vr, n)), &status); \
         for (i = 0; result != NULL && i < n; i++) {                                          \
             PyObject *item = PySequence_GetItem(result, (Py_ssize_t)i);                      \
@@ -711,8 +750,8 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
         return status;                                                                       \
     }
 
-GET_NUMBERS(fmi2GetInteger, fmi2Integer, M_GET_INTEGER, PyLong_AsLong)
-GET_NUMBERS(fmi2GetBoolean, fmi2Boolean, M_GET_BOOLEAN, PyObject_IsTrue)
+GET_NUMBERS(fmi2GetInteger, fmi2Integer, M_GET_INTEGER, INTEGER, PyLong_AsLong)
+GET_NUMBERS(fmi2GetBoolean, fmi2Boolean, M_GET_BOOLEAN, BOOLEAN, PyObject_IsTrue)
 
 EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                 fmi2String value[]) {
