@@ -11,7 +11,9 @@
    each bridge, interleaved, and the same cores stepped directly from Python in the
    mission's schedule with no FMI at all: the tether and the ACS every 0.1 s, the two
    pointing loops every 0.02 s (tests/test_mission.py's Loop: noise off, attitude held),
-   nothing recorded. Their ratio is the FMI tax.
+   nothing recorded. The mission's time is the master's run (the FMUs loaded and
+   initialised already: what grows with the simulated time); the whole scenario run, with
+   loading, is shown beside it. The run's ratio to the direct stepping is the FMI tax.
 
 Prints the tables and writes benchmarks/results/bridge_cost.json.
 
@@ -130,15 +132,19 @@ def main() -> None:
         os.environ["COSIM_FMU_BRIDGE"] = bridge_before
 
     walls: dict[str, list[float]] = {b: [] for b in BRIDGES} | {"direct": []}
+    scenario_walls: dict[str, list[float]] = {b: [] for b in BRIDGES}
     for k in range(args.repeats):
         for bridge in BRIDGES:
             run = mission_wall.one_run(args.stop_time, os.environ | {"COSIM_FMU_BRIDGE": bridge})
-            walls[bridge].append(run["wall_s"])
+            walls[bridge].append(run["master_s"])
+            scenario_walls[bridge].append(run["wall_s"])
         walls["direct"].append(direct_run(args.stop_time))
         print(f"mission runs {k + 1}: " + ", ".join(f"{n} {w[-1]:.1f} s"
                                                    for n, w in walls.items()), flush=True)
-    results["mission_wall_s"] = walls
+    results["mission_run_s"] = walls
+    results["mission_scenario_s"] = scenario_walls
     wall = {n: statistics.median(w) for n, w in walls.items()}
+    scenario = {n: statistics.median(w) for n, w in scenario_walls.items()}
 
     print(f"\n| trivial FMU, µs per call from C ({args.calls} calls, median of "
           f"{args.repeats}) | setReal | getReal | set+doStep+get, per call | ours / "
@@ -151,16 +157,17 @@ def main() -> None:
             print(f"| {name}, {bridge}'s bridge | {set_us:.3f} | {get_us:.3f} | "
                   f"{cycle_us:.3f} | {ratio:.2f} |")
     print(f"\n| the mission, {args.stop_time:.0f} s simulated, median of {args.repeats} "
-          "| wall [s] | / cosim's bridge |")
-    print("|---|---:|---:|")
+          "| run [s] | / cosim's bridge | whole scenario, loading included [s] |")
+    print("|---|---:|---:|---:|")
     labels = {"pythonfmu": "co-simulated, pythonfmu's bridge",
               "cosim": "co-simulated, cosim's bridge",
               "direct": "the same cores stepped directly, no FMI"}
     for n, label in labels.items():
-        print(f"| {label} | {wall[n]:.2f} | {wall[n] / wall['cosim']:.2f} |")
+        whole = f"{scenario[n]:.2f}" if n in scenario else "-"
+        print(f"| {label} | {wall[n]:.2f} | {wall[n] / wall['cosim']:.2f} | {whole} |")
     print(f"\ncosim's bridge / pythonfmu's: per call {results['us_per_call']['TrivialCosim']['cosim'][2] / results['us_per_call']['TrivialCosim']['pythonfmu'][2]:.2f} "  # noqa: E501
           f"(target 0.3), mission {wall['cosim'] / wall['pythonfmu']:.2f} (target 0.7); "
-          f"FMI tax (mission / direct): {wall['cosim'] / wall['direct']:.2f} with cosim's, "
+          f"FMI tax (mission's run / direct): {wall['cosim'] / wall['direct']:.2f} with cosim's, "
           f"{wall['pythonfmu'] / wall['direct']:.2f} with pythonfmu's (target 1.5)")
     out = ROOT / "benchmarks" / "results" / "bridge_cost.json"
     out.parent.mkdir(parents=True, exist_ok=True)
