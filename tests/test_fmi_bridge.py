@@ -166,3 +166,47 @@ def test_a_refused_buffered_input_changes_nothing(fmu_bridge):
             assert shadow.call("doStep", k * 0.02, 0.02) == OK
         assert subject.real_outputs() == shadow.real_outputs()
         assert subject.real_outputs()[1] != [0.0] * len(subject.reals)
+
+
+HOST = r"""
+#include <stdio.h>
+int measure(const char *, const char *, const char *, unsigned, unsigned, long, double,
+            double *);
+int main(int argc, char **argv) {
+    double seconds[3];
+    (void)argc;
+    return measure(argv[1], argv[2], argv[3], 5, 8, 500, 0.02, seconds);
+}
+"""
+
+
+def test_a_host_without_python_runs_the_fmu_on_both_bridges(tmp_path):
+    """A C program (benchmarks/fmi_calls.c's calls: set, get, 500 steps) with libpython only
+    preloaded, as the README tells non-Python hosts: the bridge initialises Python itself;
+    each call succeeds and the process exits cleanly."""
+    import sysconfig
+
+    from fmpy import extract, read_model_description
+
+    from cosim import native
+
+    source = tmp_path / "host.c"
+    source.write_text(HOST)
+    host = tmp_path / "host"
+    subprocess.run([native.compiler(), "-O2", str(source), str(ROOT / "benchmarks" /
+                    "fmi_calls.c"), "-o", str(host), "-ldl"], check=True)
+    fmu = fmu_path("BoomMode")
+    md = read_model_description(str(fmu))
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    assert (refs["drive_torque"], refs["tip_rotation"]) == (5, 8)  # as HOST has them
+    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+    site = [p for p in sys.path if p.endswith("site-packages")]
+    for bridge in BRIDGES:
+        folder = Path(extract(str(fmu), unzipdir=str(tmp_path / bridge)))
+        env = {"PATH": os.environ["PATH"], "LD_PRELOAD": str(libpython),
+               "PYTHONHOME": sys.base_prefix, "PYTHONPATH": ":".join(site),
+               "COSIM_FMU_BRIDGE": bridge}
+        run = subprocess.run([str(host), str(folder / "binaries" / "linux64" / "BoomMode.so"),
+                              md.guid, (folder / "resources").as_uri()], env=env,
+                             capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, f"{bridge}: status {run.returncode}: {run.stderr[-2000:]}"
