@@ -210,8 +210,9 @@ static void ensure_python(void) {
 }
 
 /* The slave class: put the resources on sys.path, import the module slavemodule.txt names,
- * take the Fmi2Slave subclass defined there that is deepest in the hierarchy (pythonfmu's
- * rule). Run once per instance, in Python for clarity (instantiation is not a hot path). */
+ * take the class in it with Fmi2Slave deepest in its method resolution order (pythonfmu's
+ * rule; the first such class on a tie). Run once per instance, in Python for clarity
+ * (instantiation is not a hot path). */
 static const char FIND_CLASS[] =
     "def find_class(resources):\n"
     "    import importlib, os, sys\n"
@@ -222,10 +223,10 @@ static const char FIND_CLASS[] =
     "        name = f.readline().strip()\n"
     "    module = importlib.import_module(name)\n"
     "    found = [c for c in vars(module).values() if isinstance(c, type)\n"
-    "             and issubclass(c, Fmi2Slave) and c.__module__ == module.__name__]\n"
+    "             and issubclass(c, Fmi2Slave) and c is not Fmi2Slave]\n"
     "    if not found:\n"
     "        raise ImportError(f'no Fmi2Slave subclass in {name}')\n"
-    "    return max(found, key=lambda c: len(c.__mro__))\n";
+    "    return max(found, key=lambda c: c.__mro__.index(Fmi2Slave))\n";
 
 static PyObject *find_class(const char *resources) {
     PyObject *globals = PyDict_New(), *code, *function, *cls = NULL;
