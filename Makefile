@@ -41,6 +41,7 @@ bench: fmus
 	$(PY) benchmarks/tether_cost.py
 	$(PY) benchmarks/master_overhead.py
 	$(PY) benchmarks/mission_wall.py
+	$(PY) benchmarks/study_throughput.py
 
 clean:
 	rm -rf build results benchmarks/results src/cosim/tether/_kernel.so \

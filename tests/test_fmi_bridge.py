@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import BRIDGES, ROOT, fmu_path
-from fmi_contract import CASES, OK, Instance
-from fmpy.fmi1 import FMICallException
+from fmi_contract import CASES, ERROR, OK, Instance
 
 from cosim.master import FmuInstance
 
@@ -64,13 +63,18 @@ def test_the_switch_picks_the_inner_library(fmu_bridge):
 
 
 def test_an_unknown_bridge_is_refused_with_its_name():
+    """The instance is refused, and the host's logger (not stderr) says why."""
     script = ("import sys; sys.path.insert(0, 'tests')\n"
               "from cosim.master import FmuInstance\n"
-              f"FmuInstance({str(fmu_path('BoomMode'))!r}, 'x')\n")
+              "from cosim.master.instance import _LOGS\n"
+              "try:\n"
+              f"    FmuInstance({str(fmu_path('BoomMode'))!r}, 'x')\n"
+              "except Exception:\n"
+              "    print([m.message for m in _LOGS['x']]); sys.exit(1)\n")
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          timeout=120, cwd=ROOT, env=os.environ | {"COSIM_FMU_BRIDGE": "cpp"})
-    assert run.returncode != 0
-    assert "COSIM_FMU_BRIDGE=cpp" in run.stderr
+    assert run.returncode == 1, run.stderr
+    assert "COSIM_FMU_BRIDGE=cpp" in run.stdout
 
 
 @pytest.mark.parametrize(("scenario", "stop_time"), [
@@ -158,8 +162,9 @@ def test_a_refused_buffered_input_changes_nothing(fmu_bridge):
         for inst in (subject, shadow):
             inst.setup()
         subject.set({"drive_torque": 0.02})
-        with pytest.raises(FMICallException):
-            subject.set({"drive_torque": 0.5, "attitude_acceleration": float("nan")})
+        refs = subject.refs(["drive_torque", "attitude_acceleration"])
+        # straight to the FMU (the master would refuse the NaN before it)
+        assert subject.call("setReal", refs, [0.5, float("nan")]) == ERROR
         shadow.set({"drive_torque": 0.02})
         for k in range(3):
             assert subject.call("doStep", k * 0.02, 0.02) == OK

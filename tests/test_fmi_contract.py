@@ -152,10 +152,10 @@ def test_a_set_with_a_non_finite_value_changes_nothing(name):
     if not inputs:
         pytest.skip(f"{name} has no inputs")
     with stepped(name, "subject") as subject, stepped(name, "shadow") as shadow:
-        first = next(iter(inputs))
-        with pytest.raises(FMICallException) as info:
-            subject.set(dict.fromkeys(inputs, 0.5) | {first: math.nan})
-        assert info.value.status == ERROR
+        values = dict.fromkeys(inputs, 0.5) | {next(iter(inputs)): math.nan}
+        refs = subject.refs(values)
+        # straight to the FMU (the master would refuse the NaN before it)
+        assert subject.call("setReal", refs, list(values.values())) == ERROR
         h = CASES[name].step
         assert subject.call("doStep", 4 * h, h) == shadow.call("doStep", 4 * h, h) == OK
         assert subject.real_outputs() == shadow.real_outputs()
@@ -219,6 +219,20 @@ def test_corrupted_serialized_state_is_refused(damage):
         assert inst.call("doStep", 0.08, 0.02) == OK
 
 
+def test_a_serialized_state_of_another_model_is_refused():
+    with stepped("BoomMode", "boom") as boom, stepped("PointingMechanism", "apm") as apm:
+        state = boom.slave.getFMUstate()
+        data = boom.slave.serializeFMUstate(state)
+        boom.slave.freeFMUstate(state)
+        before, seen = apm.real_outputs(), len(apm.log)
+        with pytest.raises(FMICallException) as info:
+            apm.slave.deSerializeFMUstate(data)
+        assert info.value.status == ERROR
+        assert any("not a serialized state of this FMU" in m for m in apm.errors_since(seen))
+        assert apm.real_outputs() == before
+        assert apm.call("doStep", 0.08, 0.02) == OK
+
+
 def test_a_state_of_another_model_is_refused():
     with stepped("BoomMode", "boom") as boom, stepped("PointingMechanism", "apm") as apm:
         foreign = boom.slave.getFMUstate()
@@ -227,20 +241,22 @@ def test_a_state_of_another_model_is_refused():
         with pytest.raises(FMICallException) as info:
             apm.slave.setFMUstate(foreign)
         assert info.value.status == ERROR
-        assert any("BoomMode" in m for m in apm.errors_since(seen)), apm.log
+        # the shim's registry refuses it before Python sees it
+        assert any("not an FMU state this instance handed out" in m
+                   for m in apm.errors_since(seen)), apm.log
         assert apm.real_outputs() == before
         boom.slave.freeFMUstate(foreign)
 
 
 # ---- exact Integer and Boolean values at the master -------------------------------------
 @pytest.mark.parametrize(("fmu", "name", "value", "says"), [
-    ("TetherSpacecraft", "mode", 1.99, "must be a whole number"),
-    ("RfSensor", "seed", 1.5, "must be a whole number"),
-    ("RfSensor", "seed", 2**32 + 1, "outside the fmi2Integer range"),
-    ("RfSensor", "seed", 1e30, "outside the fmi2Integer range"),
-    ("RfSensor", "seed", math.nan, "must be a whole number"),
-    ("PointingElectronics", "valid", 0.5, "must be true or false"),
-    ("PointingElectronics", "valid", 2, "must be true or false"),
+    ("TetherSpacecraft", "mode", 1.99, "is not a whole number"),
+    ("RfSensor", "seed", 1.5, "is not a whole number"),
+    ("RfSensor", "seed", 2**32 + 1, "outside the 32-bit fmi2Integer range"),
+    ("RfSensor", "seed", 1e30, "outside the 32-bit fmi2Integer range"),
+    ("RfSensor", "seed", math.nan, "is not finite"),
+    ("PointingElectronics", "valid", 0.5, "is not a Boolean"),
+    ("PointingElectronics", "valid", 2, "is not a Boolean"),
 ])
 def test_integer_and_boolean_values_are_exact_at_the_master(fmu, name, value, says):
     """Found: mode = 1.99 ran stationkeeping (truncated) while the CSV recorded 1.99; a seed
@@ -254,3 +270,20 @@ def test_whole_floats_are_accepted_as_integers():
         inst.set({"seed": 7.0})
         inst.initialize()
         assert inst.get(["seed"]) == [7.0]
+
+
+def test_outputs_during_initialisation_follow_the_parameters():
+    """Found by the property tests: an output read in initialisation mode built the core,
+    and a parameter set afterwards did not reach the outputs until exit."""
+    with Instance("AttitudeRamp", "init") as inst:
+        assert inst.call("setupExperiment", None, 2.0) == OK
+        assert inst.call("enterInitializationMode") == OK
+        assert inst.get(["attitude"]) == [0.0]
+        inst.set({"rate": 0.25})
+        assert inst.get(["attitude"]) == [0.5]
+    with Instance("BoomMode", "init") as inst:
+        assert inst.call("enterInitializationMode") == OK
+        inst.set({"drive_torque": 1.0})
+        first = inst.get(["tip_angular_acceleration"])
+        inst.set({"modal_slope": 2 * 1.7320508075688772})
+        assert inst.get(["tip_angular_acceleration"])[0] == pytest.approx(4 * first[0])

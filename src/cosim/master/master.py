@@ -75,6 +75,18 @@ class MasterSettings:
         return out
 
 
+class RunFailedError(Exception):
+    """An FMU failed after the first macro step. `columns` hold what was recorded before
+    the failing call; `metadata["failed"]` gives the time (the start of the failing
+    step, or the output instant whose values could not be read), the instance and the
+    FMU's message."""
+
+    def __init__(self, error: Exception, columns: dict[str, np.ndarray], metadata: dict):
+        failed = metadata["failed"]
+        super().__init__(f"failed at t = {failed['time']:g} s: {error}")
+        self.error, self.columns, self.metadata = error, columns, metadata
+
+
 class _Reader:
     """One batch of outputs (one FMI get call), into connections idx."""
 
@@ -156,10 +168,13 @@ HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
 class _Batch:
     """One input batch of one instance in one micro step, with each value's rule."""
 
-    __slots__ = ("idx", "rules", "uniform", "writer")
+    __slots__ = ("fractions", "idx", "rules", "uniform", "writer")
 
-    def __init__(self, writer: _Writer, rules: list[int]):
+    def __init__(self, writer: _Writer, rules: list[int], fractions: list[float]):
+        """fractions: for FRESH_MIDPOINT, where the target's step midpoint lies in the
+        source's step just taken (0.5 when both step alike)."""
         self.writer, self.rules, self.idx = writer, rules, writer.idx
+        self.fractions = fractions
         self.uniform = rules[0] if len(set(rules)) == 1 else None
 
     def values(self, current: list, slope: list, when: list, fresh: list | None,
@@ -169,7 +184,7 @@ class _Batch:
         if self.uniform == EXTRAPOLATE:
             return [current[i] + slope[i] * (t_mid - when[i]) for i in self.idx]
         out = []
-        for rule, i in zip(self.rules, self.idx, strict=True):
+        for rule, i, fraction in zip(self.rules, self.idx, self.fractions, strict=True):
             if rule == HOLD:
                 out.append(current[i])
             elif rule == EXTRAPOLATE:
@@ -177,7 +192,7 @@ class _Batch:
             elif rule == FRESH:
                 out.append(fresh[i])
             else:
-                out.append(0.5 * (current[i] + fresh[i]))
+                out.append(current[i] + (fresh[i] - current[i]) * fraction)
         return out
 
 
@@ -241,18 +256,24 @@ class Master:
         for name in due:
             ports = self.ports[name]
             batches = []
+            h = s.macro_step / s.substeps.get(name, 1)
             for writer in ports.writers:
-                rules = []
+                rules, fractions = [], []
                 for i in writer.idx:
+                    source = self.connections[i].source
                     if self.discrete[i]:
                         rules.append(HOLD)  # it changes only at the ends of steps
-                    elif seidel and self.connections[i].source in stepped:
+                    elif seidel and source in stepped:
                         rules.append(FRESH_MIDPOINT if linear else FRESH)
                     else:
                         rules.append(EXTRAPOLATE if linear else HOLD)
-                batches.append(_Batch(writer, rules))
-            turns.append(_Turn(name, self.system.instances[name].calls.do_step,
-                               s.macro_step / s.substeps.get(name, 1), batches, ports))
+                    # the source stepped from the same instant: this step's midpoint, as a
+                    # fraction of the source's step (not 0.5 when the rates differ)
+                    h_source = s.macro_step / s.substeps.get(source, 1)
+                    fractions.append(0.5 * h / h_source)
+                batches.append(_Batch(writer, rules, fractions))
+            turns.append(_Turn(name, self.system.instances[name].calls.do_step, h, batches,
+                               ports))
             stepped.add(name)
         return _MicroStep([self.ports[n] for n in due] if j else [], turns)
 
@@ -413,7 +434,9 @@ class Master:
                                                                       dict]:
         """Run to stop_time; record (instance, variable) every output_interval (a whole
         number of macro steps). progress(t) returning False stops the run early (what
-        was recorded is kept and the metadata says so)."""
+        was recorded is kept and the metadata says so). An FMU failing a later macro step
+        raises RunFailedError with what was recorded before it; failing the first, the FMI
+        error itself."""
         H = self.settings.macro_step
         steps, every = self.check_run(stop_time, record, output_interval, start_time)
         read = self._recorder(record)
@@ -429,33 +452,44 @@ class Master:
         times, rows = [], []
         started = clock.perf_counter()
         interrupted = False
+        failure: Exception | None = None
+        failed: dict | bool = False
         for k in range(steps + 1):
             t = start_time + k * H
-            if k % every == 0:
-                times.append(t)
-                rows.append(read())
-            if k == steps:
-                break
-            if progress is not None and not progress(t):
-                interrupted = True
-                break
             try:
+                if k % every == 0:
+                    row = read()  # before the time: a failed read records neither
+                    times.append(t)
+                    rows.append(row)
+                if k == steps:
+                    break
+                if progress is not None and not progress(t):
+                    interrupted = True
+                    break
                 new = self.step(t, at_t, before)
             except Exception as error:
-                raise explained(error, self.system.instances.values()) from None
+                error = explained(error, self.system.instances.values())
+                if k == 0:  # nothing computed yet: the FMU refused the set-up
+                    raise error from None
+                failure = error
+                failed = {"time": t, "instance": getattr(error, "instance", None),
+                          "message": str(error)}
+                break
             before, at_t = at_t, new
-        if progress is not None and not interrupted:
+        if progress is not None and not interrupted and failure is None:
             progress(start_time + steps * H)
         data = np.array(rows, float).reshape(len(rows), len(record))
         columns = {"time": np.array(times)}
         columns |= {f"{n}.{v}": data[:, i] for i, (n, v) in enumerate(record)}
         metadata = {"settings": asdict(self.settings), "start_time": start_time,
                     "stop_time": stop_time, "reached_time": float(times[-1]),
-                    "interrupted": interrupted,
+                    "interrupted": interrupted, "failed": failed,
                     "wall_time_s": round(clock.perf_counter() - started, 3),
                     "executor": "C" if self.executor is not None else "Python",
                     "iterations": self.iterations_total,
                     "unconverged_steps": self.unconverged_steps,
                     "connections": [str(c) for c in self.connections],
                     "order": self.system.order}
+        if failure is not None:
+            raise RunFailedError(failure, columns, metadata)
         return columns, metadata
