@@ -596,7 +596,8 @@ def test_serialized_states_round_trip(pair):
     state = fmi2FMUstate()
     saved = a.get_state(state)
     size = ctypes.c_size_t()
-    assert a.call("fmi2SerializedFMUstateSize", state, ctypes.byref(size)) == OK
+    assert a.call("fmi2SerializedFMUstateSize", state, ctypes.byref(size)) == OK, [
+        m for instance in pair for m in instance.logger.messages]
     data = (ctypes.c_char * size.value)()
     assert a.call("fmi2SerializeFMUstate", state, data, size) == OK
     expected = a.step(3)

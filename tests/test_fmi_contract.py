@@ -287,3 +287,26 @@ def test_outputs_during_initialisation_follow_the_parameters():
         first = inst.get(["tip_angular_acceleration"])
         inst.set({"modal_slope": 2 * 1.7320508075688772})
         assert inst.get(["tip_angular_acceleration"])[0] == pytest.approx(4 * first[0])
+
+
+def test_two_extractions_of_one_fmu_side_by_side(tmp_path):
+    """Found while merging: a second extraction of one FMU replaced the bundle's modules
+    that the first one's live instances used. Their states could no longer be serialized
+    (their classes were not those in sys.modules), and the class-wide shim path sent the
+    first instance's failures to the second one's shim (fmi2OK for a refused call)."""
+    from fmpy import extract
+
+    folders = [extract(str(fmu_path("BoomMode")), str(tmp_path / name)) for name in "xy"]
+    first = FmuInstance(fmu_path("BoomMode"), "first", unzipped=folders[0])
+    second = FmuInstance(fmu_path("BoomMode"), "second", unzipped=folders[1])
+    with first, second:
+        first.initialize()
+        second.initialize()
+        state = first.slave.getFMUstate()
+        assert len(first.slave.serializeFMUstate(state)) > 0
+        first.slave.freeFMUstate(state)
+        with pytest.raises(FMICallException) as info:
+            first.step(1.0, 0.02)  # not the current communication point
+        assert info.value.status == ERROR
+        first.step(0.0, 0.02)
+        second.step(0.0, 0.02)

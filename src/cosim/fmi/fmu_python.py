@@ -86,22 +86,26 @@ def missing_requirements(resources: str) -> list[str]:
 
 def forget_foreign_modules(resources: str) -> None:
     """Drop the FMU's bundled package and slave module from sys.modules if they were
-    imported from a folder other than `resources`: a host that extracted this FMU before
-    (and perhaps deleted it) must not hand this instance that copy."""
+    imported from a folder that is gone: a host that extracted this FMU before and deleted
+    that copy (FMPy's simulate_fmu does) must not hand this instance stale modules.
+
+    A copy from another extraction that still exists is kept: the digest in the bundle's
+    name says its code is this one, and replacing modules that live instances use would
+    leave their objects with classes no longer in sys.modules (pickling their states, for
+    fmi2SerializeFMUstate, then fails)."""
     try:
         with open(os.path.join(resources, SLAVE_MODULE), encoding="utf-8") as file:
             module = file.read().strip()
         bundles = [name for name in os.listdir(resources) if name.startswith(BUNDLE_PREFIX)]
     except OSError:
         return
-    here = os.path.realpath(resources) + os.sep
-    for name, loaded in list(sys.modules.items()):
-        owned = name == module or any(name == b or name.startswith(b + ".") for b in bundles)
-        if not owned:
-            continue
-        file = getattr(loaded, "__file__", None) or ""
-        if not os.path.realpath(file).startswith(here):
-            del sys.modules[name]
+    owned = [name for name in sys.modules
+             if name == module or any(name == b or name.startswith(b + ".") for b in bundles)]
+    files = [getattr(sys.modules[name], "__file__", None) or "" for name in owned]
+    if all(os.path.exists(file) for file in files):
+        return
+    for name in owned:  # one copy is gone: forget them all, or the two would mix
+        del sys.modules[name]
 
 
 def add_sites(text: str) -> None:

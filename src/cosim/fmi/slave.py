@@ -172,10 +172,12 @@ class CosimSlave(Fmi2Slave):
         self.stop_time: float | None = None
         self.time = 0.0  # the current communication point
         self.core: Any = None
-        # the shim of this FMU (all instances of a model share it): the static state
-        # (de)serializers flag their failures through it too
-        type(self)._shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
-                            / f"{self.modelName}.so")
+        # this instance's shim; the class keeps every one, for its (de)serializers, which
+        # have no instance: two extractions of one FMU share the class, and flagging a shim
+        # that is not in a call does nothing (it clears its flag when a call starts)
+        self._shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
+                      / f"{self.modelName}.so")
+        type(self)._shims = getattr(type(self), "_shims", frozenset()) | {self._shim}
 
     @property
     def initialized(self) -> bool:
@@ -405,11 +407,16 @@ class CosimSlave(Fmi2Slave):
         self.restore_core(state["core"])
 
     @classmethod
+    def _flag_all_shims(cls) -> None:
+        for shim in getattr(cls, "_shims", ()):
+            flag_failure(shim)
+
+    @classmethod
     def _fmu_state_to_bytes(cls, state) -> bytes:
         try:
             payload = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
         except Exception:  # never an exception into pythonfmu: it would be fmi2Fatal
-            flag_failure(getattr(cls, "_shim", Path("none")))
+            cls._flag_all_shims()
             return b""
         return STATE_MAGIC + hashlib.sha256(payload).digest() + payload
 
@@ -431,7 +438,7 @@ class CosimSlave(Fmi2Slave):
         problem = problem or state_problem(state, cls.__name__)
         if problem is None:
             return state
-        flag_failure(getattr(cls, "_shim", Path("none")))
+        cls._flag_all_shims()
         return {"model": cls.__name__, "refused": problem}
 
     # ---- FMI calls with checks ----------------------------------------------------------

@@ -1019,13 +1019,22 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     return status;
 }
 
+/* The Python side serializes in a class method, with no instance to log through: a
+ * failure is said here. */
+static fmi2Status said_if_failed(Instance *self, const char *call, fmi2Status status) {
+    if (status >= fmi2Error)
+        say(&self->host, self->name, fmi2Error, "%s: the state could not be serialized", call);
+    return status;
+}
+
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state,
                                              size_t *size) {
     Instance *self = c;
     if (self == NULL || size == NULL) return fmi2Error;
     if (state == NULL || !registered(self, state))
         return refuse_state(self, "fmi2SerializedFMUstateSize", state);
-    return inner_fmi2SerializedFMUstateSize(c, ((State *)state)->inner, size);
+    return said_if_failed(self, "fmi2SerializedFMUstateSize",
+                          inner_fmi2SerializedFMUstateSize(c, ((State *)state)->inner, size));
 }
 
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
@@ -1034,7 +1043,8 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi
     if (self == NULL || (bytes == NULL && size > 0)) return fmi2Error;
     if (state == NULL || !registered(self, state))
         return refuse_state(self, "fmi2SerializeFMUstate", state);
-    return inner_fmi2SerializeFMUstate(c, ((State *)state)->inner, bytes, size);
+    return said_if_failed(self, "fmi2SerializeFMUstate",
+                          inner_fmi2SerializeFMUstate(c, ((State *)state)->inner, bytes, size));
 }
 
 EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
