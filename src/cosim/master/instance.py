@@ -229,8 +229,10 @@ class FmuInstance:
             v = self.variable(name)
             refs, vals = by_type.setdefault(v.type, ([], []))
             refs.append(v.valueReference)
-            # exactly, or ValueError: ctypes would truncate 1.99 and wrap 2^32 + 1
-            vals.append(typed_value(v.type, value, f"{self.name}.{name}"))
+            # Integers and Booleans exactly, or ValueError: ctypes would truncate 1.99 and
+            # wrap 2^32 + 1. A Real goes as it is: the FMU refuses a non-finite one itself.
+            vals.append(float(value) if v.type == "Real"
+                        else typed_value(v.type, value, f"{self.name}.{name}"))
         for kind, (refs, vals) in by_type.items():
             getattr(self.slave, f"set{kind}")(refs, vals)
 

@@ -16,8 +16,13 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
-    study = subparsers.add_parser("study", help="run a study (sweep, Monte Carlo) on Dask")
-    study.add_argument("study_file", metavar="STUDY.toml")
+    study = subparsers.add_parser(
+        "study", help="run a study (sweep, Monte Carlo) on Dask",
+        description="Run every missing run of a study (orchestration/studies/*.toml) on "
+        "Dask: a local cluster of one-thread workers, or an existing scheduler. Results go "
+        "to OUTPUT/NAME/ as each run ends; running it again runs only what is missing.")
+    study.add_argument("study_file", metavar="STUDY.toml",
+                       help="the study file (TOML: scenario, design, seeds, metrics)")
     study.add_argument("--workers", type=int, default=None,
                        help="local worker processes (default: one per core)")
     study.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -26,8 +31,12 @@ def register(subparsers) -> None:
                        help="parent folder of the study's folder (default results)")
     study.add_argument("--no-progress", action="store_true", help="no progress bar")
     study.set_defaults(func=run_study_command)
-    plot = subparsers.add_parser("study-plot", help="draw a study's results again")
-    plot.add_argument("results", metavar="RESULTS")
+    plot = subparsers.add_parser(
+        "study-plot", help="draw a study's results again",
+        description="Draw the figures of a study's results folder again (the picture "
+        "that fits the study: boundary, map or percentiles).")
+    plot.add_argument("results", metavar="RESULTS",
+                      help="the study's results folder (OUTPUT/NAME)")
     plot.set_defaults(func=plot_command)
 
 
