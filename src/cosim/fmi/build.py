@@ -48,6 +48,8 @@ BASE_MODULES = ["__init__.py", "constants.py", "native.py", "vector.py", "fmi/__
 CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
 SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
+BRIDGE_SOURCE = Path(__file__).with_name("bridge.c")
+BRIDGE_BINARY = "cosim_bridge.so"  # the shim's default inner library (docs/fmi-bridge.md)
 FMU_PYTHON = Path(__file__).with_name("fmu_python.py")  # the shim's Python half
 PYTHON_RECORD = "cosim_python.txt"  # in resources: the interpreter the shim starts
 BUNDLE_PREFIX = "cosim_fmu_"  # as fmu_python.BUNDLE_PREFIX
@@ -140,9 +142,19 @@ def compile_shim(output: Path) -> Path:
                                   libraries=("-ldl", "-lpthread"))
 
 
-def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
-    """Put the status shim in front of pythonfmu's binary: pythonfmu's becomes
-    pythonfmu_export.so, the shim takes the model identifier's name."""
+def compile_bridge(output: Path) -> Path:
+    """cosim's bridge into Python: Python's headers, no link to libpython (the host has it,
+    as for pythonfmu's binary)."""
+    return native.compile_library(BRIDGE_SOURCE, output,
+                                  flags=("-std=gnu11", "-fvisibility=hidden", "-pthread",
+                                         f"-I{sysconfig.get_paths()['include']}"),
+                                  libraries=("-lm",))
+
+
+def install_shim(fmu: Path, model_identifier: str, shim: Path, bridge: Path) -> None:
+    """Put the status shim in front of the two bridges into Python: pythonfmu's binary
+    becomes pythonfmu_export.so, cosim's is cosim_bridge.so, the shim takes the model
+    identifier's name."""
     binary = f"binaries/{PLATFORM}/{model_identifier}.so"
     rewritten = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(rewritten, "w",
@@ -151,6 +163,7 @@ def install_shim(fmu: Path, model_identifier: str, shim: Path) -> None:
             data = source.read(item)
             if item.filename == binary:
                 target.writestr(f"binaries/{PLATFORM}/pythonfmu_export.so", data)
+                target.write(bridge, f"binaries/{PLATFORM}/{BRIDGE_BINARY}")
                 target.write(shim, binary)
             else:
                 target.writestr(item, data)
@@ -172,7 +185,8 @@ def build(name: str, out_dir: Path, spec: FmuSpec | None = None,
         finally:
             sys.path.remove(tmp)
             forget_bundle(files[0].name, script.stem)
-        install_shim(Path(fmu), name, compile_shim(Path(tmp) / "shim.so"))
+        install_shim(Path(fmu), name, compile_shim(Path(tmp) / "shim.so"),
+                     compile_bridge(Path(tmp) / BRIDGE_BINARY))
         return Path(fmu)
 
 

@@ -24,7 +24,10 @@
  *    the FMU's requirements import, and forgets bundled modules imported from another
  *    extraction. Any failure: NULL, and one message to the host's logger saying what was
  *    looked for, what is missing, what to set.
- * 4. pythonfmu's binary is loaded and instantiated with logging on and this library's
+ * 4. The bridge into Python is loaded: cosim's (cosim_bridge.so, bridge.c) unless the
+ *    environment says COSIM_FMU_BRIDGE=pythonfmu (pythonfmu's binary, pythonfmu_export.so,
+ *    kept for comparison); read once, when the first instance loads it; any other value
+ *    is refused with a message. It is instantiated with logging on and this library's
  *    logger: error and fatal messages always reach the host's logger, others as the
  *    host's loggingOn flag and fmi2SetDebugLogging categories say.
  *
@@ -688,12 +691,27 @@ __attribute__((destructor)) static void unload_inner(void) {
     inner = NULL;
 }
 
-/* Loads pythonfmu's library (once Python is there); NULL with the reason in `why`. */
+/* The bridge's file name, from COSIM_FMU_BRIDGE (docs/fmi-bridge.md); NULL if unknown. */
+static const char *inner_name(void) {
+    const char *choice = getenv("COSIM_FMU_BRIDGE");
+    if (choice == NULL || *choice == '\0' || strcmp(choice, "cosim") == 0)
+        return "cosim_bridge.so";
+    if (strcmp(choice, "pythonfmu") == 0) return "pythonfmu_export.so";
+    return NULL;
+}
+
+/* Loads the bridge into Python (once Python is there); NULL with the reason in `why`. */
 static void *load_inner(char *why, size_t size) {
     Dl_info info;
     char path[PATH_MAX];
     char *slash;
+    const char *file = inner_name();
     if (inner != NULL) return inner;
+    if (file == NULL) {
+        snprintf(why, size, "COSIM_FMU_BRIDGE=%s: set it to cosim (the default) or "
+                 "pythonfmu", getenv("COSIM_FMU_BRIDGE"));
+        return NULL;
+    }
     if (!dladdr((void *)&cosim_fmi_flag_error, &info) || info.dli_fname == NULL) {
         snprintf(why, size, "cannot find the FMU's own binary");
         return NULL;
@@ -704,7 +722,7 @@ static void *load_inner(char *why, size_t size) {
         snprintf(why, size, "cannot find the FMU's binary folder from %s", path);
         return NULL;
     }
-    snprintf(slash + 1, sizeof path - (size_t)(slash + 1 - path), "pythonfmu_export.so");
+    snprintf(slash + 1, sizeof path - (size_t)(slash + 1 - path), "%s", file);
     inner = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (inner == NULL) {
         snprintf(why, size, "cannot load %s: %s", path, dlerror());
@@ -1001,13 +1019,22 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     return status;
 }
 
+/* The Python side serializes in a class method, with no instance to log through: a
+ * failure is said here. */
+static fmi2Status said_if_failed(Instance *self, const char *call, fmi2Status status) {
+    if (status >= fmi2Error)
+        say(&self->host, self->name, fmi2Error, "%s: the state could not be serialized", call);
+    return status;
+}
+
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state,
                                              size_t *size) {
     Instance *self = c;
     if (self == NULL || size == NULL) return fmi2Error;
     if (state == NULL || !registered(self, state))
         return refuse_state(self, "fmi2SerializedFMUstateSize", state);
-    return inner_fmi2SerializedFMUstateSize(c, ((State *)state)->inner, size);
+    return said_if_failed(self, "fmi2SerializedFMUstateSize",
+                          inner_fmi2SerializedFMUstateSize(c, ((State *)state)->inner, size));
 }
 
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
@@ -1016,7 +1043,8 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi
     if (self == NULL || (bytes == NULL && size > 0)) return fmi2Error;
     if (state == NULL || !registered(self, state))
         return refuse_state(self, "fmi2SerializeFMUstate", state);
-    return inner_fmi2SerializeFMUstate(c, ((State *)state)->inner, bytes, size);
+    return said_if_failed(self, "fmi2SerializeFMUstate",
+                          inner_fmi2SerializeFMUstate(c, ((State *)state)->inner, bytes, size));
 }
 
 EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
