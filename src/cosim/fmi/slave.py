@@ -131,7 +131,7 @@ def state_problem(state: Any, model: str) -> str | None:
         return f"a state of {state['model']}, not of {model}"
     if "refused" in state:
         return state["refused"]
-    missing = {"mode", "time", "start_time", "stop_time", "values", "core"} - set(state)
+    missing = {"mode", "time", "start_time", "values", "core"} - set(state)
     return f"the state lacks {', '.join(sorted(missing))}" if missing else None
 
 
@@ -169,7 +169,6 @@ class CosimSlave(Fmi2Slave):
         self._setters: dict[str, dict[int, tuple[Callable, Callable]]] = {k: {} for k in kinds}
         self.mode = INSTANTIATED
         self.start_time = 0.0
-        self.stop_time: float | None = None
         self.time = 0.0  # the current communication point
         self.core: Any = None
         # this instance's shim; the class keeps every one, for its (de)serializers, which
@@ -338,8 +337,7 @@ class CosimSlave(Fmi2Slave):
         if stop_time is not None and not (math.isfinite(stop_time) and stop_time >= start_time):
             self.reject(f"setupExperiment: stop time {stop_time} must be finite and not "
                         f"before the start time {start_time}")
-        self.start_time = self.time = start_time
-        self.stop_time = stop_time
+        self.start_time = self.time = start_time  # the stop time is checked, not needed
 
     def enter_initialization_mode(self) -> None:
         self.require_mode("enterInitializationMode", INSTANTIATED)
@@ -393,7 +391,7 @@ class CosimSlave(Fmi2Slave):
         values = {(kind, vr): self._getters[kind][vr]()
                   for kind, setters in self._setters.items() for vr in setters}
         return {"model": self.modelName, "mode": self.mode, "time": self.time,
-                "start_time": self.start_time, "stop_time": self.stop_time,
+                "start_time": self.start_time,
                 "values": values, "core": self.save_core()}
 
     def _set_fmu_state(self, state):
@@ -403,7 +401,7 @@ class CosimSlave(Fmi2Slave):
         for (kind, vr), value in state["values"].items():
             self._setters[kind][vr][1](value)  # checked when first set
         self.mode, self.time = state["mode"], state["time"]
-        self.start_time, self.stop_time = state["start_time"], state["stop_time"]
+        self.start_time = state["start_time"]
         self.restore_core(state["core"])
 
     @classmethod
