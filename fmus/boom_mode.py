@@ -30,14 +30,14 @@ class BoomMode(CosimSlave):
                    "drive torque T_ac reacting on the tip (APM)")
         self.input("attitude_acceleration", *self.attribute(self, "attitude_acceleration"),
                    "rad/s2", "satellite angular acceleration w_s'")
-        self.output("modal_coordinate", lambda: float(self._core().x[0]), None,
+        self.output("modal_coordinate", lambda: float(self.core.x[0]), None,
                     "q, mass-normalised (kg^0.5 m)")
-        self.output("tip_rotation", lambda: self._core().tip_rotation, "rad", "beta = phi' q")
-        self.output("tip_displacement", lambda: self._core().tip_displacement, "m",
+        self.output("tip_rotation", self.of_core("tip_rotation"), "rad", "beta = phi' q")
+        self.output("tip_displacement", self.of_core("tip_displacement"), "m",
                     "delta = phi q")
         self.output("tip_angular_acceleration",
-                    lambda: self._core().tip_angular_acceleration(self.torque,
-                                                                  self.attitude_acceleration),
+                    lambda: self.core.tip_angular_acceleration(self.torque,
+                                                               self.attitude_acceleration),
                     "rad/s2", "beta'' = phi' q''",
                     depends_on=["drive_torque", "attitude_acceleration"])
 

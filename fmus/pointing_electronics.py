@@ -31,7 +31,7 @@ class PointingElectronics(CosimSlave):
                    "measured pointing error (RfSensor)")
         self.input("valid", *self.attribute(self, "valid"), None, "beacon valid (RfSensor)",
                    kind=Boolean)
-        self.output("drive_command", lambda: self._core().command, "rad",
+        self.output("drive_command", self.of_core("command"), "rad",
                     "drive angle command, from the sample before",
                     variability=Fmi2Variability.discrete)
 

@@ -29,9 +29,9 @@ class PointingMechanism(CosimSlave):
                    "drive angle command (APE)")
         self.input("tip_angular_acceleration", *self.attribute(self, "tip_acceleration"),
                    "rad/s2", "boom tip angular acceleration beta'' (BoomMode)")
-        self.output("drive_angle", lambda: self._core().angle, "rad", "drive angle theta_a")
-        self.output("drive_rate", lambda: self._core().rate, "rad/s", "drive rate")
-        self.output("drive_torque", lambda: self._core().torque(self.command), "N.m",
+        self.output("drive_angle", self.of_core("angle"), "rad", "drive angle theta_a")
+        self.output("drive_rate", self.of_core("rate"), "rad/s", "drive rate")
+        self.output("drive_torque", lambda: self.core.torque(self.command), "N.m",
                     "drive control torque T_ac", depends_on=["drive_command"])
 
     def build_core(self) -> Core:

@@ -37,18 +37,23 @@ class RfSensor(CosimSlave):
         for name, unit, text in INPUTS:
             self.input(name, *self.item(self.values, name), unit, text)
         inputs = [name for name, _, _ in INPUTS]
-        self.output("pointing_error", self._true_error, "rad", "true pointing error theta_p",
+        true_error, measured, valid = self.shared(self._sensor_outputs, 3)
+        self.output("pointing_error", true_error, "rad", "true pointing error theta_p",
                     depends_on=inputs)
-        self.output("measured_error", lambda: self._core().measured(self._true_error()),
-                    "rad", "measured pointing error (held while not valid)", depends_on=inputs)
-        self.output("valid", lambda: self._core().valid(self._true_error()), None,
-                    "beacon within the linear range", kind=Boolean, depends_on=inputs)
+        self.output("measured_error", measured, "rad",
+                    "measured pointing error (held while not valid)", depends_on=inputs)
+        self.output("valid", valid, None, "beacon within the linear range", kind=Boolean,
+                    depends_on=inputs)
 
-    def _true_error(self) -> float:
-        return self._core().pointing_error(*self.values.values())
+    def _sensor_outputs(self) -> tuple[float, float, bool]:
+        """The three outputs, from one true error (they all follow from it)."""
+        core = self.core
+        error = core.pointing_error(*self.values.values())
+        return error, core.measured(error), core.valid(error)
 
     def build_core(self) -> Core:
         return Core(self.params)
 
     def advance(self, current_time: float, step_size: float) -> None:
-        self.core.step(step_size, self._true_error())
+        core = self.core
+        core.step(step_size, core.pointing_error(*self.values.values()))

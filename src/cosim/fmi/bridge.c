@@ -126,7 +126,18 @@ typedef struct {
     unsigned char *pending, *feedthrough, *output_kind;
     unsigned char *output_state;  /* FRESH, STALE (to read) or BAD (the thin path serves it) */
     unsigned char *wanted;        /* asked for since the last step: read after the next */
+    int *output_index;            /* -1, or the item of its getter's tuple (shared getters) */
+    unsigned char *eager;         /* feedthrough, asked for with no input set since the
+                                     step before: read with the step's outputs (the host
+                                     reads it before it sets inputs) */
+    unsigned char *eager_seen;    /* so asked for since the last step */
     int any_pending;
+    int set_since_step;           /* an input was set since the last doStep */
+    /* the step path of doStep: advance(t, h) when do_step's guard would let it through */
+    PyObject *advance, *step_failed, *time_name;
+    double time_tolerance;
+    double time;        /* the slave's current communication point, `time` */
+    int time_known;
 } Bridge;
 
 /* ---- logging ---------------------------------------------------------------------------- */
@@ -256,6 +267,14 @@ static void free_ports(Bridge *b) {
     free(b->wanted);
     free(b->feedthrough);
     free(b->output_kind);
+    free(b->output_index);
+    free(b->eager);
+    free(b->eager_seen);
+    Py_CLEAR(b->advance);
+    Py_CLEAR(b->step_failed);
+    b->output_index = NULL;
+    b->eager = b->eager_seen = NULL;
+    b->time_known = b->set_since_step = 0;
     b->input_slot = b->output_slot = NULL;
     b->stores = b->getters = NULL;
     b->input_value = b->output_value = NULL;
@@ -265,21 +284,30 @@ static void free_ports(Bridge *b) {
     b->any_pending = b->in_step = 0;
 }
 
-/* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough, kind),
- * ...)).
+/* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough, kind,
+ * index), ...)[, (advance, step_failed, time tolerance)]).
  * A slave without it, or with a table this code cannot read, takes the thin path only. */
 static void read_ports(Bridge *b) {
-    PyObject *ports, *inputs, *outputs;
+    PyObject *ports, *inputs, *outputs, *stepper = NULL;
     Py_ssize_t i, n_in, n_out;
     int max_vr = -1, ok = 1;
     free_ports(b);
     if (!PyObject_HasAttrString(b->slave, "_bridge_ports")) return;
     ports = PyObject_CallMethod(b->slave, "_bridge_ports", NULL);
-    if (ports == NULL || !PyArg_ParseTuple(ports, "lO!O!", &b->step_mode, &PyTuple_Type,
-                                           &inputs, &PyTuple_Type, &outputs)) {
+    if (ports == NULL || !PyArg_ParseTuple(ports, "lO!O!|O!", &b->step_mode, &PyTuple_Type,
+                                           &inputs, &PyTuple_Type, &outputs, &PyTuple_Type,
+                                           &stepper)) {
         PyErr_Clear();
         Py_XDECREF(ports);
         return;
+    }
+    if (stepper != NULL && PyArg_ParseTuple(stepper, "OOd", &b->advance, &b->step_failed,
+                                            &b->time_tolerance)) {
+        Py_INCREF(b->advance);
+        Py_INCREF(b->step_failed);
+    } else {
+        b->advance = b->step_failed = NULL;
+        PyErr_Clear();
     }
     n_in = PyTuple_GET_SIZE(inputs);
     n_out = PyTuple_GET_SIZE(outputs);
@@ -303,6 +331,9 @@ static void read_ports(Bridge *b) {
     b->wanted = calloc((size_t)n_out + 1, 1);
     b->output_kind = calloc((size_t)n_out + 1, 1);
     b->feedthrough = calloc((size_t)n_out + 1, 1);
+    b->output_index = calloc((size_t)n_out + 1, sizeof(int));
+    b->eager = calloc((size_t)n_out + 1, 1);
+    b->eager_seen = calloc((size_t)n_out + 1, 1);
     for (i = 0; i <= max_vr; i++) b->input_slot[i] = b->output_slot[i] = -1;
     for (i = 0; i < n_in; i++) {
         PyObject *row = PyTuple_GET_ITEM(inputs, i);
@@ -319,6 +350,8 @@ static void read_ports(Bridge *b) {
         b->feedthrough[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 2));
         b->output_kind[i] = (unsigned char)(PyTuple_GET_SIZE(row) > 3
                                             ? PyLong_AsLong(PyTuple_GET_ITEM(row, 3)) : REAL);
+        b->output_index[i] = PyTuple_GET_SIZE(row) > 4
+                                 ? (int)PyLong_AsLong(PyTuple_GET_ITEM(row, 4)) : -1;
         b->output_state[i] = STALE;
     }
     b->n_outputs = (size_t)n_out;
@@ -332,6 +365,15 @@ static void mark_stale(Bridge *b, int only_feedthrough) {
         if (!only_feedthrough || b->feedthrough[i]) b->output_state[i] = STALE;
 }
 
+/* The slave's communication point, for doStep's step path (GIL held). */
+static void read_time(Bridge *b) {
+    PyObject *time = b->advance ? PyObject_GetAttr(b->slave, b->time_name) : NULL;
+    b->time_known = time != NULL && PyFloat_Check(time);
+    if (b->time_known) b->time = PyFloat_AS_DOUBLE(time);
+    Py_XDECREF(time);
+    if (PyErr_Occurred()) PyErr_Clear();
+}
+
 static void read_mode(Bridge *b) {
     PyObject *mode;
     mark_stale(b, 0);
@@ -340,6 +382,7 @@ static void read_mode(Bridge *b) {
     b->in_step = mode != NULL && PyLong_Check(mode) && PyLong_AsLong(mode) == b->step_mode;
     Py_XDECREF(mode);
     if (PyErr_Occurred()) PyErr_Clear();
+    read_time(b);
 }
 
 /* Store the pending inputs in the slave, in slot order (GIL held). */
@@ -381,21 +424,43 @@ static double converted(PyObject *result, int kind) {
 /* Read the stale outputs the host wants from the slave (GIL held). A getter that fails or
  * gives a non-finite value leaves its slot to the thin path (BAD); what getters log here is
  * dropped (the thin path logs it if the host asks for that output). */
-static void read_outputs(Bridge *b, int skip_feedthrough) {
+static void keep_output(Bridge *b, size_t i, PyObject *result) {
+    double value = result != NULL ? converted(result, b->output_kind[i]) : NAN;
+    if (PyErr_Occurred()) PyErr_Clear();
+    b->output_value[i] = value;
+    b->output_state[i] = isfinite(value) ? FRESH : BAD;
+}
+
+/* A shared getter's outputs, all of them from one call: those not asked for too, as they
+ * come for free and are as current as the others (GIL held). */
+static void read_shared(Bridge *b, PyObject *getter) {
+    size_t j;
+    PyObject *result = PyObject_CallNoArgs(getter);
+    if (result != NULL && !PyTuple_Check(result)) Py_CLEAR(result);
+    if (PyErr_Occurred()) PyErr_Clear();
+    for (j = 0; j < b->n_outputs; j++) {
+        int index = b->output_index[j];
+        if (b->getters[j] != getter || b->output_state[j] != STALE) continue;
+        keep_output(b, j, result != NULL && index < PyTuple_GET_SIZE(result)
+                              ? PyTuple_GET_ITEM(result, index) : NULL);
+    }
+    Py_XDECREF(result);
+}
+
+static void read_outputs(Bridge *b, int after_step) {
     size_t i;
     Py_ssize_t queued = b->log_queue && PyList_Check(b->log_queue)
                             ? PyList_GET_SIZE(b->log_queue) : 0;
     for (i = 0; i < b->n_outputs; i++) {
-        PyObject *result;
-        double value;
         if (!b->wanted[i] || b->output_state[i] != STALE) continue;
-        if (skip_feedthrough && b->feedthrough[i]) continue;
-        result = PyObject_CallNoArgs(b->getters[i]);
-        value = result ? converted(result, b->output_kind[i]) : NAN;
-        Py_XDECREF(result);
-        if (PyErr_Occurred()) PyErr_Clear();
-        b->output_value[i] = value;
-        b->output_state[i] = isfinite(value) ? FRESH : BAD;
+        if (after_step && b->feedthrough[i] && !b->eager[i]) continue;
+        if (b->output_index[i] < 0) {
+            PyObject *result = PyObject_CallNoArgs(b->getters[i]);
+            keep_output(b, i, result);
+            Py_XDECREF(result);
+        } else {
+            read_shared(b, b->getters[i]);
+        }
     }
     if (b->log_queue && PyList_Check(b->log_queue) && PyList_GET_SIZE(b->log_queue) > queued)
         PyList_SetSlice(b->log_queue, queued, PyList_GET_SIZE(b->log_queue), NULL);
@@ -406,6 +471,7 @@ static void read_outputs(Bridge *b, int skip_feedthrough) {
  * failure logged in *status. Pending inputs are stored first. (GIL held) */
 static PyObject *call(Bridge *b, int m, PyObject *args, fmi2Status *status) {
     PyObject *result;
+    if (m >= M_SET_REAL && m <= M_SET_STRING) b->set_since_step = 1;
     *status = store_pending(b);
     result = args ? PyObject_Call(b->method[m], args, NULL) : PyObject_CallNoArgs(b->method[m]);
     Py_XDECREF(args);
@@ -473,6 +539,7 @@ static void drop_slave(Bridge *b) {
     for (m = 0; m < N_METHODS; m++) Py_CLEAR(b->method[m]);
     Py_CLEAR(b->log_queue);
     Py_CLEAR(b->strings);
+    Py_CLEAR(b->time_name);
     Py_CLEAR(b->slave);
 }
 
@@ -494,6 +561,8 @@ static int make_slave(Bridge *b) {
     queue = PyObject_CallMethod(b->slave, "_get_log_queue", NULL);
     if (queue == NULL) return 0;
     b->log_queue = queue;
+    if (b->time_name == NULL && (b->time_name = PyUnicode_InternFromString("time")) == NULL)
+        return 0;
     read_ports(b);
     read_mode(b);
     return 1;
@@ -621,29 +690,79 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c) {
     return status;
 }
 
+/* May doStep take the step path? Exactly when do_step's guard lets the step through: step
+ * mode, 0 < h < inf, t at the current communication point (within the slave's tolerance). */
+static int step_path_allowed(const Bridge *b, double t, double h) {
+    return b->in_step && b->advance != NULL && b->time_known && h > 0 && h < INFINITY &&
+           fabs(t - b->time) <= b->time_tolerance * fmax(1.0, fabs(t));
+}
+
+/* The step path: advance(t, h), then time = t + h; a failure goes to the slave's
+ * _step_failed, as do_step's own would (GIL held). */
+static fmi2Status advance_slave(Bridge *b, PyObject *const args[2], double t, double h) {
+    fmi2Status status = fmi2OK;
+    PyObject *result = PyObject_Vectorcall(b->advance, args, 2, NULL);
+    if (result != NULL) {
+        PyObject *end = PyFloat_FromDouble(t + h);
+        if (end == NULL || PyObject_SetAttr(b->slave, b->time_name, end) < 0)
+            status = python_failed(b, "do_step");
+        else
+            b->time = t + h;
+        Py_XDECREF(end);
+        Py_DECREF(result);
+    } else if (PyErr_ExceptionMatches(PyExc_Exception)) {
+        PyObject *type, *value, *traceback, *failed[2];
+        PyErr_Fetch(&type, &value, &traceback);
+        PyErr_NormalizeException(&type, &value, &traceback);
+        failed[0] = args[0];
+        failed[1] = value ? value : Py_None;
+        result = PyObject_Vectorcall(b->step_failed, failed, 2, NULL);
+        if (result == NULL) status = python_failed(b, "do_step");
+        Py_XDECREF(result);
+        Py_XDECREF(type);
+        Py_XDECREF(value);
+        Py_XDECREF(traceback);
+    } else {
+        status = python_failed(b, "do_step");
+    }
+    return status;
+}
+
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
     Bridge *b = c;
     fmi2Status status;
     PyObject *args[2], *result;
-    int accepted = 0, fast = b->in_step;
+    int accepted = 0, in_step = b->in_step;
     PyGILState_STATE gil = PyGILState_Ensure();
     (void)noSetPrior;
     status = store_pending(b);
     args[0] = PyFloat_FromDouble(t);
     args[1] = PyFloat_FromDouble(h);
-    result = (args[0] && args[1]) ? PyObject_Vectorcall(b->method[M_DO_STEP], args, 2, NULL)
-                                  : NULL;
+    if (args[0] == NULL || args[1] == NULL) {
+        status = python_failed(b, "do_step");
+    } else if (step_path_allowed(b, t, h)) {
+        fmi2Status stepped = advance_slave(b, args, t, h);
+        if (stepped != fmi2OK) status = stepped;
+        accepted = 1;  /* as do_step's: a failure is the shim's flag, or an error status */
+    } else {
+        result = PyObject_Vectorcall(b->method[M_DO_STEP], args, 2, NULL);
+        if (result == NULL) {
+            status = python_failed(b, "do_step");
+        } else {
+            accepted = PyObject_IsTrue(result) == 1;
+            Py_DECREF(result);
+        }
+        read_time(b);
+    }
     Py_XDECREF(args[0]);
     Py_XDECREF(args[1]);
-    if (result == NULL) {
-        status = python_failed(b, "do_step");
-    } else {
-        accepted = PyObject_IsTrue(result) == 1;
-        Py_DECREF(result);
-    }
-    if (fast) {  /* a refused step changed nothing; reading again is harmless */
+    b->set_since_step = 0;
+    if (in_step) {  /* a refused step changed nothing; reading again is harmless */
         mark_stale(b, 0);
-        read_outputs(b, 1);  /* feedthrough: the host sets new inputs before it reads them */
+        memcpy(b->eager, b->eager_seen, b->n_outputs);
+        memset(b->eager_seen, 0, b->n_outputs);
+        /* not the feedthrough outputs the host reads only after it sets inputs */
+        read_outputs(b, 1);
         memset(b->wanted, 0, b->n_outputs);  /* from now on, what the host asks for again */
     } else {
         read_mode(b);
@@ -671,6 +790,7 @@ static int outputs_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, 
         int slot = vr[i] <= (unsigned)b->max_vr ? b->output_slot[vr[i]] : -1;
         if (slot < 0 || b->output_kind[slot] != kind) return 0;
         b->wanted[slot] = 1;
+        if (b->feedthrough[slot] && !b->set_since_step) b->eager_seen[slot] = 1;
         if (b->output_state[slot] == STALE || (b->any_pending && b->feedthrough[slot]))
             *stale = 1;
     }
@@ -792,7 +912,7 @@ static int buffer_inputs(Bridge *b, const fmi2ValueReference vr[], size_t n,
         b->input_value[slot] = value[i];
         b->pending[slot] = 1;
     }
-    if (n > 0) b->any_pending = 1;
+    if (n > 0) b->any_pending = b->set_since_step = 1;
     return 1;
 }
 

@@ -38,6 +38,7 @@ import ctypes
 import functools
 import hashlib
 import math
+import operator
 import pickle
 import warnings
 from collections.abc import Callable, Iterable
@@ -73,6 +74,20 @@ def one_of(*allowed: int) -> Check:
 
 class FmiCallError(Exception):
     """An FMI call was refused; the reason is already in the FMU's log."""
+
+
+class Shared:
+    """The getter of one of several outputs computed together: `function()` returns all of
+    them (a tuple), this output is item `index`. The cosim bridge calls `function` once for
+    all of them; called alone (pythonfmu's binary, the thin path), it computes them all."""
+
+    __slots__ = ("function", "index")
+
+    def __init__(self, function: Callable[[], tuple], index: int):
+        self.function, self.index = function, index
+
+    def __call__(self) -> Any:
+        return self.function()[self.index]
 
 
 SHIM_PLATFORM = "linux64"
@@ -163,6 +178,7 @@ class CosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._units: dict[str, str] = {}
         self._feedthrough: dict[str, list[str]] = {}
+        self._output_refs: set[int] = set()
         # value reference -> accessor, per type ("Real", ...): the hot path of get/set
         kinds = ("Real", "Integer", "Boolean", "String")
         self._getters: dict[str, dict[int, Callable[[], Any]]] = {k: {} for k in kinds}
@@ -240,11 +256,22 @@ class CosimSlave(Fmi2Slave):
         which counts at several calls per step."""
         return functools.partial(getattr, owner, name), functools.partial(setattr, owner, name)
 
+    def of_core(self, name: str) -> Callable[[], Any]:
+        """Getter of the core's attribute `name`: a built-in call, no Python frame. The
+        getters run only with the core built (`_core()` first, in get_real and _get)."""
+        return functools.partial(operator.attrgetter(f"core.{name}"), self)
+
+    @staticmethod
+    def shared(function: Callable[[], tuple], count: int) -> list[Shared]:
+        """Getters of `count` outputs that `function` computes together (see Shared)."""
+        return [Shared(function, index) for index in range(count)]
+
     @staticmethod
     def item(mapping: Any, key: Any) -> tuple[Callable[[], Any], Callable[[Any], None]]:
-        """Getter and setter of mapping[key] (a dict or a list kept in place)."""
-        return (functools.partial(mapping.__getitem__, key),
-                functools.partial(mapping.__setitem__, key))
+        """Getter and setter of mapping[key] (a dict or a list kept in place). operator's
+        functions, not the bound __setitem__: a partial calls them without a tuple."""
+        return (functools.partial(operator.getitem, mapping, key),
+                functools.partial(operator.setitem, mapping, key))
 
     def output(self, name: str, getter: Callable[[], Any], unit: str | None, description: str,
                kind: type = Real, depends_on: Iterable[str] = (),
@@ -252,9 +279,11 @@ class CosimSlave(Fmi2Slave):
         if variability is None:
             variability = (Fmi2Variability.continuous if kind is Real
                            else Fmi2Variability.discrete)
-        self._register(kind(name, causality=Fmi2Causality.output, variability=variability,
-                            description=description, getter=getter), unit)
+        variable = kind(name, causality=Fmi2Causality.output, variability=variability,
+                        description=description, getter=getter)
+        self._register(variable, unit)
         self._feedthrough[name] = list(depends_on)
+        self._output_refs.add(variable.value_reference)
 
     def _register(self, variable, unit: str | None,
                   validate: Callable[[Any], Any] | None = None,
@@ -362,11 +391,16 @@ class CosimSlave(Fmi2Slave):
                 self.check_step(current_time, step_size)
             self.advance(current_time, step_size)  # atomic: a failure changes nothing
             self.time = current_time + step_size
-        except (ValueError, RuntimeError, ArithmeticError) as error:  # the model's failure
-            self._fail("do_step", self._refusal(f"doStep at t = {current_time} s: {error}"))
         except Exception as error:
-            self._fail("do_step", error)
+            self._step_failed(current_time, error)
         return True  # the shim turns a flagged failure into fmi2Error
+
+    def _step_failed(self, current_time: float, error: Exception) -> None:
+        """doStep at current_time failed with `error` (the instance is as it was): log it,
+        flag it. The bridge calls this too, when `advance` raised on its step path."""
+        if isinstance(error, (ValueError, RuntimeError, ArithmeticError)):  # the model's
+            error = self._refusal(f"doStep at t = {current_time} s: {error}")
+        self._fail("do_step", error)
 
     def check_step(self, current_time: float, step_size: float) -> None:
         """Refuse a doStep the state machine or the communication point does not allow."""
@@ -471,6 +505,8 @@ class CosimSlave(Fmi2Slave):
         try:
             if self.mode == INSTANTIATED:
                 self._check_readable("Real")
+            if self.core is None and not self._output_refs.isdisjoint(vrs):
+                self._core()  # output getters read the core (of_core)
             getters = self._getters["Real"]
             values = [float(getters[vr]()) for vr in vrs]
             if not math.isfinite(sum(values)):  # one test for all; then find the culprit
@@ -486,6 +522,8 @@ class CosimSlave(Fmi2Slave):
         try:
             if self.mode == INSTANTIATED:
                 self._check_readable(kind)
+            if self.core is None and not self._output_refs.isdisjoint(vrs):
+                self._core()  # output getters read the core (of_core)
             getters = self._getters[kind]
             return [convert(getters[vr]()) for vr in vrs]
         except Exception as error:
@@ -541,19 +579,33 @@ class CosimSlave(Fmi2Slave):
 
     # ---- the cosim bridge's step path (bridge.c) ----------------------------------------
     def _bridge_ports(self) -> tuple:
-        """What the bridge may buffer in step mode: (the value of `mode` in step mode,
-        ((vr, store), ...) for the Real inputs whose only check is finiteness, which the
-        bridge checks, and ((vr, getter, has direct feedthrough, kind), ...) for the outputs,
-        kind 0 Real, 1 Integer, 2 Boolean). The bridge calls the stores before the step and
-        the getters after it, converting as get_real/_get do; anything else, and any value
-        these refuse, goes through the methods above."""
+        """What the bridge may do without the methods above, in step mode:
+        - the value of `mode` in step mode;
+        - ((vr, store), ...): the Real inputs whose only check is finiteness, which the
+          bridge checks; it calls the stores before the next call that can see them;
+        - ((vr, getter, has direct feedthrough, kind, index), ...): the outputs, kind 0
+          Real, 1 Integer, 2 Boolean; index -1, or the item of a Shared getter's tuple (then
+          getter is its function, called once for all its outputs). The bridge calls the
+          getters after a step, converting as get_real/_get do;
+        - (advance, _step_failed, TIME_TOLERANCE): a doStep that do_step's guard would let
+          through (step mode, 0 < h < inf, at the current communication point `time`, the
+          bridge keeping it) calls `advance`, then sets `time`; a failure goes to
+          `_step_failed`, as in do_step.
+        Anything else, and any value these refuse, goes through the methods above."""
         inputs = tuple((vr, store) for vr, (validate, store) in self._setters["Real"].items()
                        if validate is None and self.vars[vr].causality == Fmi2Causality.input)
-        outputs = tuple((vr, getter, bool(self._feedthrough[self.vars[vr].name]), kind)
-                        for kind, name in enumerate(("Real", "Integer", "Boolean"))
-                        for vr, getter in self._getters[name].items()
-                        if self.vars[vr].causality == Fmi2Causality.output)
-        return STEP, inputs, outputs
+        outputs = []
+        for kind, name in enumerate(("Real", "Integer", "Boolean")):
+            for vr, getter in self._getters[name].items():
+                if self.vars[vr].causality != Fmi2Causality.output:
+                    continue
+                feedthrough = bool(self._feedthrough[self.vars[vr].name])
+                if isinstance(getter, Shared):
+                    outputs.append((vr, getter.function, feedthrough, kind, getter.index))
+                else:
+                    outputs.append((vr, getter, feedthrough, kind, -1))
+        return (STEP, inputs, tuple(outputs),
+                (self.advance, self._step_failed, TIME_TOLERANCE))
 
     # ---- model description --------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
