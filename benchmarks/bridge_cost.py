@@ -10,10 +10,11 @@
 2. The mission's wall time (benchmarks/mission_wall.py's run, a fresh process each) with
    each bridge, interleaved, and the same cores stepped directly from Python in the
    mission's schedule with no FMI at all: the tether and the ACS every 0.1 s, the two
-   pointing loops every 0.02 s (tests/test_mission.py's Loop: noise off, attitude held),
-   nothing recorded. The mission's time is the master's run (the FMUs loaded and
-   initialised already: what grows with the simulated time); the whole scenario run, with
-   loading, is shown beside it. The run's ratio to the direct stepping is the FMI tax.
+   pointing loops every 0.02 s (tests/test_mission.py's Loop, with the mission's sensor
+   noise and seeds; the attitude held over the macro step), nothing recorded. The
+   mission's time is the master's run (the FMUs loaded and initialised already: what grows
+   with the simulated time); the whole scenario run, with loading, is shown beside it. The
+   run's ratio to the direct stepping is the FMI tax.
 
 Prints the tables and writes benchmarks/results/bridge_cost.json.
 
@@ -48,8 +49,9 @@ H = 0.01
 DIRECT = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
-from test_mission import Loop
+from test_mission import SUBREFLECTOR, Loop
 from cosim.adcs.attitude_control import AcsParameters, AttitudeController
+from cosim.adcs.rf_sensor import RfSensor
 from cosim.tether import TetherModel, TetherParameters
 
 stop_time, macro, loop_steps = float(sys.argv[1]), 0.1, 5
@@ -57,6 +59,8 @@ start = time.perf_counter()
 tether = TetherModel(TetherParameters(alpha=0.7))
 acs = AttitudeController(AcsParameters())
 loops = {"roll": Loop(), "pitch": Loop()}
+for seed, loop in zip((2, 1), loops.values()):  # the mission's sensors: with their noise
+    loop.sensor = RfSensor(SUBREFLECTOR.sensor(seed=seed))
 for k in range(round(stop_time / macro)):
     t = k * macro
     att = tether.outputs().attitude

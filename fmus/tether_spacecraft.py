@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import operator
+
 from pythonfmu.default_experiment import DefaultExperiment
 
 from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative, one_of, positive
@@ -39,6 +41,11 @@ PARAMETERS = [
 ]
 
 
+ANGLES = ("roll", "pitch", "yaw")
+ATTITUDE = (*ANGLES, *(f"rate_{name}" for name in ANGLES))  # the Attitude fields, in order
+ATTITUDE_OF = operator.attrgetter(*(f"attitude.{name}" for name in ATTITUDE))  # Outputs ->
+
+
 class TetherSpacecraft(CosimSlave):
     author = "cosim"
     description = ("Spacecraft B with a lumped-mass tether deployed by a rate law "
@@ -65,7 +72,8 @@ class TetherSpacecraft(CosimSlave):
         self._declare_outputs()
 
     def _declare_outputs(self) -> None:
-        out = self._outputs
+        def out():
+            return self.core.outputs()  # computed once per step by the core
         self.output("tension", lambda: out().tension, "N", "tether tension at the exit")
         self.output("length", lambda: out().length, "m", "deployed length l")
         self.output("length_rate", lambda: out().length_rate, "m/s", "deployment rate dl/dt")
@@ -84,22 +92,24 @@ class TetherSpacecraft(CosimSlave):
         for axis in range(3):
             self.output(f"omega_{axis + 1}", lambda a=axis: out().omega[a], "rad/s",
                         f"inertial angular velocity of B, b{axis + 1}")
-        for name in ("roll", "pitch", "yaw"):
-            self.output(f"att_{name}", lambda n=name: getattr(out().attitude, n), "rad",
+        # the attitude feeds the ACS and the pointing loops: its six values in one call
+        attitude = iter(self.shared(self._attitude, len(ATTITUDE)))
+        for name in ANGLES:
+            self.output(f"att_{name}", next(attitude), "rad",
                         f"{name} of B relative to LVLH (3-2-1: pitch, roll, yaw)")
-        for name in ("roll", "pitch", "yaw"):
-            self.output(f"rate_{name}", lambda n=name: getattr(out().attitude, f"rate_{n}"),
-                        "rad/s", f"{name} rate of B relative to LVLH, body axis")
+        for name in ANGLES:
+            self.output(f"rate_{name}", next(attitude), "rad/s",
+                        f"{name} rate of B relative to LVLH, body axis")
         for axis, text in enumerate(("zenith", "along-track", "orbit normal")):
             self.output(f"payload_lvlh_{axis + 1}", lambda a=axis: out().payload_lvlh[a], "m",
                         f"payload position relative to C, LVLH {text}")
 
+    def _attitude(self) -> tuple[float, ...]:
+        return ATTITUDE_OF(self.core.outputs())
+
     # ---- the core -----------------------------------------------------------------------
     def build_core(self) -> TetherModel:
         return TetherModel(self.params)
-
-    def _outputs(self):
-        return self._core().outputs()
 
     def advance(self, current_time: float, step_size: float) -> None:
         # the model's clock starts at the experiment's start time: the deployment begins then

@@ -19,6 +19,8 @@ import pytest
 from conftest import BRIDGES, ROOT, fmu_path
 from fmi_contract import CASES, ERROR, OK, Instance
 
+from cosim.adcs.rf_sensor import RfSensor as RfSensorCore
+from cosim.adcs.rf_sensor import RfSensorParameters
 from cosim.master import FmuInstance
 
 ORCHESTRATION = ROOT / "orchestration"
@@ -215,3 +217,24 @@ def test_a_host_without_python_runs_the_fmu_on_both_bridges(tmp_path):
                               md.guid, (folder / "resources").as_uri()], env=env,
                              capture_output=True, text=True, timeout=300)
         assert run.returncode == 0, f"{bridge}: status {run.returncode}: {run.stderr[-2000:]}"
+
+
+def test_feedthrough_outputs_follow_inputs_set_after_an_eager_read(fmu_bridge):
+    """cosim's bridge reads a feedthrough output with the step once the host reads it
+    before setting inputs. An input set after that read must still reach the next read:
+    here the rf sensor's pointing error, read after each step and again after a new
+    attitude, against the core's formula, on both bridges."""
+    core = RfSensorCore(RfSensorParameters())
+    with Instance("RfSensor", "eager") as inst:
+        inst.setup()
+        error, valid = inst.refs(["pointing_error"])[0], inst.refs(["valid"])[0]
+        attitude = 0.0
+        for k in range(6):
+            assert inst.call("doStep", k * 0.02, 0.02) == OK
+            after_step = inst.slave.getReal([error])[0]  # no input set since the step
+            assert after_step == core.pointing_error(attitude, 0.0, 0.0, 0.0)
+            attitude = 1e-4 * (k + 1) * (-1) ** k
+            inst.set({"attitude": attitude})
+            assert inst.slave.getReal([error])[0] == core.pointing_error(attitude, 0.0, 0.0,
+                                                                         0.0)
+            assert inst.slave.getBoolean([valid])[0] == core.valid(attitude)

@@ -12,16 +12,22 @@
  *    hosts may call from threads Python never saw (libcosim's workers).
  *
  * 2. The step path. A slave that offers `_bridge_ports()` (cosim.fmi.slave.CosimSlave does)
- *    gives its Real inputs whose only check is finiteness (value reference and store
- *    function) and its outputs (value reference, getter, direct feedthrough or not, type:
- *    Real, Integer or Boolean).
+ *    gives its Real inputs whose only check is finiteness (value reference and store: a
+ *    function, or an object and the attribute or item to set), its outputs (value
+ *    reference, getter, direct feedthrough or not, type: Real, Integer or Boolean, and the
+ *    item when the getter is shared: one call gives several outputs), and its step
+ *    (advance, its failure handler, the time tolerance of do_step's guard).
  *    In step mode:
  *    - fmi2SetReal on such inputs with finite values stores them in a C buffer, marked
  *      pending: no Python, no GIL;
- *    - fmi2DoStep enters Python once: it stores the pending inputs, calls do_step, and then
- *      calls the getters of the outputs the host asked for since the last step (a master
- *      asks for the same ones at every step), keeping the values in a C buffer; not those
- *      with direct feedthrough, which a master reads after it has set the next inputs;
+ *    - fmi2DoStep enters Python once: it stores the pending inputs and, if do_step's guard
+ *      would let the step through (checked here, with the slave's time kept here too),
+ *      calls advance and sets the slave's time; otherwise do_step, which refuses it. Then
+ *      it calls the getters of the outputs the host asked for since the last step (a
+ *      master asks for the same ones at every step), keeping the values in a C buffer:
+ *      those with direct feedthrough only if the host read them, in the step before, with
+ *      no input set since the step (then it reads them before it sets inputs); a shared
+ *      getter fills all its outputs;
  *    - fmi2GetReal/Integer/Boolean on outputs are served from that buffer, no Python, no
  *      GIL (a Real that is not finite is refused by the thin path). An output not
  *      read since the step (asked for the first time), or one with direct feedthrough asked
@@ -32,9 +38,10 @@
  *    output whose getter failed or gave a non-finite value (the slow call then refuses it
  *    with the slave's own message), other types, other modes, FMU states. Before any thin
  *    call the pending inputs are stored, and after one that may change the slave the
- *    buffered outputs are marked stale and the slave's mode read again, so the order of
- *    calls the slave sees is the host's order, only its stores of inputs later (they are
- *    pure stores: FMI leaves an input's effect undefined until the next get or step).
+ *    buffered outputs are marked stale and the slave's mode and time read again, so the
+ *    order of calls the slave sees is the host's order, only its stores of inputs later
+ *    (they are pure stores: FMI leaves an input's effect undefined until the next get or
+ *    step) and its getters earlier or for outputs not asked for (they are pure reads).
  *    Messages the eager getter calls log are dropped: the host did not ask for them.
  *
  * 3. Failures. A Python exception that escapes a method is logged and the call returns
@@ -122,6 +129,9 @@ typedef struct {
     int *input_slot, *output_slot;  /* -1: not buffered */
     size_t n_inputs, n_outputs;
     PyObject **stores, **getters;
+    PyObject **store_keys;          /* NULL: stores[i] is called; else stores[i] is the
+                                       object whose attribute or item this key is */
+    unsigned char *store_items;     /* 1: an item, 0: an attribute */
     double *input_value, *output_value;
     unsigned char *pending, *feedthrough, *output_kind;
     unsigned char *output_state;  /* FRESH, STALE (to read) or BAD (the thin path serves it) */
@@ -254,11 +264,16 @@ static PyObject *find_class(const char *resources) {
 /* ---- the step path's buffers ----------------------------------------------------------- */
 static void free_ports(Bridge *b) {
     size_t i;
-    for (i = 0; i < b->n_inputs; i++) Py_XDECREF(b->stores[i]);
+    for (i = 0; i < b->n_inputs; i++) {
+        Py_XDECREF(b->stores[i]);
+        Py_XDECREF(b->store_keys[i]);
+    }
     for (i = 0; i < b->n_outputs; i++) Py_XDECREF(b->getters[i]);
     free(b->input_slot);
     free(b->output_slot);
     free(b->stores);
+    free(b->store_keys);
+    free(b->store_items);
     free(b->getters);
     free(b->input_value);
     free(b->output_value);
@@ -276,7 +291,8 @@ static void free_ports(Bridge *b) {
     b->eager = b->eager_seen = NULL;
     b->time_known = b->set_since_step = 0;
     b->input_slot = b->output_slot = NULL;
-    b->stores = b->getters = NULL;
+    b->stores = b->getters = b->store_keys = NULL;
+    b->store_items = NULL;
     b->input_value = b->output_value = NULL;
     b->pending = b->output_state = b->wanted = b->feedthrough = b->output_kind = NULL;
     b->n_inputs = b->n_outputs = 0;
@@ -323,6 +339,8 @@ static void read_ports(Bridge *b) {
     b->input_slot = malloc(sizeof(int) * (size_t)(max_vr + 1));
     b->output_slot = malloc(sizeof(int) * (size_t)(max_vr + 1));
     b->stores = calloc((size_t)n_in + 1, sizeof(PyObject *));
+    b->store_keys = calloc((size_t)n_in + 1, sizeof(PyObject *));
+    b->store_items = calloc((size_t)n_in + 1, 1);
     b->getters = calloc((size_t)n_out + 1, sizeof(PyObject *));
     b->input_value = calloc((size_t)n_in + 1, sizeof(double));
     b->output_value = calloc((size_t)n_out + 1, sizeof(double));
@@ -338,8 +356,11 @@ static void read_ports(Bridge *b) {
     for (i = 0; i < n_in; i++) {
         PyObject *row = PyTuple_GET_ITEM(inputs, i);
         b->input_slot[PyLong_AsLong(PyTuple_GET_ITEM(row, 0))] = (int)i;
-        b->stores[i] = PyTuple_GET_ITEM(row, 1);
-        Py_INCREF(b->stores[i]);
+        b->stores[i] = Py_NewRef(PyTuple_GET_ITEM(row, 1));
+        if (PyTuple_GET_SIZE(row) > 3) {  /* (vr, object, key, item): a plain store */
+            b->store_keys[i] = Py_NewRef(PyTuple_GET_ITEM(row, 2));
+            b->store_items[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 3));
+        }
     }
     b->n_inputs = (size_t)n_in;
     for (i = 0; i < n_out; i++) {
@@ -395,7 +416,14 @@ static fmi2Status store_pending(Bridge *b) {
         if (!b->pending[i]) continue;
         b->pending[i] = 0;
         value = PyFloat_FromDouble(b->input_value[i]);
-        result = value ? PyObject_CallOneArg(b->stores[i], value) : NULL;
+        if (value == NULL || b->store_keys[i] == NULL) {
+            result = value ? PyObject_CallOneArg(b->stores[i], value) : NULL;
+        } else {
+            int failed = b->store_items[i]
+                             ? PyObject_SetItem(b->stores[i], b->store_keys[i], value)
+                             : PyObject_SetAttr(b->stores[i], b->store_keys[i], value);
+            result = failed ? NULL : Py_NewRef(Py_None);
+        }
         Py_XDECREF(value);
         if (result == NULL) status = python_failed(b, "storing an input");
         Py_XDECREF(result);

@@ -163,6 +163,17 @@ def flag_failure(shim: Path) -> bool:
     return True
 
 
+def _plain_store(store: Callable[[Any], None]) -> tuple:
+    """(owner, name, False) for attribute's store, (mapping, key, True) for item's,
+    else (store,)."""
+    if isinstance(store, functools.partial) and len(store.args) == 2 and not store.keywords:
+        if store.func is setattr:
+            return (*store.args, False)
+        if store.func is operator.setitem:
+            return (*store.args, True)
+    return (store,)
+
+
 class CosimSlave(Fmi2Slave):
     """Subclasses declare ports in __init__ and say how to build their core (`build_core`,
     from the parameters, when initialisation ends) and how to step it (`advance`)."""
@@ -582,7 +593,9 @@ class CosimSlave(Fmi2Slave):
         """What the bridge may do without the methods above, in step mode:
         - the value of `mode` in step mode;
         - ((vr, store), ...): the Real inputs whose only check is finiteness, which the
-          bridge checks; it calls the stores before the next call that can see them;
+          bridge checks; it calls the stores before the next call that can see them. A
+          store of `attribute` or `item` comes as (vr, owner, name or key, is an item): the
+          bridge sets it itself;
         - ((vr, getter, has direct feedthrough, kind, index), ...): the outputs, kind 0
           Real, 1 Integer, 2 Boolean; index -1, or the item of a Shared getter's tuple (then
           getter is its function, called once for all its outputs). The bridge calls the
@@ -592,7 +605,8 @@ class CosimSlave(Fmi2Slave):
           bridge keeping it) calls `advance`, then sets `time`; a failure goes to
           `_step_failed`, as in do_step.
         Anything else, and any value these refuse, goes through the methods above."""
-        inputs = tuple((vr, store) for vr, (validate, store) in self._setters["Real"].items()
+        inputs = tuple((vr, *_plain_store(store))
+                       for vr, (validate, store) in self._setters["Real"].items()
                        if validate is None and self.vars[vr].causality == Fmi2Causality.input)
         outputs = []
         for kind, name in enumerate(("Real", "Integer", "Boolean")):

@@ -20,6 +20,9 @@
  *   PROP_READ b    read batch b into values
  *   END            every connection's value is new at t + H
  * A batch not changed since it was last written is not written again.
+ *
+ * cosim_read_row reads a run's recorded outputs: batches whose `connections` are the
+ * row's columns, one call for the whole row.
  */
 #include <stddef.h>
 
@@ -184,3 +187,17 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
     return 0;
 }
 
+
+/* The recorder's row: read each of the n batches into row[its connections]. Returns 0, or
+ * the FMI status (>= fmi2Discard) of the read that failed, with *failed_at its batch. */
+int cosim_read_row(const Executor *x, const Batch *batches, int n, double *row, int *failed_at) {
+    int i, status;
+    for (i = 0; i < n; i++) {
+        status = read_into(x, &batches[i], row);
+        if (status > 1) {
+            *failed_at = i;
+            return status;
+        }
+    }
+    return 0;
+}

@@ -12,6 +12,7 @@ no executor and the master runs its Python loop.
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Callable
 from ctypes import POINTER, c_double, c_int, c_uint, c_void_p
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -67,6 +68,9 @@ def library() -> ctypes.CDLL | None:
         if _library is not None:
             _library.cosim_macro_step.restype = c_int
             _library.cosim_macro_step.argtypes = [POINTER(_Executor), c_double, POINTER(c_int)]
+            _library.cosim_read_row.restype = c_int
+            _library.cosim_read_row.argtypes = [POINTER(_Executor), POINTER(_Batch), c_int,
+                                                POINTER(c_double), POINTER(c_int)]
     return _library
 
 
@@ -104,6 +108,7 @@ class NativeExecutor:
 
         batches: list[_Batch] = []
         self._batch_kinds: list[str] = []
+        self._number = number
         # per writer (by id): whether it was written, and what
         self._written: dict[int, np.ndarray] = {}
         self._last: dict[int, np.ndarray] = {}
@@ -182,6 +187,35 @@ class NativeExecutor:
             return None
         lib = library()
         return None if lib is None else cls(master, lib)
+
+    def recorder(self, groups: list[tuple[str, str, list[int], list[int]]],
+                 size: int) -> Callable[[], list[float]]:
+        """A function returning a row of `size` recorded values in one call into C: groups
+        are (instance, kind, value references, the row's columns)."""
+        batches = (_Batch * max(1, len(groups)))()
+        for b, (name, kind, refs, cols) in zip(batches, groups, strict=False):
+            ref_array, col_array = _ints(refs, c_uint), _ints(cols)
+            b.instance, b.kind, b.count = self._number[name], KIND_CODE[kind], len(refs)
+            b.refs, b.connections = ref_array, col_array
+            self._keep += [ref_array, col_array]
+        longest = max([len(refs) for _, _, refs, _ in groups], default=0)
+        if longest > len(self._real_buffer):  # read_into goes through these buffers
+            self._real_buffer = np.zeros(longest)
+            self._int_buffer = np.zeros(longest, np.int32)
+            self.state.real_buffer = _pointer(self._real_buffer)
+            self.state.int_buffer = _pointer(self._int_buffer, c_int)
+        self._keep.append(batches)
+        row = np.zeros(max(1, size))
+        row_pointer, failed, count = _pointer(row), c_int(-1), len(groups)
+        read_row, state = self._lib.cosim_read_row, ctypes.byref(self.state)
+
+        def read() -> list[float]:
+            status = read_row(state, batches, count, row_pointer, ctypes.byref(failed))
+            if status:
+                raise FMICallException(function=f"fmi2Get{groups[failed.value][1]}",
+                                       status=status)
+            return row[:size].tolist()
+        return read
 
     def forget(self) -> None:
         """Write every batch at its next turn (the FMUs' inputs may have changed)."""

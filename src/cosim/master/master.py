@@ -390,16 +390,19 @@ class Master:
     # ---- a run --------------------------------------------------------------------------
     def _recorder(self, record: list[tuple[str, str]]):
         """A function returning the recorded values now: one get call per instance and
-        type."""
+        type (all of them in one call into C with the executor)."""
         groups: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
         for k, (name, var) in enumerate(record):
             v = self.system.instances[name].variable(var)
             refs, cols = groups.setdefault((name, v.type), ([], []))
             refs.append(v.valueReference)
             cols.append(k)
+        size = len(record)
+        if self.executor is not None:
+            return self.executor.recorder([(name, kind, refs, cols) for (name, kind), (
+                refs, cols) in groups.items()], size)
         readers = [(self.system.instances[name].calls.getter(kind, refs), cols)
                    for (name, kind), (refs, cols) in groups.items()]
-        size = len(record)
 
         def read() -> list[float]:
             row = [0.0] * size
