@@ -204,17 +204,17 @@ class NativeExecutor:
             self._int_buffer = np.zeros(longest, np.int32)
             self.state.real_buffer = _pointer(self._real_buffer)
             self.state.int_buffer = _pointer(self._int_buffer, c_int)
-        self._keep.append(batches)
-        row = np.zeros(max(1, size))
-        row_pointer, failed, count = _pointer(row), c_int(-1), len(groups)
-        read_row, state = self._lib.cosim_read_row, ctypes.byref(self.state)
+        row, failed = (c_double * max(1, size))(), c_int(-1)
+        self._keep += [batches, row, failed]
+        read_row, state, at, count = (self._lib.cosim_read_row, ctypes.byref(self.state),
+                                      ctypes.byref(failed), len(groups))
 
         def read() -> list[float]:
-            status = read_row(state, batches, count, row_pointer, ctypes.byref(failed))
+            status = read_row(state, batches, count, row, at)
             if status:
                 raise FMICallException(function=f"fmi2Get{groups[failed.value][1]}",
                                        status=status)
-            return row[:size].tolist()
+            return row[:size]
         return read
 
     def forget(self) -> None:
