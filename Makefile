@@ -41,6 +41,8 @@ bench: fmus
 	$(PY) benchmarks/tether_cost.py
 	$(PY) benchmarks/master_overhead.py
 	$(PY) benchmarks/mission_wall.py
+	$(PY) benchmarks/bridge_cost.py
+	$(PY) benchmarks/bridge_instructions.py
 	$(PY) benchmarks/study_throughput.py
 
 clean:

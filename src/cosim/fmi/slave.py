@@ -6,7 +6,10 @@ variables continuous (FMPy refuses to load that), and has no units. `CosimSlave.
 writes all of that properly from what each FMU declares:
 
 - `parameter(...)`, `input(...)`, `output(...)` with SI units and descriptions;
-- `output(..., depends_on=[inputs])`: the direct feedthrough (default: none);
+- `output(..., depends_on=[inputs])`: the direct feedthrough (default: none). A getter
+  only reads: the cosim bridge may call it before the host asks, or for an output the host
+  did not ask for (docs/fmi-bridge.md). `of_core(name)` reads a core attribute without a
+  Python frame; `shared(function, n)` gives n outputs computed by one call;
 - every value set is checked (finite, in range); a bad one is refused, logged, and the
   call returns fmi2Error, leaving the FMU's state as it was.
 
