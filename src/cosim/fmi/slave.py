@@ -166,6 +166,22 @@ def flag_failure(shim: Path) -> bool:
     return True
 
 
+def _read(getters: dict[int, Callable[[], Any]], vrs, convert: type) -> list:
+    """The values of `vrs`, converted; a shared getter's function called once for all of
+    its outputs in the call (pythonfmu's binary reads every value through here)."""
+    values, shared = [], {}
+    for vr in vrs:
+        getter = getters[vr]
+        if type(getter) is Shared:
+            results = shared.get(getter.function)
+            if results is None:
+                results = shared[getter.function] = getter.function()
+            values.append(convert(results[getter.index]))
+        else:
+            values.append(convert(getter()))
+    return values
+
+
 def _plain_store(store: Callable[[Any], None]) -> tuple:
     """(owner, name, False) for attribute's store, (mapping, key, True) for item's,
     else (store,)."""
@@ -522,7 +538,7 @@ class CosimSlave(Fmi2Slave):
             if self.core is None and not self._output_refs.isdisjoint(vrs):
                 self._core()  # output getters read the core (of_core)
             getters = self._getters["Real"]
-            values = [float(getters[vr]()) for vr in vrs]
+            values = _read(getters, vrs, float)
             if not math.isfinite(sum(values)):  # one test for all; then find the culprit
                 for vr, value in zip(vrs, values, strict=True):
                     if not math.isfinite(value):
@@ -539,7 +555,7 @@ class CosimSlave(Fmi2Slave):
             if self.core is None and not self._output_refs.isdisjoint(vrs):
                 self._core()  # output getters read the core (of_core)
             getters = self._getters[kind]
-            return [convert(getters[vr]()) for vr in vrs]
+            return _read(getters, vrs, convert)
         except Exception as error:
             self._accessor_failed(f"get_{kind.lower()}", kind, vrs, error)
             return [convert()] * len(vrs)
