@@ -267,10 +267,17 @@ def test_a_late_fmu_failure_keeps_the_results_up_to_it(tmp_path):
     assert (tmp_path / "deployment_alpha0.7_fig2.png").is_file()
 
 
+# the command line with the bar shown at once: how fast a run reaches its failure does
+# not decide whether the bar showed before it (a faster bridge made it fail within the
+# bar's 0.5 s delay)
+COSIM_BAR_AT_ONCE = [sys.executable, "-c", "import sys; from cosim import cli; "
+                     "cli.Progress.DELAY = 0.0; sys.exit(cli.main(sys.argv[1:]))"]
+
+
 def test_the_error_line_is_not_glued_to_the_progress_bar(tmp_path):
     """A failure after the bar has shown: the message starts a line of its own."""
-    run = subprocess.run([*COSIM, "deployment", "--stop-time", "200", "--step", "0.005", "--set",
-                          "torque_1=200", "--output", str(tmp_path)],
+    run = subprocess.run([*COSIM_BAR_AT_ONCE, "deployment", "--stop-time", "200", "--step",
+                          "0.005", "--set", "torque_1=200", "--output", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 3, run.stderr
     assert "real time" in run.stderr  # the bar showed
