@@ -173,6 +173,10 @@ def main() -> None:
           f"(target 0.3), mission {wall['cosim'] / wall['pythonfmu']:.2f} (target 0.7); "
           f"FMI tax (mission's run / direct): {wall['cosim'] / wall['direct']:.2f} with cosim's, "
           f"{wall['pythonfmu'] / wall['direct']:.2f} with pythonfmu's (target 1.5)")
+    pairs = [c / d for c, d in zip(walls["cosim"], walls["direct"], strict=True)]
+    results["tax_per_pair"] = pairs
+    print(f"FMI tax per interleaved pair: median {statistics.median(pairs):.2f}, "
+          f"{min(pairs):.2f} to {max(pairs):.2f}")
     out = ROOT / "benchmarks" / "results" / "bridge_cost.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))
