@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 INSTALLED := $(VENV)/.installed
 FMU_DIR := build/fmus
-SOURCES := $(shell find src fmus -name '*.py' -o -name '*.c')
+SOURCES := $(shell find src fmus -name '*.py' -o -name '*.c' -o -name '*.h')
 FMUS_BUILT := $(FMU_DIR)/.built
 
 .PHONY: all setup fmus run test lint bench clean

@@ -90,7 +90,7 @@ class NativeExecutor:
         self._lib = lib
         self._keep: list = []  # every buffer the C side points into
         names = list(master.system.instances)
-        number = {n: k for k, n in enumerate(names)}
+        self._number = {n: k for k, n in enumerate(names)}
         n = len(master.connections)
         self.current, self.when, self.slope, self.fresh, self.values = (
             np.zeros(max(1, n)) for _ in range(5))
@@ -108,18 +108,13 @@ class NativeExecutor:
 
         batches: list[_Batch] = []
         self._batch_kinds: list[str] = []
-        self._number = number
         # per writer (by id): whether it was written, and what
         self._written: dict[int, np.ndarray] = {}
         self._last: dict[int, np.ndarray] = {}
 
         def batch(io: _Reader | _Writer, rules: list[int] | None = None,
                   fractions: list[float] | None = None) -> int:
-            b = _Batch(instance=number[io.instance], kind=KIND_CODE[io.kind],
-                       count=len(io.idx))
-            refs, idx = _ints(io.refs, c_uint), _ints(io.idx)
-            b.refs, b.connections = refs, idx
-            self._keep += [refs, idx]
+            b = self._new_batch(io.instance, io.kind, io.refs, io.idx)
             if rules is not None:
                 rule_array = _ints(rules)
                 fraction_array = (c_double * len(fractions))(*fractions)
@@ -144,9 +139,9 @@ class NativeExecutor:
             if seidel:
                 program.append((FRESH_COPY, 0))
             for turn in plan.turns:
-                program.append((TURN, number[turn.name]))
+                program.append((TURN, self._number[turn.name]))
                 program += [(WRITE, batch(b.writer, b.rules, b.fractions)) for b in turn.batches]
-                program.append((STEP, number[turn.name]))
+                program.append((STEP, self._number[turn.name]))
                 if seidel:
                     program += [(READ_FRESH, batch(r)) for r in turn.ports.readers]
         program.append((PROPAGATE, 0))
@@ -166,18 +161,34 @@ class NativeExecutor:
 
         self.batches = (_Batch * max(1, len(batches)))(*batches)
         flat = _ints([x for pair in program for x in pair])
-        longest = max([b.count for b in batches], default=1)
-        self._real_buffer = np.zeros(longest)
-        self._int_buffer = np.zeros(longest, np.int32)
         self._keep += [flat]
         self.state = _Executor(
             connection_count=n, micro_count=master._micro_count,
             macro_step=master.settings.macro_step, current=_pointer(self.current),
             when=_pointer(self.when), slope=_pointer(self.slope), fresh=_pointer(self.fresh),
             values=_pointer(self.values), instances=self.instances, batches=self.batches,
-            program=flat, program_length=len(program),
-            real_buffer=_pointer(self._real_buffer), int_buffer=_pointer(self._int_buffer, c_int))
+            program=flat, program_length=len(program))
+        self._real_buffer = np.zeros(0)
+        self._fit_buffers(max([b.count for b in batches], default=1))
         self._failed = c_int(-1)
+
+    def _new_batch(self, instance: str, kind: str, refs: list[int],
+                   connections: list[int]) -> _Batch:
+        """A batch of one instance's values of one type; `connections` index what the C
+        side reads into or writes from."""
+        b = _Batch(instance=self._number[instance], kind=KIND_CODE[kind], count=len(refs))
+        ref_array, connection_array = _ints(refs, c_uint), _ints(connections)
+        b.refs, b.connections = ref_array, connection_array
+        self._keep += [ref_array, connection_array]  # the C side points into them
+        return b
+
+    def _fit_buffers(self, longest: int) -> None:
+        """The buffers every batch is read and written through, for batches of `longest`."""
+        if longest > len(self._real_buffer):
+            self._real_buffer = np.zeros(longest)
+            self._int_buffer = np.zeros(longest, np.int32)
+            self.state.real_buffer = _pointer(self._real_buffer)
+            self.state.int_buffer = _pointer(self._int_buffer, c_int)
 
     @classmethod
     def create(cls, master: Master) -> NativeExecutor | None:
@@ -192,18 +203,8 @@ class NativeExecutor:
                  size: int) -> Callable[[], list[float]]:
         """A function returning a row of `size` recorded values in one call into C: groups
         are (instance, kind, value references, the row's columns)."""
-        batches = (_Batch * max(1, len(groups)))()
-        for b, (name, kind, refs, cols) in zip(batches, groups, strict=False):
-            ref_array, col_array = _ints(refs, c_uint), _ints(cols)
-            b.instance, b.kind, b.count = self._number[name], KIND_CODE[kind], len(refs)
-            b.refs, b.connections = ref_array, col_array
-            self._keep += [ref_array, col_array]
-        longest = max([len(refs) for _, _, refs, _ in groups], default=0)
-        if longest > len(self._real_buffer):  # read_into goes through these buffers
-            self._real_buffer = np.zeros(longest)
-            self._int_buffer = np.zeros(longest, np.int32)
-            self.state.real_buffer = _pointer(self._real_buffer)
-            self.state.int_buffer = _pointer(self._int_buffer, c_int)
+        batches = (_Batch * max(1, len(groups)))(*(self._new_batch(*group) for group in groups))
+        self._fit_buffers(max([len(refs) for _, _, refs, _ in groups], default=0))
         row, failed = (c_double * max(1, size))(), c_int(-1)
         self._keep += [batches, row, failed]
         read_row, state, at, count = (self._lib.cosim_read_row, ctypes.byref(self.state),
