@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FMU_DIR = ROOT / "build" / "fmus"
+# COSIM_FMU_DIR: FMUs built elsewhere (a second work tree, a session building in parallel)
+FMU_DIR = Path(os.environ.get("COSIM_FMU_DIR") or ROOT / "build" / "fmus")
 # The FMUs' bridges into Python, chosen by the status shim from COSIM_FMU_BRIDGE when it
 # first loads (docs/fmi-bridge.md): cosim's own (the default) and pythonfmu's
 BRIDGES = ("cosim", "pythonfmu")

@@ -29,12 +29,12 @@ from pathlib import Path
 import host_checks as hc
 import numpy as np
 import pytest
+from conftest import FMU_DIR, fmu_path
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate
 
 from cosim.fmi import build
 
 ROOT = Path(__file__).resolve().parents[1]
-FMU_DIR = ROOT / "build" / "fmus"
 NAMES = list(build.FMUS)
 ORCHESTRATION = ROOT / "orchestration"
 FRESH_RUNS = int(os.environ.get("COSIM_HOST_RUNS", "20"))
@@ -53,13 +53,6 @@ def host(tmp_path_factory) -> Path:
 def extracted(tmp_path_factory) -> dict[str, Path]:
     where = tmp_path_factory.mktemp("fmus")
     return {name: hc.extract(FMU_DIR / f"{name}.fmu", where / name) for name in NAMES}
-
-
-def fmu_path(name: str) -> Path:
-    path = FMU_DIR / f"{name}.fmu"
-    if not path.is_file():
-        pytest.skip(f"{path} not built (make fmus)")
-    return path
 
 
 # ---- the C host -------------------------------------------------------------------------
