@@ -1,21 +1,35 @@
 """C parts of the project (the tether kernel, the master's executor, the FMU status shim):
-compiled with the machine's C compiler, beside their source, on first use.
+compiled with the machine's C compiler.
 
-A library is rebuilt when it is missing or older than its source (and its folder is
-writable: inside an unpacked FMU it is prebuilt). It is written atomically, so a
-half-written library is never loaded by a process racing this one.
+Libraries are written atomically, so a half-written library is never loaded by a process
+racing this one.
+
+- The tether kernel, which FMUs ship, is named by `content_hash` (its source's bytes and
+  the compile flags) and never rebuilt inside an FMU (cosim.tether.kernel). Each content is
+  loaded once per process, whichever copy of cosim asks (`load_once`): a host that extracts
+  one FMU many times maps one library.
+- `load` (the master's executor, only in the source tree) builds a library beside its
+  source when it is missing or older than the source.
 """
 
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
 import shutil
 import subprocess
+import sys
+import threading
+import types
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared"]
+# A module no copy of cosim renames, so every copy in a process (the source tree's, each
+# FMU's cosim_fmu_<digest>) finds the same libraries in it
+REGISTRY = "cosim_native_libraries"
 
 
 def compiler() -> str:
@@ -53,3 +67,39 @@ def load(source: Path, library: Path, what: str) -> ctypes.CDLL | None:
         warnings.warn(f"{what} unavailable ({detail}); using the Python version",
                       RuntimeWarning, stacklevel=3)
         return None
+
+
+def content_hash(source: Path, flags: tuple[str, ...] = (),
+                 libraries: tuple[str, ...] = ("-lm",)) -> str:
+    """SHA-256 (hex) of what `compile_library(source, ..., flags, libraries)` builds from:
+    the compile flags and the source's bytes. File times play no part."""
+    hashed = hashlib.sha256()
+    hashed.update("\0".join(["flags", *CFLAGS, *flags, "libraries", *libraries]).encode())
+    hashed.update(b"\0source\0" + source.read_bytes())
+    return hashed.hexdigest()
+
+
+def _registry() -> types.ModuleType:
+    registry = sys.modules.get(REGISTRY)
+    if registry is None:
+        fresh = types.ModuleType(REGISTRY, "Compiled libraries loaded in this process, by "
+                                           "content hash (cosim.native.load_once)")
+        fresh.libraries = {}  # type: ignore[attr-defined]
+        fresh.lock = threading.Lock()  # type: ignore[attr-defined]
+        registry = sys.modules.setdefault(REGISTRY, fresh)
+    return registry
+
+
+def load_once(key: str, open_library: Callable[[], ctypes.CDLL]) -> ctypes.CDLL:
+    """The library loaded in this process under `key` (a content hash), by any copy of
+    cosim; `open_library` is called only when there is none yet (and may raise).
+
+    A library stays mapped until the process ends (ctypes never unloads one), so loading
+    the same content again from each new extraction of an FMU would map one more copy per
+    load. The first copy stays usable when its file is deleted."""
+    registry = _registry()
+    with registry.lock:
+        library = registry.libraries.get(key)
+        if library is None:
+            library = registry.libraries[key] = open_library()
+        return library

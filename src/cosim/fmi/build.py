@@ -121,7 +121,7 @@ def stage(spec: FmuSpec, where: Path, script: Path) -> tuple[Path, list[Path]]:
     package = where / f"{BUNDLE_PREFIX}{name}"
     for relative in bundled_sources():
         copy_renamed(PACKAGE / relative, package / relative, package.name)
-    tether_kernel.build(package / "tether" / tether_kernel.LIBRARY.name)
+    tether_kernel.build(package / "tether")  # _kernel-<hash of kernel.c and flags>.so
     staged_script = where / "script" / f"{script.stem}_{name}.py"
     copy_renamed(script, staged_script, package.name)
     requirements = where / "requirements.txt"
