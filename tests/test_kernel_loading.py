@@ -1,7 +1,7 @@
 """The TetherSpacecraft FMU runs its shipped compiled kernel (issue 15, items 5 and 7).
 
-Each run is a fresh Python process hosting the FMU through FMPy (cosim.master.FmuInstance),
-on folders this test extracted: a host without a C compiler runs at full speed, file times
+Each run is a fresh Python process hosting the FMU through FMPy's FMU2Slave, on folders
+this test extracted: a host without a C compiler runs at full speed, file times
 never make the FMU rebuild its kernel, a damaged kernel is a refusal that says why, and
 three extractions of one kernel map one library in the process.
 """
@@ -23,25 +23,46 @@ STEP = 20.0  # s of simulated deployment in one doStep
 KERNEL_MESSAGE = "tether kernel"
 
 HOST = r"""
-import json, re, shutil, sys, time
-from pathlib import Path
+import json, os, re, shutil, sys, time
+from ctypes import byref
 
-from cosim.master import FmuInstance
+from fmpy import calloc, free, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
+
+log = []
+def logger(component, instance, status, category, message):
+    log.append(f"{status}: {message.decode(errors='replace')}")
+callbacks = fmi2CallbackFunctions()
+callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+addLoggerProxy(byref(callbacks))
 
 fmu, step, delete, folders = sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4:]
+description = read_model_description(fmu)
 runs = []
 for index, folder in enumerate(folders):
-    instance = FmuInstance(fmu, f"run{index}", unzipped=Path(folder))
+    log.clear()
+    slave = FMU2Slave(guid=description.guid, unzipDirectory=folder, instanceName=f"run{index}",
+                      modelIdentifier=description.coSimulation.modelIdentifier)
+    run = {}
     try:
-        instance.initialize()
+        slave.instantiate(callbacks=callbacks, loggingOn=True)
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
         start = time.perf_counter()
-        instance.step(0.0, step)
-        runs.append({"step": time.perf_counter() - start})
+        slave.doStep(0.0, step)
+        run["step"] = time.perf_counter() - start
+        slave.terminate()
     except Exception as error:
-        runs.append({"error": f"{type(error).__name__}: {error}"})
-    finally:
-        runs[-1]["log"] = [f"{m.status}: {m.message}" for m in instance.log]
-        instance.free()
+        run["error"] = f"{type(error).__name__}: {error}: " + " | ".join(log)
+    run["log"] = list(log)
+    runs.append(run)
+    if slave.component:
+        slave.freeInstance()
     if delete == "delete":  # as FMPy's simulate_fmu does
         shutil.rmtree(folder)
 mapped = set()
@@ -52,7 +73,8 @@ for line in open("/proc/self/maps"):
 kernels = [module for name, module in sys.modules.items()
            if re.fullmatch(r"cosim_fmu_\w+\.tether\.kernel", name)]
 status = [getattr(module, "status", lambda: "no status")() for module in kernels]
-print(json.dumps({"runs": runs, "mapped": sorted(mapped), "status": status}))
+print(json.dumps({"runs": runs, "mapped": sorted(mapped), "status": status}), flush=True)
+os._exit(0)  # FMPy's logger proxy and the FMUs hold raw pointers: no teardown
 """
 
 

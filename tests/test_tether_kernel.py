@@ -134,7 +134,7 @@ def test_an_installed_copy_never_calls_a_compiler(tmp_path, monkeypatch):
     kernel.open_library(source, may_build=False)  # the shipped library, as it is
     calls = failing_compiler(tmp_path, monkeypatch)
     source.write_bytes(source.read_bytes() + b"/* changed */\n")
-    with pytest.raises(kernel.KernelUnavailableError, match="is missing") as refused:
+    with pytest.raises(kernel.KernelUnavailableError, match="no compiled kernel for") as refused:
         kernel.open_library(source, may_build=False)
     assert shipped.name in str(refused.value) and "COSIM_TETHER_KERNEL" in str(refused.value)
     assert not calls.exists()

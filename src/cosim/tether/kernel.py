@@ -10,8 +10,9 @@ that hash only, never by file times: hosts extract FMUs with new times in member
 - In the source tree (imported as `cosim.tether.kernel`) the library is built when there
   is none for the kernel.c of now, and older ones are removed.
 - A kernel that cannot be had raises KernelUnavailableError, saying why: the model does not
-  silently run on the numpy reference (about 3000x slower). Running on the reference is
-  an explicit choice: COSIM_TETHER_KERNEL=numpy.
+  silently run on the numpy reference (some 4000x slower: doStep(0, 100) takes 8 s
+  instead of 2 ms). Running on the reference is an explicit choice:
+  COSIM_TETHER_KERNEL=numpy.
 - One library per content per process (cosim.native.load_once): an FMU extracted and
   loaded again and again maps its kernel once.
 """
@@ -32,8 +33,8 @@ PREFIX = "_kernel-"
 CHOICE = "COSIM_TETHER_KERNEL"  # "compiled" (the default) or "numpy"
 CHOICES = ("compiled", "numpy")
 IN_SOURCE_TREE = __name__.partition(".")[0] == "cosim"  # else a bundled copy, in an FMU
-ADVICE = (f"set {CHOICE}=numpy to run on the numpy reference instead (same results, about "
-          "3000x slower)")
+ADVICE = (f"set {CHOICE}=numpy to run on the numpy reference instead (same results, "
+          "thousands of times slower)")
 
 _double_p = ctypes.POINTER(ctypes.c_double)
 _cached: ctypes.CDLL | None = None
@@ -124,9 +125,9 @@ def _missing(source: Path, library: Path) -> str:
     others = sorted(path.name for path in source.parent.glob(f"{PREFIX}*.so"))
     found = (f"the folder has {', '.join(others)}, built from another kernel.c or other "
              "flags" if others else "the folder has no compiled kernel")
-    return (f"tether kernel: {library.name} is missing: it is the kernel built from the "
-            f"{source.name} beside it ({source}) and {found}; the FMU's files do not match "
-            f"(rebuild the FMU), or {ADVICE}")
+    return (f"tether kernel: no compiled kernel for {source}: {library.name} (named by the "
+            f"SHA-256 of that kernel.c and the flags) is missing and {found}; the FMU's "
+            f"files do not match (rebuild the FMU), or {ADVICE}")
 
 
 def _build_in_source_tree(source: Path, library: Path) -> None:
