@@ -95,6 +95,7 @@ class NativeExecutor:
         self.current, self.when, self.slope, self.fresh, self.values = (
             np.zeros(max(1, n)) for _ in range(5))
         self.instances = (_Instance * len(names))()
+        self._calls = [master.system.instances[name].calls for name in names]
         step_of = {turn.name: turn.h for turn in master._plan[0].turns}  # all step at 0
         for k, name in enumerate(names):
             calls = master.system.instances[name].calls
@@ -213,6 +214,7 @@ class NativeExecutor:
         def read() -> list[float]:
             status = read_row(state, batches, count, row, at)
             if status:
+                self._calls[batches[failed.value].instance].failed(status)
                 raise FMICallException(function=f"fmi2Get{groups[failed.value][1]}",
                                        status=status)
             return row[:size]
@@ -235,6 +237,8 @@ class NativeExecutor:
                                             ctypes.byref(self._failed))
         if status:
             op, arg = self.program[self._failed.value]
+            # the failing instance's state machine must know (what it may still be called)
+            self._calls[arg if op == STEP else self.batches[arg].instance].failed(status)
             function = ("fmi2DoStep" if op == STEP else
                         f"fmi2{'Set' if op in (WRITE, PROP_WRITE) else 'Get'}"
                         f"{self._batch_kinds[arg]}")

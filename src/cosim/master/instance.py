@@ -31,7 +31,10 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 from cosim.ssp import typed_value
 
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
+ERROR, FATAL = 3, 4  # fmi2Error, fmi2Fatal
 C_TYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+
+
 def explained(error: Exception, instances) -> Exception:
     """The FMI call error with what the failing FMU logged about it, naming the instance."""
     if not isinstance(error, FMICallException):
@@ -58,6 +61,26 @@ class FmuCallError(FMICallException):
         return f"{self.instance}: {self.message}"
 
 
+class FMU2SlaveWithStatus(FMU2Slave):
+    """FMU2Slave remembering the worst status any of its FMI calls returned (`worst`): FMI
+    2.0 allows only getters, FMU-state calls, reset and freeInstance after fmi2Error, and
+    only freeInstance after fmi2Fatal. FMPy's calls all go through `_call`; the raw calls
+    (RawCalls, the C executor) report theirs with `failed`. (FMPy picks the FMI version
+    of its functions by the class name's prefix: FMU2.)"""
+
+    worst = 0
+
+    def failed(self, status: int) -> None:
+        self.worst = max(self.worst, status)
+
+    def _call(self, fname: str, *args):
+        try:
+            return super()._call(fname, *args)
+        except FMICallException as error:
+            self.failed(error.status)
+            raise
+
+
 class RawCalls:
     """The hot FMI calls (doStep, get/set of Real, Integer, Boolean) straight through
     ctypes, with prepared arrays and the status check FMPy's wrapper makes. FMPy 0.3's
@@ -79,9 +102,15 @@ class RawCalls:
         """Where the FMU's `function` (e.g. "fmi2DoStep") is, for a caller in C."""
         return ctypes.cast(self._table[function], ctypes.c_void_p).value
 
-    @staticmethod
-    def _check(name: str, status: int) -> None:
+    def failed(self, status: int) -> None:
+        """A raw call returned `status` (> fmi2Warning): the instance's state machine
+        knows it."""
+        if hasattr(self.slave, "failed"):
+            self.slave.failed(status)
+
+    def _check(self, name: str, status: int) -> None:
         if status > 1:
+            self.failed(status)
             raise FMICallException(function=name, status=status)
 
     def do_step(self, t: float, h: float) -> None:
@@ -192,9 +221,10 @@ class FmuInstance:
         self._owns_unzipped = self.unzipped is None
         self._unzipped = (extract(str(self.path)) if self._owns_unzipped
                           else str(self.unzipped))
-        self.slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzipped,
-                               modelIdentifier=self.description.coSimulation.modelIdentifier,
-                               instanceName=self.name)
+        self.slave = FMU2SlaveWithStatus(
+            guid=self.description.guid, unzipDirectory=self._unzipped,
+            modelIdentifier=self.description.coSimulation.modelIdentifier,
+            instanceName=self.name)
         self._callbacks = self._make_callbacks()
         self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.calls = RawCalls(self.slave)
@@ -270,13 +300,20 @@ class FmuInstance:
     def errors(self) -> list[str]:
         return [m.message for m in self.log if m.status in ("error", "fatal")]
 
-    def free(self) -> None:
-        """Terminate and free; a failed terminate (after an error) does not hide the error
-        that led here."""
+    @property
+    def status(self) -> int:
+        """The worst status an FMI call of this instance returned (0: fmi2OK)."""
+        return self.slave.worst
+
+    def free(self, terminate: bool = True) -> None:
+        """Terminate and free. Not terminated (only freed): before initialisation ends,
+        after fmi2Error or fmi2Fatal (FMI 2.0 forbids it then), or if `terminate` is
+        False (another instance of the FMU returned fmi2Fatal). A failed terminate does
+        not hide the error that led here."""
         if not self._freed:
             self._freed = True
             try:
-                if self._initialized:
+                if terminate and self._initialized and self.status < ERROR:
                     self.slave.terminate()
             except Exception:
                 pass

@@ -384,8 +384,10 @@ class Master:
             self.unconverged_steps += 1
             return guess
         finally:
+            unusable = self.system.unusable()  # after fmi2Error or fmi2Fatal: no more calls
             for n, i in instances.items():
-                i.slave.freeFMUstate(states[n])
+                if n not in unusable:
+                    i.slave.freeFMUstate(states[n])
 
     # ---- a run --------------------------------------------------------------------------
     def _recorder(self, record: list[tuple[str, str]]):

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from cosim.master.instance import FmuInstance
+from cosim.master.instance import ERROR, FATAL, FmuInstance
 
 
 @dataclass(frozen=True)
@@ -91,6 +91,15 @@ class System:
         for name, inst in self.instances.items():
             inst.initialize(parameters.get(name, {}))
 
+    def unusable(self) -> set[str]:
+        """Instances the master may no longer call (but to free them): those that returned
+        fmi2Error or fmi2Fatal, and every instance of an FMU one of whose instances
+        returned fmi2Fatal (FMI 2.0: it corrupts all of that FMU's instances)."""
+        fatal = {inst.path for inst in self.instances.values() if inst.status >= FATAL}
+        return {name for name, inst in self.instances.items()
+                if inst.status >= ERROR or inst.path in fatal}
+
     def free(self) -> None:
-        for inst in self.instances.values():
-            inst.free()
+        unusable = self.unusable()
+        for name, inst in self.instances.items():
+            inst.free(terminate=name not in unusable)

@@ -1,0 +1,97 @@
+"""The master against the FMI 2.0 rules it must keep as an importer:
+- after fmi2Error an instance is only freed (no fmi2Terminate); after fmi2Fatal only
+  fmi2FreeInstance, for every instance of that FMU;
+- noSetFMUStatePriorToCurrentPoint is false exactly when the master may restore a state
+  from before the current communication point (iterative coupling);
+- an output whose Unknown has no `dependencies` depends on every input (an empty
+  attribute: on none);
+- connected inputs are set in initialisation mode, so initial unknowns that depend on
+  inputs are consistent in the first recorded row;
+- the stop time's row is recorded whatever the output interval, and the metadata say how
+  far the FMUs were stepped."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from conftest import fmu_path
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from cosim.master import FmuInstance, Master, MasterSettings
+from cosim.master.master import RunFailedError
+from cosim.master.system import System
+
+HERE = Path(__file__).parent
+
+def two_apes() -> System:
+    """Two instances of one FMU, not connected, at their sample period of 0.02 s."""
+    path = fmu_path("PointingElectronics")
+    system = System({"a": FmuInstance(path, "a"), "b": FmuInstance(path, "b")}, [])
+    system.initialize()
+    return system
+
+
+# ---- 1. no fmi2Terminate after fmi2Error, only fmi2FreeInstance after fmi2Fatal ---------
+@pytest.fixture
+def life_calls(monkeypatch) -> list[tuple[str, str]]:
+    """(instance, FMI function) of every terminate and freeInstance, in order."""
+    calls: list[tuple[str, str]] = []
+    for method in ("terminate", "freeInstance"):
+        original = getattr(FMU2Slave, method)
+
+        def recorded(self, *args, _original=original, _method=method):
+            calls.append((self.instanceName, _method))
+            return _original(self, *args)
+        monkeypatch.setattr(FMU2Slave, method, recorded)
+    return calls
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
+def test_an_instance_that_returned_fmi2error_is_freed_not_terminated(life_calls, native):
+    """Two APEs at a step of 0.03 s, which does not divide their 0.02 s sample period: the
+    first to step returns fmi2Error. It is freed without fmi2Terminate; the other, which
+    never failed, is terminated, then freed."""
+    path = fmu_path("PointingElectronics")
+    system = System({"a": FmuInstance(path, "a"), "b": FmuInstance(path, "b")}, [])
+    try:
+        system.initialize()
+        with pytest.raises(FMICallException) as info:
+            Master(system, MasterSettings(0.03, native=native)).run(0.3, [("a", "drive_command")])
+        assert info.value.status == 3
+    finally:
+        system.free()
+    failed = info.value.instance
+    sound = ({"a", "b"} - {failed}).pop()
+    assert (failed, "terminate") not in life_calls, life_calls
+    assert (failed, "freeInstance") in life_calls
+    assert life_calls.index((sound, "terminate")) < life_calls.index((sound, "freeInstance"))
+
+
+def failing_do_step(inst: FmuInstance, status: int, after: int) -> None:
+    """The instance's doStep (the Python loop's) returns `status` from its call `after` on,
+    without calling the FMU."""
+    real, count = inst.calls._do_step, [0]
+
+    def do_step(component, t, h, flag):
+        count[0] += 1
+        return status if count[0] > after else real(component, t, h, flag)
+    inst.calls._do_step = do_step
+
+
+@pytest.mark.parametrize(("status", "terminated"), [(3, {"b"}), (4, set())],
+                         ids=["error", "fatal"])
+def test_after_fmi2fatal_only_free_instance(life_calls, status, terminated):
+    """a's third doStep returns `status` (fmi2Error: b is still terminated; fmi2Fatal
+    corrupts every instance of the FMU: both are only freed)."""
+    system = two_apes()
+    try:
+        failing_do_step(system.instances["a"], status, after=2)
+        with pytest.raises(RunFailedError) as info:
+            Master(system, MasterSettings(0.02, native=False)).run(0.2, [("a", "drive_command")])
+        assert info.value.metadata["failed"]["time"] == pytest.approx(0.04)
+    finally:
+        system.free()
+    assert {name for name, call in life_calls if call == "terminate"} == terminated
+    assert {name for name, call in life_calls if call == "freeInstance"} == {"a", "b"}
