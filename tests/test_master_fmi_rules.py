@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import ctypes
 from pathlib import Path
 
 import pytest
@@ -19,7 +20,7 @@ from conftest import fmu_path
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.master import FmuInstance, Master, MasterSettings
+from cosim.master import Connection, FmuInstance, Master, MasterSettings
 from cosim.master.master import RunFailedError
 from cosim.master.system import System
 
@@ -30,6 +31,19 @@ def two_apes() -> System:
     path = fmu_path("PointingElectronics")
     system = System({"a": FmuInstance(path, "a"), "b": FmuInstance(path, "b")}, [])
     system.initialize()
+    return system
+
+
+def boom_loop() -> System:
+    """The pointing mechanism and the boom it shakes (a feedback loop), driven by a
+    wobbling attitude."""
+    instances = {name: FmuInstance(fmu_path(fmu), name) for name, fmu in (
+        ("ramp", "AttitudeRamp"), ("apm", "PointingMechanism"), ("boom", "BoomMode"))}
+    system = System(instances, [
+        Connection("ramp", "attitude_acceleration", "boom", "attitude_acceleration"),
+        Connection("apm", "drive_torque", "boom", "drive_torque"),
+        Connection("boom", "tip_angular_acceleration", "apm", "tip_angular_acceleration")])
+    system.initialize({"ramp": {"amplitude": 1e-3, "frequency": 0.5}})
     return system
 
 
@@ -95,3 +109,49 @@ def test_after_fmi2fatal_only_free_instance(life_calls, status, terminated):
         system.free()
     assert {name for name, call in life_calls if call == "terminate"} == terminated
     assert {name for name, call in life_calls if call == "freeInstance"} == {"a", "b"}
+
+
+# ---- 2. noSetFMUStatePriorToCurrentPoint ------------------------------------------------
+DO_STEP = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                           ctypes.c_int)
+
+
+def spy_on_do_step(inst: FmuInstance, flags: list[int]):
+    """Route the instance's fmi2DoStep (for the Python loop and the C executor alike)
+    through a recorder of its last argument. Returns the callback: keep it alive."""
+    table = inst.calls._table
+    real = table["fmi2DoStep"]
+
+    def do_step(component, t, h, flag):
+        flags.append(flag)
+        return real(component, t, h, flag)
+    spy = DO_STEP(do_step)
+    table["fmi2DoStep"] = inst.calls._do_step = spy
+    return spy
+
+
+@pytest.mark.parametrize(("settings", "flag"), [
+    ({"algorithm": "jacobi"}, 1),
+    ({"algorithm": "jacobi", "native": False}, 1),
+    ({"algorithm": "gauss-seidel", "extrapolation": "linear", "substeps": {"apm": 2}}, 1),
+    ({"algorithm": "gauss-seidel", "native": False, "substeps": {"boom": 3}}, 1),
+    ({"iterative": True, "extrapolation": "linear"}, 0),
+    ({"iterative": True, "substeps": {"apm": 2}}, 0),
+], ids=["jacobi-C", "jacobi-Python", "seidel-multirate-C", "seidel-multirate-Python",
+        "iterative", "iterative-substeps"])
+def test_no_set_state_prior_to_current_point_is_true_only_without_rollback(
+        settings, flag):
+    """Explicit schemes never restore a state: true. Iterative coupling restores the states
+    saved at the macro step's start, behind the current point after every step: false."""
+    system = boom_loop()
+    flags: list[int] = []
+    try:
+        spies = [spy_on_do_step(inst, flags) for inst in system.instances.values()]
+        master = Master(system, MasterSettings(0.02, **settings))
+        master.run(0.2, [("apm", "drive_angle")])
+        assert master.settings.iterative or (master.executor is not None) == settings.get(
+            "native", True)
+    finally:
+        system.free()
+    assert len(flags) >= 30 and spies
+    assert set(flags) == {flag}

@@ -13,7 +13,7 @@
  *   FRESH_COPY     fresh = current (Gauss-Seidel: outputs after the step of those stepped)
  *   TURN i         instance i steps next: t_mid = tj + h_i / 2 for its inputs
  *   WRITE b        write batch b by its rules (hold, extrapolate, fresh, fresh midpoint)
- *   STEP i         doStep(tj, h_i)
+ *   STEP i         doStep(tj, h_i, no_set_prior)
  *   READ_FRESH b   read batch b into fresh
  *   PROPAGATE      values = current (the macro point t + H)
  *   PROP_WRITE b   write batch b from values
@@ -66,6 +66,7 @@ typedef struct {
     int program_length;  /* in pairs */
     double *real_buffer;  /* as long as the longest batch */
     int *int_buffer;
+    int no_set_prior;  /* fmi2DoStep's noSetFMUStatePriorToCurrentPoint (the master's) */
 } Executor;
 
 static int get_values(const Executor *x, const Batch *b, double *out) {
@@ -159,7 +160,8 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
             case WRITE: status = write_by_rules(x, &x->batches[arg], t_mid); break;
             case STEP: {
                 const Instance *in = &x->instances[arg];
-                status = ((do_step_fn)in->do_step)(in->component, tj, in->h, 1);
+                status = ((do_step_fn)in->do_step)(in->component, tj, in->h,
+                                                   x->no_set_prior);
                 break;
             }
             case READ_FRESH: status = read_into(x, &x->batches[arg], x->fresh); break;

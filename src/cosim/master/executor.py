@@ -53,7 +53,7 @@ class _Executor(ctypes.Structure):
                 ("values", POINTER(c_double)), ("instances", POINTER(_Instance)),
                 ("batches", POINTER(_Batch)), ("program", POINTER(c_int)),
                 ("program_length", c_int), ("real_buffer", POINTER(c_double)),
-                ("int_buffer", POINTER(c_int))]
+                ("int_buffer", POINTER(c_int)), ("no_set_prior", c_int)]
 
 
 _library: ctypes.CDLL | None = None
@@ -168,7 +168,7 @@ class NativeExecutor:
             macro_step=master.settings.macro_step, current=_pointer(self.current),
             when=_pointer(self.when), slope=_pointer(self.slope), fresh=_pointer(self.fresh),
             values=_pointer(self.values), instances=self.instances, batches=self.batches,
-            program=flat, program_length=len(program))
+            program=flat, program_length=len(program), no_set_prior=int(master.no_set_prior))
         self._real_buffer = np.zeros(0)
         self._fit_buffers(max([b.count for b in batches], default=1))
         self._failed = c_int(-1)

@@ -113,11 +113,13 @@ class RawCalls:
             self.failed(status)
             raise FMICallException(function=name, status=status)
 
-    def do_step(self, t: float, h: float) -> None:
+    def do_step(self, t: float, h: float, no_set_prior: bool = True) -> None:
+        """no_set_prior: fmi2DoStep's noSetFMUStatePriorToCurrentPoint, the promise that no
+        state from before t + h will be set (false for a master that rolls back)."""
         if self.raw:
-            self._check("fmi2DoStep", self._do_step(self.slave.component, t, h, 1))
+            self._check("fmi2DoStep", self._do_step(self.slave.component, t, h, no_set_prior))
         else:
-            self.slave.doStep(t, h)
+            self.slave.doStep(t, h, noSetFMUStatePriorToCurrentPoint=no_set_prior)
 
     def getter(self, kind: str, refs: list[int]):
         """A function returning the current values of `refs` (of type `kind`) as a list."""
@@ -291,9 +293,9 @@ class FmuInstance:
         except Exception as error:
             raise explained(error, [self]) from None
 
-    def step(self, time: float, step: float) -> None:
+    def step(self, time: float, step: float, no_set_prior: bool = True) -> None:
         try:
-            self.calls.do_step(time, step)
+            self.calls.do_step(time, step, no_set_prior)
         except Exception as error:
             raise explained(error, [self]) from None
 

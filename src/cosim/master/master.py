@@ -200,7 +200,7 @@ class _Batch:
 class _Turn:
     """One instance stepping in one micro step."""
     name: str
-    do_step: Callable[[float, float], None]
+    do_step: Callable[[float, float, bool], None]
     h: float
     batches: list[_Batch]
     ports: _Ports
@@ -226,6 +226,10 @@ class Master:
                 raise ValueError("iterative coupling needs fmi2Get/SetFMUstate, which "
                                  f"{', '.join(unable)} cannot do")
         self.connections = system.connections
+        # fmi2DoStep's noSetFMUStatePriorToCurrentPoint: true only if no state from before
+        # the current point is ever restored; iterative coupling restores the macro step's
+        # start after each pass
+        self.no_set_prior = not settings.iterative
         self.rank = {name: i for i, name in enumerate(system.order)}
         self.discrete = np.array([system.instances[c.source].variable(c.output).variability
                                   in ("discrete", "fixed", "constant")
@@ -324,7 +328,7 @@ class Master:
         for j in range(n):
             if ports.writers:
                 ports.write(self._inputs_for((j + 0.5) / n, at_t, before, fresh, fresh_mask))
-            step(t + j * h, h)
+            step(t + j * h, h, self.no_set_prior)
 
     # ---- one macro step -----------------------------------------------------------------
     def step(self, t: float, at_t, before):
@@ -342,7 +346,7 @@ class Master:
         H = self.settings.macro_step
         micro = H / self._micro_count
         current, when, slope = self._current, self._when, self._slope
-        sample = self._sample
+        sample, no_set_prior = self._sample, self.no_set_prior
         for j, plan in enumerate(self._plan):
             tj = t + j * micro
             for ports in plan.reads:
@@ -353,7 +357,7 @@ class Master:
                 t_mid = tj + 0.5 * turn.h
                 for batch in turn.batches:
                     batch.writer.write(batch.values(current, slope, when, fresh, t_mid))
-                turn.do_step(tj, turn.h)
+                turn.do_step(tj, turn.h, no_set_prior)
                 if fresh is not None:
                     turn.ports.read(fresh)
         # the macro point t + H, where every source is
