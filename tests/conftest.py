@@ -12,8 +12,11 @@ ROOT = Path(__file__).resolve().parents[1]
 # COSIM_FMU_DIR: FMUs built elsewhere (a second work tree, a session building in parallel)
 FMU_DIR = Path(os.environ.get("COSIM_FMU_DIR") or ROOT / "build" / "fmus")
 # The FMUs' bridges into Python, chosen by the status shim from COSIM_FMU_BRIDGE when it
-# first loads (docs/fmi-bridge.md): cosim's own (the default) and pythonfmu's
+# first loads (docs/fmi-bridge.md): cosim's own (the default) and pythonfmu's. Only cosim's
+# keeps the FMI contract: the slaves' refusals are exceptions, which pythonfmu's binary
+# turns into fmi2Fatal (it drops the instance); it is kept to compare happy paths with.
 BRIDGES = ("cosim", "pythonfmu")
+CONTRACT_BRIDGES = ("cosim",)
 
 
 def current_bridge() -> str:
@@ -22,12 +25,23 @@ def current_bridge() -> str:
     return os.environ.get("COSIM_FMU_BRIDGE") or "cosim"
 
 
-@pytest.fixture(params=BRIDGES)
-def fmu_bridge(request, monkeypatch) -> str:
-    """Run the test once per bridge. FMUs loaded while it runs take that bridge; a folder an
-    FMU was extracted to keeps the bridge its first load chose (see fmi_contract.unzipped)."""
+def _use_bridge(request, monkeypatch) -> str:
     monkeypatch.setenv("COSIM_FMU_BRIDGE", request.param)
     return request.param
+
+
+@pytest.fixture(params=CONTRACT_BRIDGES)
+def fmu_bridge(request, monkeypatch) -> str:
+    """Run the test once per bridge that keeps the FMI contract. FMUs loaded while it runs
+    take that bridge; a folder an FMU was extracted to keeps the bridge its first load
+    chose (see fmi_contract.unzipped)."""
+    return _use_bridge(request, monkeypatch)
+
+
+@pytest.fixture(params=BRIDGES)
+def any_bridge(request, monkeypatch) -> str:
+    """Run a happy-path test once per bridge, pythonfmu's binary included."""
+    return _use_bridge(request, monkeypatch)
 
 
 def fmu_path(name: str) -> Path:

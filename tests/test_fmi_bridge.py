@@ -54,13 +54,13 @@ def run_scenario(scenario: str, stop_time: float, bridge: str) -> dict:
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
-def test_the_switch_picks_the_inner_library(fmu_bridge):
+def test_the_switch_picks_the_inner_library(any_bridge):
     with Instance("BoomMode", "switch") as inst:
         inst.setup()
         maps = Path("/proc/self/maps").read_text()
         folder = Path(inst._unzipped) / "binaries" / "linux64"
-        assert str(folder / INNER[fmu_bridge]) in maps
-        other, = set(INNER.values()) - {INNER[fmu_bridge]}
+        assert str(folder / INNER[any_bridge]) in maps
+        other, = set(INNER.values()) - {INNER[any_bridge]}
         assert str(folder / other) not in maps
 
 
@@ -113,7 +113,7 @@ def drive(inst: FmuInstance, name: str, steps: int, phase: float) -> list[list[f
 
 
 @pytest.mark.parametrize("name", ["TetherSpacecraft", "RfSensor", "BoomMode"])
-def test_two_instances_in_two_python_threads(fmu_bridge, name):
+def test_two_instances_in_two_python_threads(any_bridge, name):
     """Each thread steps its own instance (FMPy releases the GIL in every FMI call, so the
     bridges' C runs in both threads at once): the same numbers as one thread, no deadlock."""
     steps = 200

@@ -206,15 +206,12 @@ def test_corrupted_serialized_state_is_refused(damage):
             data = data[: len(data) // 2]
         else:
             data = bytearray(b"hello, world" * 8)
-        before = inst.real_outputs()
-        try:
-            bad = inst.slave.deSerializeFMUstate(bytes(data))
-        except FMICallException as error:  # refused at once: the shim saw the flag
-            assert error.status == ERROR
-        else:  # or refused when used
-            with pytest.raises(FMICallException) as info:
-                inst.slave.setFMUstate(bad)
-            assert info.value.status == ERROR
+        before, seen = inst.real_outputs(), len(inst.log)
+        with pytest.raises(FMICallException) as info:  # refused at once, with the reason
+            inst.slave.deSerializeFMUstate(bytes(data))
+        assert info.value.status == ERROR
+        reason = "not a serialized cosim FMU state" if damage == "not a state" else "damaged"
+        assert any(reason in m for m in inst.errors_since(seen)), inst.log
         assert inst.real_outputs() == before
         assert inst.call("doStep", 0.08, 0.02) == OK
 
@@ -228,7 +225,8 @@ def test_a_serialized_state_of_another_model_is_refused():
         with pytest.raises(FMICallException) as info:
             apm.slave.deSerializeFMUstate(data)
         assert info.value.status == ERROR
-        assert any("not a serialized state of this FMU" in m for m in apm.errors_since(seen))
+        assert any("a state of BoomMode, not of PointingMechanism" in m
+                   for m in apm.errors_since(seen)), apm.log
         assert apm.real_outputs() == before
         assert apm.call("doStep", 0.08, 0.02) == OK
 

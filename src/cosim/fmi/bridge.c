@@ -44,10 +44,17 @@
  *    step) and its getters earlier or for outputs not asked for (they are pure reads).
  *    Messages the eager getter calls log are dropped: the host did not ask for them.
  *
- * 3. Failures. A Python exception that escapes a method is logged and the call returns
- *    fmi2Error (the instance stays; pythonfmu returns fmi2Fatal and drops it). A failure the
- *    slave flags through the shim's cosim_fmi_flag_error() is the shim's to turn into
- *    fmi2Error, as with pythonfmu's binary.
+ * 3. Failures, in-band. A slave's refusal is an exception of its class's `_cosim_refusal`
+ *    type (already logged by the slave); any other Exception is logged here. Either way the
+ *    call the host made returns fmi2Error, and the instance stays. A BaseException that is
+ *    not an Exception (KeyboardInterrupt) is logged, fails the call with fmi2Error, and a
+ *    KeyboardInterrupt is handed back to the host's Python (PyErr_SetInterrupt, which does
+ *    nothing where Python handles no SIGINT) as the call returns; the cores leave their
+ *    state as it was. No status travels any other way.
+ *    The protocol: the slave class's `_cosim_protocol` must be COSIM_PROTOCOL, or the
+ *    instance is refused with a message (never a silent slower path).
+ *    Messages reach the host's logger after the GIL is released, from a copy taken out of
+ *    the slave's queue: a logger may call back into the instance.
  *
  * 4. The interpreter. In a Python host it is there. Elsewhere (libpython loaded globally,
  *    e.g. preloaded or by the shim) the first fmi2Instantiate initialises it and releases
@@ -69,6 +76,8 @@
 #include <string.h>
 
 #include "fmi2.h"
+
+#define COSIM_PROTOCOL 1  /* as cosim.fmi.slave.PROTOCOL */
 
 enum { FRESH, STALE, BAD };  /* a buffered output's state */
 enum { REAL, INTEGER, BOOLEAN };  /* its type, as _bridge_ports numbers them */
@@ -98,6 +107,9 @@ typedef struct {
     int wants_to_terminate;
     /* the Python side */
     PyObject *cls, *slave, *log_queue, *method[N_METHODS];
+    PyObject *refusal;  /* the slave's refusal type: an exception already logged */
+    struct Message *outbox;  /* messages for the host, sent once the GIL is released */
+    size_t n_outbox, outbox_capacity;
     PyObject *strings;  /* the last fmi2GetString's values, alive until the next call */
     /* the step path (empty when the slave offers no _bridge_ports) */
     long step_mode;     /* the slave's value of `mode` in step mode */
@@ -145,16 +157,40 @@ static void log_message(const Bridge *b, fmi2Status status, const char *category
                         message);
 }
 
-static void log_format(const Bridge *b, const char *format, ...) {
+typedef struct Message {
+    fmi2Status status;
+    char *category, *text;
+} Message;
+
+static char *copy_string(const char *s);
+
+/* Keep a message for the host; sent by leave(), after the GIL is released. */
+static void queue_message(Bridge *b, fmi2Status status, const char *category,
+                          const char *text) {
+    if (!category_enabled(b, category)) return;
+    if (b->n_outbox == b->outbox_capacity) {
+        size_t capacity = b->outbox_capacity ? 2 * b->outbox_capacity : 8;
+        Message *grown = realloc(b->outbox, capacity * sizeof *grown);
+        if (grown == NULL) return;
+        b->outbox = grown;
+        b->outbox_capacity = capacity;
+    }
+    b->outbox[b->n_outbox].status = status;
+    b->outbox[b->n_outbox].category = copy_string(category);
+    b->outbox[b->n_outbox].text = copy_string(text);
+    b->n_outbox++;
+}
+
+static void log_format(Bridge *b, const char *format, ...) {
     char message[1024];
     va_list args;
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    log_message(b, fmi2Error, "logStatusError", message);
+    queue_message(b, fmi2Error, "logStatusError", message);
 }
 
-/* Send the slave's queued messages to the host (GIL held). */
+/* Take the slave's queued messages into the outbox (GIL held). */
 static void drain_log(Bridge *b) {
     Py_ssize_t i, n;
     if (b->log_queue == NULL || !PyList_Check(b->log_queue)) return;
@@ -171,8 +207,8 @@ static void drain_log(Bridge *b) {
         long status_value = status ? PyLong_AsLong(status) : (long)fmi2Error;
         if (PyErr_Occurred()) PyErr_Clear();
         if (msg_text != NULL)
-            log_message(b, (fmi2Status)status_value, category_text ? category_text : "",
-                        msg_text);
+            queue_message(b, (fmi2Status)status_value, category_text ? category_text : "",
+                          msg_text);
         Py_XDECREF(msg);
         Py_XDECREF(category);
         Py_XDECREF(status);
@@ -180,13 +216,66 @@ static void drain_log(Bridge *b) {
     PyList_SetSlice(b->log_queue, 0, n, NULL);
 }
 
-/* A Python exception escaped a method: log it; the call is fmi2Error (GIL held). */
+/* Send the outbox to the host (GIL not held: the logger may call this instance again, and
+ * what such a call logs goes out after these). */
+static void send_outbox(Bridge *b) {
+    while (b->n_outbox > 0) {
+        Message *messages = b->outbox;
+        size_t i, n = b->n_outbox;
+        b->outbox = NULL;
+        b->n_outbox = b->outbox_capacity = 0;
+        for (i = 0; i < n; i++) {
+            if (messages[i].category != NULL && messages[i].text != NULL)
+                log_message(b, messages[i].status, messages[i].category, messages[i].text);
+            free(messages[i].category);
+            free(messages[i].text);
+        }
+        free(messages);
+    }
+}
+
+/* An interrupt taken from Python during this thread's call, to hand back as it returns */
+static __thread int interrupted;
+
+/* The end of a call into Python: the slave's messages taken, an interrupt handed back to
+ * the host's Python, the GIL released, then the messages sent. */
+static void leave(Bridge *b, PyGILState_STATE gil) {
+    drain_log(b);
+    if (interrupted) {
+        interrupted = 0;
+        PyErr_SetInterrupt();  /* the host's KeyboardInterrupt, once this call returns */
+    }
+    PyGILState_Release(gil);
+    send_outbox(b);
+}
+
+/* Clear an exception the bridge does not report (an eager read's): an interrupt is kept for
+ * the host all the same (GIL held). */
+static void clear_error(void) {
+    if (PyErr_ExceptionMatches(PyExc_KeyboardInterrupt)) interrupted = 1;
+    PyErr_Clear();
+}
+
+/* A Python exception escaped a method: the call is fmi2Error (GIL held). A refusal was
+ * logged by the slave; anything else is logged here; an interrupt goes back to the host. */
 static fmi2Status python_failed(Bridge *b, const char *what) {
-    PyObject *type, *value, *traceback, *text;
+    PyObject *type, *value, *traceback, *text = NULL;
+    int refused, interrupt;
     PyErr_Fetch(&type, &value, &traceback);
-    text = value ? PyObject_Repr(value) : NULL;
-    log_format(b, "%s: Python exception in %s: %s", b->instance_name, what,
-               text ? PyUnicode_AsUTF8(text) : "unknown error");
+    PyErr_NormalizeException(&type, &value, &traceback);
+    refused = b->refusal != NULL && value != NULL && PyObject_IsInstance(value, b->refusal) == 1;
+    interrupt = type != NULL && PyErr_GivenExceptionMatches(type, PyExc_KeyboardInterrupt);
+    if (interrupt) interrupted = 1;
+    if (!refused) {
+        text = value ? PyObject_Str(value) : NULL;
+        if (text == NULL) PyErr_Clear();
+        const char *said = text ? PyUnicode_AsUTF8(text) : NULL;
+        if (said == NULL) PyErr_Clear();
+        log_format(b, "%s: %s: %s%s%s%s", b->instance_name, what,
+                   interrupt ? "interrupted (the instance is as before the call): " : "",
+                   type ? ((PyTypeObject *)type)->tp_name : "error", said && *said ? ": " : "",
+                   said ? said : "");
+    }
     Py_XDECREF(text);
     Py_XDECREF(type);
     Py_XDECREF(value);
@@ -207,24 +296,39 @@ static void ensure_python(void) {
     pthread_mutex_unlock(&python_lock);
 }
 
-/* The slave class: put the resources on sys.path, import the module slavemodule.txt names,
- * take the class in it with Fmi2Slave deepest in its method resolution order (pythonfmu's
- * rule; the first such class on a tie). Run once per instance, in Python for clarity
- * (instantiation is not a hot path). */
+/* The slave class: import the module slavemodule.txt names, with the resources on sys.path
+ * only while it imports (a process that loads many FMUs keeps no entry per load), and with
+ * the FMU's own pythonfmu (resources/pythonfmu): a host's modules of that name (another
+ * version, or none) are set aside meanwhile and put back after, so the slave is built on
+ * the bundled one and the host keeps its own. The class is the one in the module that
+ * speaks the bridge's protocol (`_cosim_protocol`), the most derived. Run once per
+ * instance, in Python for clarity (instantiation is not a hot path). */
 static const char FIND_CLASS[] =
     "def find_class(resources):\n"
     "    import importlib, os, sys\n"
-    "    from pythonfmu import Fmi2Slave\n"
-    "    if resources not in sys.path:\n"
-    "        sys.path.insert(0, resources)\n"
-    "    with open(os.path.join(resources, 'slavemodule.txt')) as f:\n"
+    "    with open(os.path.join(resources, 'slavemodule.txt'), encoding='utf-8') as f:\n"
     "        name = f.readline().strip()\n"
-    "    module = importlib.import_module(name)\n"
+    "    module = sys.modules.get(name)\n"
+    "    if module is None:\n"
+    "        def theirs(key):\n"
+    "            return key == 'pythonfmu' or key.startswith('pythonfmu.')\n"
+    "        hosts = {key: sys.modules.pop(key) for key in [k for k in sys.modules if theirs(k)]}\n"
+    "        sys.path.insert(0, resources)\n"
+    "        try:\n"
+    "            module = importlib.import_module(name)\n"
+    "        finally:\n"
+    "            if resources in sys.path:\n"
+    "                sys.path.remove(resources)\n"
+    "            sys.path_importer_cache.pop(resources, None)\n"
+    "            for key in [k for k in sys.modules if theirs(k)]:\n"
+    "                del sys.modules[key]\n"
+    "            sys.modules.update(hosts)\n"
     "    found = [c for c in vars(module).values() if isinstance(c, type)\n"
-    "             and issubclass(c, Fmi2Slave) and c is not Fmi2Slave]\n"
+    "             and '_cosim_protocol' in dir(c)]\n"
     "    if not found:\n"
-    "        raise ImportError(f'no Fmi2Slave subclass in {name}')\n"
-    "    return max(found, key=lambda c: c.__mro__.index(Fmi2Slave))\n";
+    "        raise ImportError(f'{name} has no slave class that speaks the cosim bridge '\n"
+    "                          'protocol (a cosim.fmi.slave.CosimSlave)')\n"
+    "    return max(found, key=lambda c: len(c.__mro__))\n";
 
 static PyObject *find_class(const char *resources) {
     PyObject *globals = PyDict_New(), *code, *function, *cls = NULL;
@@ -431,7 +535,10 @@ static double converted(PyObject *result, int kind) {
  * dropped (the thin path logs it if the host asks for that output). */
 static void keep_output(Bridge *b, size_t i, PyObject *result) {
     double value = result != NULL ? converted(result, b->output_kind[i]) : NAN;
-    if (PyErr_Occurred()) PyErr_Clear();
+    if (PyErr_Occurred()) {  /* not a number: the thin path refuses it with the reason */
+        value = NAN;
+        clear_error();
+    }
     b->output_value[i] = value;
     b->output_state[i] = isfinite(value) ? FRESH : BAD;
 }
@@ -442,7 +549,7 @@ static void read_shared(Bridge *b, PyObject *getter) {
     size_t j;
     PyObject *result = PyObject_CallNoArgs(getter);
     if (result != NULL && !PyTuple_Check(result)) Py_CLEAR(result);
-    if (PyErr_Occurred()) PyErr_Clear();
+    if (PyErr_Occurred()) clear_error();
     for (j = 0; j < b->n_outputs; j++) {
         int index = b->output_index[j];
         if (b->getters[j] != getter || b->output_state[j] != STALE) continue;
@@ -490,8 +597,7 @@ static fmi2Status call_and_release(Bridge *b, int m, PyObject *args, PyGILState_
     PyObject *result = call(b, m, args, &status);
     Py_XDECREF(result);
     read_mode(b);
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -514,11 +620,17 @@ static char *copy_string(const char *s) {
     return copy;
 }
 
-/* file:///path%20x -> /path x (percent-decoding; a plain path is taken as it is) */
+/* The folder: the shim gives a plain path, taken as it is (it decoded the host's URI once;
+ * a folder named "%41" stays "%41"). A file: URI, given to this library directly, is
+ * percent-decoded. */
 static char *resource_folder(const char *uri) {
     const char *p = uri;
     char *out = malloc(strlen(uri) + 1), *q = out;
     if (out == NULL) return NULL;
+    if (strncmp(p, "file:", 5) != 0) {
+        strcpy(out, uri);
+        return out;
+    }
     if (strncmp(p, "file://", 7) == 0) {
         p += 7;
         if (strncmp(p, "localhost/", 10) == 0) p += 9;
@@ -548,34 +660,64 @@ static void drop_slave(Bridge *b) {
     Py_CLEAR(b->slave);
 }
 
-/* Create the slave object and resolve what the calls need (GIL held); 0 on failure. */
+/* Create the slave object and resolve what the calls need (GIL held); 0 on failure, and
+ * then the slave there was is kept (fmi2Reset that fails leaves a working instance). */
 static int make_slave(Bridge *b) {
-    PyObject *args = PyTuple_New(0), *kwargs, *queue;
-    int m;
-    drop_slave(b);
+    PyObject *args = PyTuple_New(0), *kwargs, *slave, *queue = NULL, *methods[N_METHODS] = {0};
+    int m, ok;
     kwargs = Py_BuildValue("{ss,ss,sO,si}", "instance_name", b->instance_name, "resources",
                            b->resources, "logger", Py_None, "visible", b->visible);
-    b->slave = (args && kwargs) ? PyObject_Call(b->cls, args, kwargs) : NULL;
+    slave = (args && kwargs) ? PyObject_Call(b->cls, args, kwargs) : NULL;
     Py_XDECREF(args);
     Py_XDECREF(kwargs);
-    if (b->slave == NULL) return 0;
-    for (m = 0; m < N_METHODS; m++) {
-        b->method[m] = PyObject_GetAttrString(b->slave, METHOD_NAMES[m]);
-        if (b->method[m] == NULL) return 0;
-    }
-    queue = PyObject_CallMethod(b->slave, "_get_log_queue", NULL);
-    if (queue == NULL) return 0;
-    b->log_queue = queue;
-    if (b->time_name == NULL && (b->time_name = PyUnicode_InternFromString("time")) == NULL)
+    ok = slave != NULL;
+    for (m = 0; ok && m < N_METHODS; m++)
+        ok = (methods[m] = PyObject_GetAttrString(slave, METHOD_NAMES[m])) != NULL;
+    if (ok) ok = (queue = PyObject_CallMethod(slave, "_get_log_queue", NULL)) != NULL;
+    if (!ok) {
+        for (m = 0; m < N_METHODS; m++) Py_XDECREF(methods[m]);
+        Py_XDECREF(queue);
+        Py_XDECREF(slave);
         return 0;
+    }
+    drop_slave(b);
+    b->slave = slave;
+    memcpy(b->method, methods, sizeof methods);
+    b->log_queue = queue;
+    b->time_name = PyUnicode_InternFromString("time");
     read_ports(b);
     read_mode(b);
+    return 1;
+}
+
+/* The slave class's protocol is this bridge's (GIL held)? 0 with the reason logged. */
+static int speaks_protocol(Bridge *b) {
+    PyObject *protocol = PyObject_GetAttrString(b->cls, "_cosim_protocol");
+    long version = protocol != NULL && PyLong_Check(protocol) ? PyLong_AsLong(protocol) : -1;
+    Py_XDECREF(protocol);
+    if (PyErr_Occurred()) PyErr_Clear();
+    if (version != COSIM_PROTOCOL) {
+        log_format(b, "%s: the FMU's slave class speaks cosim bridge protocol %ld and its "
+                   "binary protocol %d: the FMU's files are from two builds (rebuild it)",
+                   b->instance_name, version, COSIM_PROTOCOL);
+        return 0;
+    }
+    b->refusal = PyObject_GetAttrString(b->cls, "_cosim_refusal");
+    if (b->refusal == NULL || !PyExceptionClass_Check(b->refusal)) {
+        Py_CLEAR(b->refusal);
+        PyErr_Clear();
+        log_format(b, "%s: the FMU's slave class names no refusal type (_cosim_refusal)",
+                   b->instance_name);
+        return 0;
+    }
     return 1;
 }
 
 static void free_bridge(Bridge *b) {
     size_t i;
     if (b == NULL) return;
+    send_outbox(b);
+    free(b->outbox);
     for (i = 0; i < b->n_categories; i++) free(b->categories[i]);
     free(b->categories);
     free(b->instance_name);
@@ -616,19 +758,25 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     ensure_python();
     gil = PyGILState_Ensure();
     b->cls = find_class(b->resources);
-    made = b->cls != NULL && make_slave(b);
-    if (!made) {
+    if (b->cls == NULL) {
+        made = 0;
         python_failed(b, "fmi2Instantiate");
-        drop_slave(b);
-        Py_CLEAR(b->cls);
     } else {
-        drain_log(b);
+        made = speaks_protocol(b) && make_slave(b);
+        if (!made && PyErr_Occurred()) python_failed(b, "fmi2Instantiate");
+    }
+    drain_log(b);
+    if (!made) {
+        drop_slave(b);
+        Py_CLEAR(b->refusal);
+        Py_CLEAR(b->cls);
     }
     PyGILState_Release(gil);
     if (!made) {
-        free_bridge(b);
+        free_bridge(b);  /* sends the messages first */
         return NULL;
     }
+    send_outbox(b);
     return b;
 }
 
@@ -639,6 +787,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     gil = PyGILState_Ensure();
     drain_log(b);
     drop_slave(b);
+    Py_CLEAR(b->refusal);
     Py_CLEAR(b->cls);
     PyGILState_Release(gil);
     free_bridge(b);
@@ -690,8 +839,7 @@ EXPORT fmi2Status fmi2Reset(fmi2Component c) {
     PyGILState_STATE gil = PyGILState_Ensure();
     drain_log(b);
     if (!make_slave(b)) status = python_failed(b, "fmi2Reset");
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -772,8 +920,7 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     } else {
         read_mode(b);
     }
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     if (status != fmi2OK) return status;
     if (accepted) {
         b->last_successful_time = t + h;
@@ -827,8 +974,7 @@ static int get_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int 
         read_outputs(b, 0);
         served = serve_outputs(b, vr, n, kind, value);
     }
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return served;
 }
 
@@ -849,8 +995,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     }
     if (result != NULL && PyErr_Occurred()) status = python_failed(b, "get_real's result");
     Py_XDECREF(result);
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -871,8 +1016,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
         }                                                                                    \
         if (result != NULL && PyErr_Occurred()) status = python_failed(b, #METHOD);          \
         Py_XDECREF(result);                                                                  \
-        drain_log(b);                                                                        \
-        PyGILState_Release(gil);                                                             \
+        leave(b, gil);                                                                       \
         return status;                                                                       \
     }
 
@@ -899,8 +1043,7 @@ EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
         if (PyErr_Occurred()) status = python_failed(b, "get_string's result");
         Py_DECREF(result);
     }
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -963,8 +1106,7 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
         if (*state != NULL) Py_DECREF((PyObject *)*state);  /* FMI: overwrite a given state */
         *state = result;
     }
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -1012,8 +1154,7 @@ EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state
     if (bytes == NULL) status = python_failed(b, "_fmu_state_to_bytes");
     else *size = (size_t)PyBytes_GET_SIZE(bytes);
     Py_XDECREF(bytes);
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -1036,8 +1177,7 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi
         memcpy(data, PyBytes_AS_STRING(bytes), (size_t)PyBytes_GET_SIZE(bytes));
     }
     Py_XDECREF(bytes);
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 
@@ -1054,8 +1194,7 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[]
         if (*state != NULL) Py_DECREF((PyObject *)*state);
         *state = result;
     }
-    drain_log(b);
-    PyGILState_Release(gil);
+    leave(b, gil);
     return status;
 }
 

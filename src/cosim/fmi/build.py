@@ -35,6 +35,7 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
 from pythonfmu import FmuBuilder
 
@@ -44,7 +45,7 @@ from cosim.tether import kernel as tether_kernel
 ROOT = Path(__file__).resolve().parents[3]
 PACKAGE = ROOT / "src" / "cosim"
 BASE_MODULES = ["__init__.py", "constants.py", "native.py", "vector.py", "fmi/__init__.py",
-                "fmi/slave.py", "fmi/units.py"]
+                "fmi/slave.py", "fmi/state_codec.py", "fmi/units.py"]
 CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
 SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
@@ -52,6 +53,7 @@ BRIDGE_SOURCE = Path(__file__).with_name("bridge.c")
 BRIDGE_BINARY = "cosim_bridge.so"  # the shim's default inner library (docs/fmi-bridge.md)
 FMU_PYTHON = Path(__file__).with_name("fmu_python.py")  # the shim's Python half
 PYTHON_RECORD = "cosim_python.txt"  # in resources: the interpreter the shim starts
+GUID_RECORD = "cosim_guid.txt"  # in resources: the GUID the shim checks at instantiate
 BUNDLE_PREFIX = "cosim_fmu_"  # as fmu_python.BUNDLE_PREFIX
 PLATFORM = "linux64"
 IMPORT_OF_COSIM = re.compile(r"^(\s*(?:from|import)\s+)cosim\b", re.MULTILINE)
@@ -159,6 +161,8 @@ def install_shim(fmu: Path, model_identifier: str, shim: Path, bridge: Path) -> 
     rewritten = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(rewritten, "w",
                                                          zipfile.ZIP_DEFLATED) as target:
+        guid = ElementTree.fromstring(source.read("modelDescription.xml")).get("guid")
+        target.writestr(f"resources/{GUID_RECORD}", f"{guid}\n")
         for item in source.infolist():
             data = source.read(item)
             if item.filename == binary:

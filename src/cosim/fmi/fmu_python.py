@@ -126,10 +126,15 @@ def prepare(resources: str, text: str) -> str:
     except Exception as error:  # the shim turns this into a refusal
         return f"the FMU's start-up failed ({type(error).__name__}: {error})"
     if missing:
+        # OVERRIDE is read only where the shim starts Python: in a Python host (no record
+        # text) the host's own interpreter is the one to fix
+        remedy = (f"install the FMU's {REQUIREMENTS} into that Python, or set {OVERRIDE} to "
+                  "a python executable or venv that has them" if text else
+                  f"this is the host's own Python: install the FMU's {REQUIREMENTS} into it "
+                  f"({OVERRIDE} applies only to hosts that do not run Python)")
         return (f"Python {sys.version.split()[0]} ({sys.executable or sys.base_prefix}) "
                 f"cannot import {', '.join(missing)} (searched {os.pathsep.join(sys.path)}); "
-                f"install the FMU's {REQUIREMENTS} into that Python, or set {OVERRIDE} to "
-                "a python executable or venv that has them")
+                + remedy)
     return ""
 
 

@@ -23,35 +23,34 @@ atomically (they commit a new state only once it is computed and finite).
 
 FMU states (fmi2GetFMUstate) carry the FMI mode, the time, the inputs and the core's
 state, tagged with the model's name: a state of another model is refused. Serialized
-states are the pickled state behind a header and a SHA-256 checksum; bytes that do not
-check out are refused.
+states are data, never code (state_codec.py): a header naming the model and the build,
+checked before anything else is read, then tagged values; objects are rebuilt from this
+package's own classes without calling them. Bytes that do not check out are refused.
 
-pythonfmu turns any Python exception into fmi2Fatal and drops the instance. So no
-exception leaves these methods: a failure is logged, flagged to the FMU's status shim
-(status_shim.c, the FMU's binary in front of pythonfmu's), and the call returns normally;
-the shim then answers fmi2Error. Without the shim (a plain pythonfmu binary, or the class
-used directly from Python) the failure is raised as FmiCallError.
+Failures travel in-band, as exceptions, to the cosim bridge (bridge.c), which returns
+fmi2Error from the very call the host made: a refusal is logged here and raised as
+FmiCallError (the bridge logs nothing more), any other Exception is logged by the bridge.
+A BaseException that is not an Exception (KeyboardInterrupt, SystemExit) is never caught
+here: the cores leave their state as it was, and the bridge hands the interrupt back to a
+Python host. The bridge checks `_cosim_protocol` at instantiate: a slave and a bridge that
+do not speak the same protocol refuse to start, never fall back to a slower path.
 """
 
 from __future__ import annotations
 
-import _ctypes
 import copy
-import ctypes
 import functools
-import hashlib
 import math
 import operator
-import pickle
 import warnings
 from collections.abc import Callable, Iterable
-from pathlib import Path
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
+from cosim.fmi import state_codec
 from cosim.fmi.units import DISPLAY, unit_definitions
 
 Check = Callable[[float], str | None]  # returns what is wrong, or None
@@ -93,42 +92,27 @@ class Shared:
         return self.function()[self.index]
 
 
-SHIM_PLATFORM = "linux64"
 # The FMI 2.0 co-simulation modes this base keeps (reset is pythonfmu's: a new instance)
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
 MODE_NAMES = ("instantiated", "initialization mode", "step mode", "terminated")
 TIME_TOLERANCE = 1e-9  # relative (floor 1 s): "doStep at the current communication point"
-STATE_MAGIC = b"cosim-fmu-state-1\n"
-# Methods pythonfmu's binary calls, and what each returns when the call failed
-FMI_METHODS: dict[str, Callable[[tuple], Any]] = {
-    "setup_experiment": lambda args: None,
-    "enter_initialization_mode": lambda args: None,
-    "exit_initialization_mode": lambda args: None,
-    "do_step": lambda args: True,  # the shim turns the flag into fmi2Error
-    "terminate": lambda args: None,
-    "get_real": lambda args: [0.0] * len(args[0]),
-    "get_integer": lambda args: [0] * len(args[0]),
-    "get_boolean": lambda args: [False] * len(args[0]),
-    "get_string": lambda args: [""] * len(args[0]),
-    "set_real": lambda args: None,
-    "set_integer": lambda args: None,
-    "set_boolean": lambda args: None,
-    "set_string": lambda args: None,
-    "_get_fmu_state": lambda args: {},
-    "_set_fmu_state": lambda args: None,
-}
+# The bridge (bridge.c, COSIM_PROTOCOL) and this base agree on this: _bridge_ports' layout,
+# failures raised (FmiCallError already logged), states through state_codec
+PROTOCOL = 1
+# The FMI methods of a slave: each is guarded (a failure is logged and raised in-band)
+FMI_METHODS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+               "do_step", "terminate", "get_real", "get_integer", "get_boolean",
+               "get_string", "set_real", "set_integer", "set_boolean", "set_string",
+               "_get_fmu_state", "_set_fmu_state")
 
 
 def _guarded(name: str, method: Callable) -> Callable:
-    fallback = FMI_METHODS[name]
-
     @functools.wraps(method)
     def call(self: CosimSlave, *args: Any) -> Any:
         try:
             return method(self, *args)
-        except Exception as error:  # a bug or a model failure: never let it kill the host
-            self._fail(name, error)
-        return fallback(args)
+        except Exception as error:  # a bug or a model failure: logged, raised as a refusal
+            raise self._failure(name, error)  # noqa: B904 (the cause is set)
 
     call.guarded = True
     return call
@@ -151,19 +135,6 @@ def state_problem(state: Any, model: str) -> str | None:
         return state["refused"]
     missing = {"mode", "time", "start_time", "values", "core"} - set(state)
     return f"the state lacks {', '.join(sorted(missing))}" if missing else None
-
-
-def flag_failure(shim: Path) -> bool:
-    """Tell the FMU's status shim that the current FMI call failed; False without a shim
-    (a plain pythonfmu binary, or the class used from Python)."""
-    try:
-        library = ctypes.CDLL(str(shim))  # already loaded by the host: same handle
-        library.cosim_fmi_flag_error()
-    except (OSError, AttributeError):
-        return False
-    # give the reference back, or the host's unloading of the FMU leaves it loaded
-    _ctypes.dlclose(library._handle)
-    return True
 
 
 def _read(getters: dict[int, Callable[[], Any]], vrs, convert: type) -> list:
@@ -197,6 +168,9 @@ class CosimSlave(Fmi2Slave):
     """Subclasses declare ports in __init__ and say how to build their core (`build_core`,
     from the parameters, when initialisation ends) and how to step it (`advance`)."""
 
+    _cosim_protocol = PROTOCOL  # what the bridge checks at instantiate
+    _cosim_refusal = FmiCallError  # raised for a failure already logged
+
     def __init_subclass__(cls, **kwargs: Any):
         super().__init_subclass__(**kwargs)
         for name in FMI_METHODS:
@@ -217,27 +191,19 @@ class CosimSlave(Fmi2Slave):
         self.start_time = 0.0
         self.time = 0.0  # the current communication point
         self.core: Any = None
-        # this instance's shim; the class keeps every one, for its (de)serializers, which
-        # have no instance: two extractions of one FMU share the class, and flagging a shim
-        # that is not in a call does nothing (it clears its flag when a call starts)
-        self._shim = (Path(self.resources or ".").parent / "binaries" / SHIM_PLATFORM
-                      / f"{self.modelName}.so")
-        type(self)._shims = getattr(type(self), "_shims", frozenset()) | {self._shim}
 
     @property
     def initialized(self) -> bool:
         return self.mode >= STEP
 
-    def _fail(self, name: str, error: Exception) -> None:
-        """The FMI call `name` failed: log why (a refusal was logged already) and tell the
-        shim."""
-        if not isinstance(error, FmiCallError):
-            self.log(f"{name}: {type(error).__name__}: {error}", Fmi2Status.error)
-        self._flag_failure()
-
-    def _flag_failure(self) -> None:
-        if not flag_failure(self._shim):
-            raise FmiCallError(f"{self.instance_name}: FMI call failed (see log)")
+    def _failure(self, name: str, error: Exception) -> FmiCallError:
+        """The FMI call `name` failed with `error`: the refusal to raise, its reason logged
+        (a refusal's was logged already)."""
+        if isinstance(error, FmiCallError):
+            return error
+        refusal = self._refusal(f"{name}: {type(error).__name__}: {error}")
+        refusal.__cause__ = error
+        return refusal
 
     def require_mode(self, call: str, *allowed: int) -> None:
         """Refuse `call` unless the FMI state machine allows it now."""
@@ -423,14 +389,17 @@ class CosimSlave(Fmi2Slave):
             self.time = current_time + step_size
         except Exception as error:
             self._step_failed(current_time, error)
-        return True  # the shim turns a flagged failure into fmi2Error
+        return True
 
     def _step_failed(self, current_time: float, error: Exception) -> None:
         """doStep at current_time failed with `error` (the instance is as it was): log it,
-        flag it. The bridge calls this too, when `advance` raised on its step path."""
+        raise the refusal. The bridge calls this too, when `advance` raised on its step
+        path."""
         if isinstance(error, (ValueError, RuntimeError, ArithmeticError)):  # the model's
-            error = self._refusal(f"doStep at t = {current_time} s: {error}")
-        self._fail("do_step", error)
+            refusal = self._refusal(f"doStep at t = {current_time} s: {error}")
+            refusal.__cause__ = error
+            raise refusal
+        raise self._failure("do_step", error)
 
     def check_step(self, current_time: float, step_size: float) -> None:
         """Refuse a doStep the state machine or the communication point does not allow."""
@@ -469,39 +438,17 @@ class CosimSlave(Fmi2Slave):
         self.restore_core(state["core"])
 
     @classmethod
-    def _flag_all_shims(cls) -> None:
-        for shim in getattr(cls, "_shims", ()):
-            flag_failure(shim)
-
-    @classmethod
     def _fmu_state_to_bytes(cls, state) -> bytes:
-        try:
-            payload = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception:  # never an exception into pythonfmu: it would be fmi2Fatal
-            cls._flag_all_shims()
-            return b""
-        return STATE_MAGIC + hashlib.sha256(payload).digest() + payload
+        return state_codec.encode(state, cls.__name__, state_codec.PACKAGE)
 
     @classmethod
     def _fmu_state_from_bytes(cls, data: bytes):
-        """The state, or a placeholder that fmi2SetFMUstate refuses with the reason (this
-        call has no instance to log through; the shim is told that it failed)."""
-        state, problem = None, None
-        digest_end = len(STATE_MAGIC) + hashlib.sha256().digest_size
-        if not data.startswith(STATE_MAGIC) or len(data) <= digest_end:
-            problem = "the bytes are not a serialized cosim FMU state"
-        elif hashlib.sha256(data[digest_end:]).digest() != data[len(STATE_MAGIC):digest_end]:
-            problem = "the serialized state is corrupted (checksum mismatch)"
-        else:
-            try:
-                state = pickle.loads(data[digest_end:])
-            except Exception as error:
-                problem = f"the serialized state cannot be read ({error})"
-        problem = problem or state_problem(state, cls.__name__)
-        if problem is None:
-            return state
-        cls._flag_all_shims()
-        return {"model": cls.__name__, "refused": problem}
+        """The state, or BadStateError with the reason (nothing in the bytes runs)."""
+        state = state_codec.decode(bytes(data), cls.__name__, state_codec.PACKAGE)
+        problem = state_problem(state, cls.__name__)
+        if problem:
+            raise state_codec.BadStateError(problem)
+        return state
 
     # ---- FMI calls with checks ----------------------------------------------------------
     def run_guarded(self, what: str, action: Callable[[], Any]) -> Any:
@@ -514,7 +461,7 @@ class CosimSlave(Fmi2Slave):
     # ---- the value accessors pythonfmu calls, each guarding itself ----------------------
     # Written for speed (they run several times per FMU step): one table lookup per value.
     # Every value is checked before any is stored: a call with a bad value changes nothing.
-    def _accessor_failed(self, name: str, kind: str, vrs, error: Exception) -> None:
+    def _accessor_failed(self, name: str, kind: str, vrs, error: Exception) -> FmiCallError:
         known = self._setters[kind] if name.startswith("set") else self._getters[kind]
         missing = [vr for vr in vrs if vr not in known]
         if isinstance(error, KeyError) and missing:
@@ -524,7 +471,7 @@ class CosimSlave(Fmi2Slave):
             else:
                 error = self._refusal(f"{variable.name} is an {variable.causality.name}: "
                                       "it cannot be set")
-        self._fail(name, error)
+        return self._failure(name, error)
 
     def _check_readable(self, kind: str) -> None:
         if self.mode == INSTANTIATED:
@@ -545,8 +492,7 @@ class CosimSlave(Fmi2Slave):
                         self.reject(f"{self.vars[vr].name} is not finite ({value})")
             return values
         except Exception as error:
-            self._accessor_failed("get_real", "Real", vrs, error)
-            return [0.0] * len(vrs)
+            raise self._accessor_failed("get_real", "Real", vrs, error)  # noqa: B904 (the cause is set)
 
     def _get(self, kind: str, convert: type, vrs) -> list:
         try:
@@ -557,8 +503,7 @@ class CosimSlave(Fmi2Slave):
             getters = self._getters[kind]
             return _read(getters, vrs, convert)
         except Exception as error:
-            self._accessor_failed(f"get_{kind.lower()}", kind, vrs, error)
-            return [convert()] * len(vrs)
+            raise self._accessor_failed(f"get_{kind.lower()}", kind, vrs, error)  # noqa: B904 (the cause is set)
 
     @_hot
     def get_integer(self, vrs):
@@ -589,7 +534,7 @@ class CosimSlave(Fmi2Slave):
             for store, value in checked:
                 store(value)
         except Exception as error:
-            self._accessor_failed(f"set_{kind.lower()}", kind, vrs, error)
+            raise self._accessor_failed(f"set_{kind.lower()}", kind, vrs, error)  # noqa: B904 (the cause is set)
 
     @_hot
     def set_real(self, vrs, values):

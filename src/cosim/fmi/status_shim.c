@@ -31,26 +31,32 @@
  *    logger: error and fatal messages always reach the host's logger, others as the
  *    host's loggingOn flag and fmi2SetDebugLogging categories say.
  *
- * Every later call is forwarded; it returns fmi2Error when the Python side flagged it as
- * failed through cosim_fmi_flag_error() (cosim.fmi.slave does, after logging why). The
- * flag is thread-local: the Python code runs on the thread that made the FMI call.
+ * Every later call is forwarded, and its status is the bridge's, returned in-band: no
+ * status travels any other way (the bridge returns fmi2Error for a refusal, bridge.c).
+ * The GUID the host gives must be the FMU's (resources/cosim_guid.txt, written by the
+ * build from the model description), or the instance is refused.
  *
- * FMU states: the host gets this library's own handles, registered per instance. A
- * pointer not in the instance's registry (another FMU's state, a freed or garbage one) is
- * refused with fmi2Error and a message, never passed to Python. fmi2FreeFMUstate sets
- * the caller's pointer to NULL; a NULL state is a no-op.
+ * FMU states: the host gets this library's own handles: tokens from a process-wide
+ * counter, never reused (an address malloc hands out again would make a freed handle
+ * valid again), registered per instance. A handle not in the instance's registry (another
+ * FMU's state, a freed or garbage one) is refused with fmi2Error and a message, never
+ * passed to Python. fmi2FreeFMUstate sets the caller's pointer to NULL; a NULL state is a
+ * no-op.
  *
  * Nothing is written to the host's stdout or stderr.
  */
 #define _GNU_SOURCE
 #include <Python.h> /* types and struct layouts only: every function is called via dlsym */
 #include <dlfcn.h>
+#include <link.h>
 #include <fcntl.h>
 #include <limits.h>
 #include <pthread.h>
 #include <spawn.h>
 #include <stdarg.h>
+#include <stdatomic.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -67,7 +73,8 @@
 #define OVERRIDE "COSIM_FMU_PYTHON"
 
 typedef struct {
-    void *inner; /* pythonfmu's state (a PyObject) */
+    void *inner;     /* the bridge's state (a PyObject) */
+    uintptr_t token; /* the host's handle */
 } State;
 
 typedef struct {
@@ -83,10 +90,9 @@ typedef struct {
     int folder; /* an open handle on the FMU's folder (the /proc/self/fd route), or -1 */
 } Instance;
 
-static __thread int call_failed;
 static void *inner;
-
-EXPORT void cosim_fmi_flag_error(void) { call_failed = 1; }
+static int inner_is_pythonfmu;
+#define GUID_RECORD "cosim_guid.txt"
 
 /* ---- messages ------------------------------------------------------------------------ */
 
@@ -411,10 +417,32 @@ static char *record_of(const char *python, const char *resources) {
     return text;
 }
 
-/* The python executable COSIM_FMU_PYTHON names (itself, or a venv's bin/python3). */
+/* A command name (no slash) as the shell finds it on PATH; NULL if it is not there. */
+static char *on_path(const char *name) {
+    const char *path = getenv("PATH"), *start;
+    if (path == NULL || *path == '\0') path = "/usr/bin:/bin";
+    for (start = path;; start++) {
+        const char *end = strchr(start, ':');
+        size_t n = end ? (size_t)(end - start) : strlen(start);
+        char *candidate = NULL;
+        if (asprintf(&candidate, "%.*s/%s", (int)n, n ? start : ".", name) >= 0) {
+            if (access(candidate, X_OK) == 0 && !is_folder(candidate)) return candidate;
+            free(candidate);
+        }
+        if (end == NULL) return NULL;
+        start = end;
+    }
+}
+
+/* The python executable COSIM_FMU_PYTHON names (itself, a venv's bin/python3, or a command
+ * on PATH such as "python3.11"). */
 static char *override_python(const char *value) {
     static const char *const inside[] = {"bin/python3", "bin/python"};
     size_t k;
+    if (strchr(value, '/') == NULL) {
+        char *found = on_path(value);
+        return found ? found : strdup(value);
+    }
     if (!is_folder(value)) return strdup(value);
     for (k = 0; k < 2; k++) {
         char *candidate = joined(value, inside[k]);
@@ -436,6 +464,27 @@ static char *advice(const char *version) {
              "FMU's resources/requirements.txt (pip install -r resources/requirements.txt)",
              version);
     return text;
+}
+
+/* The first libpython mapped into this process whose file is not `wanted`'s (compared by
+ * device and inode), or NULL: one process can hold one Python only. */
+typedef struct {
+    struct stat wanted;
+    char other[PATH_MAX];
+} Mapped;
+
+static int other_libpython(struct dl_phdr_info *info, size_t size, void *data) {
+    Mapped *mapped = data;
+    const char *name = info->dlpi_name, *base;
+    struct stat seen;
+    (void)size;
+    if (name == NULL || *name == '\0') return 0;
+    base = strrchr(name, '/');
+    base = base ? base + 1 : name;
+    if (strncmp(base, "libpython", 9) != 0 || stat(name, &seen) != 0) return 0;
+    if (seen.st_dev == mapped->wanted.st_dev && seen.st_ino == mapped->wanted.st_ino) return 0;
+    snprintf(mapped->other, sizeof mapped->other, "%s", name);
+    return 1;
 }
 
 /* Loads and starts the interpreter of the record. Returns NULL or why not (malloc'd). */
@@ -460,6 +509,15 @@ static char *start_python(const Record *record, const char *built_version) {
                "library \"%s\" (from %s): %s; %s", version, libpython, stdlib, record->origin,
                *libpython ? "no standard library there" : "that Python has no shared library",
                advice(built_version));
+    {
+        Mapped mapped = {.other = ""};
+        if (stat(libpython, &mapped.wanted) == 0 && dl_iterate_phdr(other_libpython, &mapped))
+            REFUSE("no usable Python: this process has another Python's library loaded "
+                   "(\"%s\", not initialised) and one process holds one Python only; the FMU "
+                   "needs \"%s\" (from %s): initialise that Python in the host first, or run "
+                   "the FMU in a process that has no other Python", mapped.other, libpython,
+                   record->origin);
+    }
     /* one start per process, even with several FMU types instantiated on several threads */
     lock = open(libpython, O_RDONLY | O_CLOEXEC);
     if (lock >= 0) flock(lock, LOCK_EX);
@@ -675,11 +733,11 @@ static const char *inner_name(void) {
     return NULL;
 }
 
-/* Loads the bridge into Python (once Python is there); NULL with the reason in `why`. */
-static void *load_inner(char *why, size_t size) {
-    Dl_info info;
+/* Loads the bridge into Python (once Python is there), from the FMU's own binaries folder
+ * beside the resources the host gave (a host may run this library from a copy elsewhere);
+ * NULL with the reason in `why`. */
+static void *load_inner(const char *resources, char *why, size_t size) {
     char path[PATH_MAX];
-    char *slash;
     const char *file = inner_name();
     if (inner != NULL) return inner;
     if (file == NULL) {
@@ -687,17 +745,12 @@ static void *load_inner(char *why, size_t size) {
                  "pythonfmu", getenv("COSIM_FMU_BRIDGE"));
         return NULL;
     }
-    if (!dladdr((void *)&cosim_fmi_flag_error, &info) || info.dli_fname == NULL) {
-        snprintf(why, size, "cannot find the FMU's own binary");
+    if (snprintf(path, sizeof path, "%s/../binaries/linux64/%s", resources, file) >=
+        (int)sizeof path) {
+        snprintf(why, size, "the FMU's folder \"%s\" is too long a path", resources);
         return NULL;
     }
-    snprintf(path, sizeof path, "%s", info.dli_fname);
-    slash = strrchr(path, '/');
-    if (slash == NULL) {
-        snprintf(why, size, "cannot find the FMU's binary folder from %s", path);
-        return NULL;
-    }
-    snprintf(slash + 1, sizeof path - (size_t)(slash + 1 - path), "%s", file);
+    inner_is_pythonfmu = strcmp(file, "pythonfmu_export.so") == 0;
     inner = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (inner == NULL) {
         snprintf(why, size, "cannot load %s: %s", path, dlerror());
@@ -708,6 +761,27 @@ static void *load_inner(char *why, size_t size) {
 }
 
 static void *inner_symbol(const char *name) { return inner ? dlsym(inner, name) : NULL; }
+
+/* Is `guid` this FMU's (the build's record of its model description's)? NULL, or why not. */
+static char *guid_problem(const char *resources, const char *guid) {
+    char *recorded = read_file(resources, GUID_RECORD), *problem = NULL, *end;
+    if (recorded == NULL) {
+        if (asprintf(&problem, "the FMU's %s/" GUID_RECORD " is missing", resources) < 0)
+            problem = NULL;
+        return problem;
+    }
+    for (end = recorded + strlen(recorded); end > recorded && (end[-1] == '\n' ||
+                                                               end[-1] == '\r'); end--)
+        end[-1] = '\0';
+    if (guid == NULL || strcmp(guid, recorded) != 0) {
+        if (asprintf(&problem, "the GUID \"%.80s\" given at fmi2Instantiate is not this FMU's "
+                     "(\"%s\", in its modelDescription.xml): the host mixed up two FMUs",
+                     guid ? guid : "(none)", recorded) < 0)
+            problem = NULL;
+    }
+    free(recorded);
+    return problem;
+}
 
 /* ---- instances ----------------------------------------------------------------------- */
 
@@ -752,23 +826,27 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
         say(&self->host, name, fmi2Error, "cosim FMU: %s", refusal);
         goto failed;
     }
+    if ((refusal = guid_problem(resources, guid)) != NULL) {
+        say(&self->host, name, fmi2Error, "cosim FMU: %s", refusal);
+        goto failed;
+    }
     pthread_mutex_lock(&python_lock); /* instances may be created on several threads */
-    loaded = load_inner(why, sizeof why) != NULL;
+    loaded = load_inner(resources, why, sizeof why) != NULL;
     pthread_mutex_unlock(&python_lock);
     if (!loaded) goto refused;
     target = (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean))
         inner_symbol("fmi2Instantiate");
-    given = path_for_pythonfmu(resources, &self->folder);
+    /* cosim's bridge takes the folder as it is; pythonfmu's decodes "%20" in it */
+    given = inner_is_pythonfmu ? path_for_pythonfmu(resources, &self->folder)
+                               : strdup(resources);
     if (target == NULL || given == NULL) {
-        snprintf(why, sizeof why, "cannot hand the resource folder \"%s\" to pythonfmu",
+        snprintf(why, sizeof why, "cannot hand the resource folder \"%s\" to the bridge",
                  resources);
         goto refused;
     }
-    call_failed = 0;
     self->inner = target(name, type, guid, given, &self->forwarded, visible, fmi2True);
-    call_failed = 0;
-    if (self->inner == NULL) goto failed; /* pythonfmu logged why (fmi2Fatal) */
+    if (self->inner == NULL) goto failed; /* the bridge logged why */
     free(resources);
     free(given);
     free(record);
@@ -784,12 +862,15 @@ failed:
     return NULL;
 }
 
-/* The state registry: a state is usable only by the instance that handed it out. */
-static int registered(const Instance *self, const State *state) {
+/* The state registry: a state is usable only by the instance that handed it out, through
+ * the token it was handed out as (process-wide, never reused). */
+static _Atomic uintptr_t last_token = 0x5eed0000;
+
+static State *registered(const Instance *self, const void *handle) {
     size_t k;
-    for (k = 0; k < self->n_states; k++)
-        if (self->states[k] == state) return 1;
-    return 0;
+    for (k = 0; handle != NULL && k < self->n_states; k++)
+        if (self->states[k]->token == (uintptr_t)handle) return self->states[k];
+    return NULL;
 }
 
 static State *new_state(Instance *self, void *inner_state) {
@@ -803,6 +884,7 @@ static State *new_state(Instance *self, void *inner_state) {
     }
     if ((state = malloc(sizeof *state)) == NULL) return NULL;
     state->inner = inner_state;
+    state->token = atomic_fetch_add(&last_token, 16) + 16;
     self->states[self->n_states++] = state;
     return state;
 }
@@ -845,19 +927,14 @@ static int refuse_state(Instance *self, const char *call, const void *state) {
 
 #define INNER(c) (((Instance *)(c))->inner)
 
-/* A forwarded call: fmi2Error if the Python side flagged it, whatever pythonfmu said. */
+/* A forwarded call: the bridge's status, as it returned it. */
 #define DEFINE_FORWARD(QUALIFIER, FUNCTION, SYMBOL, PARAMS, ARGS)                           \
     QUALIFIER fmi2Status FUNCTION PARAMS {                                                   \
         static fmi2Status(*target) PARAMS;                                                   \
-        fmi2Status status;                                                                   \
         if (c == NULL) return fmi2Error;                                                     \
         if (target == NULL) target = (fmi2Status(*) PARAMS)inner_symbol(SYMBOL);             \
         if (target == NULL) return fmi2Fatal;                                                \
-        call_failed = 0;                                                                     \
-        status = target ARGS;                                                                \
-        if (call_failed && status < fmi2Error) status = fmi2Error;                           \
-        call_failed = 0;                                                                     \
-        return status;                                                                       \
+        return target ARGS;                                                                  \
     }
 #define FORWARD(NAME, PARAMS, ARGS) DEFINE_FORWARD(EXPORT, NAME, #NAME, PARAMS, ARGS)
 /* pythonfmu's state calls, for the exported ones below, which check the registry first */
@@ -940,11 +1017,11 @@ INNER_CALL(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[]
 INNER_CALL(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t size,
                                      fmi2FMUstate *s), (INNER(c), b, size, s))
 
-/* A state from pythonfmu into *state: a new handle, or the caller's own handle updated
+/* A state from the bridge into *state: a new handle, or the caller's own handle updated
  * (FMI: a non-NULL *state on entry is overwritten). */
 static fmi2Status hand_out(Instance *self, fmi2FMUstate *state, void *inner_state,
                            const char *call) {
-    State *handle = *state;
+    State *handle = registered(self, *state);
     if (handle != NULL) {
         free_inner_state(self, handle->inner);
         handle->inner = inner_state;
@@ -955,7 +1032,7 @@ static fmi2Status hand_out(Instance *self, fmi2FMUstate *state, void *inner_stat
         say(&self->host, self->name, fmi2Error, "%s: out of memory", call);
         return fmi2Error;
     }
-    *state = handle;
+    *state = (fmi2FMUstate)handle->token;
     return fmi2OK;
 }
 
@@ -976,50 +1053,46 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     Instance *self = c;
+    State *found;
     if (self == NULL) return fmi2Error;
-    if (state == NULL || !registered(self, state))
+    if ((found = registered(self, state)) == NULL)
         return refuse_state(self, "fmi2SetFMUstate", state);
-    return inner_fmi2SetFMUstate(c, ((State *)state)->inner);
+    return inner_fmi2SetFMUstate(c, found->inner);
 }
 
 EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Instance *self = c;
     fmi2Status status;
+    State *found;
     if (self == NULL) return fmi2Error;
     if (state == NULL || *state == NULL) return fmi2OK;
-    if (!registered(self, *state)) return refuse_state(self, "fmi2FreeFMUstate", *state);
-    status = free_inner_state(self, ((State *)*state)->inner);
-    forget_state(self, *state);
+    if ((found = registered(self, *state)) == NULL)
+        return refuse_state(self, "fmi2FreeFMUstate", *state);
+    status = free_inner_state(self, found->inner);
+    forget_state(self, found);
     *state = NULL;
     return status;
 }
 
-/* The Python side serializes in a class method, with no instance to log through: a
- * failure is said here. */
-static fmi2Status said_if_failed(Instance *self, const char *call, fmi2Status status) {
-    if (status >= fmi2Error)
-        say(&self->host, self->name, fmi2Error, "%s: the state could not be serialized", call);
-    return status;
-}
-
+/* Serialization's failures are logged by the bridge, with the reason. */
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state,
                                              size_t *size) {
     Instance *self = c;
+    State *found;
     if (self == NULL || size == NULL) return fmi2Error;
-    if (state == NULL || !registered(self, state))
+    if ((found = registered(self, state)) == NULL)
         return refuse_state(self, "fmi2SerializedFMUstateSize", state);
-    return said_if_failed(self, "fmi2SerializedFMUstateSize",
-                          inner_fmi2SerializedFMUstateSize(c, ((State *)state)->inner, size));
+    return inner_fmi2SerializedFMUstateSize(c, found->inner, size);
 }
 
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
                                         size_t size) {
     Instance *self = c;
+    State *found;
     if (self == NULL || (bytes == NULL && size > 0)) return fmi2Error;
-    if (state == NULL || !registered(self, state))
+    if ((found = registered(self, state)) == NULL)
         return refuse_state(self, "fmi2SerializeFMUstate", state);
-    return said_if_failed(self, "fmi2SerializeFMUstate",
-                          inner_fmi2SerializeFMUstate(c, ((State *)state)->inner, bytes, size));
+    return inner_fmi2SerializeFMUstate(c, found->inner, bytes, size);
 }
 
 EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
@@ -1031,13 +1104,8 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[
     if (*state != NULL && !registered(self, *state))
         return refuse_state(self, "fmi2DeSerializeFMUstate", *state);
     status = inner_fmi2DeSerializeFMUstate(c, bytes, size, &inner_state);
-    if (status >= fmi2Error) { /* bad bytes: the Python side returned a placeholder */
+    if (status >= fmi2Error) { /* refused bytes: the bridge said why */
         if (inner_state != NULL) free_inner_state(self, inner_state);
-        /* the Python side has no instance to log through in this call: say it here */
-        say(&self->host, self->name, fmi2Error,
-            "fmi2DeSerializeFMUstate: %zu bytes that are not a serialized state of this FMU "
-            "(another model's, or truncated or corrupted); refused",
-            size);
         return status; /* *state as it was: NULL, or the caller's state, unchanged */
     }
     return hand_out(self, state, inner_state, "fmi2DeSerializeFMUstate");

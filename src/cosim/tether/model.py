@@ -136,7 +136,7 @@ class TetherModel:
         before = self.snapshot()
         try:
             self._advance(t_end)
-        except Exception:
+        except BaseException:  # an interrupt too (Ctrl-C in a notebook): never half-stepped
             self.restore(before)
             raise
 
