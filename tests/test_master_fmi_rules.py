@@ -14,15 +14,17 @@ from __future__ import annotations
 
 import ctypes
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from conftest import fmu_path
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from cosim.master import Connection, FmuInstance, Master, MasterSettings
 from cosim.master.master import RunFailedError
-from cosim.master.system import System
+from cosim.master.system import System, feedthrough_inputs
 
 HERE = Path(__file__).parent
 
@@ -155,3 +157,40 @@ def test_no_set_state_prior_to_current_point_is_true_only_without_rollback(
         system.free()
     assert len(flags) >= 30 and spies
     assert set(flags) == {flag}
+
+
+# ---- 3. absent dependencies: direct feedthrough on every input -------------------------
+MODEL = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="Probe" guid="{{probe}}"
+    variableNamingConvention="flat" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier="Probe"/>
+  <ModelVariables>
+    <ScalarVariable name="u1" valueReference="1" causality="input" variability="continuous">
+      <Real start="0"/></ScalarVariable>
+    <ScalarVariable name="u2" valueReference="2" causality="input" variability="continuous">
+      <Real start="0"/></ScalarVariable>
+    <ScalarVariable name="k" valueReference="3" causality="parameter" variability="fixed"
+        initial="exact"><Real start="1"/></ScalarVariable>
+    <ScalarVariable name="y" valueReference="4" causality="output" variability="continuous">
+      <Real/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>{structure}</ModelStructure>
+</fmiModelDescription>
+"""
+
+
+@pytest.mark.parametrize(("structure", "through"), [
+    ('<Outputs><Unknown index="4"/></Outputs>', {"u1", "u2"}),
+    ("", {"u1", "u2"}),  # the output not listed at all: nothing is known of it
+    ('<Outputs><Unknown index="4" dependencies="" dependenciesKind=""/></Outputs>', set()),
+    ('<Outputs><Unknown index="4" dependencies="2 3" dependenciesKind="dependent fixed"/>'
+     '</Outputs>', {"u2"}),
+], ids=["absent", "not-listed", "empty", "listed"])
+def test_absent_dependencies_mean_feedthrough_on_every_input(tmp_path, structure, through):
+    """FMI 2.0: an Unknown without `dependencies` depends on all knowns; `dependencies=""`
+    on none. An output missing from <Outputs> is treated as unknown, so as dependent on
+    all inputs (the safe reading)."""
+    path = tmp_path / "modelDescription.xml"
+    path.write_text(MODEL.format(structure=structure))
+    instance = SimpleNamespace(description=read_model_description(str(path), validate=False))
+    assert feedthrough_inputs(instance) == through

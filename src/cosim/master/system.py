@@ -29,16 +29,28 @@ class AlgebraicLoopError(ValueError):
     pass
 
 
-def feedthrough_inputs(instance: FmuInstance) -> set[str]:
-    """The inputs some output of this instance depends on directly (FMI ModelStructure;
-    no dependencies attribute means dependent on everything)."""
+def _depended_on(instance: FmuInstance, unknowns, outputs: set[str]) -> set[str]:
+    """The inputs some of `outputs` depends on by `unknowns` (ModelStructure's Outputs or
+    InitialUnknowns). FMI 2.0: an Unknown without a dependencies attribute depends on
+    every known (FMPy gives None; an empty attribute, []: on none). An output that is not
+    listed at all is taken as unknown too, so dependent on every input: the safe reading
+    of a model description that says nothing."""
     inputs = {v.name for v in instance.description.modelVariables if v.causality == "input"}
+    listed = {u.variable.name: u.dependencies for u in unknowns}
     out: set[str] = set()
-    for unknown in instance.description.outputs:
-        if unknown.dependencies is None:
+    for name in outputs:
+        dependencies = listed.get(name)
+        if dependencies is None:
             return inputs
-        out |= {d.name for d in unknown.dependencies if d.name in inputs}
+        out |= {d.name for d in dependencies if d.name in inputs}
     return out
+
+
+def feedthrough_inputs(instance: FmuInstance) -> set[str]:
+    """The inputs some output of this instance depends on directly in step mode (FMI
+    ModelStructure/Outputs)."""
+    outputs = {v.name for v in instance.description.modelVariables if v.causality == "output"}
+    return _depended_on(instance, instance.description.outputs, outputs)
 
 
 def feedthrough_order(instances: dict[str, FmuInstance],
