@@ -65,12 +65,20 @@ class Bundle:
         return sha256(b"".join(name.encode() + b"\0" + self.files[name]
                                for name in self.scenario_files[ssd]))
 
-    def fmu_hashes(self, ssd: str) -> dict[str, str]:
-        return {Path(name).name: sha256(self.files[name]) for name in self.scenario_fmus[ssd]}
+    def fmu_hashes(self, ssd: str, base: Path | None = None) -> dict[str, str]:
+        """Each FMU of scenario `ssd` by its path (relative to `base`, the study file's
+        folder, else to the bundle's root) and its SHA-256: two FMUs of one name in two
+        folders are two entries, never one."""
+        return {self.path_from(name, base): sha256(self.files[name])
+                for name in self.scenario_fmus[ssd]}
 
-    def all_fmu_hashes(self) -> dict[str, str]:
-        return {Path(n).name: sha256(self.files[n]) for names in self.scenario_fmus.values()
-                for n in names}
+    def all_fmu_hashes(self, base: Path | None = None) -> dict[str, str]:
+        return {k: v for ssd in self.scenario_fmus for k, v in self.fmu_hashes(ssd, base).items()}
+
+    def path_from(self, name: str, base: Path | None) -> str:
+        if base is None:
+            return name
+        return Path(os.path.relpath(self.root / name, Path(base).resolve())).as_posix()
 
     def extract(self, parent: Path) -> Path:
         """Write the files under parent/cosim-bundle-DIGEST once; later calls (and other

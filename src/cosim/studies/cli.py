@@ -67,6 +67,8 @@ def run_study_command(args) -> int:
         return fail(str(error))
     except OSError as error:  # the scheduler cannot be reached
         return fail(f"cannot reach the scheduler {args.scheduler}: {error}")
+    if outcome.resume:
+        print(outcome.resume)
     print(f"{study.name}: {outcome.total} runs, {outcome.skipped} done before, "
           f"{outcome.ran} ran now ({outcome.failed} failed) in {outcome.wall_time_s:.1f} s"
           + (" - interrupted, finished runs kept" if outcome.interrupted else ""))

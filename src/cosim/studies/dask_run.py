@@ -69,6 +69,9 @@ class StudyOutcome:
     skipped: int  # already done before this call
     ran: int = 0
     failed: int = 0
+    recomputed: int = 0  # metrics recomputed from stored raw results, no run
+    stale: int = 0  # stored runs from other inputs or metrics without raw results: rerun
+    resume: str = ""  # the line that says what resuming found
     interrupted: bool = False
     wall_time_s: float = 0.0
     startup_s: float = 0.0  # cluster start or connection, and the bundle's shipping
@@ -83,17 +86,25 @@ def run_study(study: Study, settings: StudySettings,
     preflight(study, bundle, runs)
     folder = StudyFolder(Path(settings.output), study, bundle, runs)
     folder.prepare()
-    done = folder.done()
-    todo = [r for r in runs if r.id not in done]
+    metrics_hash = study.metrics_hash()
+    plan = folder.plan(metrics_hash)
+    done, todo = plan.done, plan.todo
+    for run in plan.recompute:  # the simulation is kept: only its metrics again
+        done[run.id] = recomputed_row(folder, run, done[run.id], study, metrics_hash)
+        folder.record(done[run.id])
     table = folder.write_table(done)
-    outcome = StudyOutcome(folder.out, table, len(runs), len(runs) - len(todo))
+    outcome = StudyOutcome(folder.out, table, len(runs), len(runs) - len(todo),
+                           recomputed=len(plan.recompute), stale=plan.stale,
+                           resume=plan.line())
     if not todo:
+        outcome.wall_time_s = time.perf_counter() - started
         return outcome
     with cluster_client(settings, warn) as client:
         client.register_plugin(execute.BundlePlugin(bundle))
         outcome.startup_s = time.perf_counter() - started
         with Progress(len(runs), outcome.skipped, settings.progress, study.name) as bar:
             futures = {client.submit(execute.run_on_worker, bundle.digest, run, study.metrics,
+                                     metrics_hash, study.keep_raw,
                                      key=f"cosim-run-{run.id}", retries=0): run
                        for run in todo}
             try:
@@ -109,6 +120,17 @@ def run_study(study: Study, settings: StudySettings,
                 client.cancel(list(futures))
     outcome.wall_time_s = time.perf_counter() - started
     return outcome
+
+
+def recomputed_row(folder: StudyFolder, run: Run, row: dict, study: Study,
+                   metrics_hash: str) -> dict:
+    """The stored run with its metrics computed again from its raw results."""
+    try:
+        measured = execute.measure(run, study.metrics, folder.read_raw(run), metrics_hash)
+    except Exception as error:
+        return row | {"status": "failed", "message": f"{type(error).__name__}: {error}",
+                      "metrics": {}, "metrics_sha256": metrics_hash}
+    return row | measured | {"status": "ok", "message": ""}
 
 
 def preflight(study: Study, bundle, runs: list[Run]) -> None:

@@ -15,6 +15,7 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from cosim.studies.bundle import Bundle
@@ -46,35 +47,53 @@ def where_am_i() -> str:
         return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def run_on_worker(digest: str, run: Run, metrics: list[Metric]) -> dict:
+def run_on_worker(digest: str, run: Run, metrics: list[Metric], metrics_hash: str = "",
+                  keep_raw: bool = True) -> dict:
     """The task a worker runs: its copy of the bundle must be there (BundlePlugin)."""
     folder = EXTRACTED.get(digest)
     if folder is None:
         return failed_row(run, "the scenario files did not reach this worker", 0.0,
                           time.time())
-    return run_in(folder, run, metrics)
+    return run_in(folder, run, metrics, metrics_hash, keep_raw)
 
 
-def run_in(folder: Path, run: Run, metrics: list[Metric]) -> dict:
-    """Run `run` from the bundle extracted in `folder`; one row of the results."""
+def run_in(folder: Path, run: Run, metrics: list[Metric], metrics_hash: str = "",
+           keep_raw: bool = True) -> dict:
+    """Run `run` from the bundle extracted in `folder`; one row of the results, with the
+    recorded variables under "raw" when they are to be kept."""
     from cosim.scenarios import runner
 
     started, started_unix = time.perf_counter(), time.time()
     try:
         columns, _ = runner.run(folder / run.scenario, run.stop_time, run.overrides)
-        values = run.values | {"stop_time": run.stop_time}
-        measured = evaluate_all(metrics, columns, values)
     except Exception as error:
         return failed_row(run, f"{type(error).__name__}: {error}",
                           time.perf_counter() - started, started_unix)
-    return base_row(run, "ok", "", time.perf_counter() - started, started_unix) | {
-        "metrics": {k: (float(v) if v is not None else math.nan) for k, v in measured.items()},
-        "ran_from": str(folder)}
+    row = base_row(run, "ok", "", time.perf_counter() - started, started_unix)
+    try:
+        row |= measure(run, metrics, columns, metrics_hash) | {"ran_from": str(folder)}
+    except Exception as error:
+        return failed_row(run, f"{type(error).__name__}: {error}",
+                          time.perf_counter() - started, started_unix)
+    if keep_raw:
+        row["raw"] = {k: np.asarray(v) for k, v in columns.items()}
+    return row
+
+
+def measure(run: Run, metrics: list[Metric], columns: dict, metrics_hash: str) -> dict:
+    """The metrics of one run's recorded variables: on the worker after the run, or on the
+    client from the stored raw results when the metrics changed."""
+    values = run.values | {"stop_time": run.stop_time}
+    measured = evaluate_all(metrics, columns, values)
+    return {"metrics": {k: (float(v) if v is not None else math.nan)
+                        for k, v in measured.items()},
+            "metrics_sha256": metrics_hash}
 
 
 def base_row(run: Run, status: str, message: str, wall: float,
              started_unix: float = math.nan) -> dict:
     return {"id": run.id, "index": run.index, "case": run.case, "status": status,
+            "inputs_sha256": run.inputs_hash,
             "message": message, "wall_time_s": round(wall, 4), "started_unix": started_unix,
             "worker": where_am_i()}
 

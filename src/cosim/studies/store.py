@@ -3,12 +3,17 @@
     design.csv    every run's ID, case, values, parameters, seed: written before any run
     study.json    the study (its file's text), the FMUs' and scenario files' SHA-256,
                   the package version
-    runs/ID.json  one file per finished run, written as it finishes
+    runs/ID.json  one file per finished run, written as it finishes: its row, with the hash
+                  of its simulation's inputs (inputs_sha256) and of the metrics'
+                  definitions (metrics_sha256), each with the package version
+    runs/ID.npz   the run's recorded variables (unless the study says keep_raw = false)
     results.csv   the table of every finished run of the design so far, one row per run
 
 Every file is written to a temporary name in the same folder and renamed over the old one
 (os.replace is atomic), so a killed client leaves whole files only. A run is done when its
-runs/ID.json exists: running the study again runs the others.
+runs/ID.json exists and its hashes are this design's: running the study again runs the
+others (`plan`), and recomputes the metrics of a run whose metrics changed from its raw
+results when they are kept.
 """
 
 from __future__ import annotations
@@ -19,20 +24,22 @@ import json
 import math
 import os
 import tempfile
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
+
+import numpy as np
 
 from cosim.studies.bundle import Bundle
 from cosim.studies.study import Run, Study
 
 
-def write_atomically(path: Path, text: str) -> None:
+def write_atomically(path: Path, text: str | bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(text.encode() if isinstance(text, str) else text)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -40,10 +47,27 @@ def write_atomically(path: Path, text: str) -> None:
 
 
 def package_version() -> str:
-    try:
-        return metadata.version("cosim")
-    except metadata.PackageNotFoundError:
-        return "unknown"
+    from cosim.studies.study import package_version as version
+
+    return version()
+
+
+@dataclass
+class Plan:
+    """What resuming a study folder finds, run by run."""
+
+    done: dict[str, dict] = field(default_factory=dict)  # ID -> row, up to date
+    todo: list[Run] = field(default_factory=list)  # to run (missing, stale, lost)
+    recompute: list[Run] = field(default_factory=list)  # metrics again, from raw results
+    stale: int = 0  # stored, but from other inputs or metrics, and no raw results: rerun
+    unreadable: int = 0  # an empty or broken runs/ID.json: treated as absent
+    lost: int = 0  # lost last time (a dead worker, a lost connection): retried
+
+    def line(self) -> str:
+        return (f"resume: {len(self.done)} up to date, {len(self.recompute)} recomputed from "
+                f"stored raw results (metrics changed or failed), {self.stale} stale rerun "
+                f"(inputs, package version or metrics changed), {self.lost} lost retried, "
+                f"{self.unreadable} unreadable run files rerun")
 
 
 def cell(value) -> str:
@@ -99,7 +123,7 @@ class StudyFolder:
                 "plot": self.study.plot, "plot_settings": self.study.settings,
                 "study_file": str(self.study.path),
                 "study_text": self.study.text, "runs": len(self.runs),
-                "fmus_sha256": self.bundle.all_fmu_hashes(),
+                "fmus_sha256": self.bundle.all_fmu_hashes(self.study.path.parent),
                 "scenario_files_sha256": {n: self.bundle.scenario_hash(n)
                                           for n in self.bundle.scenario_files},
                 "package_version": package_version(),
@@ -114,16 +138,69 @@ class StudyFolder:
         } | run.flat_parameters()
 
     def done(self) -> dict[str, dict]:
-        """Finished runs of this design, by ID (files of other designs are ignored)."""
-        wanted = {r.id for r in self.runs}
-        out = {}
-        if self.runs_dir.is_dir():
-            for path in self.runs_dir.glob("*.json"):
-                if path.stem in wanted:
-                    out[path.stem] = json.loads(path.read_text())
-        return out
+        """Finished, up-to-date runs of this design, by ID."""
+        return self.plan(self.study.metrics_hash()).done
+
+    def stored(self, run: Run) -> dict | None:
+        """runs/ID.json, or None if absent; {} if it is empty or not whole JSON."""
+        path = self.runs_dir / f"{run.id}.json"
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            return None
+        try:
+            row = json.loads(text)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            return {}
+        return row if isinstance(row, dict) and row.get("id") == run.id else {}
+
+    def raw_path(self, run: Run) -> Path:
+        return self.runs_dir / f"{run.id}.npz"
+
+    def plan(self, metrics_hash: str) -> Plan:
+        """Which stored runs are up to date, which need their metrics again and which must
+        run (again). A row is reused only if its simulation's inputs (scenario, FMUs,
+        parameters, package version) and its metrics' definitions are this design's."""
+        plan = Plan()
+        for run in self.runs:
+            row = self.stored(run)
+            if row is None:
+                plan.todo.append(run)
+            elif not row:
+                plan.unreadable += 1
+                plan.todo.append(run)
+            elif row.get("inputs_sha256") != run.inputs_hash:
+                plan.stale += 1
+                plan.todo.append(run)
+            elif row.get("status") == "lost":
+                plan.lost += 1
+                plan.todo.append(run)
+            elif row.get("status") in ("failed", "model-failed"):
+                plan.done[run.id] = row  # final: the same inputs fail the same way
+            elif (row.get("metrics_sha256") == metrics_hash
+                  and row.get("status") != "metric-failed"):
+                plan.done[run.id] = row
+            elif self.raw_path(run).is_file():
+                plan.recompute.append(run)
+                plan.done[run.id] = row  # until recomputed: its simulation is kept
+            else:
+                plan.stale += 1
+                plan.todo.append(run)
+        return plan
+
+    def read_raw(self, run: Run) -> dict[str, np.ndarray]:
+        with np.load(self.raw_path(run)) as data:
+            return {k: data[k] for k in data.files}
 
     def record(self, row: dict) -> None:
+        """runs/ID.npz (the raw results, if the row brings them), then runs/ID.json: a run
+        whose .json exists has its .npz complete."""
+        row = dict(row)
+        raw = row.pop("raw", None)
+        if raw is not None:
+            buffer = io.BytesIO()
+            np.savez_compressed(buffer, **raw)
+            write_atomically(self.runs_dir / f"{row['id']}.npz", buffer.getvalue())
         write_atomically(self.runs_dir / f"{row['id']}.json", json.dumps(row))
 
     def write_table(self, done: dict[str, dict]) -> Path:

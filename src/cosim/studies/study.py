@@ -20,13 +20,16 @@ A name with a dot is an FMU parameter; a name without one is a study value, usab
 expressions. `extends = "other.toml"` starts from another study file and overrides tables
 of it key by key (a shortened version of a study, say).
 
-Each run's ID is a stable hash of the scenario files, the FMUs' SHA-256, the run's
-parameters, stop time and seeds, so a study run again into the same folder can tell
-what is missing.
+Each run's ID is a stable hash of the scenario files, the FMUs (by their path relative to
+the study file, and their SHA-256), the run's parameters, stop time, seed index and
+replicate index, so a study run again into the same folder can tell what is missing. Two
+runs with one ID are refused. Each run also carries `inputs_hash`, the ID's inputs and the
+package version (cosim.__version__): what its simulation came from, checked on resume.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -59,6 +62,8 @@ class Run:
     overrides: dict[str, dict[str, float]]  # instance -> parameter -> value
     values: dict[str, float]  # the varied study values and the case's constants
     seed_index: int | None  # which child of the study's SeedSequence
+    replicate: int = 0  # which replicate of its design point
+    inputs_hash: str = ""  # the simulation's inputs and the package version (resume)
 
     def flat_parameters(self) -> dict[str, float]:
         return {f"{inst}.{name}": value for inst, params in self.overrides.items()
@@ -93,6 +98,7 @@ class Study:
     seed_parameters: list[str]
     metrics: list[Metric]
     settings: dict = field(default_factory=dict)  # [plot] and other free tables
+    keep_raw: bool = True  # store each run's recorded variables (runs/ID.npz)
 
     def bundle(self) -> Bundle:
         return Bundle.from_scenarios([c.scenario for c in self.cases])
@@ -105,8 +111,8 @@ class Study:
         children = (np.random.SeedSequence(self.seed).spawn(n_seeded)
                     if self.seed_parameters else [])
         runs = []
-        for case, point, _replicate in itertools.product(self.cases, points,
-                                                        range(self.replicates)):
+        for case, point, replicate in itertools.product(self.cases, points,
+                                                       range(self.replicates)):
             index = len(runs)
             values = case.values | {k: v for k, v in point.items() if "." not in k}
             flat = dict(self.fixed) | dict(case.fixed)
@@ -124,9 +130,25 @@ class Study:
                 instance, _, param = name.partition(".")
                 overrides.setdefault(instance, {})[param] = value
             scenario = bundle.relative(case.scenario)
-            runs.append(Run(run_id(bundle, scenario, overrides, stop, seed_index), index,
-                            case.name, scenario, stop, overrides, values, seed_index))
+            payload = run_payload(bundle, scenario, overrides, stop, seed_index, replicate,
+                                  self.path.parent)
+            runs.append(Run(digest(payload)[:16], index, case.name, scenario, stop, overrides,
+                            values, seed_index, replicate,
+                            digest(payload | {"package_version": package_version()})))
+        first: dict[str, Run] = {}
+        for run in runs:
+            if run.id in first:
+                raise StudyError(f"runs {first[run.id].index} and {run.index} are the same run "
+                                 f"(case {run.case}, {run.flat_parameters()}): one run ID "
+                                 "for two rows")
+            first[run.id] = run
         return runs
+
+    def metrics_hash(self) -> str:
+        """The metrics' definitions and the package version: what turned raw results into
+        a row's metrics."""
+        return digest({"metrics": [dataclasses.asdict(m) for m in self.metrics],
+                       "package_version": package_version()})
 
     def design_points(self) -> list[dict[str, float]]:
         names = list(self.parameters)
@@ -178,13 +200,22 @@ def grid_values(spec: dict) -> list[float]:
     return [round(float(v), 12) for v in np.linspace(start, stop, count)]
 
 
-def run_id(bundle: Bundle, scenario: str, overrides: dict, stop_time: float,
-           seed_index: int | None) -> str:
+def package_version() -> str:
+    import cosim
+
+    return cosim.__version__
+
+
+def digest(payload: dict) -> str:
     """Stable across processes and machines: JSON of sorted keys, floats by repr."""
-    payload = json.dumps({"scenario": bundle.scenario_hash(scenario),
-                          "fmus": bundle.fmu_hashes(scenario), "overrides": overrides,
-                          "stop_time": stop_time, "seed": seed_index}, sort_keys=True)
-    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def run_payload(bundle: Bundle, scenario: str, overrides: dict, stop_time: float,
+                seed_index: int | None, replicate: int, base: Path) -> dict:
+    return {"scenario": bundle.scenario_hash(scenario),
+            "fmus": bundle.fmu_hashes(scenario, base), "overrides": overrides,
+            "stop_time": stop_time, "seed": seed_index, "replicate": replicate}
 
 
 def merged(base: dict, override: dict) -> dict:
@@ -276,7 +307,8 @@ def read_study(path: str | Path) -> Study:
                   parameters=parameters, derived=dict(table.get("derived", {})),
                   samples=samples, design_seed=design.get("seed"), replicates=count,
                   seed=replicates.get("seed"), seed_parameters=seed_parameters,
-                  metrics=metrics, settings=table.get("plot", {}))
+                  metrics=metrics, settings=table.get("plot", {}),
+                  keep_raw=head.get("keep_raw", True))
     try:  # every expression evaluates on the first run of each case
         study.design()
     except (expressions.ExpressionError, ValueError, KeyError) as error:
