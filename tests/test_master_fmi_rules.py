@@ -13,11 +13,12 @@
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-from conftest import fmu_path
+from conftest import ROOT, fmu_path
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -46,6 +47,12 @@ def boom_loop() -> System:
         Connection("apm", "drive_torque", "boom", "drive_torque"),
         Connection("boom", "tip_angular_acceleration", "apm", "tip_angular_acceleration")])
     system.initialize({"ramp": {"amplitude": 1e-3, "frequency": 0.5}})
+    return system
+
+
+def ramp(rate: float = 0.25) -> System:
+    system = System({"ramp": FmuInstance(fmu_path("AttitudeRamp"), "ramp")}, [])
+    system.initialize({"ramp": {"rate": rate}})
     return system
 
 
@@ -194,3 +201,44 @@ def test_absent_dependencies_mean_feedthrough_on_every_input(tmp_path, structure
     path.write_text(MODEL.format(structure=structure))
     instance = SimpleNamespace(description=read_model_description(str(path), validate=False))
     assert feedthrough_inputs(instance) == through
+
+
+# ---- 5. the stop time's row, and the time simulated ----------------------------------
+@pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
+def test_the_stop_time_is_recorded_whatever_the_output_interval(native):
+    """outputInterval 30 s over a 100 s run: rows at 0, 30, 60, 90 and 100 s, and the
+    metadata say 100 s were reached (they said 90 s, the FMUs having been stepped to 100)."""
+    system = ramp(0.25)
+    try:
+        columns, meta = Master(system, MasterSettings(10.0, native=native)).run(
+            100.0, [("ramp", "attitude")], 30.0)
+    finally:
+        system.free()
+    assert columns["time"].tolist() == [0.0, 30.0, 60.0, 90.0, 100.0]
+    assert columns["ramp.attitude"].tolist() == [0.0, 7.5, 15.0, 22.5, 25.0]
+    assert meta["reached_time"] == 100.0
+
+
+def test_an_interrupted_run_reports_the_time_its_fmus_reached():
+    system = ramp()
+    try:
+        columns, meta = Master(system, MasterSettings(10.0)).run(
+            100.0, [("ramp", "attitude")], 30.0, progress=lambda t: t < 50.0)
+    finally:
+        system.free()
+    assert meta["interrupted"] is True
+    assert columns["time"].tolist() == [0.0, 30.0]
+    assert meta["reached_time"] == 50.0  # stepped to 50 s, last recorded at 30 s
+
+
+def test_the_scenario_runner_records_the_stop_time(tmp_path):
+    """The deployment scenario (steps of 0.5 s), recorded every 1.5 s over 5 s."""
+    from cosim.scenarios import runner
+    from cosim.ssp import read_ssd
+
+    scenario = dataclasses.replace(read_ssd(ROOT / "orchestration" / "deployment.ssd"),
+                                   output_interval=1.5)
+    columns, meta = runner.run(scenario, stop_time=5.0)
+    assert columns["time"].tolist() == [0.0, 1.5, 3.0, 4.5, 5.0]
+    assert meta["reached_time"] == 5.0
+    assert meta["stop_time"] == 5.0

@@ -442,7 +442,9 @@ class Master:
             progress: Callable[[float], bool] | None = None) -> tuple[dict[str, np.ndarray],
                                                                       dict]:
         """Run to stop_time; record (instance, variable) every output_interval (a whole
-        number of macro steps). progress(t) returning False stops the run early (what
+        number of macro steps) and at stop_time. The metadata's reached_time is where the
+        FMUs were stepped to (an interrupted or failed run: past its last row, maybe).
+        progress(t) returning False stops the run early (what
         was recorded is kept and the metadata says so). An FMU failing a later macro step
         raises RunFailedError with what was recorded before it; failing the first, the FMI
         error itself."""
@@ -463,10 +465,11 @@ class Master:
         interrupted = False
         failure: Exception | None = None
         failed: dict | bool = False
+        reached = start_time  # where the FMUs are: the metadata's reached_time
         for k in range(steps + 1):
-            t = start_time + k * H
+            t = reached = start_time + k * H
             try:
-                if k % every == 0:
+                if k % every == 0 or k == steps:  # and the stop time's, whatever the interval
                     row = read()  # before the time: a failed read records neither
                     times.append(t)
                     rows.append(row)
@@ -491,7 +494,7 @@ class Master:
         columns = {"time": np.array(times)}
         columns |= {f"{n}.{v}": data[:, i] for i, (n, v) in enumerate(record)}
         metadata = {"settings": asdict(self.settings), "start_time": start_time,
-                    "stop_time": stop_time, "reached_time": float(times[-1]),
+                    "stop_time": stop_time, "reached_time": float(reached),
                     "interrupted": interrupted, "failed": failed,
                     "wall_time_s": round(clock.perf_counter() - started, 3),
                     "executor": "C" if self.executor is not None else "Python",
