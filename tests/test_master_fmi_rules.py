@@ -14,20 +14,72 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import textwrap
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 from conftest import ROOT, fmu_path
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
+from cosim.fmi.build import FmuSpec, build
 from cosim.master import Connection, FmuInstance, Master, MasterSettings
 from cosim.master.master import RunFailedError
 from cosim.master.system import System, feedthrough_inputs
 
 HERE = Path(__file__).parent
+
+# An FMU whose initial output is computed from its input: y starts at u (as a state
+# initialised from an input does), then holds. Its output has no direct feedthrough in step
+# mode, but its InitialUnknown depends on u (the base class lists only the parameters).
+FOLLOWER = textwrap.dedent('''
+    from cosim.fmi.slave import INITIALIZATION, CosimSlave
+
+
+    class FollowerCore:
+        def __init__(self, y):
+            self.y = y
+
+
+    class Follower(CosimSlave):
+        author = "cosim tests"
+        description = "y starts at the input u, then holds"
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.u = 0.0
+            self.input("u", lambda: self.u, lambda v: setattr(self, "u", v), None, "input")
+            self.output("y", lambda: self.u if self.mode == INITIALIZATION
+                        else self._core().y, None, "u at the start")
+
+        def build_core(self):
+            return FollowerCore(self.u)
+
+        def advance(self, current_time, step_size):
+            pass
+
+        def to_xml(self, model_options=None):
+            root = super().to_xml(model_options)
+            index = {node.get("name"): str(k)
+                     for k, node in enumerate(root.find("ModelVariables"), start=1)}
+            for unknown in root.find("ModelStructure/InitialUnknowns"):
+                if unknown.get("index") == index["y"]:
+                    unknown.set("dependencies", index["u"])
+                    unknown.set("dependenciesKind", "dependent")
+            return root
+''')
+
+
+@pytest.fixture(scope="module")
+def follower(tmp_path_factory) -> Path:
+    scripts = tmp_path_factory.mktemp("scripts")
+    (scripts / "follower.py").write_text(FOLLOWER)
+    return build("Follower", tmp_path_factory.mktemp("fmus"), spec=FmuSpec("follower.py", ()),
+                 script_dir=scripts)
+
 
 def two_apes() -> System:
     """Two instances of one FMU, not connected, at their sample period of 0.02 s."""
@@ -201,6 +253,25 @@ def test_absent_dependencies_mean_feedthrough_on_every_input(tmp_path, structure
     path.write_text(MODEL.format(structure=structure))
     instance = SimpleNamespace(description=read_model_description(str(path), validate=False))
     assert feedthrough_inputs(instance) == through
+
+
+# ---- 4. consistent initialisation ----------------------------------------------------
+@pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
+def test_initial_outputs_that_depend_on_inputs_are_consistent(follower, native):
+    """f.y starts at its input u, fed by the ramp's rate, a parameter (0.25): the first
+    row shows 0.25 (it showed 0.0, u's own start value: u was set only after
+    exitInitializationMode, and y does not depend on u directly in step mode)."""
+    instances = {"ramp": FmuInstance(fmu_path("AttitudeRamp"), "ramp"),
+                 "f": FmuInstance(follower, "f")}
+    system = System(instances, [Connection("ramp", "attitude_rate", "f", "u")])
+    try:
+        system.initialize({"ramp": {"rate": 0.25}})
+        columns, _ = Master(system, MasterSettings(0.1, native=native)).run(
+            0.3, [("f", "y"), ("f", "u")])
+    finally:
+        system.free()
+    assert columns["f.u"][0] == 0.25
+    assert np.all(columns["f.y"] == 0.25)  # then it holds
 
 
 # ---- 5. the stop time's row, and the time simulated ----------------------------------

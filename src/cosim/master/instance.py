@@ -283,11 +283,25 @@ class FmuInstance:
     # ---- life cycle ---------------------------------------------------------------------
     def initialize(self, parameters: dict[str, float] | None = None, start_time: float = 0.0,
                    stop_time: float | None = None) -> None:
+        """Initialise alone: its inputs keep their start values (a connected system sets
+        them in initialisation mode: System.initialize)."""
+        self.enter_initialization(parameters, start_time, stop_time)
+        self.exit_initialization()
+
+    def enter_initialization(self, parameters: dict[str, float] | None = None,
+                             start_time: float = 0.0, stop_time: float | None = None) -> None:
+        """Set up the experiment and the parameters, and enter initialisation mode, where
+        inputs may be set and outputs read before exit_initialization."""
         try:
             self.slave.setupExperiment(startTime=start_time, stopTime=stop_time)
             if parameters:
                 self._set(parameters)
             self.slave.enterInitializationMode()
+        except Exception as error:
+            raise explained(error, [self]) from None
+
+    def exit_initialization(self) -> None:
+        try:
             self.slave.exitInitializationMode()
             self._initialized = True
         except Exception as error:

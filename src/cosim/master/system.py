@@ -8,10 +8,10 @@ feedthrough, is reported by name. The master (master.py) steps the system.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from cosim.master.instance import ERROR, FATAL, FmuInstance
+from cosim.master.instance import ERROR, FATAL, FmuInstance, explained
 
 
 @dataclass(frozen=True)
@@ -53,10 +53,22 @@ def feedthrough_inputs(instance: FmuInstance) -> set[str]:
     return _depended_on(instance, instance.description.outputs, outputs)
 
 
-def feedthrough_order(instances: dict[str, FmuInstance],
-                      connections: Iterable[Connection]) -> list[str]:
-    """Instances sorted so that every direct-feedthrough connection runs forwards."""
-    through = {name: feedthrough_inputs(inst) for name, inst in instances.items()}
+def initial_inputs(instance: FmuInstance) -> set[str]:
+    """The inputs some output of this instance depends on in initialisation mode (FMI
+    ModelStructure/InitialUnknowns). An output of initial="exact" is not an unknown there:
+    its start value is its value."""
+    outputs = {v.name for v in instance.description.modelVariables
+               if v.causality == "output" and v.initial != "exact"}
+    return _depended_on(instance, instance.description.initialUnknowns, outputs)
+
+
+def feedthrough_order(instances: dict[str, FmuInstance], connections: Iterable[Connection],
+                      dependencies: Callable[[FmuInstance], set[str]] | None = None,
+                      ) -> list[str]:
+    """Instances sorted so that every direct-feedthrough connection runs forwards (the
+    inputs outputs depend on: `dependencies`, by default feedthrough_inputs)."""
+    depends = dependencies or feedthrough_inputs
+    through = {name: depends(inst) for name, inst in instances.items()}
     edges = {name: set() for name in instances}
     for c in connections:
         if c.input in through[c.target] and c.source != c.target:
@@ -98,10 +110,43 @@ class System:
                                  f"{target_type} input")
         self.order = feedthrough_order(instances, connections)
 
-    def initialize(self, parameters: dict[str, dict[str, float]] | None = None) -> None:
+    def initialize(self, parameters: dict[str, dict[str, float]] | None = None,
+                   start_time: float = 0.0, stop_time: float | None = None) -> None:
+        """Initialise every instance with its parameters, the connected inputs set in
+        initialisation mode: initial unknowns that depend on inputs are then consistent
+        (set after exitInitializationMode, they would never be)."""
         parameters = parameters or {}
         for name, inst in self.instances.items():
-            inst.initialize(parameters.get(name, {}))
+            inst.enter_initialization(parameters.get(name, {}), start_time, stop_time)
+        self._initial_exchange()
+        for inst in self.instances.values():
+            inst.exit_initialization()
+
+    def _initial_exchange(self) -> None:
+        """In initialisation mode: set each instance's connected inputs from its sources'
+        outputs, visiting the instances in the order of their initial dependencies, until
+        no input changes (one pass and a check when those dependencies do not loop)."""
+        try:
+            order = feedthrough_order(self.instances, self.connections, initial_inputs)
+        except AlgebraicLoopError:  # looping, or undeclared: repeat the passes instead
+            order = self.order
+        into = {name: [c for c in self.connections if c.target == name] for name in order}
+        written: dict[str, dict[str, float]] = {}
+        for _ in range(len(order) + 1):
+            changed = False
+            for name in order:
+                if not into[name]:
+                    continue
+                try:
+                    values = {c.input: self.instances[c.source].get([c.output])[0]
+                              for c in into[name]}
+                except Exception as error:
+                    raise explained(error, self.instances.values()) from None
+                if values != written.get(name):
+                    self.instances[name].set(values)
+                    written[name], changed = values, True
+            if not changed:
+                return
 
     def unusable(self) -> set[str]:
         """Instances the master may no longer call (but to free them): those that returned
