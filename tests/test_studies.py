@@ -190,8 +190,8 @@ def test_fmu_error_and_dead_worker_fail_their_run_only(crash_folder, tmp_path, m
     outcome = study_in(path, tmp_path / "out")
     rows = {r["x.value"]: r for r in table(outcome.folder)}
     assert outcome.ran == 8 and outcome.failed == 2
-    assert rows[3.0]["status"] == "failed" and rows[3.0]["message"] == WORKER_DIED
-    assert rows[5.0]["status"] == "failed"
+    assert rows[3.0]["status"] == "lost" and rows[3.0]["message"] == WORKER_DIED
+    assert rows[5.0]["status"] == "model-failed"
     assert "diverged at t = 0.5 s (value 5)" in rows[5.0]["message"]
     for value in set(values) - {3.0, 5.0}:  # no neighbour blamed, each value as computed
         assert rows[value]["status"] == "ok", rows[value]

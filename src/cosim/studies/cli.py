@@ -70,7 +70,9 @@ def run_study_command(args) -> int:
     if outcome.resume:
         print(outcome.resume)
     print(f"{study.name}: {outcome.total} runs, {outcome.skipped} done before, "
-          f"{outcome.ran} ran now ({outcome.failed} failed) in {outcome.wall_time_s:.1f} s"
+          f"{outcome.ran} ran now ({outcome.model_failed} model-failed, {outcome.lost} lost: "
+          f"retried on resume, {outcome.metric_failed} metric-failed) in "
+          f"{outcome.wall_time_s:.1f} s"
           + (" - interrupted, finished runs kept" if outcome.interrupted else ""))
     print(f"results: {outcome.table}")
     if not outcome.interrupted:

@@ -11,8 +11,10 @@ processes, one per core, or an existing cluster by its scheduler's address.
 4. As each finishes, write its row (runs/ID.json), then the study's table, atomically, and
    move the progress bar (done, failed, remaining, ETA).
 5. A run whose worker process died (a segfault in native code) comes back as KilledWorker:
-   it is recorded as failed, "worker died", and the study goes on. For that to blame the
-   run that crashed and no neighbour, the scheduler must run with
+   it is recorded as lost, "worker died", with the worker it died on, and the study goes
+   on; so is a run whose connection was lost or whose task was cancelled (preemption).
+   A lost run is retried when the study is run again; a model failure is final. For that
+   to blame the run that crashed and no neighbour, the scheduler must run with
    `distributed.scheduler.allowed-failures = 0` (no retry of a task whose worker died) and
    `worker-saturation = 1.0` (a one-thread worker holds only the task it runs). The
    LocalCluster is made so; for an existing scheduler this module says so if it is not.
@@ -68,10 +70,20 @@ class StudyOutcome:
     total: int
     skipped: int  # already done before this call
     ran: int = 0
-    failed: int = 0
+    failed: int = 0  # every class below
+    model_failed: int = 0  # final
+    lost: int = 0  # retried on resume
+    metric_failed: int = 0  # the simulation kept, the metric recomputed on resume
     recomputed: int = 0  # metrics recomputed from stored raw results, no run
     stale: int = 0  # stored runs from other inputs or metrics without raw results: rerun
     resume: str = ""  # the line that says what resuming found
+
+    def count(self, status: str) -> None:
+        self.ran += 1
+        self.failed += status != "ok"
+        self.model_failed += status in ("model-failed", "failed")
+        self.lost += status == "lost"
+        self.metric_failed += status == "metric-failed"
     interrupted: bool = False
     wall_time_s: float = 0.0
     startup_s: float = 0.0  # cluster start or connection, and the bundle's shipping
@@ -112,9 +124,8 @@ def run_study(study: Study, settings: StudySettings,
                     folder.record(row)
                     done[row["id"]] = row
                     folder.write_table(done)
-                    outcome.ran += 1
-                    outcome.failed += row["status"] != "ok"
-                    bar.advance(row["status"] != "ok")
+                    outcome.count(row["status"])
+                    bar.advance(row["status"])
             except KeyboardInterrupt:
                 outcome.interrupted = True
                 client.cancel(list(futures))
@@ -126,11 +137,12 @@ def recomputed_row(folder: StudyFolder, run: Run, row: dict, study: Study,
                    metrics_hash: str) -> dict:
     """The stored run with its metrics computed again from its raw results."""
     try:
-        measured = execute.measure(run, study.metrics, folder.read_raw(run), metrics_hash)
-    except Exception as error:
-        return row | {"status": "failed", "message": f"{type(error).__name__}: {error}",
-                      "metrics": {}, "metrics_sha256": metrics_hash}
-    return row | measured | {"status": "ok", "message": ""}
+        raw = folder.read_raw(run)
+    except Exception as error:  # a damaged .npz: the metric cannot be computed
+        return row | {"status": "metric-failed", "metrics": {},
+                      "message": f"raw results unreadable: {type(error).__name__}: {error}",
+                      "metrics_sha256": metrics_hash}
+    return row | execute.measure(run, study.metrics, raw, metrics_hash)
 
 
 def preflight(study: Study, bundle, runs: list[Run]) -> None:
@@ -153,20 +165,40 @@ def preflight(study: Study, bundle, runs: list[Run]) -> None:
 
 
 def finished_rows(futures: dict):
-    """Each run's row as it finishes; a dead worker's run becomes a failed row."""
+    """Each run's row as it finishes; a run that did not come back becomes a lost row."""
     from distributed import as_completed
-    from distributed.scheduler import KilledWorker
 
     for future in as_completed(futures):
         run: Run = futures[future]
         try:
             yield future.result()
-        except KilledWorker:
-            yield execute.failed_row(run, WORKER_DIED, math.nan)
-        except Exception as error:
-            yield execute.failed_row(run, f"{type(error).__name__}: {error}", math.nan)
+        except BaseException as error:
+            if isinstance(error, KeyboardInterrupt | SystemExit):
+                raise
+            yield failure_row(run, error)
         finally:
             future.release()
+
+
+def failure_row(run: Run, error: BaseException) -> dict:
+    """A task's exception as a row: the infrastructure's (a dead worker, a lost connection,
+    a cancelled or timed-out task) is a lost run, retried on resume; anything else came
+    from the run itself and is final."""
+    import asyncio
+    import concurrent.futures
+
+    from distributed.comm.core import CommClosedError
+    from distributed.scheduler import KilledWorker
+
+    if isinstance(error, KilledWorker):
+        worker = getattr(error, "last_worker", None)
+        name = getattr(worker, "name", None) or getattr(worker, "address", None) or worker
+        return execute.lost_row(run, WORKER_DIED, None if name is None else str(name))
+    lost = (CommClosedError, OSError, TimeoutError, asyncio.CancelledError,
+            concurrent.futures.CancelledError)
+    if isinstance(error, lost):
+        return execute.lost_row(run, f"lost: {type(error).__name__}: {error}", None)
+    return execute.failed_row(run, f"{type(error).__name__}: {error}", math.nan)
 
 
 class cluster_client:  # noqa: N801 - used as a context manager, like open()
@@ -230,19 +262,22 @@ class Progress:
     def __init__(self, total: int, skipped: int, show: bool, label: str):
         from tqdm import tqdm
 
-        self.label, self.total, self.done, self.failed = label, total, skipped, 0
+        self.label, self.total, self.done = label, total, skipped
+        self.classes = {"model-failed": 0, "lost": 0, "metric-failed": 0}
         self.bar = tqdm(total=total, initial=skipped, unit="run", dynamic_ncols=True,
                         disable=not show, bar_format="{desc} {percentage:3.0f}%|{bar}| "
                                                      "[{elapsed}<{remaining} left]")
         self._show()
 
     def _show(self) -> None:
-        self.bar.set_description_str(f"{self.label}: done {self.done}, failed {self.failed}, "
+        classes = ", ".join(f"{k} {v}" for k, v in self.classes.items())
+        self.bar.set_description_str(f"{self.label}: done {self.done} ({classes}), "
                                      f"remaining {self.total - self.done}", refresh=False)
 
-    def advance(self, failed: bool) -> None:
+    def advance(self, status: str) -> None:
         self.done += 1
-        self.failed += failed
+        if status in self.classes:
+            self.classes[status] += 1
         self._show()
         self.bar.update()
 

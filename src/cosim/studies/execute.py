@@ -1,10 +1,15 @@
 """One run of a study, where it runs (a Dask worker, or this process): the scenario from
 the worker's own copy of the bundle, through the runner, reduced to its metrics.
 
-An FMU error (fmi2Error: a bad value, diverged motion) or a scenario error is the run's
-result, status "failed" with the message, not an exception: it is data, and running it
-again would fail the same way. Only a dying process escapes this; the scheduler sees it
-(see dask_run.py).
+Statuses (the failure classes):
+- "ok";
+- "model-failed": an FMU error (fmi2Error: a bad value, diverged motion) or a scenario
+  error: the run's result, with the message, not an exception: it is data, final, and
+  running it again would fail the same way;
+- "metric-failed": the simulation ran, a metric could not be computed (named in the
+  message, NaN in the table): the raw results are kept, so that resume recomputes it;
+- "lost": the run did not come back (its worker died, the connection was lost, the task
+  was cancelled): made by the client (dask_run.py), retried on resume.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import numpy as np
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from cosim.studies.bundle import Bundle
-from cosim.studies.metrics import Metric, evaluate_all
+from cosim.studies.metrics import Metric, evaluate_each
 from cosim.studies.study import Run
 
 EXTRACTED: dict[str, Path] = {}  # bundle digest -> this process's copy
@@ -70,12 +75,8 @@ def run_in(folder: Path, run: Run, metrics: list[Metric], metrics_hash: str = ""
         return failed_row(run, f"{type(error).__name__}: {error}",
                           time.perf_counter() - started, started_unix)
     row = base_row(run, "ok", "", time.perf_counter() - started, started_unix)
-    try:
-        row |= measure(run, metrics, columns, metrics_hash) | {"ran_from": str(folder)}
-    except Exception as error:
-        return failed_row(run, f"{type(error).__name__}: {error}",
-                          time.perf_counter() - started, started_unix)
-    if keep_raw:
+    row |= measure(run, metrics, columns, metrics_hash) | {"ran_from": str(folder)}
+    if keep_raw or row["status"] == "metric-failed":  # a failed metric is recomputed
         row["raw"] = {k: np.asarray(v) for k, v in columns.items()}
     return row
 
@@ -84,10 +85,12 @@ def measure(run: Run, metrics: list[Metric], columns: dict, metrics_hash: str) -
     """The metrics of one run's recorded variables: on the worker after the run, or on the
     client from the stored raw results when the metrics changed."""
     values = run.values | {"stop_time": run.stop_time}
-    measured = evaluate_all(metrics, columns, values)
+    measured, failures = evaluate_each(metrics, columns, values)
     return {"metrics": {k: (float(v) if v is not None else math.nan)
                         for k, v in measured.items()},
-            "metrics_sha256": metrics_hash}
+            "metrics_sha256": metrics_hash,
+            "status": "metric-failed" if failures else "ok",
+            "message": "; ".join(f"metric {k}: {v}" for k, v in failures.items())}
 
 
 def base_row(run: Run, status: str, message: str, wall: float,
@@ -99,4 +102,9 @@ def base_row(run: Run, status: str, message: str, wall: float,
 
 
 def failed_row(run: Run, message: str, wall: float, started_unix: float = math.nan) -> dict:
-    return base_row(run, "failed", message, wall, started_unix) | {"metrics": {}}
+    return base_row(run, "model-failed", message, wall, started_unix) | {"metrics": {}}
+
+
+def lost_row(run: Run, message: str, worker: str | None) -> dict:
+    """A run that did not come back: the worker it was on, where the scheduler said."""
+    return base_row(run, "lost", message, math.nan) | {"metrics": {}, "worker": worker or ""}

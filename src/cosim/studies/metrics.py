@@ -136,7 +136,22 @@ def metric_from_table(spec: dict) -> Metric:
 
 def evaluate_all(metrics: list[Metric], columns: dict[str, np.ndarray],
                  values: dict[str, float]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for metric in metrics:
-        out |= metric.evaluate(columns, values | out)
+    out, failures = evaluate_each(metrics, columns, values)
+    if failures:
+        raise ValueError("; ".join(f"metric {k}: {v}" for k, v in failures.items()))
     return out
+
+
+def evaluate_each(metrics: list[Metric], columns: dict[str, np.ndarray],
+                  values: dict[str, float]) -> tuple[dict[str, float], dict[str, str]]:
+    """Every metric that can be computed, and why the others could not: a metric that
+    fails is NaN (its columns) and does not stop the others."""
+    out: dict[str, float] = {}
+    failures: dict[str, str] = {}
+    for metric in metrics:
+        try:
+            out |= metric.evaluate(columns, values | out)
+        except Exception as error:
+            failures[metric.name] = f"{type(error).__name__}: {error}"
+            out |= dict.fromkeys(metric.columns(), math.nan)
+    return out, failures

@@ -44,6 +44,8 @@ from cosim.studies.bundle import Bundle
 from cosim.studies.metrics import Metric, metric_from_table
 
 DESIGN_TYPES = ("grid", "list", "lhs", "sobol")
+RESULT_COLUMNS = ("id", "index", "case", "seed_index", "stop_time", "status", "message",
+                  "wall_time_s", "started_unix", "worker")  # results.csv's own
 
 
 class StudyError(ValueError):
@@ -291,6 +293,11 @@ def read_study(path: str | Path) -> Study:
     names = [m.name for m in metrics]
     if len(set(names)) != len(names):
         problems.append(f"metric names repeat: {names}")
+    taken = set(RESULT_COLUMNS) | set(parameters)
+    for column in [c for m in metrics for c in m.columns()]:
+        if column in taken:
+            problems.append(f"metric name '{column}' collides with results.csv's own column "
+                            f"'{column}'")
     for key in [*table.get("fixed", {}), *table.get("derived", {}), *seed_parameters]:
         if "." not in key:
             problems.append(f"'{key}' is not instance.param")
