@@ -46,5 +46,5 @@ bench: fmus
 	$(PY) benchmarks/study_throughput.py
 
 clean:
-	rm -rf build results benchmarks/results src/cosim/tether/_kernel.so \
+	rm -rf build results benchmarks/results src/cosim/tether/_kernel*.so \
 		src/cosim/master/_executor.so

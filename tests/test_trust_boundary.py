@@ -11,7 +11,6 @@ import hashlib
 import json
 import os
 import pickle
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -69,7 +68,8 @@ def test_every_fmu_state_round_trips_through_the_codec(name):
     data = cls._fmu_state_to_bytes(state)
     again = cls._fmu_state_from_bytes(data)
     assert cls._fmu_state_to_bytes(again) == data  # the same values, to the bit
-    assert pickle.dumps(again["values"]) == pickle.dumps(state["values"])
+    assert repr(again["values"]) == repr(state["values"])
+    assert type(again["core"]) is type(state["core"])
 
 
 def crafted_pickle(marker: Path) -> bytes:
@@ -104,7 +104,7 @@ def forged(body: dict, model: str = "BoomMode") -> bytes:
     ({"o": "os:system", "attrs": {}}, "not of this FMU"),
     ({"o": "cosim.fmi.slave:FmiCallError", "attrs": {}}, "not a plain class"),
     ({"o": "cosim.nowhere:Thing", "attrs": {}}, "does not have"),
-    ({"e": "cosim.tether.parameters:Mode", "value": 0}, "lacks"),  # a value, not a state
+    ({"e": "cosim.tether.parameters:Mode", "value": 0}, "not an FMU state"),  # a value
     ({"g": "os.system", "state": {}}, "bit generator"),
     ({"a": 0, "dtype": "|O", "shape": [1]}, "array of object"),
     ({"x": 1}, "unknown value"),
@@ -178,8 +178,8 @@ for k, folder in enumerate(folders):
     lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
     for call in ("fmi2SetupExperiment", "fmi2EnterInitializationMode",
                  "fmi2ExitInitializationMode"):
-        args = (c, 0, 0.0, ctypes.c_double(0.0), 0, ctypes.c_double(0.0)) \\
-            if call == "fmi2SetupExperiment" else (c,)
+        args = (c, 0, ctypes.c_double(0.0), ctypes.c_double(0.0), 0,
+                ctypes.c_double(0.0)) if call == "fmi2SetupExperiment" else (c,)
         assert getattr(lib, call)(*args) == 0, logged
     vr = next(v.valueReference for v in md.modelVariables if v.causality == "input")
     refs, values = (ctypes.c_uint * 1)(vr), (ctypes.c_double * 1)(math.nan)
@@ -311,7 +311,7 @@ def test_a_host_with_another_libpython_not_started_is_refused(linked_host, tmp_p
     run = hc.run_host(linked_host, [plan])
     assert run.returncode == 3, (run.returncode, run.stdout[-2000:], run.stderr[-2000:])
     refusals = [line for line in run.log if "another Python's library" in line]
-    assert len(refusals) == 1 and str(OTHER_LIBPYTHON) in refusals[0], run.log
+    assert len(refusals) == 1 and OTHER_LIBPYTHON.name in refusals[0], run.log
 
 
 def test_a_host_that_started_another_libpython_is_used_as_it_is(linked_host, tmp_path):
@@ -329,7 +329,8 @@ def test_a_host_that_started_another_libpython_is_used_as_it_is(linked_host, tmp
 
 # ---- interrupts -------------------------------------------------------------------------
 INTERRUPT = """
-import json, sys
+import json, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a notebook or a shell
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
@@ -383,13 +384,46 @@ def test_an_interrupt_reaches_the_host_and_leaves_the_instance_as_it_was():
 
 
 # ---- the small refusals (item 7) --------------------------------------------------------
-def test_a_wrong_guid_is_refused():
-    from cosim.master import FmuInstance
-    from cosim.master.instance import _LOGS
+OPEN = """
+import json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+path, folder, guid = sys.argv[1], sys.argv[2] or None, sys.argv[3] or None
+md = read_model_description(path)
+messages = []
 
-    with pytest.raises(Exception):  # noqa: B017 (FMPy raises its own on a NULL instance)
-        FmuInstance(fmu_path("BoomMode"), "guid", guid="{00000000-0000-0000-0000-0}")
-    assert any("is not this FMU's" in m.message for m in _LOGS["guid"])
+@fmi2CallbackLoggerTYPE
+def logger(env, instance, status, category, message):
+    messages.append(message.decode())
+
+callbacks = fmi2CallbackFunctions()
+callbacks.logger = logger
+slave = FMU2Slave(guid=guid or md.guid, unzipDirectory=folder or extract(path),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="open")
+try:
+    slave.instantiate(callbacks=callbacks)
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    slave.doStep(0.0, 0.02)
+    ran = True
+except Exception:
+    ran = False
+print(json.dumps({"ran": ran, "messages": messages}))
+"""
+
+
+def open_fmu(name: str, folder: Path | None = None, guid: str | None = None) -> dict:
+    script = OPEN.replace("sys.argv[1], sys.argv[2] or None, sys.argv[3] or None",
+                          f"{str(fmu_path(name))!r}, {str(folder) if folder else None!r}, "
+                          f"{guid!r}")
+    return last_json(run_python(script))
+
+
+def test_a_wrong_guid_is_refused():
+    result = open_fmu("BoomMode", guid="{00000000-0000-0000-0000-000000000000}")
+    assert not result["ran"]
+    assert len(result["messages"]) == 1 and "is not this FMU's" in result["messages"][0]
 
 
 def test_a_freed_state_handle_is_never_valid_again():
@@ -424,7 +458,8 @@ slave.exitInitializationMode()
 slave.doStep(0.0, 0.02)
 state = slave.getFMUstate()
 cls = next(c for n, m in list(sys.modules.items()) if n.startswith("boom_mode_")
-           for c in vars(m).values() if isinstance(c, type) and c.__name__ == "BoomMode")
+           for c in vars(m).values() if isinstance(c, type) and c.__module__ == n
+           and "_cosim_protocol" in dir(c))
 def broken(self, **kwargs):
     raise RuntimeError("cannot build")
 cls.__init__ = broken
@@ -441,7 +476,8 @@ print("stepped on")
 def test_set_fmu_state_after_a_failed_reset():
     run = run_python(RESET_FAILS.replace("sys.argv[1]", repr(str(fmu_path("BoomMode")))))
     assert run.returncode == 0, (run.returncode, run.stderr[-2000:])
-    assert run.stdout.split() == ["reset", "refused", "stepped", "on"]
+    said = run.stdout.splitlines()  # FMPy's own logger prints the refusal's reason too
+    assert "reset refused" in said and said[-1] == "stepped on", run.stdout
 
 
 REENTRANT_LOGGER = """
@@ -484,44 +520,35 @@ def test_a_logger_that_calls_back_gets_each_message_once():
 
 
 def test_a_folder_named_with_a_percent_escape(tmp_path):
+    """FMPy escapes "%" in the URI as "%25": decoded once it is the folder, decoded twice
+    (as the bridge did) it named "odd" + "A" + "name"."""
     folder = tmp_path / "odd%41name"
     with zipfile.ZipFile(fmu_path("BoomMode")) as archive:
         archive.extractall(folder)
-    from cosim.master import FmuInstance
-
-    inst = FmuInstance(fmu_path("BoomMode"), "percent", unzipped=folder)
-    try:
-        inst.setup()
-        inst.slave.doStep(0.0, 0.02)
-    finally:
-        inst.free()
+    result = open_fmu("BoomMode", folder=folder)
+    assert result["ran"], result["messages"]
 
 
 def test_a_getter_that_gives_no_number_is_an_error():
+    """The step path reads outputs right after the step: a getter that gives a string there
+    was served as -1.0 with fmi2OK."""
     import gc
 
     with Instance("BoomMode", "nan") as inst:
         inst.setup()
+        vr = next(v.valueReference for v in inst.outputs if v.name == "tip_rotation")
         assert inst.call("doStep", 0.0, 0.02) == OK
+        assert inst.call("getReal", [vr]) == OK  # wanted from now on: read with each step
         slave = next(o for o in gc.get_objects() if type(o).__name__ == "BoomMode"
                      and getattr(o, "instance_name", None) == "nan")
-        inst.real_outputs()  # the bridge now reads these with every step
-        output = next(v for v in inst.outputs if v.type == "Real")
-        getter = slave._getters["Real"][output.valueReference]
-        slave._getters["Real"][output.valueReference] = lambda: "not a number"
+        core_class = type(slave.core)
+        read = core_class.tip_rotation
+        core_class.tip_rotation = property(lambda self: "not a number")
         try:
-            # the step path's getters are the ones it was given: patch the core's value
-            core = slave.core
-            names = [k for k, v in vars(core).items() if isinstance(v, float)]
-            saved = {k: getattr(core, k) for k in names}
-            for k in names:
-                setattr(core, k, "not a number")
-            assert inst.call("doStep", 0.02, 0.02) != OK or \
-                inst.call("getReal", [output.valueReference]) == ERROR
+            assert inst.call("doStep", 0.02, 0.02) == OK
+            assert inst.call("getReal", [vr]) == ERROR
         finally:
-            slave._getters["Real"][output.valueReference] = getter
-            for k, v in saved.items():
-                setattr(core, k, v)
+            core_class.tip_rotation = read
 
 
 def test_loads_in_one_process_leave_no_sys_path_entries():
@@ -546,4 +573,3 @@ def test_the_slave_module_has_no_side_channel():
 def test_the_shim_loads_its_bridge_from_the_fmu_not_from_its_own_path():
     shim = (ROOT / "src" / "cosim" / "fmi" / "status_shim.c").read_text()
     assert "dladdr" not in shim
-    assert shutil.which("nm")

@@ -237,16 +237,17 @@ static void send_outbox(Bridge *b) {
 /* An interrupt taken from Python during this thread's call, to hand back as it returns */
 static __thread int interrupted;
 
-/* The end of a call into Python: the slave's messages taken, an interrupt handed back to
- * the host's Python, the GIL released, then the messages sent. */
+/* The end of a call into Python: the slave's messages taken, the GIL released, the
+ * messages sent, then an interrupt handed back to the host's Python (after the logger,
+ * which may be Python too: raised in there it would be lost). */
 static void leave(Bridge *b, PyGILState_STATE gil) {
     drain_log(b);
+    PyGILState_Release(gil);
+    send_outbox(b);
     if (interrupted) {
         interrupted = 0;
         PyErr_SetInterrupt();  /* the host's KeyboardInterrupt, once this call returns */
     }
-    PyGILState_Release(gil);
-    send_outbox(b);
 }
 
 /* Clear an exception the bridge does not report (an eager read's): an interrupt is kept for

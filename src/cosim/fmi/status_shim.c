@@ -62,8 +62,10 @@
 #include <string.h>
 #include <strings.h>
 #include <sys/file.h>
+#include <sys/random.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "fmi2.h"
@@ -863,8 +865,20 @@ failed:
 }
 
 /* The state registry: a state is usable only by the instance that handed it out, through
- * the token it was handed out as (process-wide, never reused). */
-static _Atomic uintptr_t last_token = 0x5eed0000;
+ * the token it was handed out as: this library's random 32 high bits (every FMU type in a
+ * process is another copy of this library, with its own) and a counter, never reused. */
+static _Atomic uint64_t last_token;
+
+static uint64_t next_token(void) {
+    uint64_t expected = 0, salt = 0;
+    if (atomic_load(&last_token) == 0) {
+        if (getrandom(&salt, sizeof salt, 0) != (ssize_t)sizeof salt)
+            salt = (uint64_t)(uintptr_t)&last_token * 0x9e3779b97f4a7c15ULL ^ (uint64_t)time(NULL);
+        salt = (salt | 1ULL << 63) & ~0xffffffffULL;
+        atomic_compare_exchange_strong(&last_token, &expected, salt);
+    }
+    return atomic_fetch_add(&last_token, 16) + 16;
+}
 
 static State *registered(const Instance *self, const void *handle) {
     size_t k;
@@ -884,7 +898,7 @@ static State *new_state(Instance *self, void *inner_state) {
     }
     if ((state = malloc(sizeof *state)) == NULL) return NULL;
     state->inner = inner_state;
-    state->token = atomic_fetch_add(&last_token, 16) + 16;
+    state->token = (uintptr_t)next_token();
     self->states[self->n_states++] = state;
     return state;
 }
