@@ -386,9 +386,16 @@ def test_mission_monte_carlo_short_states_percentiles_and_reproduces_a_run(tmp_p
         assert r["pitch_worst_after_insertion"] == r["pitch_worst_after_insertion_1"]
         assert 0 < r["pitch_rms_between_insertions"] < r["pitch_worst_after_insertion"]
     lines = summaries.report("monte-carlo", rows, study.settings)
-    assert len(lines) == 2 and all("p99" in line for line in lines)
-    p = summaries.percentiles(rows, "pitch_worst_after_insertion")
-    assert p[50] <= p[95] <= p[99] < 0.001
+    assert len(lines) == 3 and lines[0].startswith("n = 8 runs: 8 ok")
+    assert not any("p99" in line or "p95" in line for line in lines)  # 8 runs support neither
+    from scipy import stats
+
+    for metric, line in zip(study.settings["metrics"], lines[1:], strict=True):
+        summary = summaries.summarize(rows, metric, 0.001)
+        assert summary.n == 8 and summary.exceedances == 0 and summary.maximum < 0.001
+        # all 8 below the maximum: P(that | only a fraction c below it) = c^8 = 5 %
+        assert stats.binom.pmf(8, 8, summary.coverage_of_maximum) == pytest.approx(0.05)
+        assert "68.8 % of the population" in line and f"max {summary.maximum:.3g}" in line
     # any run alone, in this process, from its row's design: the same numbers
     run = study.design()[5]
     folder = study.bundle().extract(tmp_path / "alone")

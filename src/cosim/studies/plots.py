@@ -106,11 +106,16 @@ def monte_carlo(rows, info, settings, out: Path) -> list[Path]:
         values = values[np.isfinite(values)]
         top = max(requirement, values.max() if values.size else 0) * 1.1
         axis.hist(values, bins=np.linspace(0, top, 56), color="C0", alpha=0.8)
-        stated = summaries.percentiles(rows, metric)
-        for v in stated.values():
+        summary = summaries.summarize(rows, metric, requirement)
+        for v in summary.stated.values():
             axis.axvline(v, color="k", lw=0.8, ls=":")
         axis.axvline(requirement, color="C3", lw=2, label=f"requirement {requirement:g} deg")
-        axis.text(0.97, 0.95, "\n".join(f"p{p}: {v:.2e} deg" for p, v in stated.items()),
+        text = [f"n = {summary.n}, {summary.exceedances} above {requirement:g} deg",
+                f"max {summary.maximum:.2e} deg",
+                f"95 % confidence: at least {100 * summary.coverage_of_maximum:.1f} %",
+                "of the population below the max"]
+        text += [f"p{p}: {v:.2e} deg" for p, v in summary.stated.items()]
+        axis.text(0.97, 0.95, "\n".join(text),
                   transform=axis.transAxes, ha="right", va="top", fontsize=9,
                   bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
         axis.set_xlim(0, top)
