@@ -1,7 +1,8 @@
 """Results as CSV: '# key: value' lines with the run's settings, then a header and rows.
 
-Every result file is written atomically: into a temporary file beside it, then renamed
-over the target. An interruption while writing leaves the old file or none, never a
+Every result file is written atomically (`atomic_path`, `write_atomic`: the project's one
+writer): into a temporary file beside it, mode 0644 and fsynced, then renamed over the
+target, and the folder fsynced. An interruption while writing leaves the old file or none, never a
 truncated one; the reader also refuses a file whose rows do not match its header.
 """
 
@@ -17,27 +18,49 @@ from pathlib import Path
 
 import numpy as np
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+FILE_MODE = 0o644  # every file the project writes: the owner writes, anyone reads
 
 
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
-    """A temporary path beside `path` to write to; renamed to `path` when the block ends
-    without an exception, removed otherwise."""
+    """A temporary path beside `path` to write to; when the block ends without an
+    exception it is made mode 0644, fsynced, renamed to `path`, and the folder fsynced (the
+    rename survives a power cut); removed otherwise.
+
+    The temporary name is random and created with O_EXCL (mkstemp), so a symlink planted
+    beside `path` is never followed. This is the one writer of the project's files:
+    results, plots, the study store and `cosim pack` all write through it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
                                          suffix=".part")
+    os.fchmod(handle, FILE_MODE)
     os.close(handle)
-    os.chmod(temporary, 0o666 & ~_UMASK)  # as an ordinary new file, not mkstemp's 0600
     try:
         yield Path(temporary)
+        _fsync(temporary, os.O_RDONLY)
         os.replace(temporary, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(temporary)
         raise
+    _fsync(path.parent, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+
+
+def _fsync(path, flags: int) -> None:
+    fd = os.open(path, flags)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, data: str | bytes) -> Path:
+    """Write `data` (text as UTF-8) to `path` atomically, through atomic_path."""
+    path = Path(path)
+    with atomic_path(path) as temporary:
+        temporary.write_bytes(data.encode() if isinstance(data, str) else data)
+    return path
 
 
 def output_problems(folder: Path, file_names: list[str]) -> list[str]:

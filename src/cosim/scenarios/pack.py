@@ -8,18 +8,19 @@ tool applies one name (ecos: `--parameterSet pointing`), so one name applies the
 Nothing else changes: elements, connections, values, the default experiment and the
 annotations (OSP's and this master's) are copied as they are. The scenario is checked first (it must
 read as this master reads it, and every FMU and parameter set must exist), and the
-archive is written to a temporary file and renamed, so a failure leaves no partial file.
+archive is written through cosim.results.atomic_path (a random temporary name, mode 0644,
+fsync, rename), so a failure leaves no partial file.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path, PurePosixPath
 
+from cosim.results import atomic_path
 from cosim.ssp import NS, ScenarioError, read_ssd
 
 SYSTEM_STRUCTURE = "SystemStructure.ssd"  # the name SSP 1.0 gives the archive's root
@@ -82,9 +83,9 @@ def pack(ssd: Path, output: Path) -> Path:
     output = Path(output)
     if not output.parent.is_dir():
         raise PackError(f"output folder {output.parent} does not exist")
-    temporary = output.with_name(f".{output.name}.{os.getpid()}.tmp")
-    try:
-        with zipfile.ZipFile(temporary, "w", zipfile.ZIP_DEFLATED) as archive:
+    try:  # the project's one writer: a random O_EXCL name, never a planted symlink
+        with atomic_path(output) as temporary, zipfile.ZipFile(
+                temporary, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr(SYSTEM_STRUCTURE,
                              ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
             for name, source in members.items():
@@ -92,9 +93,7 @@ def pack(ssd: Path, output: Path) -> Path:
                     archive.writestr(name, renamed_parameter_set(source, set_name))
                 else:
                     archive.write(source, name)
-        os.replace(temporary, output)
     except OSError as error:
-        temporary.unlink(missing_ok=True)
         raise PackError(f"cannot write {output}: {error.strerror or error}") from None
     return output
 

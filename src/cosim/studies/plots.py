@@ -130,7 +130,11 @@ def monte_carlo(rows, info, settings, out: Path) -> list[Path]:
 
 
 def save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from cosim.results import atomic_path
+
+    try:
+        with atomic_path(path) as temporary:
+            fig.savefig(temporary, dpi=110, format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return path

@@ -9,8 +9,10 @@
     runs/ID.npz   the run's recorded variables (unless the study says keep_raw = false)
     results.csv   the table of every finished run of the design so far, one row per run
 
-Every file is written to a temporary name in the same folder and renamed over the old one
-(os.replace is atomic), so a killed client leaves whole files only. A run is done when its
+Every file is written by cosim.results.write_atomic (a random temporary name in the same
+folder, mode 0644, fsync, renamed over the old one, the folder fsynced), so a killed
+client or a power cut leaves whole files only. An empty or broken runs/ID.json is treated
+as absent: the run reruns, and the resume line says so. A run is done when its
 runs/ID.json exists and its hashes are this design's: running the study again runs the
 others (`plan`), and recomputes the metrics of a run whose metrics changed from its raw
 results when they are kept.
@@ -22,28 +24,20 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
+from cosim.results import write_atomic
 from cosim.studies.bundle import Bundle
 from cosim.studies.study import Run, Study
 
 
 def write_atomically(path: Path, text: str | bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(text.encode() if isinstance(text, str) else text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """The project's one atomic writer (cosim.results.write_atomic: mode 0644, fsync)."""
+    write_atomic(path, text)
 
 
 def package_version() -> str:
