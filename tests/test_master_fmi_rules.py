@@ -30,8 +30,6 @@ from cosim.master import Connection, FmuInstance, Master, MasterSettings
 from cosim.master.master import RunFailedError
 from cosim.master.system import System, feedthrough_inputs
 
-HERE = Path(__file__).parent
-
 # An FMU whose initial output is computed from its input: y starts at u (as a state
 # initialised from an input does), then holds. Its output has no direct feedthrough in step
 # mode, but its InitialUnknown depends on u (the base class lists only the parameters).
