@@ -54,8 +54,11 @@ def run_study_command(args) -> int:
         study = read_study(args.study_file)
     except (StudyError, ScenarioError) as error:
         return fail(str(error))
-    settings = StudySettings(Path(args.output) / study.name, args.workers, args.scheduler,
-                             not args.no_progress)
+    output = Path(args.output) / study.name
+    if not output.resolve().is_relative_to(Path(args.output).resolve()) or \
+            output.resolve() == Path(args.output).resolve():
+        return fail(f"study.name '{study.name}' would write outside --output {args.output}")
+    settings = StudySettings(output, args.workers, args.scheduler, not args.no_progress)
     if problems := settings.problems():
         return fail("; ".join(problems))
     try:

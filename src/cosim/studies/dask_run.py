@@ -155,6 +155,13 @@ def preflight(study: Study, bundle, runs: list[Run]) -> None:
         first = next(r for r in runs if r.case == case.name)
         scenario = read_ssd(bundle.root / first.scenario)
         runner.check_scenario(scenario, first.overrides)
+        for instance, params in first.overrides.items():  # TOML true is no Real
+            variables = {v.name: v for v in runner._description(
+                scenario.components[instance]).modelVariables}
+            for param, value in params.items():
+                if isinstance(value, bool) and variables[param].type != "Boolean":
+                    raise ScenarioError(f"{instance}.{param}: {str(value).lower()} given for "
+                                        f"a {variables[param].type} parameter (a number)")
         recorded = {f"{e}.{v}" for e, v in scenario.outputs}
         for metric in study.metrics:
             for name in filter(None, (metric.variable, metric.counter)):

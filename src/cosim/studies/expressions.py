@@ -27,11 +27,33 @@ class ExpressionError(ValueError):
     """The expression is not one this evaluator accepts, or names an unknown value."""
 
 
+MAX_LENGTH = 1000  # characters of one expression
+MAX_DEPTH = 50  # nesting of its syntax tree
+MAX_EXPONENT = 1e4  # |b| in a ** b: floats overflow long before, integers never would
+
+
+def short(text: str) -> str:
+    return text if len(text) <= 40 else f"{text[:37]}..."
+
+
 def parse(text: str) -> ast.Expression:
+    if not isinstance(text, str):
+        raise ExpressionError(f"{text!r} is not an expression (a number or a string)")
+    if len(text) > MAX_LENGTH:
+        raise ExpressionError(f"'{short(text)}' is {len(text)} characters long (at most "
+                              f"{MAX_LENGTH})")
     try:
         tree = ast.parse(text, mode="eval")
-    except SyntaxError:
-        raise ExpressionError(f"'{text}' is not an expression") from None
+    except (SyntaxError, RecursionError, MemoryError, ValueError):
+        raise ExpressionError(f"'{short(text)}' is not an expression (or nests too deeply)"
+                              ) from None
+    depth, stack = 0, [(tree, 1)]
+    while stack:  # no recursion: a deep tree is refused, not a RecursionError
+        node, level = stack.pop()
+        depth = max(depth, level)
+        if depth > MAX_DEPTH:
+            raise ExpressionError(f"'{short(text)}' nests deeper than {MAX_DEPTH}")
+        stack.extend((child, level + 1) for child in ast.iter_child_nodes(node))
     for node in ast.walk(tree):
         allowed = (ast.Expression, ast.Constant, ast.Name, ast.Load, ast.BinOp, ast.UnaryOp,
                    ast.USub, ast.UAdd, ast.Not, ast.BoolOp, ast.And, ast.Or, ast.Compare,
@@ -53,7 +75,7 @@ def evaluate(text: str, values: Mapping[str, float]) -> float:
             case ast.Expression():
                 return ev(node.body)
             case ast.Constant():
-                return node.value
+                return float(node.value)  # floats: 9 ** 9 ** 9 overflows, never hangs
             case ast.Name():
                 if node.id in values:
                     return values[node.id]
@@ -61,7 +83,11 @@ def evaluate(text: str, values: Mapping[str, float]) -> float:
                     return CONSTANTS[node.id]
                 raise ExpressionError(f"'{text}': unknown name '{node.id}'")
             case ast.BinOp():
-                return BINARY[type(node.op)](ev(node.left), ev(node.right))
+                left, right = ev(node.left), ev(node.right)
+                if isinstance(node.op, ast.Pow) and abs(right) > MAX_EXPONENT:
+                    raise ExpressionError(f"'{short(text)}': an exponent of {right:g} (at most "
+                                          f"{MAX_EXPONENT:g})")
+                return BINARY[type(node.op)](left, right)
             case ast.UnaryOp():
                 operand = ev(node.operand)
                 return (not operand) if isinstance(node.op, ast.Not) else (
@@ -88,4 +114,4 @@ def evaluate(text: str, values: Mapping[str, float]) -> float:
     except (ZeroDivisionError, OverflowError, ValueError) as error:
         if isinstance(error, ExpressionError):
             raise
-        raise ExpressionError(f"'{text}': {error}") from None
+        raise ExpressionError(f"'{short(text)}': {error}") from None

@@ -33,17 +33,19 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cosim.studies import expressions
+from cosim.studies import expressions, schema
 from cosim.studies.bundle import Bundle
 from cosim.studies.metrics import Metric, metric_from_table
 
 DESIGN_TYPES = ("grid", "list", "lhs", "sobol")
+MAX_RUNS = 1_000_000  # a design larger than this is refused, with its size
 RESULT_COLUMNS = ("id", "index", "case", "seed_index", "stop_time", "status", "message",
                   "wall_time_s", "started_unix", "worker")  # results.csv's own
 
@@ -233,11 +235,16 @@ def read_table(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
         raise StudyError(f"study file not found: {path}")
     if path.resolve() in seen:
         raise StudyError(f"{path.name}: extends itself")
-    text = path.read_text()
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise StudyError(f"{path.name}: not UTF-8 text (byte {error.start})") from None
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise StudyError(f"{path.name}: not valid TOML ({error})") from None
+    if shape := schema.problems(table):
+        raise StudyError(f"{path.name}: " + "; ".join(shape))
     parent = table.pop("extends", None)
     if parent is None:
         return table, text
@@ -306,6 +313,8 @@ def read_study(path: str | Path) -> Study:
             expressions.parse(str(text_value))
         except expressions.ExpressionError as error:
             problems.append(f"derived {key}: {error}")
+    problems += front_door_problems(table, metrics, cases, design_type, parameters, samples,
+                                    count)
     if problems:
         raise StudyError(f"{path.name}: " + "; ".join(problems))
     study = Study(name=name, path=path, text=text, description=head.get("description", ""),
@@ -317,10 +326,63 @@ def read_study(path: str | Path) -> Study:
                   metrics=metrics, settings=table.get("plot", {}),
                   keep_raw=head.get("keep_raw", True))
     try:  # every expression evaluates on the first run of each case
-        study.design()
+        runs = study.design()
+        for run in runs:
+            if not (math.isfinite(run.stop_time) and run.stop_time > 0):
+                raise StudyError(f"study.stop_time: {run.stop_time:g} for run {run.index} "
+                                 "(a finite time > 0 s)")
+        for case in study.cases:  # factors and windows, on each case's first run
+            first = next(r for r in runs if r.case == case.name)
+            values = first.values | {"stop_time": first.stop_time}
+            for metric in metrics:
+                for what, text_ in [("factor", metric.factor),
+                                    *(("window", w) for w in metric.window or ())]:
+                    try:
+                        expressions.evaluate(text_, values)
+                    except expressions.ExpressionError as error:
+                        raise StudyError(f"metric {metric.name} {what}: {error}") from None
     except (expressions.ExpressionError, ValueError, KeyError) as error:
-        raise StudyError(f"{path.name}: {error}") from None
+        message = str(error)
+        if isinstance(error, expressions.ExpressionError) and "stop_time" not in message:
+            message = f"an expression (stop_time, derived or a bound): {message}"
+        raise StudyError(f"{path.name}: {message}") from None
     return study
+
+
+def design_size(design_type: str, parameters: dict, samples, cases: int, replicates: int
+                ) -> int:
+    """How many runs the design makes, computed without making them."""
+    if design_type == "grid":
+        points = 1
+        for spec in parameters.values():
+            points *= len(spec["values"]) if "values" in spec else int(spec.get("count", 1))
+    elif design_type == "list":
+        points = max((len(spec.get("values", [])) for spec in parameters.values()),
+                     default=1)
+    else:
+        points = int(samples or 1)
+    return points * cases * replicates
+
+
+def front_door_problems(table: dict, metrics, cases, design_type, parameters, samples,
+                        count) -> list[str]:
+    """What the schema cannot say: the design's size, repeated case names, the plot's
+    metrics, the name's folder."""
+    problems = []
+    if design_type in DESIGN_TYPES and all(isinstance(s, dict) for s in parameters.values()):
+        size = design_size(design_type, parameters, samples, len(cases), int(count))
+        if size > MAX_RUNS:
+            problems.append(f"the design has {size:.3g} runs (at most {MAX_RUNS:,}: "
+                            "samples, replicates count, grid counts)")
+    names = [c.name for c in cases]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        problems.append(f"cases: case name '{name}' given twice")
+    columns = {c for m in metrics for c in m.columns()}
+    for name in table.get("plot", {}).get("metrics", []):
+        if columns and name not in columns:
+            problems.append(f"plot.metrics: '{name}' is not a metric "
+                            f"({', '.join(sorted(columns))})")
+    return problems
 
 
 def parameter_problems(name: str, spec, design_type: str) -> list[str]:
