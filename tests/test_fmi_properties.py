@@ -1,34 +1,53 @@
 """Property-based tests of the FMI contract (hypothesis): random sequences of FMI calls with
 random values, non-finite and extreme ones included, on every project FMU, against a model
-of the FMI 2.0 co-simulation state machine.
+of the FMI 2.0 co-simulation state machine, on the bridge that keeps it (the `fmu_bridge`
+fixture: cosim's; pythonfmu's binary turns the slaves' refusals into fmi2Fatal).
 
 Two instances run side by side: the subject gets every call, the shadow only the calls the
 subject accepted. The properties:
 - no crash, no hang, no fmi2Fatal: every status is fmi2OK or fmi2Error;
 - a call the standard does not allow in the current state (or at another communication
   point, or with a non-finite value) is fmi2Error;
+- every read of the subject's outputs, Real, Integer and Boolean, gives the Python slave's
+  own answer: right after each fmi2Get* the slave object behind the subject (the one the
+  bridge created in this process) is asked the same get_real/get_integer/get_boolean
+  directly, and the status (fmi2Error: it raised) and the values must be the same, to the
+  bit. The bridge's output buffer (docs/fmi-bridge.md: outputs read after a step only if
+  asked for since the step before, feedthrough outputs stale after a set, shared getters
+  filling outputs not asked for, Integer and Boolean outputs in the buffer too) is so
+  checked against the slave in whatever order the host reads: after every call the machine
+  reads a drawn plan of outputs (none, a few, some twice, of any type, in any order, in one
+  fmi2Get call or several) or the example's habit (one plan drawn at the start and
+  repeated, as a master reads the same outputs at every step); sets are read around (a plan
+  before the set, one after it) and steps in a run in between;
 - after any refused call the subject gives the same results as the shadow, which never
-  received it, to the bit.
+  received it, to the bit (the same reads on the shadow, and every output read on both at
+  the end of each sequence).
 """
 
 from __future__ import annotations
 
+import gc
 import itertools
 import math
+import random
+import weakref
 
 import pytest
+from conftest import fmu_path
 from fmi_contract import CASES, ERROR, NAMES, OK, Instance
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import (
     RuleBasedStateMachine,
     initialize,
-    invariant,
     precondition,
     rule,
 )
 
-pytestmark = pytest.mark.usefixtures("fmu_bridge")  # every test on both bridges
+pytestmark = pytest.mark.usefixtures("fmu_bridge")  # every test on each contract bridge
 
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
 EXAMPLES = 50  # per FMU; each runs up to STEPS calls on two instances
@@ -38,10 +57,104 @@ SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 1e-3, 100.0, 1e308, -1e308, 5e-324, m
 INTEGERS = [-2**31, -1, 0, 1, 2, 3, 4, 2**31 - 1]
 COUNTS: dict[str, dict[str, int]] = {}  # name -> outcome -> calls (reported at the end)
 _names = itertools.count()
+KINDS = ("Real", "Integer", "Boolean")
+READ = 6  # value references in one random fmi2Get call, at most (the tether has 21 outputs)
+RANDOM_PLANS = 40
+
+
+# ---- the Python slave behind an instance --------------------------------------------------
+# The bridge creates the slave object in this interpreter (FMPy's host is this Python), at
+# fmi2Instantiate and again at each fmi2Reset. Its class (in the FMU's bundled slave module)
+# gets a recording __init__ the first time one of its objects is found; the slave of an
+# instance is then the last one created with that instance name.
+_SLAVES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+_RECORDING: set[type] = set()
+
+
+def _record_instances(cls: type) -> None:
+    original = cls.__init__
+
+    def recording_init(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        _SLAVES[self.instance_name] = self
+
+    cls.__init__ = recording_init
+    _RECORDING.add(cls)
+
+
+def is_slave(o) -> bool:
+    """A pythonfmu slave (no attribute of `o` is asked: a ctypes library would look it up)."""
+    return any(c.__name__ == "Fmi2Slave" for c in type(o).__mro__)
+
+
+def python_slave(instance_name: str):
+    """The slave object the bridge calls for this FMI instance."""
+    slave = _SLAVES.get(instance_name)
+    if slave is None:  # a class not seen yet (the first instance, or a module imported again)
+        found = [o for o in gc.get_objects() if is_slave(o)
+                 and o.__dict__.get("instance_name") == instance_name]
+        assert len(found) == 1, f"{instance_name}: {len(found)} slave objects"
+        slave = _SLAVES[instance_name] = found[0]
+        if type(slave) not in _RECORDING:
+            _record_instances(type(slave))
+    return slave
+
+
+def slave_answer(instance_name: str, kind: str, vrs: list[int]) -> tuple[int, list | None]:
+    """The slave's own get_<kind>(vrs): fmi2OK and the values, or fmi2Error if it raised (a
+    refusal: the slave logs it and raises). Getters only read (the CosimSlave contract), so
+    asking changes nothing the bridge or the host could see."""
+    getter = getattr(python_slave(instance_name), f"get_{kind.lower()}")
+    try:
+        return OK, list(getter(vrs))
+    except Exception:
+        return ERROR, None
+
+
+def comparable(kind: str, answer: tuple[int, list | None]) -> tuple[int, list | None]:
+    """Reals by their bits (-0.0 is not 0.0, a NaN is a NaN); Booleans as truth values (FMPy
+    gives 0/1, the slave True/False); Integers as they are."""
+    status, values = answer
+    if values is None:
+        return status, None
+    convert = {"Real": float.hex, "Integer": int, "Boolean": bool}[kind]
+    return status, [convert(x) for x in values]
+
+
+def read_plans(outputs: dict[str, list[int]], seed: str) -> list[tuple]:
+    """Ways to read the outputs after a call, each a tuple of fmi2Get calls (type, value
+    references): none; every output of a type, in order and reversed; each output alone;
+    all of them, one call per type; and RANDOM_PLANS drawn here (seeded by the FMU's name):
+    one to three calls, each of one type and of one to a few value references (repeats
+    allowed: up to two more than the type has outputs, at most READ), in any order.
+    A rule draws one of them (one choice for hypothesis: cheap to draw, shrinks to none)."""
+    rng = random.Random(seed)
+    kinds = [kind for kind in KINDS if outputs[kind]]
+    plans: list[tuple] = [()]
+    for kind in kinds:
+        plans += [((kind, outputs[kind]),), ((kind, outputs[kind][::-1]),)]
+        plans += [((kind, [vr]),) for vr in outputs[kind]]
+    plans.append(tuple((kind, outputs[kind]) for kind in kinds))
+    for _ in range(RANDOM_PLANS):
+        plan = []
+        for _ in range(rng.randint(1, 3)):
+            kind = rng.choice(kinds)
+            n = rng.randint(1, min(len(outputs[kind]) + 2, READ))
+            plan.append((kind, [rng.choice(outputs[kind]) for _ in range(n)]))
+        plans.append(tuple(plan))
+    return plans
 
 
 def machine_for(name: str) -> type[RuleBasedStateMachine]:
     case = CASES[name]
+    md = read_model_description(str(fmu_path(name)))
+    outputs = {kind: [v.valueReference for v in md.modelVariables
+                      if v.causality == "output" and v.type == kind] for kind in KINDS}
+    plans = st.sampled_from(read_plans(outputs, name))
+    everything = tuple((kind, vrs) for kind, vrs in outputs.items() if vrs)
+    # a third each: the example's habit, every output (read before and after a set, that
+    # catches a feedthrough output served stale), a plan of the rule's own
+    reads = st.one_of(st.just("habit"), st.just(everything), plans)
 
     class FmiCalls(RuleBasedStateMachine):
         def __init__(self):
@@ -54,8 +167,15 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             self.mode, self.time = INSTANTIATED, 0.0
             self.states: list[tuple] = []  # (subject's, shadow's, mode, time)
             self.counts = COUNTS.setdefault(name, {})
+            self.habit: tuple = ()
 
         def teardown(self):
+            try:  # the end of the sequence: every output, once, in order
+                self.read(everything)
+            finally:
+                self.free_all()
+
+        def free_all(self):
             for subject_state, shadow_state, *_ in self.states:
                 self.subject.slave.freeFMUstate(subject_state)
                 self.shadow.slave.freeFMUstate(shadow_state)
@@ -77,16 +197,42 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
                 assert self.shadow.call(method, *args) == OK, f"{what}: the shadow refused"
             return status == OK
 
+        # ---- reads on both -------------------------------------------------------------
+        def read(self, plan) -> None:
+            """The fmi2Get calls of `plan` ("habit": the example's own) on both. Each of the
+            subject's gives the slave's own answer, asked right after it (so after the
+            bridge stored any pending input a feedthrough output needs); the shadow gives
+            the same."""
+            for kind, vrs in self.habit if plan == "habit" else plan:
+                what = f"get{kind} {vrs} in mode {self.mode}"
+                subject = comparable(kind, self.get(self.subject, kind, vrs))
+                own = comparable(kind, slave_answer(self.subject.name, kind, vrs))
+                shadow = comparable(kind, self.get(self.shadow, kind, vrs))
+                assert subject[0] in (OK, ERROR), f"{what}: status {subject[0]}"
+                if self.mode == INSTANTIATED:
+                    assert subject[0] == ERROR, f"{what}: before initialisation"
+                assert subject == own, f"{what}: the bridge {subject}, the slave {own}"
+                assert subject == shadow, f"{what}: the subject {subject}, the shadow {shadow}"
+                self.count(f"get{kind} {'ok' if subject[0] == OK else 'refused'}")
+
+        @staticmethod
+        def get(instance: Instance, kind: str, vrs: list[int]) -> tuple[int, list | None]:
+            try:
+                return OK, list(getattr(instance.slave, f"get{kind}")(vrs))
+            except FMICallException as error:
+                return error.status, None
+
         # ---- the rules -----------------------------------------------------------------
-        @initialize(in_step_mode=st.booleans())
-        def begin(self, in_step_mode):
+        @initialize(in_step_mode=st.booleans(), habit=plans)
+        def begin(self, in_step_mode, habit):
             """Half the sequences start in step mode: random calls rarely get there."""
+            self.habit = habit
             if in_step_mode:
-                self.initialize_in_order()
+                self.initialize_in_order(after="habit")
 
         @precondition(lambda self: self.mode == INSTANTIATED)
-        @rule()
-        def initialize_in_order(self):
+        @rule(after=reads)
+        def initialize_in_order(self, after):
             """setupExperiment, enter and exit, as a host does."""
             if not self.both("setupExperiment", "setupExperiment", None, 0.0, None,
                              must_fail=False):
@@ -96,31 +242,36 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             self.mode = INITIALIZATION
             if self.both("exit", "exitInitializationMode", must_fail=False):
                 self.mode = STEP
+            self.read(after)
 
         @rule(start=st.sampled_from([0.0, 0.0, 3.0, math.nan, math.inf]),
-              stop=st.sampled_from([None, 1e3, -1.0]))
-        def setup_experiment(self, start, stop):
+              stop=st.sampled_from([None, 1e3, -1.0]), after=reads)
+        def setup_experiment(self, start, stop, after):
             bad = (self.mode != INSTANTIATED or not math.isfinite(start)
                    or (stop is not None and stop < start))
             if self.both("setupExperiment", "setupExperiment", None, start, stop,
                          must_fail=bad):
                 self.time = start
+            self.read(after)
 
-        @rule()
-        def enter_initialization(self):
+        @rule(after=reads)
+        def enter_initialization(self, after):
             if self.both("enter", "enterInitializationMode",
                          must_fail=self.mode != INSTANTIATED):
                 self.mode = INITIALIZATION
+            self.read(after)
 
-        @rule()
-        def exit_initialization(self):
+        @rule(after=reads)
+        def exit_initialization(self, after):
             if self.both("exit", "exitInitializationMode",
                          must_fail=self.mode != INITIALIZATION):
                 self.mode = STEP
+            self.read(after)
 
         @rule(data=st.data(), value=st.one_of(st.sampled_from(SPECIAL),
-                                              st.floats(-10.0, 10.0)))
-        def set_real(self, data, value):
+                                              st.floats(-10.0, 10.0)),
+              before=reads, after=reads)
+        def set_real(self, data, value, before, after):
             reals = [v for v in self.variables if v.type == "Real"]
             inputs = [v for v in reals if v.causality == "input"]
             # mostly inputs (in play in every mode), sometimes anything
@@ -129,34 +280,40 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             bad = (self.mode == TERMINATED or v.causality == "output"
                    or (v.causality == "parameter" and self.mode >= STEP)
                    or not math.isfinite(value))
+            self.read(before)
             self.both(f"setReal {v.name}={value}", "setReal", [v.valueReference], [value],
                       must_fail=bad)
+            self.read(after)
 
-        @rule(data=st.data(), value=st.sampled_from(INTEGERS))
-        def set_integer(self, data, value):
+        @rule(data=st.data(), value=st.sampled_from(INTEGERS), before=reads, after=reads)
+        def set_integer(self, data, value, before, after):
             ints = [v for v in self.variables if v.type == "Integer"]
             if not ints:
                 return
             v = data.draw(st.sampled_from(ints))
             bad = (self.mode == TERMINATED or v.causality == "output"
                    or (v.causality == "parameter" and self.mode >= STEP))
+            self.read(before)
             self.both(f"setInteger {v.name}={value}", "setInteger", [v.valueReference],
                       [value], must_fail=bad)
+            self.read(after)
 
-        @rule(data=st.data(), value=st.booleans())
-        def set_boolean(self, data, value):
+        @rule(data=st.data(), value=st.booleans(), before=reads, after=reads)
+        def set_boolean(self, data, value, before, after):
             bools = [v for v in self.variables if v.type == "Boolean"]
             if not bools:
                 return
             v = data.draw(st.sampled_from(bools))
             bad = self.mode == TERMINATED or v.causality == "output"
+            self.read(before)
             self.both(f"setBoolean {v.name}={value}", "setBoolean", [v.valueReference],
                       [value], must_fail=bad)
+            self.read(after)
 
         @rule(when=st.sampled_from(["now", "now", "now", "ahead", "behind", "nan"]),
               factor=st.sampled_from([1.0, 1.0, 0.5, 2.0, 0.0, -1.0, math.nan, math.inf,
-                                      1e308]))
-        def do_step(self, when, factor):
+                                      1e308]), after=reads)
+        def do_step(self, when, factor, after):
             h = case.step * factor if math.isfinite(factor) else factor
             t = {"now": self.time, "ahead": self.time + case.step,
                  "behind": self.time - case.step, "nan": math.nan}[when]
@@ -166,26 +323,31 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             bad = self.mode != STEP or wrong_time or not (math.isfinite(h) and h > 0)
             if self.both(f"doStep({t}, {h})", "doStep", t, h, must_fail=bad):
                 self.time = t + h
+            self.read(after)
 
         @precondition(lambda self: self.mode == STEP)
-        @rule(factor=st.sampled_from([1.0, 0.5]), steps=st.integers(1, 5))
-        def step_on(self, factor, steps):
-            """Correct steps (most of a host's calls): the sequences get somewhere."""
+        @rule(factor=st.sampled_from([1.0, 0.5]), steps=st.integers(1, 5), between=reads)
+        def step_on(self, factor, steps, between):
+            """Correct steps (most of a host's calls): the sequences get somewhere. The same
+            reads after each, as a master's."""
             for _ in range(steps):
                 h = case.step * factor
                 if not self.both("doStep", "doStep", self.time, h, must_fail=False):
                     break
                 self.time += h
+                self.read(between)
 
-        @rule()
-        def terminate(self):
+        @rule(after=reads)
+        def terminate(self, after):
             if self.both("terminate", "terminate", must_fail=self.mode != STEP):
                 self.mode = TERMINATED
+            self.read(after)
 
-        @rule()
-        def reset(self):
+        @rule(after=reads)
+        def reset(self, after):
             self.both("reset", "reset", must_fail=False)
             self.mode, self.time = INSTANTIATED, 0.0
+            self.read(after)
 
         @precondition(lambda self: len(self.states) < 4)
         @rule()
@@ -196,13 +358,14 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             self.states.append((subject_state, shadow_state, self.mode, self.time))
 
         @precondition(lambda self: self.states)
-        @rule(data=st.data())
-        def set_state(self, data):
+        @rule(data=st.data(), after=reads)
+        def set_state(self, data, after):
             subject_state, shadow_state, mode, time = data.draw(st.sampled_from(self.states))
             self.subject.slave.setFMUstate(subject_state)
             self.shadow.slave.setFMUstate(shadow_state)
             self.count("setFMUstate ok")
             self.mode, self.time = mode, time
+            self.read(after)
 
         @precondition(lambda self: self.states)
         @rule(data=st.data())
@@ -212,17 +375,6 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             self.subject.slave.freeFMUstate(subject_state)
             self.shadow.slave.freeFMUstate(shadow_state)
             self.count("freeFMUstate ok")
-
-        # ---- what must hold after every call -------------------------------------------
-        @invariant()
-        def same_as_the_shadow(self):
-            subject, shadow = self.subject.real_outputs(), self.shadow.real_outputs()
-            if self.mode == INSTANTIATED:
-                assert subject[0] == shadow[0] == ERROR, "getReal before initialisation"
-                return
-            assert subject[0] == shadow[0], (subject, shadow)
-            if subject[0] == OK:
-                assert [x.hex() for x in subject[1]] == [x.hex() for x in shadow[1]]
 
     FmiCalls.__name__ = f"FmiCalls{name}"
     return FmiCalls
@@ -242,3 +394,8 @@ def test_random_fmi_call_sequences_keep_the_contract(name):
     # the machine explored the contract: steps taken and refused, sets refused
     assert counts.get("doStep ok", 0) > 0 and counts.get("doStep refused", 0) > 0
     assert counts.get("setReal refused", 0) > 0
+    # and read every type of output it has, in step mode too
+    for kind in KINDS:
+        if any(v.causality == "output" and v.type == kind
+               for v in read_model_description(str(fmu_path(name))).modelVariables):
+            assert counts.get(f"get{kind} ok", 0) > 0, kind
