@@ -44,6 +44,7 @@ bench: fmus
 	$(PY) benchmarks/bridge_cost.py
 	$(PY) benchmarks/bridge_instructions.py
 	$(PY) benchmarks/study_throughput.py
+	$(PY) benchmarks/cli_startup.py
 
 clean:
 	rm -rf build results benchmarks/results src/cosim/tether/_kernel*.so \

@@ -40,10 +40,8 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import numpy as np
-
-from cosim import plots, results
-from cosim.scenarios import pack
+# numpy, matplotlib, FMPy, Dask are imported by the commands that use them, so that
+# `cosim --help` and argument refusals answer at once (benchmarks/cli_startup.py)
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
@@ -192,6 +190,8 @@ def signals_deferred() -> Iterator[None]:
 
 # ---- runs -----------------------------------------------------------------------------
 def _check_output(folder: str, names: list[str]) -> Path:
+    from cosim import results
+
     problems = results.output_problems(Path(folder), names)
     if problems:
         raise UsageError("; ".join(problems))
@@ -234,6 +234,8 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
             draw_figures: Callable[[], list[Path]]) -> int:
     """Write the CSV (whole, whatever signals come), then the figures; say where they are;
     the exit status."""
+    from cosim import results
+
     with signals_deferred():  # and say where it is before a deferred signal stops us
         results.write_csv(csv_path, columns, metadata)
         if failure is not None:
@@ -271,6 +273,7 @@ def run_scenario(args) -> int:
 
 
 def run_deployment(args) -> int:
+    from cosim import plots
     from cosim.scenarios import runner
     from cosim.ssp import Component, Scenario, ScenarioError, typed_value
 
@@ -310,6 +313,8 @@ def run_deployment(args) -> int:
 
 
 def _summarise(columns) -> None:
+    import numpy as np
+
     t = columns["time"]
     slack = columns["slack"] > 0
     print(f"peak in-plane angle {np.degrees(np.nanmax(columns['in_plane_angle'])):.1f} deg, "
@@ -320,6 +325,8 @@ def _summarise(columns) -> None:
 
 
 def draw(columns, name: str, out: Path) -> list[Path]:
+    from cosim import plots
+
     figures = [plots.time_histories(columns, out / f"{name}.png", name)]
     return figures + plots.pointing_figures(columns, out, name)
 
@@ -349,8 +356,10 @@ def show_info(args) -> int:
 
 
 def run_pointing_study(args) -> int:
+    import numpy as np
     from tqdm import tqdm
 
+    from cosim import plots, results
     from cosim.adcs.drives import DRIVES
     from cosim.scenarios import pointing, pointing_study
 
@@ -399,6 +408,8 @@ def run_pointing_study(args) -> int:
 
 
 def plot_result(args) -> int:
+    from cosim import results
+
     path = Path(args.result)
     if not path.is_file():
         raise UsageError(f"result not found: {path}")
@@ -551,6 +562,12 @@ def register_info(sub) -> None:
     info.set_defaults(func=show_info)
 
 
+def register_pack(sub) -> None:
+    from cosim.scenarios import pack  # light: its heavy imports are inside its functions
+
+    pack.register(sub)
+
+
 # One line per command: a module with its own commands adds its `register` here.
 def register_study(sub) -> None:
     from cosim.studies.cli import register  # the studies' own commands (Dask inside)
@@ -559,7 +576,7 @@ def register_study(sub) -> None:
 
 
 COMMANDS = [register_run, register_deployment, register_pointing_study, register_plot,
-            register_validate, register_info, pack.register, register_study]
+            register_validate, register_info, register_pack, register_study]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,8 +20,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path, PurePosixPath
 
-from cosim.results import atomic_path
-from cosim.ssp import NS, ScenarioError, read_ssd
+# cosim.ssp (lxml) and cosim.results (numpy) are imported when packing, not for --help
 
 SYSTEM_STRUCTURE = "SystemStructure.ssd"  # the name SSP 1.0 gives the archive's root
 RESOURCES = PurePosixPath("resources")
@@ -59,6 +58,9 @@ def renamed_parameter_set(source: Path, name: str) -> bytes:
 
 def pack(ssd: Path, output: Path) -> Path:
     """Writes the archive of scenario `ssd` to `output`; returns it."""
+    from cosim.results import atomic_path
+    from cosim.ssp import NS, ScenarioError, read_ssd
+
     ssd = Path(ssd)
     try:
         read_ssd(ssd)  # the checks this master applies before a run
