@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -11,6 +10,7 @@ import textwrap
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import host_checks as hc
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
@@ -82,21 +82,24 @@ def assert_clean_exits(path: Path, stop_time: float, step: float, runs: int = 20
 
 
 def invalid_accesses_in_fmu_code(path: Path, stop_time: float, step: float) -> list[str]:
-    """Valgrind's reports of invalid memory accesses in the FMU's binaries over a run and
-    the process exit (Python itself has a few benign ones in the dynamic loader). Found
-    so: pythonfmu 0.7's exit-time write into freed memory, the cause of the intermittent
-    "corrupted double-linked list" aborts."""
+    """Valgrind's reports of errors in the FMU's code over a run and the process exit: every
+    report with a frame, anywhere in any of its whole stacks, in the FMU's binaries or its
+    tether kernel (host_checks.errors_in_fmu_code, with host_checks.valgrind_options: all
+    callers recorded, the suppressions listed there). The host's Python runs with
+    PYTHONMALLOC=malloc: no pymalloc, so nothing of Python's allocator to suppress, and a
+    use of a freed object is seen. Found so: pythonfmu 0.7's exit-time write into freed
+    memory, the cause of the intermittent "corrupted double-linked list" aborts."""
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         if os.environ.get("CI") == "true":  # CI installs it (.ci/run): missing is a failure
             pytest.fail("valgrind is not installed, and CI must run this check")
         pytest.skip("valgrind is not installed")
-    result = subprocess.run([valgrind, sys.executable, "-c", EXIT_SCRIPT, str(path),
-                             str(stop_time), str(step)], capture_output=True, text=True,
-                            timeout=600, env=os.environ | {"PYTHONMALLOC": "malloc"})
+    result = subprocess.run([valgrind, *hc.valgrind_options(), sys.executable, "-c",
+                             EXIT_SCRIPT, str(path), str(stop_time), str(step)],
+                            capture_output=True, text=True, timeout=900,
+                            env=os.environ | {"PYTHONMALLOC": "malloc"})
     assert result.returncode == 0, result.stderr[-2000:]
-    reports = re.split(r"==\d+== \n", result.stderr)
-    return [r for r in reports if "Invalid" in r and "binaries/linux64" in r]
+    return hc.errors_in_fmu_code(result.stderr)
 
 
 ISOLATED_SCRIPT = textwrap.dedent("""

@@ -4,12 +4,14 @@
 from __future__ import annotations
 
 import csv
+import functools
 import importlib.util
 import os
 import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +121,7 @@ def run_host(host: Path, plans: list[Plan], env: dict[str, str] | None = None,
              options: tuple[str, ...] = (), wrapper: tuple[str, ...] = (),
              timeout: float = 300) -> HostRun:
     arguments = [a for plan in plans for a in plan.arguments()]
+    wrapper = valgrind_wrapper(wrapper)
     result = subprocess.run([*wrapper, str(host), *options, *arguments], capture_output=True,
                             text=True, env=CLEARED if env is None else env, timeout=timeout)
     return HostRun(result.returncode, result.stdout, result.stderr)
@@ -147,19 +150,155 @@ def fmpy_reference(plan: Plan) -> np.ndarray:
     return np.array(rows)
 
 
+# ---- valgrind ----------------------------------------------------------------------------
+# An error counts as ours when ANY frame of ANY of its stacks (the access, and where the
+# block was allocated or freed) is in code the FMU ships: its binaries/linux64/ (the status
+# shim, cosim's bridge, pythonfmu's binary) or the compiled tether kernel (_kernel-*.so in
+# its resources). Not only the top frames: a bad pointer our code hands to Python, numpy or
+# libc shows up in their frames, with ours further down. So every stack is recorded whole:
+# --num-callers=500 (valgrind's most; a dlopen by an import under the bridge, in the C
+# host, measured 270 frames from the loader's strncmp down to main).
+#
+# Then the host's own known noise must be suppressed explicitly, or the whole-stack rule
+# would count it (the bridge is below every Python frame). In the C host the shim starts
+# Python with an isolated configuration, so PYTHONMALLOC is not read and pymalloc is the
+# allocator: pymalloc's address_in_range() reads the arena header in front of a block it
+# may not own, on purpose, to tell its blocks from malloc's (Python's
+# Misc/valgrind-python.supp). This Python is not built with Py_USING_MEMORY_DEBUGGER, and
+# address_in_range is inlined, so the suppressions are those the file gives for that case:
+# on _PyObject_Free and _PyObject_Realloc, and only those kinds (a read of 4 or 8 bytes, a
+# value or jump from the uninitialised header). Python hosts (fmu_checks) set
+# PYTHONMALLOC=malloc instead: no pymalloc at all.
+# And the dynamic loader's: glibc's ld.so compares the $ORIGIN tokens of an RPATH (numpy's
+# and scipy's extension modules have one) with its own strncmp, which reads 8 bytes at a
+# time past the end of the string (aligned: never past a page); valgrind cannot replace
+# ld.so's internal strncmp, so it reports the reads. That one, in is_dst, only.
+# And the interpreter's own uses of uninitialised values: `python -c "import numpy, scipy,
+# fmpy"` under valgrind, no FMU loaded, gives some 60 (Py_INCREF, Py_TYPE, Py_DECREF in
+# the evaluation loop; maybe_small_long), the same as a run with FMUs. Those are suppressed
+# when the use is in libpython itself (its top frame); a use in our code, numpy or libc is
+# still counted, and invalid reads, writes and frees are never suppressed in libpython.
+# Nothing else is suppressed.
+HOST_SUPPRESSIONS = """
+# CPython 3.11's own uses of uninitialised values, seen with no FMU loaded
+{
+   libpython: a use of an uninitialised value, in the interpreter itself
+   Memcheck:Value8
+   obj:*/libpython3.*.so*
+}
+{
+   libpython: a jump on an uninitialised value, in the interpreter itself
+   Memcheck:Cond
+   obj:*/libpython3.*.so*
+}
+# glibc ld.so: strncmp's word-at-a-time reads while expanding an RPATH's $ORIGIN
+{
+   ld.so strncmp in is_dst: aligned 8-byte reads past the string's end
+   Memcheck:Addr8
+   fun:strncmp
+   fun:is_dst
+}
+# pymalloc's address_in_range, inlined into _PyObject_Free and _PyObject_Realloc
+# (CPython Misc/valgrind-python.supp, "if you do not want to recompile Python")
+{
+   pymalloc address_in_range in free: read of the arena header
+   Memcheck:Addr4
+   fun:_PyObject_Free
+}
+{
+   pymalloc address_in_range in free: read of the arena header
+   Memcheck:Addr8
+   fun:_PyObject_Free
+}
+{
+   pymalloc address_in_range in free: use of the uninitialised header
+   Memcheck:Value8
+   fun:_PyObject_Free
+}
+{
+   pymalloc address_in_range in free: jump on the uninitialised header
+   Memcheck:Cond
+   fun:_PyObject_Free
+}
+{
+   pymalloc address_in_range in realloc: read of the arena header
+   Memcheck:Addr4
+   fun:_PyObject_Realloc
+}
+{
+   pymalloc address_in_range in realloc: read of the arena header
+   Memcheck:Addr8
+   fun:_PyObject_Realloc
+}
+{
+   pymalloc address_in_range in realloc: use of the uninitialised header
+   Memcheck:Value8
+   fun:_PyObject_Realloc
+}
+{
+   pymalloc address_in_range in realloc: jump on the uninitialised header
+   Memcheck:Cond
+   fun:_PyObject_Realloc
+}
+"""
+NUM_CALLERS = 500
+# our code in a frame: "(in <path>)" for a library without debug information (the build's:
+# -O2, no -g), "(<source>:<line>)" if it has some
+OURS = re.compile(r"/binaries/linux64/[^ )]*\.so|/_kernel[^/ )]*\.so"
+                  r"|\((?:status_shim|bridge|kernel)\.c:\d+\)")
+FRAME = re.compile(r"^\s+(?:at|by) 0x[0-9A-Fa-f]+: .*$", re.MULTILINE)
+
+
+@functools.cache
+def suppressions_file() -> Path:
+    folder = Path(tempfile.mkdtemp(prefix="cosim_valgrind_"))
+    path = folder / "python.supp"
+    path.write_text(HOST_SUPPRESSIONS)
+    return path
+
+
+def valgrind_options() -> tuple[str, ...]:
+    """What every valgrind run of the suite adds: whole stacks, every error reported (not
+    only the first 1000), the suppressions above."""
+    return (f"--num-callers={NUM_CALLERS}", "--error-limit=no",
+            f"--suppressions={suppressions_file()}")
+
+
+def valgrind_wrapper(wrapper: tuple[str, ...]) -> tuple[str, ...]:
+    """A wrapper command with valgrind_options() after valgrind (any other wrapper as is)."""
+    if wrapper and Path(wrapper[0]).name == "valgrind":
+        return (wrapper[0], *valgrind_options(), *wrapper[1:])
+    return wrapper
+
+
+def valgrind_errors(valgrind_output: str) -> list[str]:
+    """Valgrind's error reports (any kind: invalid read, write or free, uninitialised value,
+    syscall parameter, overlap, mismatched free), each with all its stacks, from memcheck's
+    text output. The summaries at the end (heap, leaks, error counts) have no stack."""
+    assert "ERROR SUMMARY" in valgrind_output, "not valgrind's output, or it did not finish"
+    lines = [re.sub(r"^==\d+== ?", "", line) for line in valgrind_output.splitlines()
+             if re.match(r"==\d+==", line)]
+    reports, current = [], []
+    for line in [*lines, ""]:
+        if line.strip():
+            current.append(line)
+        elif current:
+            reports.append("\n".join(current))
+            current = []
+    return [r for r in reports if FRAME.search(r) and not r.startswith(
+        ("HEAP SUMMARY", "LEAK SUMMARY", "ERROR SUMMARY", "Memcheck,", "Command:"))]
+
+
+def errors_in_fmu_code(valgrind_output: str) -> list[str]:
+    """The error reports with a frame, in any of their stacks, in the FMU's own code."""
+    return [r for r in valgrind_errors(valgrind_output)
+            if any(OURS.search(frame) for frame in FRAME.findall(r))]
+
+
 def invalid_accesses(valgrind_output: str) -> list[str]:
-    """Valgrind's invalid-access reports that happen in the FMU's binaries: the access
-    is in them, or in a C library call (free, memcpy) they made. Python's own allocator
-    reads past its blocks on purpose (address_in_range); those are not ours."""
-    found = []
-    for report in re.split(r"==\d+== \n", valgrind_output):
-        if "Invalid" not in report:
-            continue
-        frames = re.findall(r"(?:at|by) 0x[0-9A-F]+: .*", report)
-        top = frames[:2] if frames and "vg_replace" in frames[0] else frames[:1]
-        if any("binaries/linux64" in frame for frame in top):
-            found.append(report)
-    return found
+    """The reports of errors in the FMU's code (errors_in_fmu_code): what the valgrind
+    tests require to be empty."""
+    return errors_in_fmu_code(valgrind_output)
 
 
 def ecos_binary(where: Path) -> Path:
