@@ -45,6 +45,7 @@ bench: fmus
 	$(PY) benchmarks/bridge_instructions.py
 	$(PY) benchmarks/study_throughput.py
 	$(PY) benchmarks/cli_startup.py
+	$(PY) benchmarks/long_lived.py
 
 clean:
 	rm -rf build results benchmarks/results src/cosim/tether/_kernel*.so \
