@@ -38,6 +38,7 @@ from cosim.studies import execute
 from cosim.studies.store import StudyFolder
 from cosim.studies.study import Run, Study
 
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")  # Dask's comms that reach a cluster
 SCHEDULER_CONFIG = {"distributed.scheduler.allowed-failures": 0,
                     "distributed.scheduler.worker-saturation": 1.0}
 WORKER_DIED = "worker died"
@@ -57,10 +58,35 @@ class StudySettings:
         if self.workers is not None and self.scheduler:
             out.append("--workers and --scheduler exclude each other (the cluster has its "
                        "own workers)")
-        if self.scheduler and "://" not in self.scheduler:
-            out.append(f"--scheduler expects an address like tcp://host:8786, got "
-                       f"'{self.scheduler}'")
+        if self.scheduler is not None and (problem := scheduler_problem(self.scheduler)):
+            out.append(problem)
         return out
+
+
+def scheduler_problem(address: str) -> str | None:
+    """What is wrong with a scheduler address, before Dask is asked (it raises a
+    ValueError deep in its connect for a bad port or scheme, and waits on no host)."""
+    from urllib.parse import urlsplit
+
+    expect = f"--scheduler expects an address like tcp://host:8786, got '{address}'"
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        return expect
+    if scheme not in SCHEDULER_SCHEMES:
+        return (f"--scheduler '{address}': unknown scheme '{scheme}' (Dask's are "
+                f"{', '.join(SCHEDULER_SCHEMES)})")
+    try:
+        parts = urlsplit(f"tcp://{rest}")
+        port = parts.port
+    except ValueError as error:  # not a number, out of 0-65535, a broken [IPv6]
+        return f"--scheduler '{address}': bad port or host ({error})"
+    if not parts.hostname:
+        return f"--scheduler '{address}': no host (an address like tcp://host:8786)"
+    if port is not None and port < 1:
+        return f"--scheduler '{address}': port {port} is not in 1-65535"
+    if parts.path or parts.query or parts.fragment or parts.username is not None:
+        return expect
+    return None
 
 
 @dataclass
@@ -91,6 +117,7 @@ class StudyOutcome:
 
 def run_study(study: Study, settings: StudySettings,
               warn: Callable[[str], None] = lambda m: print(f"cosim: {m}", file=sys.stderr),
+              say: Callable[[str], None] = lambda m: print(m, flush=True),
               ) -> StudyOutcome:
     started = time.perf_counter()
     bundle = study.bundle()
@@ -112,6 +139,7 @@ def run_study(study: Study, settings: StudySettings,
         outcome.wall_time_s = time.perf_counter() - started
         return outcome
     with cluster_client(settings, warn) as client:
+        say(dashboard_line(client))
         client.register_plugin(execute.BundlePlugin(bundle))
         outcome.startup_s = time.perf_counter() - started
         with Progress(len(runs), outcome.skipped, settings.progress, study.name) as bar:
@@ -244,6 +272,48 @@ class cluster_client:  # noqa: N801 - used as a context manager, like open()
         if self.cluster is not None:
             self.cluster.close()
         return False
+
+
+def dashboard_line(client) -> str:
+    """One line: the scheduler's dashboard, or that it has none. Dask reports an HTTP port
+    as "dashboard" whether or not it serves one (--no-dashboard keeps /health there, and
+    without bokeh /status is a page asking for it), so the scheduler is asked what it
+    answers at the link's path."""
+    from urllib.parse import urlsplit
+
+    try:
+        link = client.dashboard_link
+    except Exception:  # a scheduler that reports no HTTP service
+        link = None
+    if not link:
+        return "dashboard: none (the scheduler serves no dashboard)"
+    try:
+        page = client.run_on_scheduler(dashboard_page, urlsplit(link).path or "/")
+    except Exception:  # not known: the address alone
+        page = "dashboard"
+    if page == "none":
+        return "dashboard: none (the scheduler serves no dashboard)"
+    if page == "missing-bokeh":
+        return (f"dashboard: {link} (a page asking for bokeh >= 3.1, which the scheduler's "
+                "Python lacks: pip install bokeh)")
+    return f"dashboard: {link}"
+
+
+def dashboard_page(path: str, dask_scheduler=None) -> str:
+    """On the scheduler: what its HTTP server answers at `path`: "dashboard",
+    "missing-bokeh" (Dask's page asking for bokeh) or "none" (not found)."""
+    from tornado import httputil, web
+
+    application = getattr(dask_scheduler, "http_application", None)
+    if application is None:
+        return "none"
+    request = httputil.HTTPServerRequest(
+        start_line=httputil.RequestStartLine("GET", path, "HTTP/1.1"),
+        headers=httputil.HTTPHeaders({"Host": "localhost"}))
+    handler = getattr(application.find_handler(request), "handler_class", None)
+    if handler is None or issubclass(handler, web.ErrorHandler):
+        return "none"
+    return "missing-bokeh" if handler.__name__ == "MissingBokeh" else "dashboard"
 
 
 def check_scheduler(client, warn: Callable[[str], None]) -> None:
