@@ -5,8 +5,11 @@ under `resources/` (one file per distinct FMU, named after it) and the parameter
 under `resources/` too, keeping their paths below the scenario's folder. Every parameter
 set is renamed after the scenario: SSP names the sets a component's bindings form, and a
 tool applies one name (ecos: `--parameterSet pointing`), so one name applies them all.
-Nothing else changes: elements, connections, values, the default experiment and the
-annotations (OSP's and this master's) are copied as they are. The scenario is checked first (it must
+Two things are added for other tools: each Component's `type`
+(application/x-fmu-sharedlibrary, SSP's default, written out) and, first in the System's
+annotations, OMSimulator's own with the base step (see OMS_ANNOTATION). Nothing else
+changes: elements, connections, values, the default experiment and the annotations
+(OSP's and this master's) are copied as they are. The scenario is checked first (it must
 read as this master reads it, and every FMU and parameter set must exist), and the
 archive is written through cosim.results.atomic_path (a random temporary name, mode 0644,
 fsync, rename), so a failure leaves no partial file.
@@ -24,6 +27,13 @@ from pathlib import Path, PurePosixPath
 
 SYSTEM_STRUCTURE = "SystemStructure.ssd"  # the name SSP 1.0 gives the archive's root
 RESOURCES = PurePosixPath("resources")
+FMU_TYPE = "application/x-fmu-sharedlibrary"  # SSP's default, written out: tools differ
+# OMSimulator's own annotation, read by name with these prefixes (pugixml knows no
+# namespaces): the System's first ssc:Annotation, of type org.openmodelica, holding
+# oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster (its fixed-step master
+# "oms-ma") with the step. Without it OMSimulator finds no system type and loads nothing.
+OMS_NAMESPACE = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+OMS_ANNOTATION = "org.openmodelica"
 
 
 class PackError(ValueError):
@@ -56,6 +66,23 @@ def renamed_parameter_set(source: Path, name: str) -> bytes:
     return ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True)
 
 
+def add_omsimulator_step(system: ET.Element, base_step: float, ns: dict[str, str]) -> None:
+    """The base step as OMSimulator reads it, first among the System's annotations (SSP
+    puts ssd:Annotations last in a System)."""
+    annotations = system.find("ssd:Annotations", ns)
+    if annotations is None:
+        annotations = ET.SubElement(system, f"{{{ns['ssd']}}}Annotations")
+    for old in annotations.findall("ssc:Annotation", ns):
+        if old.get("type") == OMS_ANNOTATION:
+            annotations.remove(old)
+    annotation = ET.Element(f"{{{ns['ssc']}}}Annotation", type=OMS_ANNOTATION)
+    information = ET.SubElement(ET.SubElement(annotation, f"{{{OMS_NAMESPACE}}}Annotations"),
+                                f"{{{OMS_NAMESPACE}}}SimulationInformation")
+    ET.SubElement(information, f"{{{OMS_NAMESPACE}}}FixedStepMaster", description="oms-ma",
+                  stepSize=repr(float(base_step)))
+    annotations.insert(0, annotation)
+
+
 def pack(ssd: Path, output: Path) -> Path:
     """Writes the archive of scenario `ssd` to `output`; returns it."""
     from cosim.results import atomic_path
@@ -63,12 +90,15 @@ def pack(ssd: Path, output: Path) -> Path:
 
     ssd = Path(ssd)
     try:
-        read_ssd(ssd)  # the checks this master applies before a run
+        scenario = read_ssd(ssd)  # the checks this master applies before a run
         tree = ET.parse(ssd)
     except (ScenarioError, ET.ParseError) as error:
         raise PackError(str(error)) from None
-    for prefix, uri in NS.items():
+    for prefix, uri in (NS | {"oms": OMS_NAMESPACE}).items():
         ET.register_namespace(prefix, uri)
+    for component in tree.getroot().iter(f"{{{NS['ssd']}}}Component"):
+        component.set("type", component.get("type") or FMU_TYPE)
+    add_omsimulator_step(tree.getroot().find("ssd:System", NS), scenario.base_step, NS)
     folder = ssd.resolve().parent
     members: dict[str, Path] = {}
     references = [(node, "source") for node in tree.getroot().iter(f"{{{NS['ssd']}}}Component")]
