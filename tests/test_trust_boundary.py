@@ -566,10 +566,10 @@ def test_loads_in_one_process_leave_no_sys_path_entries():
 def test_the_slave_module_has_no_side_channel():
     text = (ROOT / "src" / "cosim" / "fmi" / "slave.py").read_text()
     assert "ctypes" not in text and "pickle" not in text
-    shim = (ROOT / "src" / "cosim" / "fmi" / "status_shim.c").read_text()
-    assert "flag_error" not in shim
+    layer = "".join(path.read_text() for path in (ROOT / "src" / "cosim" / "fmi").glob("*.c"))
+    assert "flag_error" not in layer
 
 
 def test_the_shim_loads_its_bridge_from_the_fmu_not_from_its_own_path():
-    shim = (ROOT / "src" / "cosim" / "fmi" / "status_shim.c").read_text()
-    assert "dladdr" not in shim
+    layer = "".join(path.read_text() for path in (ROOT / "src" / "cosim" / "fmi").glob("*.c"))
+    assert "dladdr" not in layer

@@ -23,7 +23,7 @@ import sys
 import threading
 import types
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared"]
@@ -39,10 +39,12 @@ def compiler() -> str:
     return found
 
 
-def compile_library(source: Path, output: Path, flags: tuple[str, ...] = (),
+def compile_library(source: Path | Sequence[Path], output: Path, flags: tuple[str, ...] = (),
                     libraries: tuple[str, ...] = ("-lm",)) -> Path:
+    """One shared library from one source file or several."""
+    sources = [str(source)] if isinstance(source, Path) else [str(s) for s in source]
     temporary = output.with_name(f".{output.name}.{os.getpid()}.tmp")
-    subprocess.run([compiler(), *CFLAGS, *flags, str(source), "-o", str(temporary),
+    subprocess.run([compiler(), *CFLAGS, *flags, *sources, "-o", str(temporary),
                     *libraries], check=True, capture_output=True, text=True)
     os.replace(temporary, output)
     return output

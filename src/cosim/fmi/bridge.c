@@ -64,226 +64,13 @@
  * One FMI instance is called by one thread at a time (FMI 2.0, 2.1.3); the buffers are the
  * instance's own, so the GIL-free paths need no lock.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "bridge.h"
+#include "uri.h"
 
-#include <limits.h>
-#include <math.h>
-#include <pthread.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-#include "fmi2.h"
-
-#define COSIM_PROTOCOL 1  /* as cosim.fmi.slave.PROTOCOL */
-
-enum { FRESH, STALE, BAD };  /* a buffered output's state */
-enum { REAL, INTEGER, BOOLEAN };  /* its type, as _bridge_ports numbers them */
-
-/* The slave's methods, resolved once per instance (bound) */
-enum {
-    M_SETUP, M_ENTER_INIT, M_EXIT_INIT, M_DO_STEP, M_TERMINATE,
-    M_GET_REAL, M_GET_INTEGER, M_GET_BOOLEAN, M_GET_STRING,
-    M_SET_REAL, M_SET_INTEGER, M_SET_BOOLEAN, M_SET_STRING,
-    M_GET_STATE, M_SET_STATE, N_METHODS
-};
 static const char *const METHOD_NAMES[N_METHODS] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
     "terminate", "get_real", "get_integer", "get_boolean", "get_string", "set_real",
     "set_integer", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state"};
-
-typedef struct {
-    /* the host's side */
-    char *instance_name;
-    char *resources;  /* a folder path, decoded from the URI */
-    int visible;
-    fmi2CallbackFunctions functions;
-    int logging_on;
-    size_t n_categories;
-    char **categories;
-    double last_successful_time;
-    int wants_to_terminate;
-    /* the Python side */
-    PyObject *cls, *slave, *log_queue, *method[N_METHODS];
-    PyObject *refusal;  /* the slave's refusal type: an exception already logged */
-    struct Message *outbox;  /* messages for the host, sent once the GIL is released */
-    size_t n_outbox, outbox_capacity;
-    PyObject *strings;  /* the last fmi2GetString's values, alive until the next call */
-    /* the step path (empty when the slave offers no _bridge_ports) */
-    long step_mode;     /* the slave's value of `mode` in step mode */
-    int in_step;        /* the slave's mode, as read after the last call that may change it */
-    int max_vr;         /* slot tables are indexed by value reference, 0..max_vr */
-    int *input_slot, *output_slot;  /* -1: not buffered */
-    size_t n_inputs, n_outputs;
-    PyObject **stores, **getters;
-    PyObject **store_keys;          /* NULL: stores[i] is called; else stores[i] is the
-                                       object whose attribute or item this key is */
-    unsigned char *store_items;     /* 1: an item, 0: an attribute */
-    double *input_value, *output_value;
-    unsigned char *pending, *feedthrough, *output_kind;
-    unsigned char *output_state;  /* FRESH, STALE (to read) or BAD (the thin path serves it) */
-    unsigned char *wanted;        /* asked for since the last step: read after the next */
-    int *output_index;            /* -1, or the item of its getter's tuple (shared getters) */
-    unsigned char *eager;         /* feedthrough, asked for with no input set since the
-                                     step before: read with the step's outputs (the host
-                                     reads it before it sets inputs) */
-    unsigned char *eager_seen;    /* so asked for since the last step */
-    int any_pending;
-    int set_since_step;           /* an input was set since the last doStep */
-    /* the step path of doStep: advance(t, h) when do_step's guard would let it through */
-    PyObject *advance, *step_failed, *time_name;
-    double time_tolerance;
-    double time;        /* the slave's current communication point, `time` */
-    int time_known;
-} Bridge;
-
-/* ---- logging ---------------------------------------------------------------------------- */
-static int category_enabled(const Bridge *b, const char *category) {
-    size_t i;
-    if (!b->logging_on) return 0;
-    if (b->n_categories == 0) return 1;
-    for (i = 0; i < b->n_categories; i++)
-        if (category != NULL && strcmp(b->categories[i], category) == 0) return 1;
-    return 0;
-}
-
-/* As pythonfmu: only with logging on, only the categories asked for. */
-static void log_message(const Bridge *b, fmi2Status status, const char *category,
-                        const char *message) {
-    if (b->functions.logger == NULL || !category_enabled(b, category)) return;
-    b->functions.logger(b->functions.componentEnvironment, b->instance_name, status, category,
-                        message);
-}
-
-typedef struct Message {
-    fmi2Status status;
-    char *category, *text;
-} Message;
-
-static char *copy_string(const char *s);
-
-/* Keep a message for the host; sent by leave(), after the GIL is released. */
-static void queue_message(Bridge *b, fmi2Status status, const char *category,
-                          const char *text) {
-    if (!category_enabled(b, category)) return;
-    if (b->n_outbox == b->outbox_capacity) {
-        size_t capacity = b->outbox_capacity ? 2 * b->outbox_capacity : 8;
-        Message *grown = realloc(b->outbox, capacity * sizeof *grown);
-        if (grown == NULL) return;
-        b->outbox = grown;
-        b->outbox_capacity = capacity;
-    }
-    b->outbox[b->n_outbox].status = status;
-    b->outbox[b->n_outbox].category = copy_string(category);
-    b->outbox[b->n_outbox].text = copy_string(text);
-    b->n_outbox++;
-}
-
-static void log_format(Bridge *b, const char *format, ...) {
-    char message[1024];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    queue_message(b, fmi2Error, "logStatusError", message);
-}
-
-/* Take the slave's queued messages into the outbox (GIL held). */
-static void drain_log(Bridge *b) {
-    Py_ssize_t i, n;
-    if (b->log_queue == NULL || !PyList_Check(b->log_queue)) return;
-    n = PyList_GET_SIZE(b->log_queue);
-    if (n == 0) return;  /* the common case: nothing to do */
-    for (i = 0; i < n; i++) {
-        PyObject *entry = PyList_GET_ITEM(b->log_queue, i);
-        PyObject *msg = PyObject_GetAttrString(entry, "msg");
-        PyObject *category = PyObject_GetAttrString(entry, "category");
-        PyObject *status = PyObject_GetAttrString(entry, "status");
-        const char *msg_text = msg ? PyUnicode_AsUTF8(msg) : NULL;
-        const char *category_text =
-            (category && category != Py_None) ? PyUnicode_AsUTF8(category) : NULL;
-        long status_value = status ? PyLong_AsLong(status) : (long)fmi2Error;
-        if (PyErr_Occurred()) PyErr_Clear();
-        if (msg_text != NULL)
-            queue_message(b, (fmi2Status)status_value, category_text ? category_text : "",
-                          msg_text);
-        Py_XDECREF(msg);
-        Py_XDECREF(category);
-        Py_XDECREF(status);
-    }
-    PyList_SetSlice(b->log_queue, 0, n, NULL);
-}
-
-/* Send the outbox to the host (GIL not held: the logger may call this instance again, and
- * what such a call logs goes out after these). */
-static void send_outbox(Bridge *b) {
-    while (b->n_outbox > 0) {
-        Message *messages = b->outbox;
-        size_t i, n = b->n_outbox;
-        b->outbox = NULL;
-        b->n_outbox = b->outbox_capacity = 0;
-        for (i = 0; i < n; i++) {
-            if (messages[i].category != NULL && messages[i].text != NULL)
-                log_message(b, messages[i].status, messages[i].category, messages[i].text);
-            free(messages[i].category);
-            free(messages[i].text);
-        }
-        free(messages);
-    }
-}
-
-/* An interrupt taken from Python during this thread's call, to hand back as it returns */
-static __thread int interrupted;
-
-/* The end of a call into Python: the slave's messages taken, the GIL released, the
- * messages sent, then an interrupt handed back to the host's Python (after the logger,
- * which may be Python too: raised in there it would be lost). */
-static void leave(Bridge *b, PyGILState_STATE gil) {
-    drain_log(b);
-    PyGILState_Release(gil);
-    send_outbox(b);
-    if (interrupted) {
-        interrupted = 0;
-        PyErr_SetInterrupt();  /* the host's KeyboardInterrupt, once this call returns */
-    }
-}
-
-/* Clear an exception the bridge does not report (an eager read's): an interrupt is kept for
- * the host all the same (GIL held). */
-static void clear_error(void) {
-    if (PyErr_ExceptionMatches(PyExc_KeyboardInterrupt)) interrupted = 1;
-    PyErr_Clear();
-}
-
-/* A Python exception escaped a method: the call is fmi2Error (GIL held). A refusal was
- * logged by the slave; anything else is logged here; an interrupt goes back to the host. */
-static fmi2Status python_failed(Bridge *b, const char *what) {
-    PyObject *type, *value, *traceback, *text = NULL;
-    int refused, interrupt;
-    PyErr_Fetch(&type, &value, &traceback);
-    PyErr_NormalizeException(&type, &value, &traceback);
-    refused = b->refusal != NULL && value != NULL && PyObject_IsInstance(value, b->refusal) == 1;
-    interrupt = type != NULL && PyErr_GivenExceptionMatches(type, PyExc_KeyboardInterrupt);
-    if (interrupt) interrupted = 1;
-    if (!refused) {
-        text = value ? PyObject_Str(value) : NULL;
-        if (text == NULL) PyErr_Clear();
-        const char *said = text ? PyUnicode_AsUTF8(text) : NULL;
-        if (said == NULL) PyErr_Clear();
-        log_format(b, "%s: %s: %s%s%s%s", b->instance_name, what,
-                   interrupt ? "interrupted (the instance is as before the call): " : "",
-                   type ? ((PyTypeObject *)type)->tp_name : "error", said && *said ? ": " : "",
-                   said ? said : "");
-    }
-    Py_XDECREF(text);
-    Py_XDECREF(type);
-    Py_XDECREF(value);
-    Py_XDECREF(traceback);
-    PyErr_Clear();
-    return fmi2Error;
-}
 
 /* ---- the interpreter and the slave class ----------------------------------------------- */
 static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -343,242 +130,6 @@ static PyObject *find_class(const char *resources) {
     return cls;
 }
 
-/* ---- the step path's buffers ----------------------------------------------------------- */
-static void free_ports(Bridge *b) {
-    size_t i;
-    for (i = 0; i < b->n_inputs; i++) {
-        Py_XDECREF(b->stores[i]);
-        Py_XDECREF(b->store_keys[i]);
-    }
-    for (i = 0; i < b->n_outputs; i++) Py_XDECREF(b->getters[i]);
-    free(b->input_slot);
-    free(b->output_slot);
-    free(b->stores);
-    free(b->store_keys);
-    free(b->store_items);
-    free(b->getters);
-    free(b->input_value);
-    free(b->output_value);
-    free(b->pending);
-    free(b->output_state);
-    free(b->wanted);
-    free(b->feedthrough);
-    free(b->output_kind);
-    free(b->output_index);
-    free(b->eager);
-    free(b->eager_seen);
-    Py_CLEAR(b->advance);
-    Py_CLEAR(b->step_failed);
-    b->output_index = NULL;
-    b->eager = b->eager_seen = NULL;
-    b->time_known = b->set_since_step = 0;
-    b->input_slot = b->output_slot = NULL;
-    b->stores = b->getters = b->store_keys = NULL;
-    b->store_items = NULL;
-    b->input_value = b->output_value = NULL;
-    b->pending = b->output_state = b->wanted = b->feedthrough = b->output_kind = NULL;
-    b->n_inputs = b->n_outputs = 0;
-    b->max_vr = -1;
-    b->any_pending = b->in_step = 0;
-}
-
-/* Read `_bridge_ports()`: (step mode, ((vr, store), ...), ((vr, getter, feedthrough, kind,
- * index), ...)[, (advance, step_failed, time tolerance)]).
- * A slave without it, or with a table this code cannot read, takes the thin path only. */
-static void read_ports(Bridge *b) {
-    PyObject *ports, *inputs, *outputs, *stepper = NULL;
-    Py_ssize_t i, n_in, n_out;
-    int max_vr = -1, ok = 1;
-    free_ports(b);
-    if (!PyObject_HasAttrString(b->slave, "_bridge_ports")) return;
-    ports = PyObject_CallMethod(b->slave, "_bridge_ports", NULL);
-    if (ports == NULL || !PyArg_ParseTuple(ports, "lO!O!|O!", &b->step_mode, &PyTuple_Type,
-                                           &inputs, &PyTuple_Type, &outputs, &PyTuple_Type,
-                                           &stepper)) {
-        PyErr_Clear();
-        Py_XDECREF(ports);
-        return;
-    }
-    if (stepper != NULL && PyArg_ParseTuple(stepper, "OOd", &b->advance, &b->step_failed,
-                                            &b->time_tolerance)) {
-        Py_INCREF(b->advance);
-        Py_INCREF(b->step_failed);
-    } else {
-        b->advance = b->step_failed = NULL;
-        PyErr_Clear();
-    }
-    n_in = PyTuple_GET_SIZE(inputs);
-    n_out = PyTuple_GET_SIZE(outputs);
-    for (i = 0; i < n_in + n_out; i++) {
-        PyObject *row = PyTuple_GET_ITEM(i < n_in ? inputs : outputs, i < n_in ? i : i - n_in);
-        long vr = PyTuple_Check(row) ? PyLong_AsLong(PyTuple_GET_ITEM(row, 0)) : -1;
-        if (vr < 0 || vr > 1000000) ok = 0;
-        else if (vr > max_vr) max_vr = (int)vr;
-    }
-    if (PyErr_Occurred()) { PyErr_Clear(); ok = 0; }
-    if (!ok) { Py_DECREF(ports); return; }
-    b->max_vr = max_vr;
-    b->input_slot = malloc(sizeof(int) * (size_t)(max_vr + 1));
-    b->output_slot = malloc(sizeof(int) * (size_t)(max_vr + 1));
-    b->stores = calloc((size_t)n_in + 1, sizeof(PyObject *));
-    b->store_keys = calloc((size_t)n_in + 1, sizeof(PyObject *));
-    b->store_items = calloc((size_t)n_in + 1, 1);
-    b->getters = calloc((size_t)n_out + 1, sizeof(PyObject *));
-    b->input_value = calloc((size_t)n_in + 1, sizeof(double));
-    b->output_value = calloc((size_t)n_out + 1, sizeof(double));
-    b->pending = calloc((size_t)n_in + 1, 1);
-    b->output_state = malloc((size_t)n_out + 1);
-    b->wanted = calloc((size_t)n_out + 1, 1);
-    b->output_kind = calloc((size_t)n_out + 1, 1);
-    b->feedthrough = calloc((size_t)n_out + 1, 1);
-    b->output_index = calloc((size_t)n_out + 1, sizeof(int));
-    b->eager = calloc((size_t)n_out + 1, 1);
-    b->eager_seen = calloc((size_t)n_out + 1, 1);
-    for (i = 0; i <= max_vr; i++) b->input_slot[i] = b->output_slot[i] = -1;
-    for (i = 0; i < n_in; i++) {
-        PyObject *row = PyTuple_GET_ITEM(inputs, i);
-        b->input_slot[PyLong_AsLong(PyTuple_GET_ITEM(row, 0))] = (int)i;
-        b->stores[i] = Py_NewRef(PyTuple_GET_ITEM(row, 1));
-        if (PyTuple_GET_SIZE(row) > 3) {  /* (vr, object, key, item): a plain store */
-            b->store_keys[i] = Py_NewRef(PyTuple_GET_ITEM(row, 2));
-            b->store_items[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 3));
-        }
-    }
-    b->n_inputs = (size_t)n_in;
-    for (i = 0; i < n_out; i++) {
-        PyObject *row = PyTuple_GET_ITEM(outputs, i);
-        b->output_slot[PyLong_AsLong(PyTuple_GET_ITEM(row, 0))] = (int)i;
-        b->getters[i] = PyTuple_GET_ITEM(row, 1);
-        Py_INCREF(b->getters[i]);
-        b->feedthrough[i] = (unsigned char)PyObject_IsTrue(PyTuple_GET_ITEM(row, 2));
-        b->output_kind[i] = (unsigned char)(PyTuple_GET_SIZE(row) > 3
-                                            ? PyLong_AsLong(PyTuple_GET_ITEM(row, 3)) : REAL);
-        b->output_index[i] = PyTuple_GET_SIZE(row) > 4
-                                 ? (int)PyLong_AsLong(PyTuple_GET_ITEM(row, 4)) : -1;
-        b->output_state[i] = STALE;
-    }
-    b->n_outputs = (size_t)n_out;
-    Py_DECREF(ports);
-}
-
-/* After a call that may have changed the slave: is it in step mode? (GIL held) */
-static void mark_stale(Bridge *b, int only_feedthrough) {
-    size_t i;
-    for (i = 0; i < b->n_outputs; i++)
-        if (!only_feedthrough || b->feedthrough[i]) b->output_state[i] = STALE;
-}
-
-/* The slave's communication point, for doStep's step path (GIL held). */
-static void read_time(Bridge *b) {
-    PyObject *time = b->advance ? PyObject_GetAttr(b->slave, b->time_name) : NULL;
-    b->time_known = time != NULL && PyFloat_Check(time);
-    if (b->time_known) b->time = PyFloat_AS_DOUBLE(time);
-    Py_XDECREF(time);
-    if (PyErr_Occurred()) PyErr_Clear();
-}
-
-static void read_mode(Bridge *b) {
-    PyObject *mode;
-    mark_stale(b, 0);
-    if (b->max_vr < 0) return;
-    mode = PyObject_GetAttrString(b->slave, "mode");
-    b->in_step = mode != NULL && PyLong_Check(mode) && PyLong_AsLong(mode) == b->step_mode;
-    Py_XDECREF(mode);
-    if (PyErr_Occurred()) PyErr_Clear();
-    read_time(b);
-}
-
-/* Store the pending inputs in the slave, in slot order (GIL held). */
-static fmi2Status store_pending(Bridge *b) {
-    size_t i;
-    fmi2Status status = fmi2OK;
-    if (!b->any_pending) return fmi2OK;
-    for (i = 0; i < b->n_inputs; i++) {
-        PyObject *value, *result;
-        if (!b->pending[i]) continue;
-        b->pending[i] = 0;
-        value = PyFloat_FromDouble(b->input_value[i]);
-        if (value == NULL || b->store_keys[i] == NULL) {
-            result = value ? PyObject_CallOneArg(b->stores[i], value) : NULL;
-        } else {
-            int failed = b->store_items[i]
-                             ? PyObject_SetItem(b->stores[i], b->store_keys[i], value)
-                             : PyObject_SetAttr(b->stores[i], b->store_keys[i], value);
-            result = failed ? NULL : Py_NewRef(Py_None);
-        }
-        Py_XDECREF(value);
-        if (result == NULL) status = python_failed(b, "storing an input");
-        Py_XDECREF(result);
-    }
-    b->any_pending = 0;
-    mark_stale(b, 1);  /* outputs with direct feedthrough may have changed */
-    return status;
-}
-
-/* A getter's result as get_real (float), _get (int, bool) convert it, held in a double
- * (exact for any fmi2Integer); NAN if it cannot be converted (GIL held). */
-static double converted(PyObject *result, int kind) {
-    if (kind == REAL) return PyFloat_AsDouble(result);
-    if (kind == BOOLEAN) {
-        int truth = PyObject_IsTrue(result);
-        return truth < 0 ? NAN : truth;
-    } else {
-        PyObject *whole = PyNumber_Long(result);
-        long value = whole ? PyLong_AsLong(whole) : 0;
-        Py_XDECREF(whole);
-        return (whole == NULL || PyErr_Occurred() || value < INT_MIN || value > INT_MAX)
-                   ? NAN : (double)value;
-    }
-}
-
-/* Read the stale outputs the host wants from the slave (GIL held). A getter that fails or
- * gives a non-finite value leaves its slot to the thin path (BAD); what getters log here is
- * dropped (the thin path logs it if the host asks for that output). */
-static void keep_output(Bridge *b, size_t i, PyObject *result) {
-    double value = result != NULL ? converted(result, b->output_kind[i]) : NAN;
-    if (PyErr_Occurred()) {  /* not a number: the thin path refuses it with the reason */
-        value = NAN;
-        clear_error();
-    }
-    b->output_value[i] = value;
-    b->output_state[i] = isfinite(value) ? FRESH : BAD;
-}
-
-/* A shared getter's outputs, all of them from one call: those not asked for too, as they
- * come for free and are as current as the others (GIL held). */
-static void read_shared(Bridge *b, PyObject *getter) {
-    size_t j;
-    PyObject *result = PyObject_CallNoArgs(getter);
-    if (result != NULL && !PyTuple_Check(result)) Py_CLEAR(result);
-    if (PyErr_Occurred()) clear_error();
-    for (j = 0; j < b->n_outputs; j++) {
-        int index = b->output_index[j];
-        if (b->getters[j] != getter || b->output_state[j] != STALE) continue;
-        keep_output(b, j, result != NULL && index < PyTuple_GET_SIZE(result)
-                              ? PyTuple_GET_ITEM(result, index) : NULL);
-    }
-    Py_XDECREF(result);
-}
-
-static void read_outputs(Bridge *b, int after_step) {
-    size_t i;
-    Py_ssize_t queued = b->log_queue && PyList_Check(b->log_queue)
-                            ? PyList_GET_SIZE(b->log_queue) : 0;
-    for (i = 0; i < b->n_outputs; i++) {
-        if (!b->wanted[i] || b->output_state[i] != STALE) continue;
-        if (after_step && b->feedthrough[i] && !b->eager[i]) continue;
-        if (b->output_index[i] < 0) {
-            PyObject *result = PyObject_CallNoArgs(b->getters[i]);
-            keep_output(b, i, result);
-            Py_XDECREF(result);
-        } else {
-            read_shared(b, b->getters[i]);
-        }
-    }
-    if (b->log_queue && PyList_Check(b->log_queue) && PyList_GET_SIZE(b->log_queue) > queued)
-        PyList_SetSlice(b->log_queue, queued, PyList_GET_SIZE(b->log_queue), NULL);
-}
-
 /* ---- thin calls ------------------------------------------------------------------------ */
 /* Call method `m` with `args` (stolen, may be NULL for none); the result, or NULL with the
  * failure logged in *status. Pending inputs are stored first. (GIL held) */
@@ -615,40 +166,13 @@ static PyObject *references(const fmi2ValueReference vr[], size_t n) {
 }
 
 /* ---- instances ------------------------------------------------------------------------- */
-static char *copy_string(const char *s) {
-    char *copy = malloc(strlen(s) + 1);
-    if (copy != NULL) strcpy(copy, s);
-    return copy;
-}
 
 /* The folder: the shim gives a plain path, taken as it is (it decoded the host's URI once;
- * a folder named "%41" stays "%41"). A file: URI, given to this library directly, is
- * percent-decoded. */
-static char *resource_folder(const char *uri) {
-    const char *p = uri;
-    char *out = malloc(strlen(uri) + 1), *q = out;
-    if (out == NULL) return NULL;
-    if (strncmp(p, "file:", 5) != 0) {
-        strcpy(out, uri);
-        return out;
-    }
-    if (strncmp(p, "file://", 7) == 0) {
-        p += 7;
-        if (strncmp(p, "localhost/", 10) == 0) p += 9;
-    } else if (strncmp(p, "file:/", 6) == 0) {
-        p += 5;
-    }
-    while (*p) {
-        unsigned hex;
-        if (p[0] == '%' && p[1] && p[2] && sscanf(p + 1, "%2x", &hex) == 1) {
-            *q++ = (char)hex;
-            p += 3;
-        } else {
-            *q++ = *p++;
-        }
-    }
-    *q = '\0';
-    return out;
+ * a folder named "%41" stays "%41"). A file: URI, given to this library directly, goes
+ * through the one decoder (uri.c). */
+static char *resource_folder(const char *uri, char *why, size_t size) {
+    if (strncmp(uri, "file:", 5) == 0) return cosim_resource_folder(uri, why, size);
+    return copy_string(uri);
 }
 
 static void drop_slave(Bridge *b) {
@@ -735,6 +259,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                                      fmi2Boolean visible, fmi2Boolean loggingOn) {
     Bridge *b;
     PyGILState_STATE gil;
+    char why[PATH_MAX + 256] = "cannot read the resource location";
     int made;
     (void)guid;
     if (functions == NULL || name == NULL || resources == NULL) return NULL;
@@ -742,12 +267,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     if (b == NULL) return NULL;
     b->functions = *functions;
     b->instance_name = copy_string(name);
-    b->resources = resource_folder(resources);
+    b->resources = resource_folder(resources, why, sizeof why);
     b->visible = visible != 0;
     b->logging_on = loggingOn != 0;
     b->last_successful_time = NAN;
     b->max_vr = -1;
     if (b->instance_name == NULL || b->resources == NULL) {
+        if (b->resources == NULL) log_message(b, fmi2Error, "logStatusError", why);
         free_bridge(b);
         return NULL;
     }
@@ -932,53 +458,6 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     return fmi2Discard;
 }
 
-/* ---- values ---------------------------------------------------------------------------- */
-/* Are these outputs of this type all buffered (then they are wanted from now on)? *stale:
- * some must be read first (after storing the pending inputs, which feedthrough sees). */
-static int outputs_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int kind,
-                            int *stale) {
-    size_t i;
-    *stale = 0;
-    for (i = 0; i < n; i++) {
-        int slot = vr[i] <= (unsigned)b->max_vr ? b->output_slot[vr[i]] : -1;
-        if (slot < 0 || b->output_kind[slot] != kind) return 0;
-        b->wanted[slot] = 1;
-        if (b->feedthrough[slot] && !b->set_since_step) b->eager_seen[slot] = 1;
-        if (b->output_state[slot] == STALE || (b->any_pending && b->feedthrough[slot]))
-            *stale = 1;
-    }
-    return 1;
-}
-
-static int serve_outputs(const Bridge *b, const fmi2ValueReference vr[], size_t n, int kind,
-                         void *value) {
-    size_t i;
-    for (i = 0; i < n; i++)
-        if (b->output_state[b->output_slot[vr[i]]] != FRESH) return 0;
-    for (i = 0; i < n; i++) {
-        double v = b->output_value[b->output_slot[vr[i]]];
-        if (kind == REAL) ((fmi2Real *)value)[i] = v;
-        else ((int *)value)[i] = (int)v;  /* fmi2Integer and fmi2Boolean are both int */
-    }
-    return 1;
-}
-
-/* The step path of the getters: 1 if the values were served from the buffer. */
-static int get_buffered(Bridge *b, const fmi2ValueReference vr[], size_t n, int kind,
-                        void *value) {
-    int stale, served = 0;
-    PyGILState_STATE gil;
-    if (!b->in_step || !outputs_buffered(b, vr, n, kind, &stale)) return 0;
-    if (!stale) return serve_outputs(b, vr, n, kind, value);
-    gil = PyGILState_Ensure();
-    if (store_pending(b) == fmi2OK) {
-        read_outputs(b, 0);
-        served = serve_outputs(b, vr, n, kind, value);
-    }
-    leave(b, gil);
-    return served;
-}
-
 EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                               fmi2Real value[]) {
     Bridge *b = c;
@@ -1046,23 +525,6 @@ EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
     }
     leave(b, gil);
     return status;
-}
-
-/* fmi2SetReal: finite values for buffered inputs, in step mode, wait in the buffer. */
-static int buffer_inputs(Bridge *b, const fmi2ValueReference vr[], size_t n,
-                         const fmi2Real value[]) {
-    size_t i;
-    if (!b->in_step) return 0;
-    for (i = 0; i < n; i++)  /* all checked before any is kept: a refused call keeps none */
-        if (vr[i] > (unsigned)b->max_vr || b->input_slot[vr[i]] < 0 || !isfinite(value[i]))
-            return 0;
-    for (i = 0; i < n; i++) {
-        int slot = b->input_slot[vr[i]];
-        b->input_value[slot] = value[i];
-        b->pending[slot] = 1;
-    }
-    if (n > 0) b->any_pending = b->set_since_step = 1;
-    return 1;
 }
 
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,

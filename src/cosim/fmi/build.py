@@ -48,8 +48,14 @@ BASE_MODULES = ["__init__.py", "constants.py", "native.py", "vector.py", "fmi/__
                 "fmi/slave.py", "fmi/state_codec.py", "fmi/units.py"]
 CORE_PACKAGES = ("tether", "adcs")  # bundled in every FMU (see above)
 PINS = {"numpy": "numpy==2.4.6", "scipy": "scipy==1.17.1"}
-SHIM_SOURCE = Path(__file__).with_name("status_shim.c")
-BRIDGE_SOURCE = Path(__file__).with_name("bridge.c")
+# The C layer, one file per job: the entry library (the FMU's binary) and the bridge into
+# Python share the reading of the FMU's files and the one decoder of resource URIs
+C_LAYER = Path(__file__).parent
+SHARED_SOURCES = [C_LAYER / "files.c", C_LAYER / "uri.c"]
+SHIM_SOURCES = [C_LAYER / "status_shim.c", C_LAYER / "python_start.c",
+                C_LAYER / "state_registry.c", *SHARED_SOURCES]
+BRIDGE_SOURCES = [C_LAYER / "bridge.c", C_LAYER / "bridge_log.c", C_LAYER / "bridge_step.c",
+                  *SHARED_SOURCES]
 BRIDGE_BINARY = "cosim_bridge.so"  # the shim's default inner library (docs/fmi-bridge.md)
 FMU_PYTHON = Path(__file__).with_name("fmu_python.py")  # the shim's Python half
 PYTHON_RECORD = "cosim_python.txt"  # in resources: the interpreter the shim starts
@@ -139,7 +145,7 @@ def compile_shim(output: Path) -> Path:
     """The shim, against this Python's headers (for PyConfig's layout: the FMU needs this
     Python's major.minor); it calls libpython only through dlsym, so it loads anywhere."""
     include = sysconfig.get_paths()["include"]
-    return native.compile_library(SHIM_SOURCE, output,
+    return native.compile_library(SHIM_SOURCES, output,
                                   flags=("-fvisibility=hidden", f"-I{include}"),
                                   libraries=("-ldl", "-lpthread"))
 
@@ -147,8 +153,8 @@ def compile_shim(output: Path) -> Path:
 def compile_bridge(output: Path) -> Path:
     """cosim's bridge into Python: Python's headers, no link to libpython (the host has it,
     as for pythonfmu's binary)."""
-    return native.compile_library(BRIDGE_SOURCE, output,
-                                  flags=("-std=gnu11", "-fvisibility=hidden", "-pthread",
+    return native.compile_library(BRIDGE_SOURCES, output,
+                                  flags=("-std=gnu11", "-flto", "-fvisibility=hidden", "-pthread",
                                          f"-I{sysconfig.get_paths()['include']}"),
                                   libraries=("-lm",))
 
