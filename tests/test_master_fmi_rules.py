@@ -311,3 +311,21 @@ def test_the_scenario_runner_records_the_stop_time(tmp_path):
     assert columns["time"].tolist() == [0.0, 1.5, 3.0, 4.5, 5.0]
     assert meta["reached_time"] == 5.0
     assert meta["stop_time"] == 5.0
+
+
+def test_cosim_run_initialises_connected_inputs_in_initialisation_mode(follower, tmp_path):
+    """The scenario runner (`cosim run`, studies) initialises through System.initialize:
+    its first row is consistent too (it initialised each instance on its own)."""
+    from cosim.scenarios import runner
+    from cosim.ssp import Component, Scenario
+
+    scenario = Scenario(
+        "follow", tmp_path / "follow.ssd",
+        {"ramp": Component("ramp", fmu_path("AttitudeRamp"), {"rate": 0.25}, kinds={
+            "rate": "Real"}),
+         "f": Component("f", follower)},
+        [("ramp", "attitude_rate", "f", "u")], 0.0, 0.3, 0.1,
+        outputs=[("f", "y"), ("f", "u")])
+    columns, _ = runner.run(scenario)
+    assert columns["f.u"][0] == 0.25
+    assert np.all(columns["f.y"] == 0.25)

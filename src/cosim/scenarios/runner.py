@@ -123,8 +123,8 @@ def prepare(source: str | Path | Scenario, stop_time: float | None = None,
                                   substeps=scenario.substeps())
         master = Master(system, settings)
         master.check_run(stop, scenario.outputs, scenario.output_interval, scenario.start_time)
-        for name, inst in system.instances.items():
-            inst.initialize(start_values[name], scenario.start_time, stop)
+        # connected inputs set in initialisation mode: consistent initial unknowns
+        system.initialize(start_values, scenario.start_time, stop)
     except (ValueError, KeyError, FMICallException) as error:
         system.free()
         raise ScenarioError(str(error).strip("'\"")) from None
