@@ -253,6 +253,21 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
     return EXIT_OK
 
 
+def fmu_problems(scenario) -> list[str]:
+    """Each component's FMU that exists but is no usable FMU archive, before anything is
+    extracted (cosim.fmu_archive); a missing one is the runner's to name."""
+    from cosim.fmu_archive import ArchiveError, check_fmu
+
+    problems = []
+    for name, component in scenario.components.items():
+        if component.source.is_file():
+            try:
+                check_fmu(component.source)
+            except ArchiveError as error:
+                problems.append(f"{error} (component {name})")
+    return problems
+
+
 def run_scenario(args) -> int:
     from cosim.ssp import ScenarioError, read_ssd
 
@@ -261,6 +276,8 @@ def run_scenario(args) -> int:
         scenario = read_ssd(args.scenario)
     except ScenarioError as error:
         raise UsageError(str(error)) from None
+    if problems := fmu_problems(scenario):
+        raise UsageError(problems[0])
     stop = args.stop_time if args.stop_time is not None else scenario.stop_time
     if not (math.isfinite(stop) and stop > scenario.start_time):
         raise UsageError(f"--stop-time must be after the start time, got {stop}")
@@ -274,12 +291,17 @@ def run_scenario(args) -> int:
 
 def run_deployment(args) -> int:
     from cosim import plots
+    from cosim.fmu_archive import ArchiveError, check_fmu
     from cosim.scenarios import runner
     from cosim.ssp import Component, Scenario, ScenarioError, typed_value
 
     fmu = Path(args.fmu_dir) / "TetherSpacecraft.fmu"
     if not fmu.is_file():
         raise UsageError(f"FMU not found: {fmu} (build it with `make fmus`)")
+    try:
+        check_fmu(fmu)
+    except ArchiveError as error:
+        raise UsageError(str(error)) from None
     if not (math.isfinite(args.stop_time) and args.stop_time > 0):
         raise UsageError(f"--stop-time must be > 0, got {args.stop_time}")
     if not (math.isfinite(args.step) and 0 < args.step <= args.stop_time):
@@ -333,14 +355,12 @@ def draw(columns, name: str, out: Path) -> list[Path]:
 
 # ---- the other commands ---------------------------------------------------------------
 def _model_description(path: Path):
-    from fmpy import read_model_description
+    from cosim.fmu_archive import ArchiveError, check_fmu
 
-    if not path.is_file():
-        raise UsageError(f"FMU not found: {path}")
-    try:
-        return read_model_description(str(path))
-    except Exception as error:  # not a zip, no modelDescription.xml, a broken one
-        raise UsageError(f"{path}: not an FMU ({error or type(error).__name__})") from None
+    try:  # not a zip, unsafe members, no modelDescription.xml, a broken one, ...
+        return check_fmu(path)
+    except ArchiveError as error:
+        raise UsageError(str(error)) from None
 
 
 def show_info(args) -> int:
@@ -433,14 +453,20 @@ def validate_all(args) -> int:
     of the parameter values, and its first output interval run: a step an FMU refuses)."""
     from fmpy.validation import validate_fmu
 
+    from cosim.fmu_archive import ArchiveError, check_fmu
     from cosim.scenarios import runner
-    from cosim.ssp import ScenarioError
+    from cosim.ssp import ScenarioError, read_ssd
 
     if args.paths:
         paths = [Path(p) for p in args.paths]
         for path in paths:
             if not path.is_file() or path.suffix not in (".fmu", ".ssd"):
                 raise UsageError(f"not an .fmu or .ssd file: {path}")
+            if path.suffix == ".fmu":
+                try:  # a file that is no FMU archive at all is bad input, not a finding
+                    check_fmu(path)
+                except ArchiveError as error:
+                    raise UsageError(str(error)) from None
     else:
         paths = sorted(Path(args.fmu_dir).glob("*.fmu"))
         if not paths:
@@ -456,6 +482,8 @@ def validate_all(args) -> int:
             verdict = "valid" if not problems else "; ".join(problems)
         else:
             try:
+                if problems := fmu_problems(read_ssd(path)):  # before anything is extracted
+                    raise ScenarioError("; ".join(problems))
                 _, instances, connections = runner.check(path)
                 problems = []
                 verdict = (f"valid (SSP 1.0 schema; {instances} components, {connections} "

@@ -85,6 +85,7 @@ def add_omsimulator_step(system: ET.Element, base_step: float, ns: dict[str, str
 
 def pack(ssd: Path, output: Path) -> Path:
     """Writes the archive of scenario `ssd` to `output`; returns it."""
+    from cosim.fmu_archive import ArchiveError, check_fmu
     from cosim.results import atomic_path
     from cosim.ssp import NS, ScenarioError, read_ssd
 
@@ -110,6 +111,11 @@ def pack(ssd: Path, output: Path) -> Path:
         if not source.is_file():
             what = node.get("name") or node.tag.rpartition("}")[2]
             raise PackError(f"{ssd.name}: {what} refers to {source}, which does not exist")
+        if node.tag == f"{{{NS['ssd']}}}Component":
+            try:  # packed for any platform: binaries/ is asked for, not this one's
+                check_fmu(source, here=False)
+            except ArchiveError as error:
+                raise PackError(f"{error} (component {node.get('name')})") from None
         node.set(attribute, archive_name(source, folder, members))
     set_name = tree.getroot().get("name") or ssd.stem
     output = Path(output)

@@ -176,12 +176,19 @@ def recomputed_row(folder: StudyFolder, run: Run, row: dict, study: Study,
 def preflight(study: Study, bundle, runs: list[Run]) -> None:
     """Before any cluster starts: the first run of each case names only parameters its
     FMUs have, and every metric reduces a variable the scenario records (ScenarioError)."""
+    from cosim.fmu_archive import ArchiveError, check_fmu
     from cosim.scenarios import runner
     from cosim.ssp import ScenarioError, read_ssd
 
     for case in study.cases:
         first = next(r for r in runs if r.case == case.name)
         scenario = read_ssd(bundle.root / first.scenario)
+        for name, component in scenario.components.items():  # before any is extracted
+            if component.source.is_file():
+                try:
+                    check_fmu(component.source)
+                except ArchiveError as error:
+                    raise ScenarioError(f"{error} (component {name})") from None
         runner.check_scenario(scenario, first.overrides)
         for instance, params in first.overrides.items():  # TOML true is no Real
             variables = {v.name: v for v in runner._description(
