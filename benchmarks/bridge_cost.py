@@ -3,9 +3,10 @@
 
 1. µs per FMI call made from C (benchmarks/fmi_calls.c, loaded with ctypes: the GIL is
    released, as in any C host) on a trivial FMU, y = u + current time, built with the
-   status shim and both bridges: `Trivial`, a plain pythonfmu slave (cosim's bridge takes
-   its thin path), and `TrivialCosim`, the same on the project's slave base (the step
-   path: set and get buffered in C). Per call: setReal, getReal, and the cycle setReal +
+   status shim and both bridges: `Trivial`, a plain pythonfmu slave (on pythonfmu's binary
+   only: cosim's bridge refuses a slave that does not speak its protocol), and
+   `TrivialCosim`, the same on the project's slave base (the step path: set and get
+   buffered in C). Per call: setReal, getReal, and the cycle setReal +
    doStep + getReal (the output fed back), the median of --repeats runs of --calls calls.
 2. The mission's wall time (benchmarks/mission_wall.py's run, a fresh process each) with
    each bridge, interleaved, and the same cores stepped directly from Python in the
@@ -44,6 +45,9 @@ import mission_wall
 ROOT = Path(__file__).resolve().parents[1]
 BRIDGES = ("pythonfmu", "cosim")
 TRIVIAL = {"Trivial": "trivial.py", "TrivialCosim": "trivial_cosim.py"}
+# cosim's bridge runs only slaves that speak its protocol (cosim.fmi.slave.CosimSlave): the
+# plain pythonfmu slave is measured on pythonfmu's binary alone
+RUNS_ON = {"Trivial": ("pythonfmu",), "TrivialCosim": BRIDGES}
 H = 0.01
 
 DIRECT = """
@@ -123,13 +127,13 @@ def main() -> None:
         for name, script in TRIVIAL.items():
             fmu = build.build(name, Path(tmp), build.FmuSpec(script, ()),
                               script_dir=ROOT / "benchmarks" / "fmus")
-            samples = {b: [] for b in BRIDGES}
+            samples = {b: [] for b in RUNS_ON[name]}
             for _ in range(args.repeats):  # interleaved: the machine's noise hits both
-                for bridge in BRIDGES:
+                for bridge in RUNS_ON[name]:
                     samples[bridge].append(call_costs(measure, fmu, bridge, args.calls))
             results["us_per_call"][name] = {
                 b: [1e6 * statistics.median(s[i] for s in samples[b]) for i in range(3)]
-                for b in BRIDGES}
+                for b in RUNS_ON[name]}
     if bridge_before is None:
         os.environ.pop("COSIM_FMU_BRIDGE", None)
     else:
@@ -155,7 +159,7 @@ def main() -> None:
           "pythonfmu's |")
     print("|---|---:|---:|---:|---:|")
     for name, by_bridge in results["us_per_call"].items():
-        for bridge in BRIDGES:
+        for bridge in by_bridge:
             set_us, get_us, cycle_us = by_bridge[bridge]
             ratio = cycle_us / by_bridge["pythonfmu"][2]
             print(f"| {name}, {bridge}'s bridge | {set_us:.3f} | {get_us:.3f} | "
