@@ -421,3 +421,26 @@ def test_study_file_with_a_design_error_is_refused_before_any_run(tmp_path):
     path.write_text(path.read_text() + '[derived]\n"apm.servo_bandwidth" = "5 * nope"\n')
     with pytest.raises(StudyError, match="unknown name 'nope'"):
         read_study(path)
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_study_stopped_by_a_signal_exits_128_plus_its_number(crash_folder, tmp_path,
+                                                               signum, status):
+    """The README's exit statuses: 130 for Ctrl-C (SIGINT), 143 for SIGTERM (what timeout
+    and batch schedulers send), sent to the study's process alone; finished runs kept."""
+    path = crasher_study(crash_folder, [float(v) for v in range(10)], step_delay=0.05,
+                         name=f"stop-{signum}")
+    out = tmp_path / "out"
+    process = subprocess.Popen([*COSIM, "study", str(path), "--workers", "1", "--output",
+                                str(out), "--no-progress"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    runs = out / f"stop-{signum}" / "runs"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(runs.glob("*.json"))) < 1:
+        time.sleep(0.05)
+    process.send_signal(signum)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == status, stderr[-2000:]
+    assert "Traceback" not in stderr and "ignored" not in stderr, stderr[-2000:]
+    assert "interrupted, finished runs kept" in stdout
+    assert 1 <= len(list(runs.glob("*.json"))) < 10

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -63,9 +64,9 @@ def run_study_command(args) -> int:
         return fail("; ".join(problems))
     try:
         outcome = run_study(study, settings)
-    except KeyboardInterrupt:  # before the runs started: nothing half-written
+    except KeyboardInterrupt as stop:  # before the runs started: nothing half-written
         print("cosim: interrupted", file=sys.stderr)
-        return 130
+        return 128 + getattr(stop, "signum", signal.SIGINT)  # 130 Ctrl-C, 143 SIGTERM
     except ScenarioError as error:
         return fail(str(error))
     except OSError as error:  # the scheduler cannot be reached
@@ -80,7 +81,7 @@ def run_study_command(args) -> int:
     print(f"results: {outcome.table}")
     if not outcome.interrupted:
         draw_folder(outcome.folder)
-    return 130 if outcome.interrupted else 0
+    return 128 + (outcome.stopped_by or signal.SIGINT) if outcome.interrupted else 0
 
 
 def draw_folder(folder: Path) -> None:

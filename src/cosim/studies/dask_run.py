@@ -111,6 +111,7 @@ class StudyOutcome:
         self.lost += status == "lost"
         self.metric_failed += status == "metric-failed"
     interrupted: bool = False
+    stopped_by: int = 0  # the signal that interrupted it: SIGINT (Ctrl-C) or SIGTERM
     wall_time_s: float = 0.0
     startup_s: float = 0.0  # cluster start or connection, and the bundle's shipping
 
@@ -154,8 +155,9 @@ def run_study(study: Study, settings: StudySettings,
                     folder.write_table(done)
                     outcome.count(row["status"])
                     bar.advance(row["status"])
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as stop:  # cosim.cli.Stopped for SIGTERM
                 outcome.interrupted = True
+                outcome.stopped_by = getattr(stop, "signum", signal.SIGINT)
                 client.cancel(list(futures))
     outcome.wall_time_s = time.perf_counter() - started
     return outcome
@@ -215,8 +217,8 @@ def finished_rows(futures: dict):
         try:
             yield future.result()
         except BaseException as error:
-            if isinstance(error, KeyboardInterrupt | SystemExit):
-                raise
+            if isinstance(error, KeyboardInterrupt | SystemExit | GeneratorExit):
+                raise  # GeneratorExit: closed after an interrupt, nothing more to yield
             yield failure_row(run, error)
         finally:
             future.release()
