@@ -444,3 +444,28 @@ def test_a_study_stopped_by_a_signal_exits_128_plus_its_number(crash_folder, tmp
     assert "Traceback" not in stderr and "ignored" not in stderr, stderr[-2000:]
     assert "interrupted, finished runs kept" in stdout
     assert 1 <= len(list(runs.glob("*.json"))) < 10
+
+
+def test_an_output_that_is_a_file_is_named_in_one_line(tmp_path):
+    """--output a file (or below one): the real problem, not 'cannot reach the scheduler'."""
+    (tmp_path / "afile").write_text("")
+    for output in ("afile", "afile/sub"):
+        result = subprocess.run([*COSIM, "study", str(STUDIES / "slack-boundary.toml"),
+                                 "--output", str(tmp_path / output), "--no-progress"],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2, result.stderr[-2000:]
+        line, = result.stderr.strip().splitlines()
+        assert "scheduler" not in line and "not a folder" in line and "afile" in line, line
+
+
+def test_errors_in_the_fixed_section_name_the_section(tmp_path):
+    for extra, says in (('"tether.nope" = 1.0', "[fixed]: unknown parameter tether.nope"),
+                        ('"nobody.alpha" = 1.0', "[fixed]: no component 'nobody'"),
+                        ('"tether.n_segments" = 2.5', "[fixed] tether.n_segments")):
+        path = tmp_path / "wrong.toml"
+        path.write_text(f'extends = "{STUDIES / "slack-boundary.toml"}"\n[fixed]\n{extra}\n')
+        result = subprocess.run([*COSIM, "study", str(path), "--output", str(tmp_path)],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2 and says in result.stderr, result.stderr
+        assert "--set" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "slack-boundary").exists()

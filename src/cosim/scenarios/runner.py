@@ -42,10 +42,12 @@ def _settable(variables: dict, component: str, param: str, where: str):
 
 
 def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
+                   source: Callable[[str], str] = lambda name: "--set",
                    ) -> dict[str, dict[str, float | int | bool]]:
     """Every FMU exists, every parameter, override and recorded variable is known and of
     its variable's type: before any run. Returns each component's start values, typed
-    (the .ssv values, then the overrides)."""
+    (the .ssv values, then the overrides). source names where an override came from
+    (given 'component' or 'component.param'): --set, or a study's section."""
     overrides = overrides or {}
     for name, comp in scenario.components.items():
         if not comp.source.is_file():
@@ -53,7 +55,8 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
                                 "`make fmus` builds the project's FMUs)")
     for name in overrides:
         if name not in scenario.components:
-            raise ScenarioError(f"--set: no component '{name}' in {scenario.path.name}")
+            raise ScenarioError(f"{source(name)}: no component '{name}' in "
+                                f"{scenario.path.name}")
     start_values = {}
     for name, comp in scenario.components.items():
         variables = {v.name: v for v in _description(comp).modelVariables}
@@ -66,8 +69,9 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
                                     f"{given} in its parameter set")
             values[param] = value
         for param, value in overrides.get(name, {}).items():
-            v = _settable(variables, name, param, "--set: ")
-            values[param] = typed_value(v.type, value, f"--set {name}.{param}")
+            where = source(f"{name}.{param}")
+            v = _settable(variables, name, param, f"{where}: ")
+            values[param] = typed_value(v.type, value, f"{where} {name}.{param}")
         start_values[name] = values
     for element, variable in scenario.outputs:
         if element not in scenario.components:

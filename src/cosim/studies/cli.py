@@ -46,6 +46,26 @@ def fail(message: str) -> int:
     return 2
 
 
+def os_problem(error: OSError) -> str:
+    """An OSError in one line: the file and what is wrong with it."""
+    if error.filename is None:
+        return str(error)
+    return f"{error.filename}: {error.strerror or error}"
+
+
+def output_problem(output: Path) -> str:
+    """Why --output cannot hold a study's folder ('' if it can): the nearest existing
+    folder on its path is a file, or the name is too long."""
+    try:
+        for folder in (output, *output.parents):
+            if folder.exists():
+                return "" if folder.is_dir() else \
+                    f"--output {output}: {folder} is not a folder (a file is in the way)"
+    except OSError as error:  # ENAMETOOLONG and the like
+        return f"--output {output}: {error.strerror or error}"
+    return ""
+
+
 def run_study_command(args) -> int:
     from cosim.ssp import ScenarioError
     from cosim.studies.dask_run import StudySettings, run_study
@@ -55,6 +75,8 @@ def run_study_command(args) -> int:
         study = read_study(args.study_file)
     except (StudyError, ScenarioError) as error:
         return fail(str(error))
+    if problem := output_problem(Path(args.output)):
+        return fail(problem)
     output = Path(args.output) / study.name
     if not output.resolve().is_relative_to(Path(args.output).resolve()) or \
             output.resolve() == Path(args.output).resolve():
@@ -69,7 +91,9 @@ def run_study_command(args) -> int:
         return 128 + getattr(stop, "signum", signal.SIGINT)  # 130 Ctrl-C, 143 SIGTERM
     except ScenarioError as error:
         return fail(str(error))
-    except OSError as error:  # the scheduler cannot be reached
+    except OSError as error:
+        if error.filename is not None or not args.scheduler:  # a file, not the network
+            return fail(os_problem(error))
         return fail(f"cannot reach the scheduler {args.scheduler}: {error}")
     if outcome.resume:
         print(outcome.resume)

@@ -24,6 +24,7 @@ processes, one per core, or an existing cluster by its scheduler's address.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -175,6 +176,18 @@ def recomputed_row(folder: StudyFolder, run: Run, row: dict, study: Study,
     return row | execute.measure(run, study.metrics, raw, metrics_hash)
 
 
+def section(study: Study, case, key: str) -> str:
+    """The study file's section that gave the override `key` ('instance.param', or an
+    instance's name: the first of its parameters found)."""
+    sections = [(study.seed_parameters, "[replicates] seed_parameters"),
+                (study.derived, "[derived]"), (study.parameters, "[design.parameters]"),
+                (case.fixed, f"case '{case.name}'"), (study.fixed, "[fixed]")]
+    for names, name in sections:  # the later the section, the stronger its value
+        if key in names or any(n.startswith(f"{key}.") for n in names):
+            return name
+    return "the study"
+
+
 def preflight(study: Study, bundle, runs: list[Run]) -> None:
     """Before any cluster starts: the first run of each case names only parameters its
     FMUs have, and every metric reduces a variable the scenario records (ScenarioError)."""
@@ -191,7 +204,8 @@ def preflight(study: Study, bundle, runs: list[Run]) -> None:
                     check_fmu(component.source)
                 except ArchiveError as error:
                     raise ScenarioError(f"{error} (component {name})") from None
-        runner.check_scenario(scenario, first.overrides)
+        runner.check_scenario(scenario, first.overrides,
+                             functools.partial(section, study, case))
         for instance, params in first.overrides.items():  # TOML true is no Real
             variables = {v.name: v for v in runner._description(
                 scenario.components[instance]).modelVariables}
