@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import shutil
+import tempfile
 from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -221,18 +222,33 @@ class FmuInstance:
         self.variables: dict[str, ScalarVariable] = {
             v.name: v for v in self.description.modelVariables}
         self._owns_unzipped = self.unzipped is None
-        self._unzipped = (extract(str(self.path)) if self._owns_unzipped
-                          else str(self.unzipped))
-        self.slave = FMU2SlaveWithStatus(
-            guid=self.description.guid, unzipDirectory=self._unzipped,
-            modelIdentifier=self.description.coSimulation.modelIdentifier,
-            instanceName=self.name)
-        self._callbacks = self._make_callbacks()
-        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self._unzipped = (tempfile.mkdtemp() if self._owns_unzipped else str(self.unzipped))
+        self.slave = None
+        try:  # any failure from here on (an extraction cut short, a library that does
+            # not load, an instantiation refused) removes what this extracted
+            if self._owns_unzipped:
+                extract(str(self.path), unzipdir=self._unzipped)
+            self.slave = FMU2SlaveWithStatus(
+                guid=self.description.guid, unzipDirectory=self._unzipped,
+                modelIdentifier=self.description.coSimulation.modelIdentifier,
+                instanceName=self.name)
+            self._callbacks = self._make_callbacks()
+            self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except BaseException:
+            self._abandon()
+            raise
         self.calls = RawCalls(self.slave)
         self._initialized = False  # FMI allows terminate only in step mode
         self._freed = False
         self._log_seen = 0
+
+    def _abandon(self) -> None:
+        """After a failed construction: the log's registration dropped and the extracted
+        copy removed (a loaded library stays loaded, as free() leaves it)."""
+        if _LOGS.get(self.name) is self.log:
+            del _LOGS[self.name]
+        if self._owns_unzipped:
+            shutil.rmtree(self._unzipped, ignore_errors=True)
 
     def _make_callbacks(self) -> fmi2CallbackFunctions:
         _LOGS[self.name] = self.log
