@@ -195,13 +195,16 @@ def pointing_figures(columns: dict[str, np.ndarray], out: Path, name: str) -> li
     paths = []
     fig, axes = plt.subplots(len(errors) + 1, 1, figsize=(9, 2.4 * (len(errors) + 1)),
                              sharex=True)
+    drawn = {key: _drawable(columns[key]) for key in errors}  # scaled before the
+    # conversion to mdeg, which would overflow values near 1e308 to inf
     for ax, key in zip(axes, errors, strict=False):
-        ax.plot(t / 3600, np.degrees(columns[key]) * 1e3, lw=0.4)
-        ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]")
+        ax.plot(t / 3600, np.degrees(drawn[key][0]) * 1e3, lw=0.4)
+        ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]{drawn[key][1]}")
     tension = next((k for k in columns if k.endswith("tension")), None)
     if tension:
-        axes[-1].plot(t / 3600, columns[tension], lw=0.3, color="k")
-        axes[-1].set_ylabel("tether tension [N]")
+        drawn[tension] = _drawable(columns[tension])
+        axes[-1].plot(t / 3600, drawn[tension][0], lw=0.3, color="k")
+        axes[-1].set_ylabel(f"tether tension [N]{drawn[tension][1]}")
     for ax in axes:
         for ti in inserts:
             ax.axvline(ti / 3600, color="r", lw=0.7, ls="--")
@@ -216,11 +219,11 @@ def pointing_figures(columns: dict[str, np.ndarray], out: Path, name: str) -> li
         fig, axes = plt.subplots(len(errors) + 1, 1, figsize=(9, 2.4 * (len(errors) + 1)),
                                  sharex=True)
         for ax, key in zip(axes, errors, strict=False):
-            ax.plot(t[window] - t0, np.degrees(columns[key][window]) * 1e3, lw=0.8)
-            ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]")
+            ax.plot(t[window] - t0, np.degrees(drawn[key][0][window]) * 1e3, lw=0.8)
+            ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]{drawn[key][1]}")
         if tension:
-            axes[-1].plot(t[window] - t0, columns[tension][window], lw=0.8, color="k")
-            axes[-1].set_ylabel("tether tension [N]")
+            axes[-1].plot(t[window] - t0, drawn[tension][0][window], lw=0.8, color="k")
+            axes[-1].set_ylabel(f"tether tension [N]{drawn[tension][1]}")
         for ax in axes:
             ax.axvline(0.0, color="r", lw=0.7, ls="--")
             ax.grid(alpha=0.3)
