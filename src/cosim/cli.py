@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import math
 import signal
 import sys
@@ -626,6 +627,13 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as error:
         print(f"cosim: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as error:
+        if error.errno != errno.ENAMETOOLONG:
+            raise
+        from cosim.studies.cli import os_problem  # light: no Dask at its import
+
+        print(f"cosim: {os_problem(error)}", file=sys.stderr)  # a path given, or one made
+        return EXIT_USAGE  # from it (an output's name, its temporary name)
     except Stopped as stop:
         print(f"cosim: stopped by {signal.Signals(stop.signum).name}", file=sys.stderr)
         return 128 + stop.signum

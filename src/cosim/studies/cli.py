@@ -10,7 +10,10 @@
 
 from __future__ import annotations
 
+import csv
+import errno
 import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -50,7 +53,22 @@ def os_problem(error: OSError) -> str:
     """An OSError in one line: the file and what is wrong with it."""
     if error.filename is None:
         return str(error)
+    if error.errno == errno.ENAMETOOLONG:
+        return name_too_long(error.filename)
     return f"{error.filename}: {error.strerror or error}"
+
+
+def name_too_long(path) -> str:
+    """ENAMETOOLONG said plainly: which name, how long, the limit."""
+    parts = Path(os.fsdecode(path)).parts
+    longest = max(parts, key=lambda part: len(os.fsencode(part)), default="")
+    size = len(os.fsencode(longest))
+    if size > 255:
+        made = " (the temporary name a file is written under, from the name given)" \
+            if longest.startswith(".") and longest.endswith(".part") else ""
+        return (f"name too long for the file system: {longest[:40]}... is {size} bytes"
+                f"{made}, at most 255 per file or folder name")
+    return f"path too long for the file system: {os.fsdecode(path)[:80]}..."
 
 
 def output_problem(output: Path) -> str:
@@ -62,7 +80,7 @@ def output_problem(output: Path) -> str:
                 return "" if folder.is_dir() else \
                     f"--output {output}: {folder} is not a folder (a file is in the way)"
     except OSError as error:  # ENAMETOOLONG and the like
-        return f"--output {output}: {error.strerror or error}"
+        return f"--output: {os_problem(error)}"
     return ""
 
 
@@ -121,10 +139,32 @@ def draw_folder(folder: Path) -> None:
 
 
 def plot_command(args) -> int:
+    from cosim.studies import store
+
     folder = Path(args.results)
     if folder.name == "results.csv":
         folder = folder.parent
-    if not (folder / "study.json").is_file() or not (folder / "results.csv").is_file():
-        return fail(f"{args.results}: not a study's results (no study.json and results.csv)")
-    draw_folder(folder)
+    try:
+        if not (folder / "study.json").is_file() or not (folder / "results.csv").is_file():
+            return fail(f"{args.results}: not a study's results (no study.json and "
+                        "results.csv)")
+        try:
+            info = json.loads((folder / "study.json").read_bytes().decode())
+        except (UnicodeDecodeError, ValueError) as error:
+            return fail(f"{folder / 'study.json'}: damaged, not JSON text ({error})")
+        if not isinstance(info, dict) or not isinstance(info.get("plot", ""), str) or \
+                not isinstance(info.get("plot_settings", {}), dict):
+            return fail(f"{folder / 'study.json'}: damaged, not a study's description")
+        try:
+            store.read_table(folder / "results.csv")
+        except (UnicodeDecodeError, csv.Error) as error:
+            return fail(f"{folder / 'results.csv'}: damaged, not a UTF-8 CSV table ({error})")
+        try:
+            draw_folder(folder)
+        except (KeyError, TypeError, ValueError, IndexError) as error:
+            detail = f"no column {error}" if isinstance(error, KeyError) else str(error)
+            return fail(f"{folder}: its results do not fit the plot "
+                        f"'{info.get('plot', '')}' ({detail})")
+    except OSError as error:
+        return fail(os_problem(error))
     return 0
