@@ -88,3 +88,21 @@ def test_a_metric_factor_that_explodes_is_refused_quickly(crash_folder):  # noqa
         read_study(path)
     assert time.perf_counter() - started < 5
     assert sys.getrecursionlimit() > 0
+
+
+@pytest.mark.parametrize("text", [
+    '[study]\nstop_time = "min()"', '[study]\nstop_time = "max(20)"',
+    '[study]\nstop_time = "(-1)**0.5"', '[study]\nstop_time = "1/0"',
+    '[study]\nstop_time = "__import__(\'os\')"', '[study]\nstop_time = "x.value + 1"',
+    'window = 5', '[[cases]]\nname = "c"\nscenario = "../scenarios/crash.ssd"\n'
+    'parameters = { "x.value" = "1 +* 2" }',
+])
+def test_odd_expressions_are_a_study_error_or_a_study(crash_folder, text):  # noqa: F811
+    """Read alone: either a StudyError (one line) or a study; never another exception."""
+    base = crasher_study(crash_folder, [1.0], name="base")
+    path = base.parent / "odd.toml"
+    path.write_text(f'extends = "base.toml"\n{text}\n')
+    try:
+        read_study(path)
+    except StudyError as error:
+        assert "\n" not in str(error).strip() and str(error)

@@ -87,7 +87,10 @@ def evaluate(text: str, values: Mapping[str, float]) -> float:
                 if isinstance(node.op, ast.Pow) and abs(right) > MAX_EXPONENT:
                     raise ExpressionError(f"'{short(text)}': an exponent of {right:g} (at most "
                                           f"{MAX_EXPONENT:g})")
-                return BINARY[type(node.op)](left, right)
+                result = BINARY[type(node.op)](left, right)
+                if isinstance(result, complex):  # (-1) ** 0.5: no real number
+                    raise ExpressionError(f"'{short(text)}': not a real number")
+                return result
             case ast.UnaryOp():
                 operand = ev(node.operand)
                 return (not operand) if isinstance(node.op, ast.Not) else (
@@ -111,6 +114,8 @@ def evaluate(text: str, values: Mapping[str, float]) -> float:
 
     try:
         return float(ev(parse(text)))
+    except TypeError as error:  # a function given the wrong arguments: min(), max(20)
+        raise ExpressionError(f"'{short(text)}': {error}") from None
     except (ZeroDivisionError, OverflowError, ValueError) as error:
         if isinstance(error, ExpressionError):
             raise
