@@ -21,8 +21,9 @@ disturbs (FMI 2.0 FMUs, SSP scenarios, this project's master).
 
 Exit status: 0 done; 1 `validate` found a problem; 2 bad input (one line on stderr naming
 it, nothing run); 3 an FMU failed during the run (the CSV holds the results up to the
-failure, marked `failed`); 130 / 143 stopped by Ctrl-C / SIGTERM (the results so far are
-written, marked `interrupted`).
+failure, marked `failed`); 4 the results could not be written to --output (its folder
+went away during the run; one line names the file in $TMPDIR they were kept in); 130 / 143
+stopped by Ctrl-C / SIGTERM (the results so far are written, marked `interrupted`).
 
 Result files are written atomically (a temporary file, then renamed). While the CSV is
 being written a further Ctrl-C or SIGTERM waits until it is complete; the figures, which
@@ -49,7 +50,7 @@ DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
 DEPLOYMENT_OUTPUTS = ["tension", "in_plane_angle", "length", "length_rate", "n_particles",
                       "slack", "slack_segments", "att_roll", "att_pitch", "att_yaw",
                       "rate_roll", "rate_pitch", "rate_yaw", "constraint_error"]
-EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, EXIT_RUN_FAILED = 0, 1, 2, 3
+EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, EXIT_RUN_FAILED, EXIT_NOT_WRITTEN = 0, 1, 2, 3, 4
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -238,20 +239,64 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
     from cosim import results
 
     with signals_deferred():  # and say where it is before a deferred signal stops us
-        results.write_csv(csv_path, columns, metadata)
+        try:
+            results.write_csv(csv_path, columns, metadata)
+            lost = None
+        except OSError as error:  # the folder went away or became unwritable in the run
+            lost = error
         if failure is not None:
             print(f"cosim: run {failure}", file=sys.stderr)
         print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
               + (" - interrupted, partial results kept" if metadata["interrupted"] else "")
               + (" - failed, results up to the failure kept" if failure else ""))
+        if lost is not None:
+            return _keep_elsewhere(csv_path, columns, metadata, lost)
         print(f"results: {csv_path}", flush=True)
-    for figure in draw_figures():
-        print(f"figure:  {figure}")
+    try:
+        for figure in draw_figures():
+            print(f"figure:  {figure}")
+    except OSError as error:
+        from cosim.studies.cli import os_problem  # light: no Dask at its import
+
+        print(f"cosim: figures not drawn ({os_problem(error)}); the results are in "
+              f"{csv_path} (`cosim plot` draws them)", file=sys.stderr)
+        return EXIT_NOT_WRITTEN
     if failure is not None:
         return EXIT_RUN_FAILED
     if metadata["interrupted"]:
         return 128 + signal.Signals[metadata["signal"]].value
     return EXIT_OK
+
+
+def _keep_elsewhere(csv_path: Path, columns: dict, metadata: dict, error: OSError) -> int:
+    """The CSV could not be written where asked (its folder was removed, replaced by a
+    file or made unwritable during the run): write it to a new file in the temporary
+    folder ($TMPDIR) instead and say where, in one line; the figures are not drawn."""
+    import os
+    import tempfile
+
+    from cosim import results
+
+    folder = csv_path.parent
+    why = (f"{folder} is no longer a folder" if folder.exists() and not folder.is_dir()
+           else error.strerror or str(error))
+    try:
+        handle, name = tempfile.mkstemp(prefix=f"cosim-{csv_path.stem}-", suffix=".csv")
+        os.close(handle)
+        try:
+            results.write_csv(Path(name), columns, metadata)
+        except BaseException:
+            os.unlink(name)
+            raise
+    except OSError as second:
+        print(f"cosim: cannot write {csv_path} ({why}), nor a copy in "
+              f"{tempfile.gettempdir()} ({second.strerror or second}): the results are lost",
+              file=sys.stderr)
+        return EXIT_NOT_WRITTEN
+    print(f"cosim: cannot write {csv_path} ({why}); the results are kept in {name} "
+          "(figures not drawn: `cosim plot` draws them)", file=sys.stderr)
+    print(f"results: {name}", flush=True)
+    return EXIT_NOT_WRITTEN
 
 
 def fmu_problems(scenario) -> list[str]:

@@ -75,11 +75,13 @@ def output_problems(folder: Path, file_names: list[str]) -> list[str]:
         return [f"--output {folder}: cannot create the folder ({error.strerror})"]
     if not folder.is_dir():
         return [f"--output {folder}: not a folder"]
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return [f"--output {folder}: not writable (no permission to create files there)"]
     try:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as error:
-        return [f"--output {folder}: cannot write there ({error.strerror})"]
+        return [f"--output {folder}: not writable ({error.strerror})"]
     return [f"--output {folder}: {name} exists and is not a file" for name in file_names
             if (folder / name).exists() and not (folder / name).is_file()]
 
