@@ -30,7 +30,9 @@ def _description(comp) -> object:
     try:
         return model_description(str(comp.source))
     except Exception as error:  # a zip that is not an FMU, or a broken modelDescription
-        raise ScenarioError(f"{comp.source}: not an FMU ({error or type(error).__name__}) "
+        from cosim.fmu_archive import one_line  # FMPy lists each schema problem on a line
+
+        raise ScenarioError(f"{comp.source}: not an FMU ({one_line(error)}) "
                             f"(component {comp.name})") from None
 
 
