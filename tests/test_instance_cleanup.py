@@ -51,3 +51,19 @@ def test_an_unloadable_binary_leaves_no_extracted_fmu(tmp_path):
                 data = b"not a shared library"
             target.writestr(item, data)
     run_in(tmp_path, broken)
+
+
+def test_an_fmu_that_refuses_to_instantiate_is_one_line_with_its_reason(tmp_path):
+    """`cosim run` with an FMU that refuses fmi2Instantiate: one line naming the reason the
+    FMU logged, exit 2 (it was FMPy's 'Failed to instantiate model' traceback)."""
+    import os
+
+    from conftest import ROOT
+
+    run = subprocess.run([str(ROOT / ".venv" / "bin" / "cosim"), "run",
+                          str(ROOT / "orchestration" / "pointing.ssd"), "--stop-time", "0.1",
+                          "--output", str(tmp_path / "out")], capture_output=True, text=True,
+                         timeout=300, env=os.environ | {"COSIM_FMU_BRIDGE": "cpp"})
+    assert run.returncode == 2, run.stderr[-2000:]
+    line, = run.stderr.strip().splitlines()
+    assert "refused to instantiate" in line and "COSIM_FMU_BRIDGE=cpp" in line, line

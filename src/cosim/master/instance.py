@@ -160,6 +160,10 @@ class RawCalls:
         return put
 
 
+class InstantiationError(ValueError):
+    """The FMU refused fmi2Instantiate; the message holds the reason it logged."""
+
+
 @dataclass
 class LogMessage:
     instance: str
@@ -233,7 +237,12 @@ class FmuInstance:
                 modelIdentifier=self.description.coSimulation.modelIdentifier,
                 instanceName=self.name)
             self._callbacks = self._make_callbacks()
-            self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+            try:
+                self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+            except Exception as error:  # FMPy's "Failed to instantiate model": say why
+                said = "; ".join(m.message for m in self.log if m.status in ("error", "fatal"))
+                raise InstantiationError(f"{self.name}: {self.path.name} refused to "
+                                         f"instantiate: {said or error}") from None
         except BaseException:
             self._abandon()
             raise
@@ -243,10 +252,9 @@ class FmuInstance:
         self._log_seen = 0
 
     def _abandon(self) -> None:
-        """After a failed construction: the log's registration dropped and the extracted
-        copy removed (a loaded library stays loaded, as free() leaves it)."""
-        if _LOGS.get(self.name) is self.log:
-            del _LOGS[self.name]
+        """After a failed construction: the extracted copy removed (a loaded library stays
+        loaded, as free() leaves it). The log stays registered under the instance's name:
+        it says why, and the next instance of that name replaces it."""
         if self._owns_unzipped:
             shutil.rmtree(self._unzipped, ignore_errors=True)
 
