@@ -11,10 +11,15 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from test_studies import COSIM, CRASHER_SSD, crasher_study, table
+from test_studies import (
+    COSIM,
+    CRASHER_SSD,
+    crash_folder,  # noqa: F401 - the fixture (other study tests import it here)
+    crasher_study,
+    table,
+)
 
 import cosim
-from cosim.fmi.build import FmuSpec, build
 from cosim.studies.dask_run import StudySettings, run_study
 from cosim.studies.study import StudyError, read_study
 
@@ -27,22 +32,12 @@ unit = "1"
 """
 
 
-@pytest.fixture(scope="module")
-def crash_folder(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("crash")
-    build("Crasher", folder / "fmus", spec=FmuSpec("crasher.py", ()),
-          script_dir=Path(__file__).parent / "fmus")
-    (folder / "scenarios").mkdir()
-    (folder / "scenarios" / "crash.ssd").write_text(CRASHER_SSD)
-    return folder
-
-
 def run(path: Path, out: Path):
     study = read_study(path)
     return run_study(study, StudySettings(out / study.name, 1, progress=False))
 
 
-def test_fmus_are_told_apart_by_their_path_not_their_name(crash_folder, tmp_path):
+def test_fmus_are_told_apart_by_their_path_not_their_name(crash_folder, tmp_path):  # noqa: F811
     """Two components from a/Crasher.fmu and b/Crasher.fmu: a change to either changes
     the IDs, and study.json lists both."""
     root = tmp_path / "two"
@@ -72,7 +67,7 @@ def test_fmus_are_told_apart_by_their_path_not_their_name(crash_folder, tmp_path
     assert len(fmus) == 2 and len(set(fmus.values())) == 2, fmus
 
 
-def test_a_changed_or_added_metric_is_recomputed_from_the_raw_results(crash_folder,
+def test_a_changed_or_added_metric_is_recomputed_from_the_raw_results(crash_folder,  # noqa: F811
                                                                       tmp_path):
     path = crasher_study(crash_folder, [1.0, 2.0, 3.0], step_delay=0.0, name="metric")
     first = run(path, tmp_path)
@@ -94,7 +89,7 @@ def test_a_changed_or_added_metric_is_recomputed_from_the_raw_results(crash_fold
         assert rows[value]["y_min"] == 0.0
 
 
-def test_without_raw_results_a_changed_metric_reruns(crash_folder, tmp_path):
+def test_without_raw_results_a_changed_metric_reruns(crash_folder, tmp_path):  # noqa: F811
     path = crasher_study(crash_folder, [1.0, 2.0], step_delay=0.0, name="noraw")
     path.write_text(path.read_text().replace("stop_time = 1.0", "stop_time = 1.0\n"
                                              "keep_raw = false"))
@@ -107,7 +102,7 @@ def test_without_raw_results_a_changed_metric_reruns(crash_folder, tmp_path):
     assert all(r["y_peak"] == r["x.value"] for r in table(tmp_path / "noraw"))
 
 
-def test_another_package_version_reruns(crash_folder, tmp_path, monkeypatch):
+def test_another_package_version_reruns(crash_folder, tmp_path, monkeypatch):  # noqa: F811
     path = crasher_study(crash_folder, [1.0, 2.0], step_delay=0.0, name="version")
     assert run(path, tmp_path).ran == 2
     assert run(path, tmp_path).ran == 0
@@ -116,7 +111,7 @@ def test_another_package_version_reruns(crash_folder, tmp_path, monkeypatch):
     assert again.ran == 2 and again.stale == 2
 
 
-def test_every_replicate_has_its_own_id_and_duplicates_are_refused(crash_folder, tmp_path):
+def test_every_replicate_has_its_own_id_and_duplicates_are_refused(crash_folder, tmp_path):  # noqa: F811
     path = crasher_study(crash_folder, [1.0, 2.0], name="replicas")
     path.write_text(path.read_text() + "[replicates]\ncount = 3\n")
     runs = read_study(path).design()
