@@ -68,3 +68,36 @@ def test_an_empty_run_file_is_rerun_and_said(crash_folder, tmp_path):  # noqa: F
     assert again.ran == 1 and "1 unreadable run files rerun" in again.resume
     assert len(table(tmp_path / "empty")) == 2
     assert mode(run_file) == 0o644
+
+
+def test_an_output_folder_lost_mid_study_keeps_every_run_in_tmpdir(crash_folder, tmp_path,  # noqa: F811
+                                                                   monkeypatch):
+    """The output folder replaced by a file after the first run finished: the study goes
+    on in a folder in $TMPDIR holding every run, and says where (the CLI exits 4)."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", None)  # read TMPDIR again
+    path = crasher_study(crash_folder, [1.0, 2.0, 3.0], step_delay=0.0, name="moved")
+    out = tmp_path / "moved"
+    real_record, calls = store.StudyFolder.record, []
+
+    def record(self, row):
+        calls.append(row["id"])
+        if len(calls) == 2 and self.out == out:  # the second finished run: folder gone
+            out.rename(tmp_path / "elsewhere")
+            out.write_text("a file where the folder was")
+        return real_record(self, row)
+
+    monkeypatch.setattr(store.StudyFolder, "record", record)
+    warnings = []
+    outcome = run_study(read_study(path), StudySettings(out, 1, progress=False),
+                        warn=warnings.append)
+    assert outcome.moved and len(warnings) == 1 and str(outcome.folder) in warnings[0]
+    assert outcome.folder.parent == tmp_path / "tmp"
+    rows = table(outcome.folder)
+    assert sorted(r["status"] for r in rows) == ["ok"] * 3  # none lost
+    assert len(list((outcome.folder / "runs").glob("*.json"))) == 3
+    assert (outcome.folder / "design.csv").is_file() and out.is_file()
+    again = run_study(read_study(path), StudySettings(outcome.folder, 1, progress=False))
+    assert again.ran == 0 and again.skipped == 3  # resumable where it was kept

@@ -3,7 +3,9 @@
     cosim study orchestration/studies/NAME.toml [--workers N] [--scheduler ADDRESS]
                 [--output DIR] [--no-progress]
         Runs the study's missing runs on Dask into DIR/NAME/ (default results/NAME/), then
-        draws its picture. A bad study file or argument: one line, exit status 2.
+        draws its picture. A bad study file or argument: one line, exit status 2. If DIR/NAME
+        cannot be written any more during the study, it goes on in a folder in $TMPDIR,
+        says so, and exits 4.
     cosim study-plot RESULTS
         Draws the picture of a study's results folder (or its results.csv) again.
 """
@@ -123,7 +125,12 @@ def run_study_command(args) -> int:
     print(f"results: {outcome.table}")
     if not outcome.interrupted:
         draw_folder(outcome.folder)
-    return 128 + (outcome.stopped_by or signal.SIGINT) if outcome.interrupted else 0
+    if outcome.interrupted:
+        return 128 + (outcome.stopped_by or signal.SIGINT)
+    if outcome.moved:  # every run kept, but not where asked: say it last, exit 4
+        print(f"cosim: {outcome.moved} (move it back to resume there)", file=sys.stderr)
+        return 4
+    return 0
 
 
 def draw_folder(folder: Path) -> None:

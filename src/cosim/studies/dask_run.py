@@ -104,6 +104,7 @@ class StudyOutcome:
     recomputed: int = 0  # metrics recomputed from stored raw results, no run
     stale: int = 0  # stored runs from other inputs or metrics without raw results: rerun
     resume: str = ""  # the line that says what resuming found
+    moved: str = ""  # why the output folder was left mid-study for one in $TMPDIR
 
     def count(self, status: str) -> None:
         self.ran += 1
@@ -151,9 +152,9 @@ def run_study(study: Study, settings: StudySettings,
                        for run in todo}
             try:
                 for row in finished_rows(futures):
-                    folder.record(row)
-                    done[row["id"]] = row
-                    folder.write_table(done)
+                    # the table keeps rows without their raw results: memory stays flat
+                    done[row["id"]] = {k: v for k, v in row.items() if k != "raw"}
+                    keep(folder, row, done, outcome, warn)
                     outcome.count(row["status"])
                     bar.advance(row["status"])
             except KeyboardInterrupt as stop:  # cosim.cli.Stopped for SIGTERM
@@ -162,6 +163,25 @@ def run_study(study: Study, settings: StudySettings,
                 client.cancel(list(futures))
     outcome.wall_time_s = time.perf_counter() - started
     return outcome
+
+
+def keep(folder: StudyFolder, row: dict, done: dict[str, dict], outcome: StudyOutcome,
+         warn: Callable[[str], None]) -> None:
+    """Record a finished run and the table; if the output folder cannot be written any
+    more, go on in one in $TMPDIR (said once, exit 4), so the runs still to finish are
+    not lost with it."""
+    try:
+        folder.record(row)
+        folder.write_table(done)
+    except OSError as error:
+        if outcome.moved:
+            raise  # the fallback folder failed too: nothing left to write to
+        where = folder.out
+        outcome.folder = folder.relocate(error, done | {row["id"]: row})
+        outcome.table = folder.table_path
+        outcome.moved = (f"cannot write {error.filename or where} "
+                         f"({error.strerror or error}); the study goes on in {folder.out}")
+        warn(outcome.moved)
 
 
 def recomputed_row(folder: StudyFolder, run: Run, row: dict, study: Study,

@@ -20,6 +20,7 @@ results when they are kept.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -196,6 +197,28 @@ class StudyFolder:
             np.savez_compressed(buffer, **raw)
             write_atomically(self.runs_dir / f"{row['id']}.npz", buffer.getvalue())
         write_atomically(self.runs_dir / f"{row['id']}.json", json.dumps(row))
+
+    def relocate(self, why: OSError, done: dict[str, dict]) -> Path:
+        """The output folder cannot be written any more (removed, replaced by a file, made
+        unwritable during the study): go on in a new folder in $TMPDIR, with this study's
+        design.csv, study.json and every finished run (their raw results copied where the
+        old folder can still be read), and return it. An OSError if that fails too."""
+        import shutil
+        import tempfile
+
+        old_runs = self.runs_dir
+        self.out = Path(tempfile.mkdtemp(prefix=f"cosim-study-{self.study.name[:60]}-"))
+        self.runs_dir = self.out / "runs"
+        self.runs_dir.mkdir()
+        self.prepare()
+        for run_id, row in done.items():
+            raw = old_runs / f"{run_id}.npz"
+            with contextlib.suppress(OSError):  # unreadable: the row is kept, its raw not
+                shutil.copyfile(raw, self.runs_dir / raw.name)
+            self.record(row)
+        self.write_table(done)
+        self.moved_because = why
+        return self.out
 
     def write_table(self, done: dict[str, dict]) -> Path:
         header = ["id", "index", "case", *self.value_names, *self.parameter_names,
