@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -39,12 +40,9 @@ def test_the_local_cluster_study_prints_one_dashboard_line(crash_folder, tmp_pat
     lines = [line for line in result.stdout.splitlines() if line.startswith("dashboard")]
     assert len(lines) == 1, result.stdout
     line = lines[0]
-    assert line.startswith("dashboard: http://127.0.0.1:"), line
-    try:
-        import bokeh  # noqa: F401 - Dask draws its dashboard only with bokeh
-    except ImportError:
-        assert line.endswith("(a page asking for bokeh >= 3.1, which the scheduler's "
-                             "Python lacks: pip install bokeh)"), line
+    # bokeh is a dependency: the page at the address is Dask's dashboard, not its request
+    # for bokeh (dashboard_page asked the scheduler what it serves there)
+    assert re.fullmatch(r"dashboard: http://127\.0\.0\.1:\d+/status", line), line
 
 
 class FakeClient:
