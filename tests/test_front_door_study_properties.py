@@ -10,7 +10,7 @@ empty TMPDIR of its own:
   would not fit the time);
 - a copy of build/fmus/AttitudeRamp.fmu, mutated: members dropped, renamed to absolute
   or '..' paths, the archive truncated, bytes flipped, the model description cut or
-  mangled; through `cosim validate`.
+  mangled; through `cosim validate` and `cosim info` (each archive through both).
 
 The property: success (exit 0; for `validate` also exit 1, a finding on stdout), or exit 2
 with exactly one line on stderr; never a traceback, never another status, and nothing
@@ -234,6 +234,11 @@ def test_mutated_fmu_archives_are_valid_or_refused_in_one_line(tmp_path):
         if result.returncode == 0:
             assert "valid" in result.stdout
         TALLY[f"FMU archive, {outcome}"] += 1
+        temp = tmp_path / f"tmp_info_{n}"
+        listed = cosim(["info", fmu], temp)
+        TALLY[f"FMU archive, info: {check_outcome(listed, temp, (0, 2))}"] += 1
+        if listed.returncode == 0:  # what info lists, validate did not refuse as unreadable
+            assert result.returncode in (0, 1), (result.stderr, listed.stdout[:300])
         TALLY[f"FMU archive mutation: {what.split()[0]}"] += 1
     run()
 
