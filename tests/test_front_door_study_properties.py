@@ -6,8 +6,8 @@ empty TMPDIR of its own:
   under another name, values retyped (text, integers, floats, booleans, lists, tables),
   huge and tiny numbers, nan and inf, long strings, empty tables; through `cosim study`
   up to the moment its cluster would start (reading the file, the design, the preflight,
-  the study's folder: `cosim study` has no check-only mode, and a Dask cluster per example
-  would not fit the time);
+  the study's folder's first files, which `--dry-run` does not write; a Dask cluster per
+  example would not fit the time);
 - a copy of build/fmus/AttitudeRamp.fmu, mutated: members dropped, renamed to absolute
   or '..' paths, the archive truncated, bytes flipped, the model description cut or
   mangled; through `cosim validate` and `cosim info` (each archive through both).

@@ -133,3 +133,24 @@ def test_a_given_scheduler_s_dashboard_is_printed_if_known(crash_folder, tmp_pat
         assert lines[0].startswith(f"dashboard: http://127.0.0.1:{port}/status"), lines
     else:
         assert lines[0] == "dashboard: none (the scheduler serves no dashboard)", lines
+
+
+# ---- --dry-run ----------------------------------------------------------------------------
+def test_a_dry_run_says_what_would_run_and_writes_nothing(crash_folder, tmp_path):  # noqa: F811
+    path = crasher_study(crash_folder, [1.0, 2.0], step_delay=0.0, name="dry")
+    first = cosim("study", path, "--dry-run", "--output", tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "dry: 2 runs (1 case)" in first.stdout and "would run all 2" in first.stdout
+    assert list(tmp_path.iterdir()) == []  # nothing written, no cluster started
+    ran = cosim("study", path, "--workers", "1", "--no-progress", "--output", tmp_path)
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dry").rglob("*"))
+    assert "would run 0 of 2" in cosim("study", path, "--dry-run", "--output", tmp_path).stdout
+    changed = crasher_study(crash_folder, [1.0, 2.5], step_delay=0.0, name="dry")
+    again = cosim("study", changed, "--dry-run", "--output", tmp_path)
+    assert "would run 1 of 2" in again.stdout, again.stdout
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dry").rglob("*")) \
+        == before
+    bad = cosim("study", crasher_study(crash_folder, [], name="dry"), "--dry-run",
+                "--output", tmp_path)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr

@@ -1,7 +1,7 @@
 """`cosim study` and `cosim study-plot`: the studies' thin face on the command line.
 
     cosim study orchestration/studies/NAME.toml [--workers N] [--scheduler ADDRESS]
-                [--output DIR] [--no-progress]
+                [--output DIR] [--no-progress] [--dry-run]
         Runs the study's missing runs on Dask into DIR/NAME/ (default results/NAME/), then
         draws its picture. A bad study file or argument: one line, exit status 2. If DIR/NAME
         cannot be written any more during the study, it goes on in a folder in $TMPDIR,
@@ -36,6 +36,9 @@ def register(subparsers) -> None:
     study.add_argument("--output", default="results",
                        help="parent folder of the study's folder (default results)")
     study.add_argument("--no-progress", action="store_true", help="no progress bar")
+    study.add_argument("--dry-run", action="store_true",
+                       help="check the study file, its design and FMUs, say what would run "
+                       "(and what an earlier run in OUTPUT reuses); run and write nothing")
     study.set_defaults(func=run_study_command)
     plot = subparsers.add_parser(
         "study-plot", help="draw a study's results again",
@@ -88,7 +91,7 @@ def output_problem(output: Path) -> str:
 
 def run_study_command(args) -> int:
     from cosim.ssp import ScenarioError
-    from cosim.studies.dask_run import StudySettings, run_study
+    from cosim.studies.dask_run import StudySettings, dry_run, run_study
     from cosim.studies.study import StudyError, read_study
 
     try:
@@ -104,6 +107,14 @@ def run_study_command(args) -> int:
     settings = StudySettings(output, args.workers, args.scheduler, not args.no_progress)
     if problems := settings.problems():
         return fail("; ".join(problems))
+    if args.dry_run:
+        try:
+            print("\n".join(dry_run(study, settings)))
+        except ScenarioError as error:
+            return fail(str(error))
+        except OSError as error:
+            return fail(os_problem(error))
+        return 0
     try:
         outcome = run_study(study, settings)
     except KeyboardInterrupt as stop:  # before the runs started: nothing half-written

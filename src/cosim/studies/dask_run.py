@@ -118,6 +118,27 @@ class StudyOutcome:
     startup_s: float = 0.0  # cluster start or connection, and the bundle's shipping
 
 
+def dry_run(study: Study, settings: StudySettings) -> list[str]:
+    """What `cosim study` would do, without running or writing anything: the study file,
+    its design and its preflight checked as a real run checks them, and, where the output
+    folder holds an earlier run of it, what resuming would reuse, recompute and rerun."""
+    bundle = study.bundle()
+    runs = study.design(bundle)
+    preflight(study, bundle, runs)
+    folder = StudyFolder(Path(settings.output), study, bundle, runs)
+    cases = len({run.case for run in runs})
+    lines = [f"{study.name}: {len(runs)} runs ({cases} case{'s' * (cases != 1)}), "
+             f"stop time {max(run.stop_time for run in runs):g} s; the FMUs and metrics "
+             f"check out; results would go to {folder.out}"]
+    if folder.runs_dir.is_dir():
+        plan = folder.plan(study.metrics_hash())
+        lines.append(plan.line())
+        lines.append(f"would run {len(plan.todo)} of {len(runs)}")
+    else:
+        lines.append(f"would run all {len(runs)} (no earlier results in {folder.out})")
+    return lines
+
+
 def run_study(study: Study, settings: StudySettings,
               warn: Callable[[str], None] = lambda m: print(f"cosim: {m}", file=sys.stderr),
               say: Callable[[str], None] = lambda m: print(m, flush=True),
