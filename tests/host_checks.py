@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import functools
 import importlib.util
+import json
 import os
 import re
 import shutil
@@ -24,6 +25,7 @@ from fmpy.fmi2 import FMU2Slave
 from cosim import native
 
 HOSTS = Path(__file__).with_name("hosts")
+ROOT = HOSTS.parents[1]
 CLEARED = {"PATH": "/usr/bin:/bin"}  # what a C tool started from a clean shell has
 # ecos's own need (its wheel's binary links libtbb.so.12, which the tbb wheel puts in the
 # venv's lib/): nothing about Python
@@ -341,12 +343,15 @@ def printed_precision(value: np.ndarray) -> np.ndarray:
     return 5e-7 + 1e-15 * np.abs(value) + 1e-13
 
 
-def ecos_algorithm(ssd: Path, steps: int, variables: list[str]) -> dict[str, np.ndarray]:
+def ecos_algorithm(ssd: Path, steps: int, variables: list[str], levels: int = 1,
+                   step: float | None = None) -> dict[str, np.ndarray]:
     """What ecos computes for a scenario, by its algorithm (ecos' simulation.cpp and
     fixed_step_algorithm.cpp), with the FMUs in FMPy: after initialisation and after each
     step of every instance, the outputs are read, transferred along the connections,
     the inputs set, and the outputs read again (one level of direct feedthrough is
-    resolved; this master resolves the whole chain). `variables`: "instance::name"."""
+    resolved; this master resolves the whole chain). `variables`: "instance::name".
+    `levels`: exchanges after each step (1 is ecos; the depth of the feedthrough chain
+    resolves it whole). `step`: the communication step (default the scenario's)."""
     from cosim.master import FmuInstance
     from cosim.ssp import read_ssd
 
@@ -374,16 +379,80 @@ def ecos_algorithm(ssd: Path, steps: int, variables: list[str]) -> dict[str, np.
         def record() -> None:
             rows.append([instances[n].get([name])[0] for n, name in wanted])
 
-        exchange()
-        record()
-        step = scenario.base_step
+        def exchanged() -> None:
+            for _ in range(levels):
+                exchange()
+            record()
+
+        exchanged()
+        h = scenario.base_step if step is None else step
         for k in range(steps):
             for instance in instances.values():
-                instance.step(k * step, step)
-            exchange()
-            record()
+                instance.step(k * h, h)
+            exchanged()
     finally:
         for instance in instances.values():
             instance.free()
     table = np.array(rows)
     return {v: table[:, k] for k, v in enumerate(variables)}
+
+
+ECOS_SCRIPT = """
+import json, sys
+from ecospy import EcosSimulation
+ssp, step, steps, names = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4:]
+sim = EcosSimulation(step_size=step, ssp_path=ssp)
+if not sim.init(0.0, "pointing"):
+    sys.exit("ecos could not initialise the scenario")
+rows = [[sim.get_time(), *(sim.get_real(n) for n in names)]]
+for _ in range(steps):
+    sim.step(1)
+    rows.append([sim.get_time(), *(sim.get_real(n) for n in names)])
+sim.terminate()
+sim.free()
+print(json.dumps(rows))
+"""
+
+
+def ecos_values(ssp: Path, step: float, steps: int, names: list[str]) -> np.ndarray:
+    """ecos (ecospy's API) on an .ssp with its "pointing" parameter set: rows of (ecos's
+    time, the values of `names`, "instance::variable") after initialisation and after each
+    step, as doubles (its CSV writes 6 decimals). In a process of its own: ecospy's library
+    needs libtbb on the loader's path, which is read when a process starts."""
+    env = os.environ | {"LD_LIBRARY_PATH": str(ECOS_LIBRARIES)}
+    done = subprocess.run([sys.executable, "-c", ECOS_SCRIPT, str(ssp), repr(step),
+                           str(steps), *names], capture_output=True, text=True, env=env,
+                          timeout=3600)
+    if done.returncode != 0:
+        raise RuntimeError(f"ecos at {step} s: {done.stderr.strip()[-500:]}")
+    return np.array(json.loads(done.stdout.splitlines()[-1]))
+
+
+
+def pointing_scenario(folder: Path, noise: bool = True) -> tuple[Path, Path]:
+    """orchestration/pointing.ssd copied into `folder`, its ../build/fmus pointing at the
+    FMUs in use (COSIM_FMU_DIR or build/fmus), with the sensor's noise as it is or off
+    (noise_std = 0); and its .ssp, packed by `cosim pack`."""
+    from cosim.ssp import read_ssd
+
+    fmus = Path(os.environ.get("COSIM_FMU_DIR") or ROOT / "build" / "fmus")
+    where = folder / "orchestration"
+    where.mkdir(parents=True)
+    shutil.copy(ROOT / "orchestration" / "pointing.ssd", where)
+    shutil.copytree(ROOT / "orchestration" / "pointing", where / "pointing")
+    (folder / "build").mkdir()
+    (folder / "build" / "fmus").symlink_to(fmus.resolve())
+    if not noise:
+        sensor = where / "pointing" / "sensor.ssv"
+        text = sensor.read_text()
+        start = text.index('name="noise_std"')
+        end = text.index("</ssv:Parameter>", start)
+        block = text[start:end]
+        sensor.write_text(text[:start] + block[:block.index('value="')] + 'value="0.0" />\n    '
+                          + text[end:])
+        parameters = read_ssd(where / "pointing.ssd").components["sensor"].parameters
+        assert parameters["noise_std"] == 0.0, parameters
+    ssp = folder / "pointing.ssp"
+    subprocess.run([sys.executable, "-m", "cosim.cli", "pack", str(where / "pointing.ssd"),
+                    "--output", str(ssp)], check=True, capture_output=True, timeout=120)
+    return where / "pointing.ssd", ssp
