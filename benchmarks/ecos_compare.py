@@ -23,7 +23,10 @@ coupling of the continuous FMUs (sensor lag, APM, boom).
 - The claimed reason, checked: ecos's algorithm replayed on the same FMUs in FMPy
   (tests/host_checks.ecos_algorithm) with one exchange after each step (ecos) and with
   three (the depth of the chain APE -> APM torque -> boom tip acceleration -> APM),
-  each against ecos and against this master.
+  each against ecos and against this master; and with two (the boom gets the fresh
+  torque, the APM a tip acceleration made from the torque before it), at 0.02 and
+  0.005 s, against (c): what each stale link does.
+- The noisy scenario halved three times: how far its answer moves with the step.
 
 Comparisons are at common communication points, never interpolated: every run here has
 a point at each multiple of 0.02 s, and the points of two runs are matched by their step
@@ -220,7 +223,7 @@ def figure(ecos: Run, master: Run, converged: Run, path: Path) -> None:
 
 
 def percent(x: float) -> str:
-    return f"{100 * x:.2f} %" if x >= 1e-5 or x == 0 else f"{100 * x:.1e} %"
+    return f"{100 * x:.2f} %" if x >= 1e-4 or x == 0 else f"{100 * x:.1e} %"
 
 
 def row(label: str, diff: dict) -> str:
@@ -318,6 +321,22 @@ def main() -> None:
         print(row("ecos's Richardson estimate against this master's", results[
             "ecos_limit_against_master_limit"]))
         results["against_converged"] = table
+
+        # which stale link does what: ecos's algorithm with 2 exchanges gives the boom the
+        # fresh torque but the APM a tip acceleration of the torque before it
+        print(f"\n## Noise-free: ecos's algorithm by exchanges per step, against the "
+              f"converged answer\n\n{HEADER}")
+        results["exchanges_against_converged"] = {}
+        for h in (STEP, STEP / 4):
+            for levels in range(1, CHAIN_DEPTH + 1):
+                diff = against(replica_run(ssd, h, stop, levels), converged)
+                results["exchanges_against_converged"][f"{h:g} s, {levels}"] = diff
+                print(row(f"{h:g} s, {levels} exchange(s)", diff), flush=True)
+
+        print("\n## Noisy (the scenario as it is): this master, the step halved", flush=True)
+        _, noisy_changes = halvings(lambda h: master_run(scenarios["noisy"][0], h, stop),
+                                    args.tolerance, 3, False)
+        results["noisy_master_halvings"] = noisy_changes
         # orders against the Richardson estimate: against the finest run itself the
         # last errors shrink too fast (its own error is in each of them)
         for kind, runs in (("ecos", ecoses), ("master", masters)):
