@@ -8,7 +8,8 @@ What this reads, and what libcosim reads from the same file:
 - `ssd:DefaultExperiment startTime stopTime`, with the OSP annotation
   `osp:FixedStepAlgorithm baseStepSize` (libcosim's step);
 - per component `osp:StepSizeHint value`: the step that instance takes (default the base
-  step). This master's macro step is the largest hint; an instance with a smaller one
+  step), or the same as `cosim:StepSizeHint component value` in this master's `cosim:Run`
+  (below; what `cosim pack --for omsimulator` writes). This master's macro step is the largest hint; an instance with a smaller one
   takes sub-steps within it.
 - this master's own settings in an annotation of type `org.cosim.run` (libcosim ignores
   it): algorithm, extrapolation, output interval and the variables to record.
@@ -304,6 +305,15 @@ def read_ssd(path: str | Path) -> Scenario:
         scenario.extrapolation = run.get("extrapolation", scenario.extrapolation)
         if run.get("outputInterval") is not None:
             scenario.output_interval = _float(run, "outputInterval", where)
+        # the components' step-size hints kept here (`cosim pack --for omsimulator`:
+        # OMSimulator refuses a Component with annotations)
+        for hint in run.iterfind("cosim:StepSizeHint", NS):
+            name = _required(hint, "component", f"{path.name}: a cosim:StepSizeHint")
+            if name not in scenario.components:
+                raise ScenarioError(f"{path.name}: a cosim:StepSizeHint names component "
+                                    f"'{name}', which the system does not have")
+            scenario.components[name].step = _float(hint, "value",
+                                                    f"{path.name}: {name} StepSizeHint")
         for output in run.iterfind("cosim:Output", NS):
             text = output.get("variable", "")
             element, dot, variable = text.partition(".")

@@ -83,8 +83,40 @@ def add_omsimulator_step(system: ET.Element, base_step: float, ns: dict[str, str
     annotations.insert(0, annotation)
 
 
-def pack(ssd: Path, output: Path) -> Path:
-    """Writes the archive of scenario `ssd` to `output`; returns it."""
+HOSTS = ("any", "omsimulator")
+
+
+def move_step_hints_to_run_settings(root: ET.Element, ns: dict[str, str]) -> list[str]:
+    """OMSimulator refuses a Component that has annotations ("Wrong xml schema detected.
+    Unexpected tag ssd:Annotations", v3.0.0): each Component's osp:StepSizeHint goes into
+    this master's cosim:Run, as cosim:StepSizeHint component value (this master reads it
+    there; OMSimulator and ecos step every FMU at the base step). Returns the components
+    moved."""
+    run = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/cosim:Run", ns)
+    moved = []
+    for component in root.iter(f"{{{ns['ssd']}}}Component"):
+        annotations = component.find("ssd:Annotations", ns)
+        if annotations is None:
+            continue
+        other = [str(a.get("type")) for a in annotations.findall("ssc:Annotation", ns)
+                 if a.find("osp:StepSizeHint", ns) is None]
+        if other or run is None:
+            why = (f"annotations of type {', '.join(other)}" if other else
+                   "step-size hints and the scenario no org.cosim.run annotation to keep them")
+            raise PackError(f"component {component.get('name')} has {why}: OMSimulator "
+                            "refuses annotated components, and this pack cannot move them")
+        for hint in annotations.iterfind("ssc:Annotation/osp:StepSizeHint", ns):
+            ET.SubElement(run, f"{{{ns['cosim']}}}StepSizeHint",
+                          component=component.get("name"), value=hint.get("value"))
+            moved.append(component.get("name"))
+        component.remove(annotations)
+    return moved
+
+
+def pack(ssd: Path, output: Path, host: str = "any") -> Path:
+    """Writes the archive of scenario `ssd` to `output`; returns it. host "omsimulator":
+    the components' step-size hints kept in this master's run settings instead, since
+    OMSimulator refuses annotated components."""
     from cosim.fmu_archive import ArchiveError, check_fmu
     from cosim.results import atomic_path
     from cosim.ssp import NS, ScenarioError, read_ssd
@@ -99,6 +131,8 @@ def pack(ssd: Path, output: Path) -> Path:
         ET.register_namespace(prefix, uri)
     for component in tree.getroot().iter(f"{{{NS['ssd']}}}Component"):
         component.set("type", component.get("type") or FMU_TYPE)
+    if host == "omsimulator":
+        move_step_hints_to_run_settings(tree.getroot(), NS)
     add_omsimulator_step(tree.getroot().find("ssd:System", NS), scenario.base_step, NS)
     folder = ssd.resolve().parent
     members: dict[str, Path] = {}
@@ -140,13 +174,17 @@ def run(args: argparse.Namespace) -> int:
     scenario = Path(args.scenario)
     output = Path(args.output) if args.output else Path(scenario.stem + ".ssp")
     try:
-        written = pack(scenario, output)
+        written = pack(scenario, output, args.host)
     except PackError as error:
         print(f"cosim pack: {error}", file=sys.stderr)
         return 2
     with zipfile.ZipFile(written) as archive:
         count = len(archive.namelist())
     print(f"wrote {written} ({count} files: {SYSTEM_STRUCTURE} and its resources)")
+    if args.host == "omsimulator":
+        print("for OMSimulator: the components' step sizes are kept in the run settings "
+              "(org.cosim.run); OMSimulator steps every FMU at the base step, this master "
+              "keeps them")
     return 0
 
 
@@ -158,4 +196,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--output", default=None,
                         help="the archive to write (default: SCENARIO's name with .ssp, in "
                              "the current folder)")
+    parser.add_argument("--for", dest="host", choices=HOSTS, default="any",
+                        help="the host it is for: any (default; ecos and this master read "
+                             "the components' step sizes) or omsimulator (which refuses "
+                             "annotated components: the step sizes are kept in this master's run "
+                             "settings)")
     parser.set_defaults(func=run)
