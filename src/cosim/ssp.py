@@ -9,8 +9,8 @@ What this reads, and what libcosim reads from the same file:
   `osp:FixedStepAlgorithm baseStepSize` (libcosim's step);
 - per component `osp:StepSizeHint value`: the step that instance takes (default the base
   step), or the same as `cosim:StepSizeHint component value` in this master's `cosim:Run`
-  (below; what `cosim pack --for omsimulator` writes). This master's macro step is the largest hint; an instance with a smaller one
-  takes sub-steps within it.
+  (below; what `cosim pack --for omsimulator` writes). This master's macro step is the
+  largest hint; an instance with a smaller one takes sub-steps within it.
 - this master's own settings in an annotation of type `org.cosim.run` (libcosim ignores
   it): algorithm, extrapolation, output interval and the variables to record.
 
