@@ -19,6 +19,12 @@ pythonfmu's. The build records the interpreter that can run the FMU (fmu_python.
 record of this python: libpython, home, site-packages) in resources/cosim_python.txt, and
 ships fmu_python.py, which the shim uses to start and check that interpreter in a process
 without Python.
+
+FMI 3.0 twins: each FMU is also written as an FMI 3.0 co-simulation FMU, DIR/fmi3/NAME.fmu,
+from the FMI 2 one just built (docs/fmi3.md): the same resources (bundle, slave module,
+records, GUID), the same bridge into Python, the model description rewritten for FMI 3.0
+(fmi3_description.py, from the slave class's FMI 2.0 one) and the FMI 3 entry library
+(status_shim3.c over status_shim.c) in binaries/x86_64-linux.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from xml.etree import ElementTree
 from pythonfmu import FmuBuilder
 
 from cosim import native
+from cosim.fmi import fmi3_description
 from cosim.tether import kernel as tether_kernel
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -56,6 +63,10 @@ SHIM_SOURCES = [C_LAYER / "status_shim.c", C_LAYER / "python_start.c",
                 C_LAYER / "state_registry.c", *SHARED_SOURCES]
 BRIDGE_SOURCES = [C_LAYER / "bridge.c", C_LAYER / "bridge_log.c", C_LAYER / "bridge_step.c",
                   *SHARED_SOURCES]
+# The FMI 3 entry library: the FMI 2 one's files with COSIM_FMI3, its fmi2 functions hidden
+SHIM3_SOURCES = [C_LAYER / "status_shim3.c", *SHIM_SOURCES]
+FMI3_FOLDER = "fmi3"  # in the output folder
+PLATFORM3 = "x86_64-linux"  # FMI 3.0's platform tuple
 BRIDGE_BINARY = "cosim_bridge.so"  # the shim's default inner library (docs/fmi-bridge.md)
 FMU_PYTHON = Path(__file__).with_name("fmu_python.py")  # the shim's Python half
 PYTHON_RECORD = "cosim_python.txt"  # in resources: the interpreter the shim starts
@@ -141,12 +152,14 @@ def stage(spec: FmuSpec, where: Path, script: Path) -> tuple[Path, list[Path]]:
     return staged_script, [package, requirements, record, helper]
 
 
-def compile_shim(output: Path) -> Path:
+def compile_shim(output: Path, fmi3: bool = False) -> Path:
     """The shim, against this Python's headers (for PyConfig's layout: the FMU needs this
-    Python's major.minor); it calls libpython only through dlsym, so it loads anywhere."""
+    Python's major.minor); it calls libpython only through dlsym, so it loads anywhere.
+    `fmi3`: the FMI 3 entry library (only its fmi3 functions exported)."""
     include = sysconfig.get_paths()["include"]
-    return native.compile_library(SHIM_SOURCES, output,
-                                  flags=("-fvisibility=hidden", f"-I{include}"),
+    face = ("-DCOSIM_FMI3", "-DEXPORT=") if fmi3 else ()
+    return native.compile_library(SHIM3_SOURCES if fmi3 else SHIM_SOURCES, output,
+                                  flags=("-fvisibility=hidden", *face, f"-I{include}"),
                                   libraries=("-ldl", "-lpthread"))
 
 
@@ -200,6 +213,34 @@ def build(name: str, out_dir: Path, spec: FmuSpec | None = None,
         return Path(fmu)
 
 
+def build_fmi3(fmu: Path, out_dir: Path) -> Path:
+    """The FMI 3.0 twin of the FMI 2 FMU `fmu` (built by `build`), as out_dir/NAME.fmu:
+    its resources and bridge as they are, its model description rewritten for FMI 3.0, the
+    FMI 3 entry library as binaries/x86_64-linux/NAME.so. Nothing of pythonfmu's binaries
+    (they speak FMI 2 only)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target_path = out_dir / fmu.name
+    with tempfile.TemporaryDirectory(prefix=f"stage3_{fmu.stem}_") as tmp:
+        shim = compile_shim(Path(tmp) / "shim3.so", fmi3=True)
+        partial = Path(tmp) / fmu.name
+        with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(partial, "w",
+                                                             zipfile.ZIP_DEFLATED) as target:
+            fmi2 = ElementTree.fromstring(source.read("modelDescription.xml"))
+            description = fmi3_description.model_description(fmi2)
+            ElementTree.indent(description)
+            target.writestr("modelDescription.xml", ElementTree.tostring(
+                description, encoding="UTF-8", xml_declaration=True))
+            identifier = description.find("CoSimulation").get("modelIdentifier")
+            target.write(shim, f"binaries/{PLATFORM3}/{identifier}.so")
+            target.writestr(f"binaries/{PLATFORM3}/{BRIDGE_BINARY}",
+                            source.read(f"binaries/{PLATFORM}/{BRIDGE_BINARY}"))
+            for item in source.infolist():
+                if item.filename.startswith("resources/"):
+                    target.writestr(item, source.read(item))
+        os.replace(partial, target_path)
+    return target_path
+
+
 def forget_bundle(package: str, module: str) -> None:
     """The builder imported the staged copies: drop them, their folder is going."""
     for loaded in [m for m in sys.modules if m == module or m.split(".")[0] == package]:
@@ -215,11 +256,13 @@ def main(argv: list[str] | None = None) -> int:
 
     failed = 0
     for name in args.names:
-        path = build(name, args.out)
-        problems = validate_fmu(str(path))
-        status = "valid" if not problems else "INVALID: " + "; ".join(problems)
-        print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}: {status}")
-        failed += bool(problems)
+        fmu = build(name, args.out)
+        for path in (fmu, build_fmi3(fmu, args.out / FMI3_FOLDER)):
+            problems = validate_fmu(str(path))
+            status = "valid" if not problems else "INVALID: " + "; ".join(problems)
+            shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+            print(f"built {shown}: {status}")
+            failed += bool(problems)
     return 1 if failed else 0
 
 

@@ -32,6 +32,10 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
+/* The FMI 3 entry library compiles the FMI 2 face with EXPORT empty: its fmi2 functions are
+ * then its own, hidden, and the FMI 3 face calls them (status_shim3.c). */
+#ifndef EXPORT
 #define EXPORT __attribute__((visibility("default")))
+#endif
 
 #endif

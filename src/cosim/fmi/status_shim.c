@@ -68,6 +68,34 @@
 #include "state_registry.h"
 #include "uri.h"
 
+/* This file is also the core of the FMI 3 entry library (status_shim3.c), compiled there
+ * with COSIM_FMI3 and its fmi2 functions hidden: the names its messages give the host's
+ * calls, where its bridge is, how a resource location reads, and the logger's text are
+ * then FMI 3's (docs/fmi3.md). */
+#ifdef COSIM_FMI3
+#define BINARIES "x86_64-linux"
+#define RESOURCE_FOLDER cosim_resource_path /* a native path, not a URI */
+#define CALL_INSTANTIATE "fmi3InstantiateCoSimulation"
+#define CALL_DEBUG_LOGGING "fmi3SetDebugLogging"
+#define CALL_GET_STATE "fmi3GetFMUState"
+#define CALL_SET_STATE "fmi3SetFMUState"
+#define CALL_FREE_STATE "fmi3FreeFMUState"
+#define CALL_STATE_SIZE "fmi3SerializedFMUStateSize"
+#define CALL_SERIALIZE "fmi3SerializeFMUState"
+#define CALL_DESERIALIZE "fmi3DeserializeFMUState"
+#else
+#define BINARIES "linux64"
+#define RESOURCE_FOLDER cosim_resource_folder
+#define CALL_INSTANTIATE "fmi2Instantiate"
+#define CALL_DEBUG_LOGGING "fmi2SetDebugLogging"
+#define CALL_GET_STATE "fmi2GetFMUstate"
+#define CALL_SET_STATE "fmi2SetFMUstate"
+#define CALL_FREE_STATE "fmi2FreeFMUstate"
+#define CALL_STATE_SIZE "fmi2SerializedFMUstateSize"
+#define CALL_SERIALIZE "fmi2SerializeFMUstate"
+#define CALL_DESERIALIZE "fmi2DeSerializeFMUstate"
+#endif
+
 
 typedef struct {
     void *inner; /* pythonfmu's component */
@@ -103,6 +131,9 @@ static char *format(const char *fmt, va_list args) {
  * many hosts (FMPy among them) print it as it is, and paths may hold '%'. Each '%' is
  * doubled: a printf host prints the text, a literal one shows "%%". */
 static char *as_format(const char *text) {
+#ifdef COSIM_FMI3
+    return strdup(text); /* FMI 3's logMessage takes plain text, not a format */
+#else
     size_t n = strlen(text), percents = 0, k;
     char *out, *o;
     for (k = 0; k < n; k++) percents += text[k] == '%';
@@ -113,6 +144,7 @@ static char *as_format(const char *text) {
     }
     *o = '\0';
     return out;
+#endif
 }
 
 static void to_host(const fmi2CallbackFunctions *host, fmi2String name, fmi2Status status,
@@ -188,6 +220,9 @@ static const char *inner_name(void) {
     const char *choice = getenv("COSIM_FMU_BRIDGE");
     if (choice == NULL || *choice == '\0' || strcmp(choice, "cosim") == 0)
         return "cosim_bridge.so";
+#ifdef COSIM_FMI3
+    return NULL; /* pythonfmu's binary speaks FMI 2 only: not in an FMI 3 FMU */
+#endif
     if (strcmp(choice, "pythonfmu") == 0) return "pythonfmu_export.so";
     return NULL;
 }
@@ -200,11 +235,17 @@ static void *load_inner(const char *resources, char *why, size_t size) {
     const char *file = inner_name();
     if (inner != NULL) return inner;
     if (file == NULL) {
-        snprintf(why, size, "COSIM_FMU_BRIDGE=%s: set it to cosim (the default) or "
-                 "pythonfmu", getenv("COSIM_FMU_BRIDGE"));
+        snprintf(why, size, "COSIM_FMU_BRIDGE=%s: set it to cosim (the default)%s",
+                 getenv("COSIM_FMU_BRIDGE"),
+#ifdef COSIM_FMI3
+                 " (an FMI 3 FMU has cosim's bridge only)"
+#else
+                 " or pythonfmu"
+#endif
+                 );
         return NULL;
     }
-    if (snprintf(path, sizeof path, "%s/../binaries/linux64/%s", resources, file) >=
+    if (snprintf(path, sizeof path, "%s/../binaries/" BINARIES "/%s", resources, file) >=
         (int)sizeof path) {
         snprintf(why, size, "the FMU's folder \"%s\" is too long a path", resources);
         return NULL;
@@ -233,7 +274,7 @@ static char *guid_problem(const char *resources, const char *guid) {
                                                                end[-1] == '\r'); end--)
         end[-1] = '\0';
     if (guid == NULL || strcmp(guid, recorded) != 0) {
-        if (asprintf(&problem, "the GUID \"%.80s\" given at fmi2Instantiate is not this FMU's "
+        if (asprintf(&problem, "the GUID \"%.80s\" given at " CALL_INSTANTIATE " is not this FMU's "
                      "(\"%s\", in its modelDescription.xml): the host mixed up two FMUs",
                      guid ? guid : "(none)", recorded) < 0)
             problem = NULL;
@@ -277,7 +318,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     self->forwarded.logger = forward_log;
     self->forwarded.componentEnvironment = self;
     self->logging_on = loggingOn;
-    resources = cosim_resource_folder(location, why, sizeof why);
+    resources = RESOURCE_FOLDER(location, why, sizeof why);
     if (resources == NULL) goto refused;
     refusal = cosim_ensure_python(resources, &record);
     if (refusal == NULL) refusal = cosim_prepare(resources, record ? record : "");
@@ -369,7 +410,7 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
     size_t k;
     if (self == NULL) return fmi2Error;
     if (n > 0 && categories == NULL) {
-        say(&self->host, self->name, fmi2Error, "fmi2SetDebugLogging: %zu categories, no list", n);
+        say(&self->host, self->name, fmi2Error, CALL_DEBUG_LOGGING ": %zu categories, no list", n);
         return fmi2Error;
     }
     if (n > 0 && (copies = calloc(n, sizeof *copies)) == NULL) return fmi2Error;
@@ -464,13 +505,13 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     fmi2Status status;
     if (self == NULL || state == NULL) return fmi2Error;
     if (*state != NULL && !cosim_find_state(&self->states, *state))
-        return refuse_state(self, "fmi2GetFMUstate", *state);
+        return refuse_state(self, CALL_GET_STATE, *state);
     status = inner_fmi2GetFMUstate(c, &inner_state);
     if (status >= fmi2Error) {
         if (inner_state != NULL) free_inner_state(self, inner_state);
         return status;
     }
-    return hand_out(self, state, inner_state, "fmi2GetFMUstate");
+    return hand_out(self, state, inner_state, CALL_GET_STATE);
 }
 
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
@@ -478,7 +519,7 @@ EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     CosimState *found;
     if (self == NULL) return fmi2Error;
     if ((found = cosim_find_state(&self->states, state)) == NULL)
-        return refuse_state(self, "fmi2SetFMUstate", state);
+        return refuse_state(self, CALL_SET_STATE, state);
     return inner_fmi2SetFMUstate(c, found->inner);
 }
 
@@ -489,7 +530,7 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     if (self == NULL) return fmi2Error;
     if (state == NULL || *state == NULL) return fmi2OK;
     if ((found = cosim_find_state(&self->states, *state)) == NULL)
-        return refuse_state(self, "fmi2FreeFMUstate", *state);
+        return refuse_state(self, CALL_FREE_STATE, *state);
     status = free_inner_state(self, found->inner);
     cosim_forget_state(&self->states, found);
     *state = NULL;
@@ -503,7 +544,7 @@ EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state
     CosimState *found;
     if (self == NULL || size == NULL) return fmi2Error;
     if ((found = cosim_find_state(&self->states, state)) == NULL)
-        return refuse_state(self, "fmi2SerializedFMUstateSize", state);
+        return refuse_state(self, CALL_STATE_SIZE, state);
     return inner_fmi2SerializedFMUstateSize(c, found->inner, size);
 }
 
@@ -513,7 +554,7 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi
     CosimState *found;
     if (self == NULL || (bytes == NULL && size > 0)) return fmi2Error;
     if ((found = cosim_find_state(&self->states, state)) == NULL)
-        return refuse_state(self, "fmi2SerializeFMUstate", state);
+        return refuse_state(self, CALL_SERIALIZE, state);
     return inner_fmi2SerializeFMUstate(c, found->inner, bytes, size);
 }
 
@@ -524,11 +565,11 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[
     fmi2Status status;
     if (self == NULL || state == NULL || (bytes == NULL && size > 0)) return fmi2Error;
     if (*state != NULL && !cosim_find_state(&self->states, *state))
-        return refuse_state(self, "fmi2DeSerializeFMUstate", *state);
+        return refuse_state(self, CALL_DESERIALIZE, *state);
     status = inner_fmi2DeSerializeFMUstate(c, bytes, size, &inner_state);
     if (status >= fmi2Error) { /* refused bytes: the bridge said why */
         if (inner_state != NULL) free_inner_state(self, inner_state);
         return status; /* *state as it was: NULL, or the caller's state, unchanged */
     }
-    return hand_out(self, state, inner_state, "fmi2DeSerializeFMUstate");
+    return hand_out(self, state, inner_state, CALL_DESERIALIZE);
 }

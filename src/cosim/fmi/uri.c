@@ -50,6 +50,15 @@ static int valid_utf8(const unsigned char *s) {
     return 1;
 }
 
+/* The folder (malloc'd, taken), if its name is UTF-8 text; else NULL with the reason. */
+static char *utf8_folder(char *folder, char *why, size_t size) {
+    if (valid_utf8((const unsigned char *)folder)) return folder;
+    snprintf(why, size, "the resource folder \"%s\" is not UTF-8 text, which Python needs",
+             folder);
+    free(folder);
+    return NULL;
+}
+
 static void trim_slashes(char *path) {
     size_t n = strlen(path);
     while (n > 1 && path[n - 1] == '/') path[--n] = '\0';
@@ -106,13 +115,31 @@ char *cosim_resource_folder(const char *uri, char *why, size_t size) {
     free(decoded);
     return NULL;
 found:
-    if (!valid_utf8((const unsigned char *)decoded)) {
-        snprintf(why, size, "the resource folder \"%s\" is not UTF-8 text, which Python needs",
-                 decoded);
-        free(decoded);
+    return utf8_folder(decoded, why, size);
+}
+
+/* FMI 3's resourcePath: the folder's absolute native path (with a trailing '/'), no URI. */
+char *cosim_resource_path(const char *path, char *why, size_t size) {
+    char *folder;
+    if (path == NULL || *path == '\0') {
+        snprintf(why, size, "no resourcePath was given (the FMU runs from its resources)");
         return NULL;
     }
-    return decoded;
+    if (*path != '/') {
+        snprintf(why, size, "resourcePath \"%s\" is not an absolute path", path);
+        return NULL;
+    }
+    if ((folder = strdup(path)) == NULL) {
+        snprintf(why, size, "out of memory");
+        return NULL;
+    }
+    trim_slashes(folder);
+    if (!cosim_is_folder(folder)) {
+        snprintf(why, size, "resourcePath \"%s\" names no folder", path);
+        free(folder);
+        return NULL;
+    }
+    return utf8_folder(folder, why, size);
 }
 
 /* The path to give pythonfmu, which turns every "%20" into a space: the folder itself, or

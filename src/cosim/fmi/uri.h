@@ -10,6 +10,10 @@
  * else: another host, a relative path, a bad escape, a folder that is not there. */
 char *cosim_resource_folder(const char *uri, char *why, size_t size);
 
+/* FMI 3's resourcePath (a native absolute path to a folder): the folder, or NULL with the
+ * reason in `why` (not absolute, no folder there, not UTF-8). */
+char *cosim_resource_path(const char *path, char *why, size_t size);
+
 /* The path to give pythonfmu's binary, which turns every "%20" into a space: the folder,
  * or the same folder through /proc/self/fd/N (*handle: N, to close with the instance). */
 char *cosim_path_for_pythonfmu(const char *folder, int *handle);

@@ -1,0 +1,495 @@
+/* FMI 3.0 co-simulation entry library of the project's FMUs: the FMI 3 face of the same C
+ * layer as the FMI 2 one (docs/fmi3.md).
+ *
+ * This library is status_shim.c compiled with COSIM_FMI3 and its fmi2 functions hidden
+ * (EXPORT empty), plus this file, which maps each FMI 3 call onto them. So an FMI 3
+ * instance is the FMI 2 face's instance: the same resource handling (FMI 3's resourcePath
+ * is a native path, checked by uri.c), Python started or found the same way, the same GUID
+ * check (instantiationToken is the GUID), the same bridge (cosim_bridge.so) and slave, the
+ * same state machine (the slave's), the same FMU-state registry and serialization format,
+ * failures returned in-band. Only what FMI 3 says differently is here:
+ *
+ * - fmi3EnterInitializationMode carries the experiment: fmi2SetupExperiment then
+ *   fmi2EnterInitializationMode (the slave refuses either out of turn);
+ * - fmi3DoStep's outputs: no event handling, no early return (the model description says
+ *   hasEventMode and mightReturnEarlyFromDoStep false), terminateSimulation only with a
+ *   discarded step that asks for it, lastSuccessfulTime t + h after a step, else t;
+ * - Float64, Int32 and Boolean values are FMI 2's Real, Integer and Boolean (fmi3Boolean
+ *   is a C bool, converted); every variable is a scalar, so nValues must equal nvr;
+ * - what these FMUs do not have (other types, clocks, Event Mode, Configuration Mode,
+ *   derivatives, intermediate variables) is fmi3Error with a message naming the call;
+ * - messages are plain text (FMI 3's logMessage takes no format), errors always sent.
+ *
+ * Nothing is written to the host's stdout or stderr.
+ */
+#define _GNU_SOURCE
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2.h"
+#include "fmi3.h"
+
+/* The FMI 2 face (status_shim.c), hidden in this library */
+fmi2Component fmi2Instantiate(fmi2String, fmi2Type, fmi2String, fmi2String,
+                              const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
+void fmi2FreeInstance(fmi2Component);
+fmi2Status fmi2SetDebugLogging(fmi2Component, fmi2Boolean, size_t, const fmi2String[]);
+fmi2Status fmi2SetupExperiment(fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean,
+                               fmi2Real);
+fmi2Status fmi2EnterInitializationMode(fmi2Component);
+fmi2Status fmi2ExitInitializationMode(fmi2Component);
+fmi2Status fmi2Terminate(fmi2Component);
+fmi2Status fmi2Reset(fmi2Component);
+fmi2Status fmi2GetReal(fmi2Component, const fmi2ValueReference[], size_t, fmi2Real[]);
+fmi2Status fmi2GetInteger(fmi2Component, const fmi2ValueReference[], size_t, fmi2Integer[]);
+fmi2Status fmi2GetBoolean(fmi2Component, const fmi2ValueReference[], size_t, fmi2Boolean[]);
+fmi2Status fmi2SetReal(fmi2Component, const fmi2ValueReference[], size_t, const fmi2Real[]);
+fmi2Status fmi2SetInteger(fmi2Component, const fmi2ValueReference[], size_t,
+                          const fmi2Integer[]);
+fmi2Status fmi2SetBoolean(fmi2Component, const fmi2ValueReference[], size_t,
+                          const fmi2Boolean[]);
+fmi2Status fmi2DoStep(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
+fmi2Status fmi2GetBooleanStatus(fmi2Component, const fmi2StatusKind, fmi2Boolean *);
+fmi2Status fmi2GetFMUstate(fmi2Component, fmi2FMUstate *);
+fmi2Status fmi2SetFMUstate(fmi2Component, fmi2FMUstate);
+fmi2Status fmi2FreeFMUstate(fmi2Component, fmi2FMUstate *);
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component, fmi2FMUstate, size_t *);
+fmi2Status fmi2SerializeFMUstate(fmi2Component, fmi2FMUstate, fmi2Byte[], size_t);
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component, const fmi2Byte[], size_t, fmi2FMUstate *);
+
+typedef struct {
+    fmi2Component inner; /* the FMI 2 face's instance */
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log; /* may be NULL: the host wants no messages */
+    fmi2CallbackFunctions callbacks; /* given to the FMI 2 face: its logger is relay() */
+} Face;
+
+/* fmi2Status and fmi3Status number OK, Warning, Discard, Error and Fatal alike */
+#define AS3(status) ((fmi3Status)(status))
+
+/* The FMI 2 face's messages (plain text in this library, COSIM_FMI3), to the host. */
+static void relay(fmi2ComponentEnvironment environment, fmi2String name, fmi2Status status,
+                  fmi2String category, fmi2String message, ...) {
+    Face *face = environment;
+    (void)name;
+    if (face != NULL && face->log != NULL)
+        face->log(face->environment, AS3(status), category ? category : "logAll",
+                  message ? message : "");
+}
+
+/* A refusal of this face: one message, sent whatever the logging flag. */
+static fmi3Status refuse(const Face *face, const char *format, ...) {
+    char text[1024];
+    va_list args;
+    if (face == NULL || face->log == NULL) return fmi3Error;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    face->log(face->environment, fmi3Error, "logStatusError", text);
+    return fmi3Error;
+}
+
+#define FACE(instance) ((Face *)(instance))
+
+/* ---- version, logging, instances ------------------------------------------------------- */
+
+EXPORT3 const char *fmi3GetVersion(void) { return "3.0"; }
+
+EXPORT3 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn,
+                                       size_t nCategories, const fmi3String categories[]) {
+    if (instance == NULL) return fmi3Error;
+    return AS3(fmi2SetDebugLogging(FACE(instance)->inner, loggingOn, nCategories, categories));
+}
+
+EXPORT3 fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+    Face *face = calloc(1, sizeof *face);
+    (void)earlyReturnAllowed; /* allowed or not, these FMUs never return early */
+    (void)requiredIntermediateVariables;
+    (void)intermediateUpdate; /* providesIntermediateUpdate is false */
+    if (face == NULL) return NULL;
+    face->environment = instanceEnvironment;
+    face->log = logMessage;
+    face->callbacks.logger = relay;
+    face->callbacks.allocateMemory = calloc;
+    face->callbacks.freeMemory = free;
+    face->callbacks.componentEnvironment = face;
+    if (eventModeUsed) {
+        refuse(face, "cosim FMU: fmi3InstantiateCoSimulation with eventModeUsed: this FMU "
+               "has no Event Mode (hasEventMode is false in its modelDescription.xml)");
+    } else if (nRequiredIntermediateVariables > 0) {
+        refuse(face, "cosim FMU: fmi3InstantiateCoSimulation: %zu required intermediate "
+               "variables, but this FMU has none", nRequiredIntermediateVariables);
+    } else {
+        face->inner = fmi2Instantiate(instanceName, fmi2CoSimulation, instantiationToken,
+                                      resourcePath, &face->callbacks, visible, loggingOn);
+    }
+    if (face->inner == NULL) { /* the FMI 2 face said why */
+        free(face);
+        return NULL;
+    }
+    return face;
+}
+
+EXPORT3 void fmi3FreeInstance(fmi3Instance instance) {
+    if (instance == NULL) return;
+    fmi2FreeInstance(FACE(instance)->inner);
+    free(instance);
+}
+
+/* ---- the state machine ----------------------------------------------------------------- */
+
+EXPORT3 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance,
+                                               fmi3Boolean toleranceDefined,
+                                               fmi3Float64 tolerance, fmi3Float64 startTime,
+                                               fmi3Boolean stopTimeDefined,
+                                               fmi3Float64 stopTime) {
+    fmi2Status status;
+    if (instance == NULL) return fmi3Error;
+    status = fmi2SetupExperiment(FACE(instance)->inner, toleranceDefined, tolerance,
+                                 startTime, stopTimeDefined, stopTime);
+    if (status >= fmi2Error) return AS3(status);
+    return AS3(fmi2EnterInitializationMode(FACE(instance)->inner));
+}
+
+EXPORT3 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    return instance ? AS3(fmi2ExitInitializationMode(FACE(instance)->inner)) : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3Terminate(fmi3Instance instance) {
+    return instance ? AS3(fmi2Terminate(FACE(instance)->inner)) : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3Reset(fmi3Instance instance) {
+    return instance ? AS3(fmi2Reset(FACE(instance)->inner)) : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                              fmi3Float64 communicationStepSize,
+                              fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                              fmi3Boolean *eventHandlingNeeded,
+                              fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                              fmi3Float64 *lastSuccessfulTime) {
+    fmi2Status status;
+    fmi2Boolean terminate = fmi2False;
+    if (instance == NULL) return fmi3Error;
+    if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime)
+        return refuse(FACE(instance), "fmi3DoStep: an output argument is NULL");
+    status = fmi2DoStep(FACE(instance)->inner, currentCommunicationPoint,
+                        communicationStepSize, noSetFMUStatePriorToCurrentPoint);
+    if (status == fmi2Discard)
+        fmi2GetBooleanStatus(FACE(instance)->inner, fmi2Terminated, &terminate);
+    *eventHandlingNeeded = fmi3False;
+    *earlyReturn = fmi3False;
+    *terminateSimulation = terminate != fmi2False;
+    /* as the slave's time: t + h in double, or unchanged for a step not taken */
+    *lastSuccessfulTime = status <= fmi2Warning
+                              ? currentCommunicationPoint + communicationStepSize
+                              : currentCommunicationPoint;
+    return AS3(status);
+}
+
+/* What FMI 3 has and these FMUs do not: fmi3Error and why. */
+#define NOT_USED(NAME, PARAMS, WHY)                                                         \
+    EXPORT3 fmi3Status NAME PARAMS {                                                        \
+        return instance ? refuse(FACE(instance), #NAME ": " WHY) : fmi3Error;               \
+    }
+#define NO_EVENT_MODE "this FMU has no Event Mode (hasEventMode is false)"
+
+NOT_USED(fmi3EnterConfigurationMode, (fmi3Instance instance),
+         "this FMU has no structural parameters: Configuration Mode is not used")
+NOT_USED(fmi3ExitConfigurationMode, (fmi3Instance instance),
+         "this FMU has no structural parameters: Configuration Mode is not used")
+NOT_USED(fmi3EnterEventMode, (fmi3Instance instance), NO_EVENT_MODE)
+NOT_USED(fmi3EnterStepMode, (fmi3Instance instance),
+         "only in Event Mode, and " NO_EVENT_MODE ": it is in Step Mode after "
+         "fmi3ExitInitializationMode")
+NOT_USED(fmi3EvaluateDiscreteStates, (fmi3Instance instance), NO_EVENT_MODE)
+NOT_USED(fmi3UpdateDiscreteStates,
+         (fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+          fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+          fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+          fmi3Float64 *nextEventTime), NO_EVENT_MODE)
+
+/* ---- values ---------------------------------------------------------------------------- */
+
+/* Every variable is a scalar: one value per value reference. */
+static int scalars(const Face *face, const char *call, const fmi3ValueReference vr[],
+                   size_t nvr, const void *values, size_t nValues) {
+    if (nValues != nvr) {
+        refuse(face, "%s: %zu values for %zu value references (this FMU's variables are "
+               "scalars)", call, nValues, nvr);
+        return 0;
+    }
+    if (nvr > 0 && (vr == NULL || values == NULL)) {
+        refuse(face, "%s: no array of value references or values", call);
+        return 0;
+    }
+    return 1;
+}
+
+EXPORT3 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, fmi3Float64 values[], size_t nValues) {
+    if (instance == NULL) return fmi3Error;
+    if (!scalars(FACE(instance), "fmi3GetFloat64", vr, nvr, values, nValues)) return fmi3Error;
+    return AS3(fmi2GetReal(FACE(instance)->inner, vr, nvr, values));
+}
+
+EXPORT3 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, const fmi3Float64 values[], size_t nValues) {
+    if (instance == NULL) return fmi3Error;
+    if (!scalars(FACE(instance), "fmi3SetFloat64", vr, nvr, values, nValues)) return fmi3Error;
+    return AS3(fmi2SetReal(FACE(instance)->inner, vr, nvr, values));
+}
+
+/* fmi3Int32 is fmi2Integer (int, 32 bits here) */
+_Static_assert(sizeof(fmi3Int32) == sizeof(fmi2Integer), "Int32 is FMI 2's Integer");
+
+EXPORT3 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, fmi3Int32 values[], size_t nValues) {
+    if (instance == NULL) return fmi3Error;
+    if (!scalars(FACE(instance), "fmi3GetInt32", vr, nvr, values, nValues)) return fmi3Error;
+    return AS3(fmi2GetInteger(FACE(instance)->inner, vr, nvr, (fmi2Integer *)values));
+}
+
+EXPORT3 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, const fmi3Int32 values[], size_t nValues) {
+    if (instance == NULL) return fmi3Error;
+    if (!scalars(FACE(instance), "fmi3SetInt32", vr, nvr, values, nValues)) return fmi3Error;
+    return AS3(fmi2SetInteger(FACE(instance)->inner, vr, nvr, (const fmi2Integer *)values));
+}
+
+/* fmi3Boolean is a C bool, fmi2Boolean an int: converted through a buffer */
+EXPORT3 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, fmi3Boolean values[], size_t nValues) {
+    fmi2Boolean *ints;
+    fmi2Status status;
+    size_t k;
+    if (instance == NULL) return fmi3Error;
+    if (!scalars(FACE(instance), "fmi3GetBoolean", vr, nvr, values, nValues)) return fmi3Error;
+    if ((ints = calloc(nvr + 1, sizeof *ints)) == NULL)
+        return refuse(FACE(instance), "fmi3GetBoolean: out of memory");
+    status = fmi2GetBoolean(FACE(instance)->inner, vr, nvr, ints);
+    if (status <= fmi2Warning)
+        for (k = 0; k < nvr; k++) values[k] = ints[k] != fmi2False;
+    free(ints);
+    return AS3(status);
+}
+
+EXPORT3 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, const fmi3Boolean values[], size_t nValues) {
+    fmi2Boolean *ints;
+    fmi2Status status;
+    size_t k;
+    if (instance == NULL) return fmi3Error;
+    if (!scalars(FACE(instance), "fmi3SetBoolean", vr, nvr, values, nValues)) return fmi3Error;
+    if ((ints = calloc(nvr + 1, sizeof *ints)) == NULL)
+        return refuse(FACE(instance), "fmi3SetBoolean: out of memory");
+    for (k = 0; k < nvr; k++) ints[k] = values[k] ? fmi2True : fmi2False;
+    status = fmi2SetBoolean(FACE(instance)->inner, vr, nvr, ints);
+    free(ints);
+    return AS3(status);
+}
+
+/* A type this FMU has no variable of: nothing asked is fmi3OK, any reference fmi3Error. */
+static fmi3Status no_such_type(fmi3Instance instance, const char *call, const char *type,
+                               const fmi3ValueReference vr[], size_t nvr) {
+    if (instance == NULL) return fmi3Error;
+    if (nvr == 0) return fmi3OK;
+    return refuse(FACE(instance), "%s: this FMU has no %s variables (value reference %u)",
+                  call, type, vr ? vr[0] : 0u);
+}
+
+#define NO_TYPE(TYPE, CTYPE)                                                                \
+    EXPORT3 fmi3Status fmi3Get##TYPE(fmi3Instance instance, const fmi3ValueReference vr[],  \
+                                     size_t nvr, CTYPE values[], size_t nValues) {          \
+        (void)values, (void)nValues;                                                        \
+        return no_such_type(instance, "fmi3Get" #TYPE, #TYPE, vr, nvr);                     \
+    }                                                                                       \
+    EXPORT3 fmi3Status fmi3Set##TYPE(fmi3Instance instance, const fmi3ValueReference vr[],  \
+                                     size_t nvr, const CTYPE values[], size_t nValues) {    \
+        (void)values, (void)nValues;                                                        \
+        return no_such_type(instance, "fmi3Set" #TYPE, #TYPE, vr, nvr);                     \
+    }
+
+NO_TYPE(Float32, fmi3Float32)
+NO_TYPE(Int8, fmi3Int8)
+NO_TYPE(UInt8, fmi3UInt8)
+NO_TYPE(Int16, fmi3Int16)
+NO_TYPE(UInt16, fmi3UInt16)
+NO_TYPE(UInt32, fmi3UInt32)
+NO_TYPE(Int64, fmi3Int64)
+NO_TYPE(UInt64, fmi3UInt64)
+NO_TYPE(String, fmi3String)
+
+EXPORT3 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[],
+                                 size_t nvr, size_t valueSizes[], fmi3Binary values[],
+                                 size_t nValues) {
+    (void)valueSizes, (void)values, (void)nValues;
+    return no_such_type(instance, "fmi3GetBinary", "Binary", vr, nvr);
+}
+
+EXPORT3 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[],
+                                 size_t nvr, const size_t valueSizes[],
+                                 const fmi3Binary values[], size_t nValues) {
+    (void)valueSizes, (void)values, (void)nValues;
+    return no_such_type(instance, "fmi3SetBinary", "Binary", vr, nvr);
+}
+
+EXPORT3 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, fmi3Clock values[]) {
+    (void)values;
+    return no_such_type(instance, "fmi3GetClock", "Clock", vr, nvr);
+}
+
+EXPORT3 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, const fmi3Clock values[]) {
+    (void)values;
+    return no_such_type(instance, "fmi3SetClock", "Clock", vr, nvr);
+}
+
+#define NO_CLOCKS "this FMU has no clocks"
+NOT_USED(fmi3GetIntervalDecimal, (fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]), NO_CLOCKS)
+NOT_USED(fmi3GetIntervalFraction, (fmi3Instance instance, const fmi3ValueReference vr[],
+                                   size_t nvr, fmi3UInt64 counters[],
+                                   fmi3UInt64 resolutions[],
+                                   fmi3IntervalQualifier qualifiers[]), NO_CLOCKS)
+NOT_USED(fmi3GetShiftDecimal, (fmi3Instance instance, const fmi3ValueReference vr[],
+                               size_t nvr, fmi3Float64 shifts[]), NO_CLOCKS)
+NOT_USED(fmi3GetShiftFraction, (fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, fmi3UInt64 counters[], fmi3UInt64 resolutions[]),
+         NO_CLOCKS)
+NOT_USED(fmi3SetIntervalDecimal, (fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, const fmi3Float64 intervals[]), NO_CLOCKS)
+NOT_USED(fmi3SetIntervalFraction, (fmi3Instance instance, const fmi3ValueReference vr[],
+                                   size_t nvr, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[]), NO_CLOCKS)
+NOT_USED(fmi3SetShiftDecimal, (fmi3Instance instance, const fmi3ValueReference vr[],
+                               size_t nvr, const fmi3Float64 shifts[]), NO_CLOCKS)
+NOT_USED(fmi3SetShiftFraction, (fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[]), NO_CLOCKS)
+
+/* ---- dependencies and derivatives: in the model description only ------------------------ */
+
+#define NO_DERIVATIVES "this FMU provides no derivatives"
+NOT_USED(fmi3GetNumberOfVariableDependencies,
+         (fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies),
+         "not provided: the modelDescription.xml's ModelStructure lists the dependencies")
+NOT_USED(fmi3GetVariableDependencies,
+         (fmi3Instance instance, fmi3ValueReference dependent,
+          size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+          size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
+          size_t nDependencies),
+         "not provided: the modelDescription.xml's ModelStructure lists the dependencies")
+NOT_USED(fmi3GetDirectionalDerivative,
+         (fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+          const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+          size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity), NO_DERIVATIVES)
+NOT_USED(fmi3GetAdjointDerivative,
+         (fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+          const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+          size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity), NO_DERIVATIVES)
+NOT_USED(fmi3GetOutputDerivatives,
+         (fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+          const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues), NO_DERIVATIVES)
+
+/* ---- FMU states: the FMI 2 face's registry and serialization ---------------------------- */
+
+EXPORT3 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    return instance ? AS3(fmi2GetFMUstate(FACE(instance)->inner, state)) : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
+    return instance ? AS3(fmi2SetFMUstate(FACE(instance)->inner, state)) : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    return instance ? AS3(fmi2FreeFMUstate(FACE(instance)->inner, state)) : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState state,
+                                              size_t *size) {
+    return instance ? AS3(fmi2SerializedFMUstateSize(FACE(instance)->inner, state, size))
+                    : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState state,
+                                         fmi3Byte serializedState[], size_t size) {
+    return instance ? AS3(fmi2SerializeFMUstate(FACE(instance)->inner, state,
+                                                (fmi2Byte *)serializedState, size))
+                    : fmi3Error;
+}
+
+EXPORT3 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance,
+                                           const fmi3Byte serializedState[], size_t size,
+                                           fmi3FMUState *state) {
+    return instance ? AS3(fmi2DeSerializeFMUstate(FACE(instance)->inner,
+                                                  (const fmi2Byte *)serializedState, size,
+                                                  state))
+                    : fmi3Error;
+}
+
+/* ---- Model Exchange and Scheduled Execution: not these FMUs' interface types ------------
+ * Exported all the same: importers (FMPy) resolve every FMI 3 function when they load. */
+
+#define CO_SIMULATION_ONLY "this FMU is for co-simulation only"
+
+static fmi3Instance not_co_simulation(fmi3InstanceEnvironment environment,
+                                      fmi3LogMessageCallback logMessage, const char *call) {
+    if (logMessage != NULL)
+        logMessage(environment, fmi3Error, "logStatusError", call);
+    return NULL;
+}
+
+EXPORT3 fmi3Instance fmi3InstantiateModelExchange(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible;
+    (void)loggingOn;
+    return not_co_simulation(instanceEnvironment, logMessage,
+                             "fmi3InstantiateModelExchange: " CO_SIMULATION_ONLY);
+}
+
+EXPORT3 fmi3Instance fmi3InstantiateScheduledExecution(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, void (*clockUpdate)(fmi3InstanceEnvironment),
+    void (*lockPreemption)(void), void (*unlockPreemption)(void)) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible;
+    (void)loggingOn, (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
+    return not_co_simulation(instanceEnvironment, logMessage,
+                             "fmi3InstantiateScheduledExecution: " CO_SIMULATION_ONLY);
+}
+
+NOT_USED(fmi3ActivateModelPartition, (fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime), CO_SIMULATION_ONLY)
+NOT_USED(fmi3EnterContinuousTimeMode, (fmi3Instance instance), CO_SIMULATION_ONLY)
+NOT_USED(fmi3CompletedIntegratorStep, (fmi3Instance instance,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode,
+                                       fmi3Boolean *terminateSimulation), CO_SIMULATION_ONLY)
+NOT_USED(fmi3SetTime, (fmi3Instance instance, fmi3Float64 time), CO_SIMULATION_ONLY)
+NOT_USED(fmi3SetContinuousStates, (fmi3Instance instance, const fmi3Float64 states[],
+                                   size_t nStates), CO_SIMULATION_ONLY)
+NOT_USED(fmi3GetContinuousStateDerivatives, (fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nStates), CO_SIMULATION_ONLY)
+NOT_USED(fmi3GetEventIndicators, (fmi3Instance instance, fmi3Float64 eventIndicators[],
+                                  size_t nEventIndicators), CO_SIMULATION_ONLY)
+NOT_USED(fmi3GetContinuousStates, (fmi3Instance instance, fmi3Float64 states[],
+                                   size_t nStates), CO_SIMULATION_ONLY)
+NOT_USED(fmi3GetNominalsOfContinuousStates, (fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nStates), CO_SIMULATION_ONLY)
+NOT_USED(fmi3GetNumberOfEventIndicators, (fmi3Instance instance, size_t *nEventIndicators),
+         CO_SIMULATION_ONLY)
+NOT_USED(fmi3GetNumberOfContinuousStates, (fmi3Instance instance, size_t *nStates),
+         CO_SIMULATION_ONLY)

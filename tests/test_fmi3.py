@@ -1,0 +1,322 @@
+"""The FMI 3.0 twins (issue 19, docs/fmi3.md): each FMU's FMI 3 co-simulation face gives
+its FMI 2 twin's numbers to the bit, validates, keeps FMI 3.0's state machine (a call out
+of turn is fmi3Error with a message), round-trips FMU states bit for bit in the trust
+issue's format (an FMI 3 state's bytes restore the FMI 2 twin too), and refuses bad values
+with fmi3Error and a message."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+import pytest
+from conftest import FMU_DIR, fmu_path
+from fmi_contract import CASES, ERROR, NAMES, OK
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+from fmpy.validation import validate_fmu
+from test_trust_boundary import bare_venv, last_json, run_python  # noqa: F401 (a fixture)
+
+from cosim.fmi import build
+
+STEPS = 50
+# Parameters that make an FMU's outputs move where its inputs alone do not (defaults: 0)
+MOVING = {"AttitudeRamp": {"rate": 1e-3, "amplitude": 2e-3, "frequency": 0.5}}
+
+
+def fmu3_path(name: str) -> Path:
+    path = FMU_DIR / build.FMI3_FOLDER / f"{name}.fmu"
+    if not path.exists():
+        pytest.fail(f"{path} is missing: run `make fmus` (make test does)")
+    return path
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def twin_runs(name: str, values: dict[str, float] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """simulate_fmu on both twins, the same start values (the case's unless `values`)."""
+    case = CASES[name]
+    if values is None:
+        values = case.inputs | MOVING.get(name, {})
+    kwargs = dict(stop_time=STEPS * case.step, output_interval=case.step,
+                  start_values=values)
+    return (simulate_fmu(str(fmu_path(name)), **kwargs),
+            simulate_fmu(str(fmu3_path(name)), **kwargs))
+
+
+# ---- the twin's numbers -------------------------------------------------------------------
+@pytest.mark.parametrize("name", NAMES)
+def test_the_fmi3_twin_gives_the_fmi2_numbers_to_the_bit(name):
+    fmi2, fmi3 = twin_runs(name)
+    assert fmi2.dtype.names == fmi3.dtype.names
+    assert len(fmi3) == STEPS + 1
+    for column in fmi2.dtype.names:
+        assert same_bits(fmi2[column], fmi3[column]), column
+    # not a comparison of zeros: the inputs (or the ramp) drive some output
+    assert any(np.any(fmi3[c] != 0) for c in fmi3.dtype.names[1:]), "all outputs zero"
+
+
+def test_a_parameter_changes_both_twins_alike():
+    fmi2, fmi3 = twin_runs("BoomMode", {"drive_torque": 0.01, "damping": 0.05})
+    assert same_bits(fmi2["tip_displacement"], fmi3["tip_displacement"])
+    default, _ = twin_runs("BoomMode")
+    assert not same_bits(default["tip_displacement"], fmi3["tip_displacement"])
+
+
+# ---- the model description ----------------------------------------------------------------
+@pytest.mark.parametrize("name", NAMES)
+def test_the_fmi3_twin_validates_and_describes_the_same_variables(name):
+    assert validate_fmu(str(fmu3_path(name))) == []
+    md2, md3 = (read_model_description(str(p)) for p in (fmu_path(name), fmu3_path(name)))
+    assert md3.fmiVersion == "3.0"
+    assert md3.instantiationToken == md2.guid
+    with zipfile.ZipFile(fmu3_path(name)) as archive:
+        cs = ElementTree.fromstring(archive.read("modelDescription.xml")).find("CoSimulation")
+    assert cs.get("canGetAndSetFMUState") == cs.get("canSerializeFMUState") == "true"
+    assert cs.get("hasEventMode") == cs.get("mightReturnEarlyFromDoStep") == "false"
+    assert cs.get("modelIdentifier") == name
+    types = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+    def signature(v, kind):
+        return (v.name, v.valueReference, kind, v.causality, v.variability, v.initial,
+                v.start, v.unit, v.displayUnit, v.description)
+    variables = [v for v in md3.modelVariables if v.causality != "independent"]
+    assert [signature(v, v.type) for v in variables] == [
+        signature(v, types[v.type]) for v in md2.modelVariables]
+    (time,) = [v for v in md3.modelVariables if v.causality == "independent"]
+    assert (time.name, time.unit, time.type) == ("time", "s", "Float64")
+    assert [u.name for u in md3.unitDefinitions] == sorted(
+        {u.name for u in md2.unitDefinitions} | {"s"})
+
+    def structure(unknowns):
+        return [(u.variable.valueReference, sorted(d.valueReference for d in u.dependencies))
+                for u in unknowns]
+    assert structure(md3.outputs) == structure(md2.outputs)
+    assert structure(md3.initialUnknowns) == structure(md2.initialUnknowns)
+
+
+def test_the_fmi3_archive_holds_the_fmi2_resources_and_only_its_own_binaries():
+    with zipfile.ZipFile(fmu_path("RfSensor")) as two, zipfile.ZipFile(
+            fmu3_path("RfSensor")) as three:
+        resources = sorted(n for n in two.namelist() if n.startswith("resources/"))
+        assert sorted(n for n in three.namelist() if n.startswith("resources/")) == resources
+        for member in resources:
+            assert two.read(member) == three.read(member), member
+        assert sorted(n for n in three.namelist() if n.startswith("binaries/")) == [
+            "binaries/x86_64-linux/RfSensor.so", "binaries/x86_64-linux/cosim_bridge.so"]
+        assert three.read("binaries/x86_64-linux/cosim_bridge.so") == two.read(
+            "binaries/linux64/cosim_bridge.so")
+        assert ElementTree.fromstring(three.read("modelDescription.xml")).get(
+            "fmiVersion") == "3.0"
+
+
+# ---- an instance, driven call by call -----------------------------------------------------
+class Instance3:
+    """An FMU3Slave whose calls return the status, and its log."""
+
+    def __init__(self, name: str, folder: str | None = None, **instantiate):
+        self.folder = folder or extract(str(fmu3_path(name)))
+        self.md = read_model_description(self.folder)
+        self.log: list[tuple[int, str]] = []
+        self.slave = FMU3Slave(guid=self.md.instantiationToken, unzipDirectory=self.folder,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=name)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.slave.instantiate(logMessage=self.logger, **instantiate)
+
+    def logger(self, env, status, category, message):
+        self.log.append((status, message.decode()))
+
+    def call(self, method: str, *args) -> int:
+        try:
+            getattr(self.slave, method)(*args)
+        except FMICallException as error:
+            return error.status
+        return OK
+
+    def errors(self) -> list[str]:
+        return [message for status, message in self.log if status >= ERROR]
+
+    def initialize(self, start: float = 0.0, **values) -> None:
+        assert self.call("enterInitializationMode", None, start) == OK, self.errors()
+        for name, value in values.items():
+            assert self.call("setFloat64", [self.vr[name]], [value]) == OK, self.errors()
+        assert self.call("exitInitializationMode") == OK, self.errors()
+
+    def outputs(self) -> list[float]:
+        return self.slave.getFloat64([u.variable.valueReference for u in self.md.outputs
+                                      if u.variable.type == "Float64"])
+
+    def steps(self, t: float, h: float, n: int) -> tuple[float, list[list[float]]]:
+        rows = []
+        for _ in range(n):
+            flags = self.slave.doStep(t, h)
+            assert flags == (False, False, False, t + h)
+            t += h
+            rows.append(self.outputs())
+        return t, rows
+
+    def started(self, h: float, n: int) -> list[list[float]]:
+        """The outputs of n steps from t = 0 with the defaults."""
+        self.initialize()
+        return self.steps(0.0, h, n)[1]
+
+
+def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message():
+    fmu = Instance3("BoomMode")
+    h = CASES["BoomMode"].step
+    out_of_turn = [
+        ("doStep", 0.0, h),  # instantiated
+        ("exitInitializationMode",),
+        ("enterStepMode",),
+        ("enterEventMode",),
+        ("enterConfigurationMode",),
+        ("getFloat64", [fmu.vr["tip_displacement"]]),
+    ]
+    for call in out_of_turn:
+        seen = len(fmu.errors())
+        assert fmu.call(*call) == ERROR, call
+        assert len(fmu.errors()) == seen + 1, (call, fmu.errors())
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK
+    for call in [("enterInitializationMode", None, 0.0), ("doStep", 0.0, h), ("terminate",),
+                 ("enterStepMode",)]:
+        assert fmu.call(*call) == ERROR, call
+    assert fmu.call("exitInitializationMode") == OK
+    assert fmu.errors()[-1].startswith("fmi3EnterStepMode: only in Event Mode")
+    for call in [("exitInitializationMode",), ("enterInitializationMode", None, 0.0),
+                 ("doStep", 1.0, h), ("doStep", 0.0, -h), ("enterStepMode",),
+                 ("enterEventMode",), ("updateDiscreteStates",)]:
+        seen = len(fmu.errors())
+        assert fmu.call(*call) == ERROR, call
+        assert len(fmu.errors()) == seen + 1, (call, fmu.errors())
+    t, _ = fmu.steps(0.0, h, 3)
+    assert fmu.call("terminate") == OK
+    for call in [("doStep", t, h), ("terminate",), ("setFloat64", [fmu.vr["drive_torque"]],
+                                                    [0.1])]:
+        assert fmu.call(*call) == ERROR, call
+    assert fmu.call("getFloat64", [fmu.vr["tip_displacement"]]) == OK  # terminated: readable
+    assert fmu.call("reset") == OK  # back to instantiated, as new
+    fmu.initialize()
+    assert fmu.steps(0.0, h, 3)[1] == Instance3("BoomMode", fmu.folder).started(h, 3)
+    fmu.slave.freeInstance()
+
+
+def test_what_the_fmus_do_not_have_is_fmi3error_with_a_message():
+    fmu = Instance3("RfSensor")
+    fmu.initialize()
+    valid = fmu.vr["valid"]
+    lib = fmu.slave.dll
+    refs = (ctypes.c_uint32 * 1)(valid)
+    floats = (ctypes.c_float * 1)()
+    assert lib.fmi3GetFloat32(fmu.slave.component, refs, 1, floats, 1) == ERROR
+    assert "no Float32 variables" in fmu.errors()[-1]
+    assert lib.fmi3GetFloat32(fmu.slave.component, refs, 0, floats, 0) == OK  # nothing asked
+    doubles = (ctypes.c_double * 2)()
+    measured = (ctypes.c_uint32 * 1)(fmu.vr["measured_error"])
+    assert lib.fmi3GetFloat64(fmu.slave.component, measured, 1, doubles, 2) == ERROR
+    assert "scalars" in fmu.errors()[-1]
+    assert fmu.slave.getBoolean([valid]) in ([True], [False])
+    assert fmu.call("getFloat64", [valid]) == ERROR  # a Boolean's reference
+    assert fmu.call("getFloat64", [fmu.vr["time"]]) == ERROR  # the importer's clock
+    assert fmu.errors()[-1].endswith(f"no Real variable has value reference {fmu.vr['time']}")
+
+
+def test_event_mode_and_a_wrong_token_are_refused_at_instantiate():
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        Instance3("AttitudeRamp", eventModeUsed=True)
+    log = []
+    folder = extract(str(fmu3_path("AttitudeRamp")))
+    md = read_model_description(folder)
+    slave = FMU3Slave(guid="not-this-one", unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        slave.instantiate(logMessage=lambda env, status, cat, msg: log.append(msg.decode()))
+    assert len(log) == 1 and "fmi3InstantiateCoSimulation is not this FMU's" in log[0], log
+
+
+def test_a_nan_parameter_is_fmi3error_with_a_message_and_changes_nothing():
+    fmu = Instance3("PointingMechanism")
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK
+    parameter = next(v for v in fmu.md.modelVariables if v.causality == "parameter"
+                     and v.type == "Float64")
+    before = fmu.slave.getFloat64([parameter.valueReference])
+    assert fmu.call("setFloat64", [parameter.valueReference], [math.nan]) == ERROR
+    assert f"{parameter.name} = nan is not finite" in fmu.errors()[-1]
+    assert fmu.slave.getFloat64([parameter.valueReference]) == before
+    assert fmu.call("setInt32", [parameter.valueReference], [1]) == ERROR  # not an Int32
+    assert fmu.call("exitInitializationMode") == OK
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmu_states_round_trip_bit_for_bit_and_restore_the_fmi2_twin(name):
+    case = CASES[name]
+    fmu = Instance3(name)
+    fmu.initialize(**case.inputs)
+    t, _ = fmu.steps(0.0, case.step, 5)
+    state = fmu.slave.getFMUState()
+    data = fmu.slave.serializeFMUState(state)
+    _, ahead = fmu.steps(t, case.step, 5)
+    fmu.slave.setFMUState(state)
+    assert fmu.steps(t, case.step, 5)[1] == ahead
+    fmu.slave.freeFMUState(state)
+    assert fmu.call("setFMUState", state) == ERROR  # freed: never valid again
+    # the bytes into a new instance: the same continuation
+    other = Instance3(name, fmu.folder)
+    other.initialize()
+    restored = other.slave.deserializeFMUState(data)
+    other.slave.setFMUState(restored)
+    assert other.steps(t, case.step, 5)[1] == ahead
+    assert other.call("setFMUState", ctypes.c_void_p(0xDEADBEEF)) == ERROR
+    assert "not an FMU state this instance handed out" in other.errors()[-1]
+    # and into the FMI 2 twin: one format for both standards
+    folder2 = extract(str(fmu_path(name)))
+    md2 = read_model_description(folder2)
+    twin = FMU2Slave(guid=md2.guid, unzipDirectory=folder2,
+                     modelIdentifier=md2.coSimulation.modelIdentifier, instanceName=name)
+    twin.instantiate()
+    twin.setupExperiment(startTime=0.0)
+    twin.enterInitializationMode()
+    twin.exitInitializationMode()
+    twin.setFMUstate(twin.deSerializeFMUstate(data))
+    refs = [u.variable.valueReference for u in md2.outputs if u.variable.type == "Real"]
+    rows = []
+    for _ in range(5):
+        twin.doStep(t, case.step)
+        t += case.step
+        rows.append(twin.getReal(refs))
+    assert rows == ahead
+    for instance in (fmu.slave, other.slave, twin):
+        instance.freeInstance()
+
+
+# ---- a Python with fmpy and the requirements only -----------------------------------------
+TWINS_IN_A_BARE_VENV = """
+import json, sys
+from fmpy import simulate_fmu
+same = {}
+for name, two, three, step, inputs in json.loads(sys.argv[1]):
+    kwargs = dict(stop_time=20 * step, output_interval=step, start_values=inputs)
+    a, b = simulate_fmu(two, **kwargs), simulate_fmu(three, **kwargs)
+    same[name] = [len(b), a.dtype == b.dtype and a.tobytes() == b.tobytes()]
+print(json.dumps(same))
+"""
+
+
+def test_the_twins_agree_in_a_venv_with_fmpy_and_the_requirements_only(bare_venv):  # noqa: F811
+    plan = [(name, str(fmu_path(name)), str(fmu3_path(name)), CASES[name].step,
+             CASES[name].inputs) for name in NAMES]
+    script = TWINS_IN_A_BARE_VENV.replace("sys.argv[1]", repr(json.dumps(plan)))
+    result = last_json(run_python(script, python=str(bare_venv / "bin" / "python"),
+                                  timeout=600, env={"PATH": "/usr/bin:/bin",
+                                                    "HOME": str(Path.home())}))
+    assert result == {name: [21, True] for name in NAMES}
