@@ -227,8 +227,22 @@ def test_what_the_fmus_do_not_have_is_fmi3error_with_a_message():
     assert "scalars" in fmu.errors()[-1]
     assert fmu.slave.getBoolean([valid]) in ([True], [False])
     assert fmu.call("getFloat64", [valid]) == ERROR  # a Boolean's reference
-    assert fmu.call("getFloat64", [fmu.vr["time"]]) == ERROR  # the importer's clock
-    assert fmu.errors()[-1].endswith(f"no Real variable has value reference {fmu.vr['time']}")
+    assert fmu.call("setFloat64", [fmu.vr["time"]], [1.0]) == ERROR
+    assert "independent variable" in fmu.errors()[-1]
+
+
+def test_time_reads_as_the_communication_point_also_after_a_state_is_restored():
+    fmu = Instance3("AttitudeRamp")
+    time, attitude = fmu.vr["time"], fmu.vr["attitude"]
+    assert fmu.call("enterInitializationMode", None, 10.0) == OK
+    assert fmu.slave.getFloat64([time]) == [10.0]
+    assert fmu.call("exitInitializationMode") == OK
+    state = fmu.slave.getFMUState()
+    t, _ = fmu.steps(10.0, 0.25, 4)
+    values = fmu.slave.getFloat64([attitude, time, attitude])
+    assert values[1] == t == 11.0 and values[0] == values[2]
+    fmu.slave.setFMUState(state)
+    assert fmu.slave.getFloat64([time]) == [10.0]
 
 
 def test_event_mode_and_a_wrong_token_are_refused_at_instantiate():

@@ -716,3 +716,23 @@ EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, f
     (void)k, (void)v;
     return unsupported(c, "fmi2GetStringStatus");
 }
+
+/* The slave's current communication point (its `time`): the FMI 3 face's independent
+ * variable. Kept here after every call that may change it (read_time), else read. */
+EXPORT fmi2Status cosim_bridge_time(fmi2Component c, fmi2Real *value) {
+    Bridge *b = c;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil;
+    PyObject *time;
+    if (b->time_known) {
+        *value = b->time;
+        return fmi2OK;
+    }
+    gil = PyGILState_Ensure();
+    time = PyObject_GetAttr(b->slave, b->time_name);
+    *value = time ? PyFloat_AsDouble(time) : NAN;
+    if (time == NULL || PyErr_Occurred()) status = python_failed(b, "time");
+    Py_XDECREF(time);
+    leave(b, gil);
+    return status;
+}

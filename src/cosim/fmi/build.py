@@ -152,12 +152,14 @@ def stage(spec: FmuSpec, where: Path, script: Path) -> tuple[Path, list[Path]]:
     return staged_script, [package, requirements, record, helper]
 
 
-def compile_shim(output: Path, fmi3: bool = False) -> Path:
+def compile_shim(output: Path, time_reference: int | None = None) -> Path:
     """The shim, against this Python's headers (for PyConfig's layout: the FMU needs this
     Python's major.minor); it calls libpython only through dlsym, so it loads anywhere.
-    `fmi3`: the FMI 3 entry library (only its fmi3 functions exported)."""
+    With `time_reference` (the value reference of time), the FMI 3 entry library (only its
+    fmi3 functions exported)."""
     include = sysconfig.get_paths()["include"]
-    face = ("-DCOSIM_FMI3", "-DEXPORT=") if fmi3 else ()
+    fmi3 = time_reference is not None
+    face = ("-DCOSIM_FMI3", "-DEXPORT=", f"-DCOSIM_TIME_VR={time_reference}u") if fmi3 else ()
     return native.compile_library(SHIM3_SOURCES if fmi3 else SHIM_SOURCES, output,
                                   flags=("-fvisibility=hidden", *face, f"-I{include}"),
                                   libraries=("-ldl", "-lpthread"))
@@ -221,7 +223,6 @@ def build_fmi3(fmu: Path, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     target_path = out_dir / fmu.name
     with tempfile.TemporaryDirectory(prefix=f"stage3_{fmu.stem}_") as tmp:
-        shim = compile_shim(Path(tmp) / "shim3.so", fmi3=True)
         partial = Path(tmp) / fmu.name
         with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(partial, "w",
                                                              zipfile.ZIP_DEFLATED) as target:
@@ -231,6 +232,9 @@ def build_fmi3(fmu: Path, out_dir: Path) -> Path:
             target.writestr("modelDescription.xml", ElementTree.tostring(
                 description, encoding="UTF-8", xml_declaration=True))
             identifier = description.find("CoSimulation").get("modelIdentifier")
+            time = next(v for v in description.find("ModelVariables")
+                        if v.get("causality") == "independent")
+            shim = compile_shim(Path(tmp) / "shim3.so", int(time.get("valueReference")))
             target.write(shim, f"binaries/{PLATFORM3}/{identifier}.so")
             target.writestr(f"binaries/{PLATFORM3}/{BRIDGE_BINARY}",
                             source.read(f"binaries/{PLATFORM}/{BRIDGE_BINARY}"))

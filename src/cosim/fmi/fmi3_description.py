@@ -12,8 +12,8 @@ element:
 - ModelStructure lists `Output` and `InitialUnknown` elements by value reference, and
   their dependencies by value reference (FMI 2 counts variables from 1 in document order);
 - FMI 3.0 wants exactly one independent variable: `time`, in s, with the value reference
-  after the slave's last (the slave has no variable for it, so fmi3GetFloat64 on it is
-  refused like any unknown reference: the importer knows the time; docs/fmi3.md);
+  after the slave's last, which the FMI 3 face serves from the slave's communication point
+  (the build compiles the reference into it);
 - `CoSimulation` says what the FMI 3 face does: FMU states and their serialization, any
   step size, no Event Mode, no early return, no intermediate update.
 """

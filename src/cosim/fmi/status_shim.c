@@ -403,6 +403,16 @@ static int refuse_state(Instance *self, const char *call, const void *state) {
 /* pythonfmu's state calls, for the exported ones below, which check the registry first */
 #define INNER_CALL(NAME, PARAMS, ARGS) DEFINE_FORWARD(static, inner_##NAME, #NAME, PARAMS, ARGS)
 
+/* The slave's time, for the FMI 3 face's independent variable: cosim's bridge only (never
+ * exported: the FMI 3 face calls it). */
+fmi2Status cosim_entry_time(fmi2Component c, fmi2Real *value) {
+    static fmi2Status (*target)(fmi2Component, fmi2Real *);
+    if (c == NULL || value == NULL) return fmi2Error;
+    if (target == NULL)
+        target = (fmi2Status(*)(fmi2Component, fmi2Real *))inner_symbol("cosim_bridge_time");
+    return target ? target(INNER(c), value) : fmi2Error;
+}
+
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                       const fmi2String categories[]) {
     Instance *self = c;

@@ -14,6 +14,9 @@
  * - fmi3DoStep's outputs: no event handling, no early return (the model description says
  *   hasEventMode and mightReturnEarlyFromDoStep false), terminateSimulation only with a
  *   discarded step that asks for it, lastSuccessfulTime t + h after a step, else t;
+ * - the independent variable, time (value reference COSIM_TIME_VR, given by the build: the
+ *   one after the slave's last), is read from the slave (its current communication point)
+ *   and never set;
  * - Float64, Int32 and Boolean values are FMI 2's Real, Integer and Boolean (fmi3Boolean
  *   is a C bool, converted); every variable is a scalar, so nValues must equal nvr;
  * - what these FMUs do not have (other types, clocks, Event Mode, Configuration Mode,
@@ -30,6 +33,10 @@
 
 #include "fmi2.h"
 #include "fmi3.h"
+
+#ifndef COSIM_TIME_VR
+#error "COSIM_TIME_VR: the value reference of time, the build passes it (build.py)"
+#endif
 
 /* The FMI 2 face (status_shim.c), hidden in this library */
 fmi2Component fmi2Instantiate(fmi2String, fmi2Type, fmi2String, fmi2String,
@@ -58,6 +65,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component, fmi2FMUstate *);
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component, fmi2FMUstate, size_t *);
 fmi2Status fmi2SerializeFMUstate(fmi2Component, fmi2FMUstate, fmi2Byte[], size_t);
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component, const fmi2Byte[], size_t, fmi2FMUstate *);
+fmi2Status cosim_entry_time(fmi2Component, fmi2Real *);
 
 typedef struct {
     fmi2Component inner; /* the FMI 2 face's instance */
@@ -234,10 +242,42 @@ static int scalars(const Face *face, const char *call, const fmi3ValueReference 
     return 1;
 }
 
+static int asks_for_time(const fmi3ValueReference vr[], size_t nvr) {
+    size_t k;
+    for (k = 0; k < nvr; k++)
+        if (vr[k] == COSIM_TIME_VR) return 1;
+    return 0;
+}
+
+/* Values with time among them: the others from the slave, then the time. */
+static fmi3Status get_with_time(const Face *face, const fmi3ValueReference vr[], size_t nvr,
+                                fmi3Float64 values[]) {
+    fmi3ValueReference *others = calloc(nvr, sizeof *others);
+    fmi3Float64 *got = calloc(nvr, sizeof *got), now = 0.0;
+    fmi2Status status = fmi2OK, timed;
+    size_t k, n = 0, j = 0;
+    if (others == NULL || got == NULL) {
+        free(others);
+        free(got);
+        return refuse(face, "fmi3GetFloat64: out of memory");
+    }
+    for (k = 0; k < nvr; k++)
+        if (vr[k] != COSIM_TIME_VR) others[n++] = vr[k];
+    if (n > 0) status = fmi2GetReal(face->inner, others, n, got);
+    if (status <= fmi2Warning && (timed = cosim_entry_time(face->inner, &now)) > status)
+        status = timed;
+    if (status <= fmi2Warning)
+        for (k = 0; k < nvr; k++) values[k] = vr[k] == COSIM_TIME_VR ? now : got[j++];
+    free(others);
+    free(got);
+    return AS3(status);
+}
+
 EXPORT3 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
                                   size_t nvr, fmi3Float64 values[], size_t nValues) {
     if (instance == NULL) return fmi3Error;
     if (!scalars(FACE(instance), "fmi3GetFloat64", vr, nvr, values, nValues)) return fmi3Error;
+    if (asks_for_time(vr, nvr)) return get_with_time(FACE(instance), vr, nvr, values);
     return AS3(fmi2GetReal(FACE(instance)->inner, vr, nvr, values));
 }
 
@@ -245,6 +285,10 @@ EXPORT3 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReferenc
                                   size_t nvr, const fmi3Float64 values[], size_t nValues) {
     if (instance == NULL) return fmi3Error;
     if (!scalars(FACE(instance), "fmi3SetFloat64", vr, nvr, values, nValues)) return fmi3Error;
+    if (asks_for_time(vr, nvr))
+        return refuse(FACE(instance), "fmi3SetFloat64: time (value reference %u) is the "
+                      "independent variable: fmi3EnterInitializationMode and fmi3DoStep set "
+                      "it", (unsigned)COSIM_TIME_VR);
     return AS3(fmi2SetReal(FACE(instance)->inner, vr, nvr, values));
 }
 
