@@ -9,6 +9,8 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import os
+import subprocess
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -334,3 +336,59 @@ def test_the_twins_agree_in_a_venv_with_fmpy_and_the_requirements_only(bare_venv
                                   timeout=600, env={"PATH": "/usr/bin:/bin",
                                                     "HOME": str(Path.home())}))
     assert result == {name: [21, True] for name in NAMES}
+
+
+# ---- a plain C host: Reference-FMUs' fmusim -----------------------------------------------
+# COSIM_FMUSIM: an fmusim built from Reference-FMUs' sources (docs/fmi3.md says how, and the
+# one-character fix its --initial/--final-fmu-state-file need); without it, skipped.
+FMUSIM = os.environ.get("COSIM_FMUSIM")
+
+
+def fmusim(fmu: Path, case, values: dict[str, float], folder: Path) -> tuple[str, bytes]:
+    """fmusim's CSV and final serialized FMU state for 20 steps of `fmu`."""
+    csv, state = folder / f"{fmu.stem}.csv", folder / f"{fmu.stem}.state"
+    command = [FMUSIM, "--interface-type", "cs", "--stop-time", repr(20 * case.step),
+               "--output-interval", repr(case.step), "--output-file", str(csv),
+               "--final-fmu-state-file", str(state)]
+    for name, value in values.items():
+        command += ["--start-value", name, repr(value)]
+    run = subprocess.run([*command, str(fmu)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    return csv.read_text(), state.read_bytes()
+
+
+def fmpy_final_state(name: str, values: dict[str, float]) -> bytes:
+    """The final serialized state of FMPy's run of the FMI 3 twin, as fmusim runs it."""
+    case = CASES[name]
+    fmu = Instance3(name)
+    fmu.initialize(**values)
+    t = 0.0
+    for n in range(20):
+        fmu.slave.doStep(t, (n + 1) * case.step - t)  # fmusim's and FMPy's grid
+        t = (n + 1) * case.step
+    state = fmu.slave.getFMUState()
+    data = fmu.slave.serializeFMUState(state)
+    fmu.slave.freeInstance()
+    return data
+
+
+@pytest.mark.skipif(not FMUSIM, reason="COSIM_FMUSIM names no fmusim")
+@pytest.mark.parametrize("name", NAMES)
+def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
+    case = CASES[name]
+    values = case.inputs | MOVING.get(name, {})
+    (tmp_path / "2").mkdir()
+    (tmp_path / "3").mkdir()
+    csv2, state2 = fmusim(fmu_path(name), case, values, tmp_path / "2")
+    csv3, state3 = fmusim(fmu3_path(name), case, values, tmp_path / "3")
+    assert csv3 == csv2
+    assert state3 == state2  # the whole state, bit for bit, in one format
+    assert fmpy_final_state(name, values) == state3
+    run = simulate_fmu(str(fmu3_path(name)), stop_time=20 * case.step,
+                       output_interval=case.step, start_values=values)
+    lines = csv3.splitlines()
+    header = [h.strip('"') for h in lines[0].split(",")]
+    assert header == list(run.dtype.names)
+    for line, row in zip(lines[1:], run, strict=True):  # fmusim prints %.16g, 1/0
+        assert line.split(",") == [f"{v:.16g}" if isinstance(v, float) else str(int(v))
+                                   for v in row.tolist()]
