@@ -174,7 +174,7 @@ class Instance3:
         return self.steps(0.0, h, n)[1]
 
 
-def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message():
+def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message(capfd):
     fmu = Instance3("BoomMode")
     h = CASES["BoomMode"].step
     out_of_turn = [
@@ -211,6 +211,7 @@ def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message():
     fmu.initialize()
     assert fmu.steps(0.0, h, 3)[1] == Instance3("BoomMode", fmu.folder).started(h, 3)
     fmu.slave.freeInstance()
+    assert capfd.readouterr() == ("", "")  # nothing printed: all went to the logger
 
 
 def test_what_the_fmus_do_not_have_is_fmi3error_with_a_message():
