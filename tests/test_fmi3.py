@@ -7,6 +7,7 @@ with fmi3Error and a message."""
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import math
 import os
@@ -15,6 +16,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
+import host_checks as hc
 import numpy as np
 import pytest
 from conftest import FMU_DIR, fmu_path
@@ -26,6 +28,7 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 from test_trust_boundary import bare_venv, last_json, run_python  # noqa: F401 (a fixture)
 
+from cosim import native
 from cosim.fmi import build
 
 STEPS = 50
@@ -337,6 +340,30 @@ def test_the_twins_agree_in_a_venv_with_fmpy_and_the_requirements_only(bare_venv
                                   timeout=600, env={"PATH": "/usr/bin:/bin",
                                                     "HOME": str(Path.home())}))
     assert result == {name: [21, True] for name in NAMES}
+
+
+# ---- plain C hosts, no Python in them ----------------------------------------------------
+def test_a_c_host_without_python_runs_the_twins_to_the_same_bits(tmp_path):
+    """All 7 FMUs, two instances each, side by side in one process: tests/hosts/fmi_host.c
+    on the FMI 2 twins and fmi3_host.c on the FMI 3 ones, in a cleared environment (the
+    shim starts the recorded Python), print the same lines, every value in %a."""
+    host3 = tmp_path / "fmi3_host"
+    subprocess.run([native.compiler(), "-O2", "-std=c99", "-Wall", "-Werror",
+                    str(hc.HOSTS / "fmi3_host.c"), "-o", str(host3), "-ldl"], check=True,
+                   capture_output=True, text=True)
+    plans2 = [dataclasses.replace(hc.default_plan(hc.extract(fmu_path(n), tmp_path / "2" / n)),
+                                  instances=2) for n in NAMES]
+    plans3 = [dataclasses.replace(plan, folder=hc.extract(fmu3_path(n), tmp_path / "3" / n))
+              for plan, n in zip(plans2, NAMES, strict=True)]
+    two = hc.run_host(hc.compile_host(tmp_path), plans2)
+    three = hc.run_host(host3, plans3)
+    assert (two.returncode, two.stderr) == (0, ""), two.stdout[-2000:]
+    assert (three.returncode, three.stderr) == (0, ""), three.stdout[-2000:]
+    lines = [line for line in three.stdout.splitlines() if line.startswith("OUT ")]
+    assert len(lines) == sum(2 * plan.steps for plan in plans3)
+    assert lines == [line for line in two.stdout.splitlines() if line.startswith("OUT ")]
+    assert three.stdout == two.stdout
+    assert np.any(three.values(0, 1) != 0)
 
 
 # ---- a plain C host: Reference-FMUs' fmusim -----------------------------------------------

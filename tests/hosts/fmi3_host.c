@@ -1,0 +1,194 @@
+/* A plain C FMI 3.0 co-simulation host, for the tests: fmi_host.c's twin for FMI 3 FMUs,
+ * with no Python in it.
+ *
+ *   fmi3_host [--log-all] FMU... where each FMU is 8 arguments:
+ *     DIR MODEL TOKEN INSTANCES STEP STEPS OUTPUTS SETS
+ *   as fmi_host's: OUTPUTS Float64 value references printed after each step, SETS Float64
+ *   values set before initialisation. The library is DIR/binaries/x86_64-linux/MODEL.so,
+ *   the resource path DIR/resources/ (FMI 3.0: a native path, with its separator).
+ *
+ * The output is fmi_host's, line for line ("OUT fmu instance step time values..." in %a),
+ * so a test compares the two hosts' runs of the twins as text. Logger messages print as
+ * "LOG ..." lines. Exit status: 0 all calls fmi3OK, 3 an instantiate returned NULL, 4
+ * another call failed, 5 a library did not load, 2 bad arguments.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "../../src/cosim/fmi/fmi3.h"
+
+typedef fmi3Instance (*Instantiate)(fmi3String, fmi3String, fmi3String, fmi3Boolean,
+                                    fmi3Boolean, fmi3Boolean, fmi3Boolean,
+                                    const fmi3ValueReference[], size_t,
+                                    fmi3InstanceEnvironment, fmi3LogMessageCallback,
+                                    fmi3IntermediateUpdateCallback);
+typedef fmi3Status (*EnterInit)(fmi3Instance, fmi3Boolean, fmi3Float64, fmi3Float64,
+                                fmi3Boolean, fmi3Float64);
+typedef fmi3Status (*Plain)(fmi3Instance);
+typedef fmi3Status (*Floats)(fmi3Instance, const fmi3ValueReference[], size_t, fmi3Float64[],
+                             size_t);
+typedef fmi3Status (*DoStep)(fmi3Instance, fmi3Float64, fmi3Float64, fmi3Boolean,
+                             fmi3Boolean *, fmi3Boolean *, fmi3Boolean *, fmi3Float64 *);
+typedef void (*Free)(fmi3Instance);
+
+#define MAX_VALUES 64
+#define MAX_INSTANCES 8
+
+typedef struct {
+    const char *dir, *model, *token;
+    int instances, steps;
+    double step;
+    fmi3ValueReference outputs[MAX_VALUES], set_refs[MAX_VALUES];
+    double set_values[MAX_VALUES];
+    size_t n_outputs, n_sets;
+    void *library;
+    fmi3Instance instances_[MAX_INSTANCES];
+    Instantiate instantiate;
+    EnterInit enter;
+    Plain exit_init, terminate;
+    Floats get, set;
+    DoStep do_step;
+    Free free_instance;
+} Fmu;
+
+static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category,
+                   fmi3String message) {
+    printf("LOG %s %d %s: %s\n", env ? (const char *)env : "?", (int)status,
+           category ? category : "-", message ? message : "");
+    fflush(stdout);
+}
+
+static size_t parse_refs(const char *text, fmi3ValueReference *refs, double *values) {
+    size_t n = 0;
+    char *copy, *item, *save = NULL;
+    if (strcmp(text, "-") == 0) return 0;
+    copy = strdup(text);
+    for (item = strtok_r(copy, ",", &save); item && n < MAX_VALUES;
+         item = strtok_r(NULL, ",", &save)) {
+        char *equals = strchr(item, '=');
+        refs[n] = (fmi3ValueReference)strtoul(item, NULL, 10);
+        if (values != NULL) values[n] = equals ? strtod(equals + 1, NULL) : 0.0;
+        n++;
+    }
+    free(copy);
+    return n;
+}
+
+static void *symbol(Fmu *fmu, const char *name) {
+    void *found = dlsym(fmu->library, name);
+    if (found == NULL) {
+        printf("ERROR %s lacks %s\n", fmu->model, name);
+        exit(5);
+    }
+    return found;
+}
+
+int main(int argc, char **argv) {
+    static char names[8][MAX_INSTANCES][256];
+    Fmu fmus[8];
+    int n_fmus = 0, log_all = 0, a = 1, f, k, s, max_steps = 0, failed = 0;
+    for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
+        if (strcmp(argv[a], "--log-all") == 0) log_all = 1;
+        else return 2;
+    }
+    if ((argc - a) % 8 != 0 || argc == a) {
+        fprintf(stderr, "usage: fmi3_host [--log-all] (DIR MODEL TOKEN INSTANCES STEP STEPS "
+                        "OUTPUTS SETS)...\n");
+        return 2;
+    }
+    for (; a < argc && n_fmus < 8; a += 8, n_fmus++) {
+        Fmu *fmu = &fmus[n_fmus];
+        char library[4096];
+        memset(fmu, 0, sizeof *fmu);
+        fmu->dir = argv[a];
+        fmu->model = argv[a + 1];
+        fmu->token = argv[a + 2];
+        fmu->instances = atoi(argv[a + 3]);
+        fmu->step = strtod(argv[a + 4], NULL);
+        fmu->steps = atoi(argv[a + 5]);
+        fmu->n_outputs = parse_refs(argv[a + 6], fmu->outputs, NULL);
+        fmu->n_sets = parse_refs(argv[a + 7], fmu->set_refs, fmu->set_values);
+        if (fmu->instances < 1 || fmu->instances > MAX_INSTANCES) return 2;
+        if (fmu->steps > max_steps) max_steps = fmu->steps;
+        snprintf(library, sizeof library, "%s/binaries/x86_64-linux/%s.so", fmu->dir,
+                 fmu->model);
+        fmu->library = dlopen(library, RTLD_NOW | RTLD_LOCAL);
+        if (fmu->library == NULL) {
+            printf("ERROR cannot load %s: %s\n", library, dlerror());
+            return 5;
+        }
+        fmu->instantiate = (Instantiate)symbol(fmu, "fmi3InstantiateCoSimulation");
+        fmu->enter = (EnterInit)symbol(fmu, "fmi3EnterInitializationMode");
+        fmu->exit_init = (Plain)symbol(fmu, "fmi3ExitInitializationMode");
+        fmu->terminate = (Plain)symbol(fmu, "fmi3Terminate");
+        fmu->get = (Floats)symbol(fmu, "fmi3GetFloat64");
+        fmu->set = (Floats)symbol(fmu, "fmi3SetFloat64");
+        fmu->do_step = (DoStep)symbol(fmu, "fmi3DoStep");
+        fmu->free_instance = (Free)symbol(fmu, "fmi3FreeInstance");
+    }
+    for (f = 0; f < n_fmus; f++) {
+        Fmu *fmu = &fmus[f];
+        char resources[4096];
+        snprintf(resources, sizeof resources, "%s/resources/", fmu->dir);
+        for (k = 0; k < fmu->instances; k++) {
+            snprintf(names[f][k], sizeof names[f][k], "%s_%d", fmu->model, k);
+            fmu->instances_[k] = fmu->instantiate(names[f][k], fmu->token, resources,
+                                                  fmi3False, log_all, fmi3False, fmi3False,
+                                                  NULL, 0, names[f][k], logger, NULL);
+            if (fmu->instances_[k] == NULL) {
+                printf("NULL %s\n", names[f][k]);
+                fflush(stdout);
+                return 3;
+            }
+        }
+    }
+#define CHECK(CALL)                                                                          \
+    do {                                                                                     \
+        fmi3Status status_ = (CALL);                                                         \
+        if (status_ != fmi3OK) {                                                             \
+            printf("FAILED %s %d: %s -> %d\n", fmus[f].model, k, #CALL, (int)status_);       \
+            failed = 1;                                                                      \
+        }                                                                                    \
+    } while (0)
+    for (f = 0; f < n_fmus; f++)
+        for (k = 0; k < fmus[f].instances; k++) {
+            fmi3Instance c = fmus[f].instances_[k];
+            if (fmus[f].n_sets)
+                CHECK(fmus[f].set(c, fmus[f].set_refs, fmus[f].n_sets, fmus[f].set_values,
+                                  fmus[f].n_sets));
+            CHECK(fmus[f].enter(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
+            CHECK(fmus[f].exit_init(c));
+        }
+    for (s = 0; s < max_steps && !failed; s++)
+        for (f = 0; f < n_fmus; f++)
+            for (k = 0; k < fmus[f].instances && s < fmus[f].steps; k++) {
+                fmi3Instance c = fmus[f].instances_[k];
+                double values[MAX_VALUES], t = s * fmus[f].step, last = -1.0;
+                fmi3Boolean event = fmi3True, terminate = fmi3True, early = fmi3True;
+                size_t v;
+                CHECK(fmus[f].do_step(c, t, fmus[f].step, fmi3True, &event, &terminate,
+                                      &early, &last));
+                if (event || terminate || early || last != t + fmus[f].step) {
+                    printf("FAILED %s %d: doStep flags %d %d %d, last %a\n", fmus[f].model,
+                           k, event, terminate, early, last);
+                    failed = 1;
+                }
+                CHECK(fmus[f].get(c, fmus[f].outputs, fmus[f].n_outputs, values,
+                                  fmus[f].n_outputs));
+                printf("OUT %d %d %d %a", f, k, s, t + fmus[f].step);
+                for (v = 0; v < fmus[f].n_outputs; v++) printf(" %a", values[v]);
+                printf("\n");
+            }
+    for (f = 0; f < n_fmus; f++) {
+        for (k = 0; k < fmus[f].instances; k++) {
+            CHECK(fmus[f].terminate(fmus[f].instances_[k]));
+            fmus[f].free_instance(fmus[f].instances_[k]);
+        }
+        dlclose(fmus[f].library);
+    }
+    fflush(stdout);
+    return failed ? 4 : 0;
+}
