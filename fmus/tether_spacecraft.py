@@ -37,6 +37,12 @@ PARAMETERS = [
      positive),
     ("initial_in_plane_angle", "rad", "in-plane tilt of the laid-out tether, positive leading",
      finite),
+    ("initial_out_of_plane_angle", "rad",
+     "out-of-plane tilt of the laid-out tether, positive towards the orbit normal", finite),
+    ("initial_in_plane_rate", "rad/s",
+     "in-plane rate of the laid-out tether line relative to LVLH, positive leading", finite),
+    ("initial_out_of_plane_rate", "rad/s",
+     "out-of-plane rate of the laid-out tether line relative to LVLH", finite),
     ("max_substep", "s", "upper bound of the internal RK4 step", positive),
 ]
 

@@ -87,7 +87,9 @@ class TetherModel:
         return min(p.max_substep, SUBSTEP_PER_RADIAN / omega_fast)
 
     def _lay_out(self, initial_stretch: float) -> None:
-        """Circular orbit of C, B aligned with LVLH and turning with it, tether straight."""
+        """Circular orbit of C, B aligned with LVLH and turning with it, tether straight,
+        tilted by the initial in-plane and out-of-plane angles, and turning about P0 at the
+        initial rates relative to LVLH (B's axes are LVLH's at t = 0)."""
         p = self.params
         radius, omega = p.orbit_radius, p.orbit_rate
         length0 = p.stationkeeping_length if p.mode == Mode.STATIONKEEPING else p.initial_length
@@ -101,8 +103,15 @@ class TetherModel:
         n = min(p.n_segments, 1 + max(0, math.floor((length0 - delta) / ls)))
         self.masses = np.full(n, p.segment_mass)
         self.masses[-1] = p.payload_mass + 0.5 * p.segment_mass
-        theta = p.initial_in_plane_angle
-        direction = np.array([-math.cos(theta), math.sin(theta), 0.0])
+        theta, phi = p.initial_in_plane_angle, p.initial_out_of_plane_angle
+        # the unit vector P0 -> payload in (zenith, along-track, normal), and its
+        # derivatives in theta and phi
+        direction = np.array([-math.cos(theta) * math.cos(phi),
+                              math.sin(theta) * math.cos(phi), math.sin(phi)])
+        d_theta = np.array([math.sin(theta), math.cos(theta), 0.0]) * math.cos(phi)
+        d_phi = np.array([math.cos(theta) * math.sin(phi), -math.sin(theta) * math.sin(phi),
+                          math.cos(phi)])
+        swing = p.initial_in_plane_rate * d_theta + p.initial_out_of_plane_rate * d_phi
         y4 = length0 - (n - 1) * ls
         distances = y4 + np.arange(n) * (ls + initial_stretch)
         w = np.array([0.0, 0.0, omega])
@@ -110,6 +119,8 @@ class TetherModel:
         vC = np.array([0.0, radius * omega, 0.0])
         Q = distances[:, None] * direction
         V = vC + np.cross(w, self.constants.exit_offset + Q) + rate0 * direction
+        if swing.any():  # (not otherwise: adding zeros could flip the sign of a zero)
+            V = V + distances[:, None] * swing
         self.y = np.concatenate([w, vC, rC, [1.0, 0.0, 0.0, 0.0],
                                  np.hstack([V, Q]).ravel()])
         self.n = n

@@ -50,6 +50,9 @@ class TetherParameters:
     mode: Mode = Mode.RATE_LAW
     stationkeeping_length: float = 1000.0  # m
     initial_in_plane_angle: float = 0.0  # rad, tilt of the laid-out tether (positive leading)
+    initial_out_of_plane_angle: float = 0.0  # rad, its tilt towards the orbit normal
+    initial_in_plane_rate: float = 0.0  # rad/s, of the tether line relative to LVLH
+    initial_out_of_plane_rate: float = 0.0  # rad/s, likewise
     # Integration
     max_substep: float = 0.02  # s, bound of the internal RK4 step (also set by the dynamics)
 
@@ -126,6 +129,9 @@ class TetherParameters:
                        f"length {self.segment_length}")
         start = self.stationkeeping_length if self.mode == Mode.STATIONKEEPING else (
             self.initial_length)
+        if abs(self.initial_out_of_plane_angle) > 0.5 * math.pi:
+            out.append(f"initial_out_of_plane_angle = {self.initial_out_of_plane_angle} rad "
+                       "must be within +-pi/2 (the angle from the orbit plane)")
         if not self.insertion_offset < start <= self.tether_length:
             out.append(f"starting length {start} must be in (insertion_offset, tether_length]")
         if self.spacecraft_mass + self.tether_mass + self.payload_mass <= 0:
