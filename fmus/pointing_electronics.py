@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pythonfmu import Fmi2Variability
+from pythonfmu.enums import Fmi2Initial
 
 from cosim.adcs.pointing_electronics import ApeParameters
 from cosim.adcs.pointing_electronics import PointingElectronics as Core
@@ -34,6 +35,13 @@ class PointingElectronics(CosimSlave):
         self.output("drive_command", self.of_core("command"), "rad",
                     "drive angle command, from the sample before",
                     variability=Fmi2Variability.discrete)
+        # docs/fmi-contract.md, "Announced events": from the integer count, never a sum
+        self.output("next_event_time", self._next_sample_time, "s",
+                    "time of the next sample instant, start time + k T_s, strictly after now",
+                    variability=Fmi2Variability.discrete, initial=Fmi2Initial.calculated)
+
+    def _next_sample_time(self) -> float:
+        return self.start_time + self.core.next_sample * self.core.params.sample_period
 
     def build_core(self) -> Core:
         return Core(self.params)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 import operator
 
+from pythonfmu import Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Initial
 
 from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative, one_of, positive
 from cosim.tether import TetherModel, TetherParameters
@@ -46,6 +49,13 @@ PARAMETERS = [
     ("max_substep", "s", "upper bound of the internal RK4 step", positive),
 ]
 
+
+# docs/fmi-contract.md, "Announced events": the value when no event is ahead (finite, so
+# CSV files and plots stay finite)
+NO_EVENT = 1e300
+# a step ending this close to the announced event (relative, floor 1 s) ends at it: the
+# start time's offset can cost the sum start + event time an ulp
+EVENT_SNAP = 1e-12
 
 ANGLES = ("roll", "pitch", "yaw")
 ATTITUDE = (*ANGLES, *(f"rate_{name}" for name in ANGLES))  # the Attitude fields, in order
@@ -109,9 +119,17 @@ class TetherSpacecraft(CosimSlave):
         for axis, text in enumerate(("zenith", "along-track", "orbit normal")):
             self.output(f"payload_lvlh_{axis + 1}", lambda a=axis: out().payload_lvlh[a], "m",
                         f"payload position relative to C, LVLH {text}")
+        self.output("next_event_time", self._next_event_time, "s",
+                    "time of the next particle insertion or join of the length law, strictly "
+                    "after now (mode 2: at the rate of the last step); 1e300 if none",
+                    variability=Fmi2Variability.discrete, initial=Fmi2Initial.calculated)
 
     def _attitude(self) -> tuple[float, ...]:
         return ATTITUDE_OF(self.core.outputs())
+
+    def _next_event_time(self) -> float:
+        event = self.core.next_event_time()  # model time, from the start time
+        return self.start_time + event if event < math.inf else NO_EVENT
 
     # ---- the core -----------------------------------------------------------------------
     def build_core(self) -> TetherModel:
@@ -122,7 +140,11 @@ class TetherSpacecraft(CosimSlave):
         model = self.core
         model.set_torque(self.torque)
         model.set_length_rate_command(self.length_rate_command)
-        model.advance(current_time + step_size - self.start_time)
+        t_end = current_time + step_size - self.start_time
+        event = model.next_event_time()
+        if abs(t_end - event) <= EVENT_SNAP * max(1.0, abs(t_end)):
+            t_end = event  # the host stepped to the announced event: land on it exactly
+        model.advance(t_end)
 
     # Rollback: the integrator's state by the core's own snapshot (it holds the kernel)
     def save_core(self):

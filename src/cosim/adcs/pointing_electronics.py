@@ -59,11 +59,18 @@ class PointingElectronics:
         self.samples: list[tuple[float, float]] = []  # (t_k, theta_m) kept for inspection
         self.keep_samples = False
         self._steps_checked: set[float] = set()
+        self.next_sample = 1  # k of the next sample instant k T_s after now (t = 0 is k = 0)
 
     def _sample_index(self, t: float) -> int | None:
         k = round(t / self.params.sample_period)
         tol = TIME_TOLERANCE * max(1.0, abs(t))
         return k if abs(t - k * self.params.sample_period) <= tol else None
+
+    def next_sample_index(self, t: float) -> int:
+        """k of the first sample instant k T_s strictly after t; an instant within the
+        tolerance of t is t's own, as `step` takes it."""
+        k = self._sample_index(t)
+        return k + 1 if k is not None else math.floor(t / self.params.sample_period) + 1
 
     def check_step(self, h: float) -> None:
         if h in self._steps_checked:
@@ -90,3 +97,4 @@ class PointingElectronics:
                                - p.proportional_gain * measured_error / p.drive_ratio))
         if self._sample_index(t + h) is not None:
             self.command = self.pending
+        self.next_sample = self.next_sample_index(t + h)

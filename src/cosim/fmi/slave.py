@@ -271,12 +271,15 @@ class CosimSlave(Fmi2Slave):
 
     def output(self, name: str, getter: Callable[[], Any], unit: str | None, description: str,
                kind: type = Real, depends_on: Iterable[str] = (),
-               variability: Fmi2Variability | None = None) -> None:
+               variability: Fmi2Variability | None = None,
+               initial: Fmi2Initial | None = None) -> None:
+        """`initial`: written only when given (FMI 2.0's default for an output is
+        calculated)."""
         if variability is None:
             variability = (Fmi2Variability.continuous if kind is Real
                            else Fmi2Variability.discrete)
         variable = kind(name, causality=Fmi2Causality.output, variability=variability,
-                        description=description, getter=getter)
+                        description=description, getter=getter, initial=initial)
         self._register(variable, unit)
         self._feedthrough[name] = list(depends_on)
         self._output_refs.add(variable.value_reference)

@@ -158,11 +158,8 @@ class TetherModel:
                                                self.length_rate_command)
         while self.time < t_end:
             piece = deployment.piece_at(self.pieces, self.time)
-            stop = min(t_end, piece.t_end)
-            insertion = math.inf
-            if self.n < p.n_segments:
-                insertion = piece.time_of(self.n * p.segment_length + p.insertion_offset)
-                stop = min(stop, insertion)
+            event, insertion = self._next_stop(piece)
+            stop = min(t_end, event)
             if stop <= self.time:  # an event exactly now: handled below without moving
                 stop = self.time
             else:
@@ -257,6 +254,27 @@ class TetherModel:
         return self._ydot.copy(), tau
 
     # ---- events -------------------------------------------------------------------------
+    def _next_stop(self, piece: deployment.LengthPiece) -> tuple[float, float]:
+        """(the next event, the next insertion) on `piece`, the length law's piece now: the
+        piece's end (a join, l = l1, l = l2, L) or the next insertion (l = n Ls + delta),
+        whichever comes first; math.inf for none. `_advance` stops there."""
+        p = self.params
+        insertion = math.inf
+        if self.n < p.n_segments:
+            insertion = piece.time_of(self.n * p.segment_length + p.insertion_offset)
+        return min(piece.t_end, insertion), insertion
+
+    def next_event_time(self) -> float:
+        """The model time of the next event strictly after now (math.inf if none is ahead),
+        where `advance` will stop: a join of the length law or a particle insertion. In
+        EXTERNAL_RATE mode, the insertion that the rate held over the last step gives if it
+        is held on (a new command moves it)."""
+        piece = deployment.piece_at(self.pieces, self.time)
+        if self.params.mode == Mode.EXTERNAL_RATE:
+            piece = deployment.held_rate(self.time, math.inf, self.length(),
+                                         self.length_rate_command)[0]
+        return self._next_stop(piece)[0]
+
     def _insert_particle(self, piece: deployment.LengthPiece) -> None:
         """TETHER.md's insertion: a particle of mass ms at delta from P0 on the line P0->P1,
         paying out at l' with the tether; the old P1 becomes P2. Nothing else changes."""

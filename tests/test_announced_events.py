@@ -1,0 +1,218 @@
+"""Announced events (docs/fmi-contract.md): the `next_event_time` output of the tether and
+the APE. The tether announces where its integration stops (the length law's joins and
+the particle insertions), and stops exactly there; the APE announces its sample instants
+t0 + k T_s, from the integer k, and its output changes only there."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import fmu_checks
+import pytest
+from conftest import fmu_path
+from fmpy import read_model_description
+
+from cosim.adcs.pointing_electronics import ApeParameters, PointingElectronics
+from cosim.master import FmuInstance
+from cosim.tether import Mode, TetherModel, TetherParameters
+
+NO_EVENT = 1e300  # the convention's "none ahead"
+
+
+def law_events(p: TetherParameters) -> list[tuple[float, str]]:
+    """The note's length law's events in closed form, written out independently of
+    deployment.py: the joins l1, l2 and the insertions at l = n Ls + delta, for
+    l1 < Ls + delta < 2 Ls + delta < l2 < 3 Ls + delta < L = l1 + l2 (the defaults)."""
+    k, l0, ls, delta = p.alpha * p.orbit_rate, p.initial_length, p.segment_length, (
+        p.insertion_offset)
+    t1 = math.log(p.l1 / l0) / k
+    t2 = t1 + (p.l2 - p.l1) / (k * p.l1)
+    final = p.l1 + p.l2
+    events = [(t1, "join l1"),
+              (t1 + (ls + delta - p.l1) / (k * p.l1), "insertion 2"),
+              (t1 + (2 * ls + delta - p.l1) / (k * p.l1), "insertion 3"),
+              (t2, "join l2"),
+              (t2 - math.log((final - 3 * ls - delta) / (final - p.l2)) / k, "insertion 4")]
+    assert [t for t, _ in events] == sorted(t for t, _ in events)
+    return events
+
+
+class InsertionLog:
+    """Wraps a model's `_insert_particle`: the model time of every insertion it makes."""
+
+    def __init__(self, model: TetherModel):
+        self.times: list[float] = []
+        insert = model._insert_particle
+
+        def logged(piece):
+            self.times.append(model.time)
+            insert(piece)
+        model._insert_particle = logged
+
+
+def step_through_events(model: TetherModel, t_stop: float, h: float) -> list[float]:
+    """A master's loop: fixed steps h, cut short at each announced event. Returns the
+    announced times it stepped to, each checked strictly after the time it was read."""
+    announced = []
+    while model.time < t_stop:
+        event = model.next_event_time()
+        assert event > model.time
+        t_next = min(model.time + h, t_stop)
+        if event <= t_next:
+            t_next = event
+            announced.append(event)
+        model.advance(t_next)
+    return announced
+
+
+def test_the_tether_announces_every_insertion_and_join_of_the_notes_deployment():
+    """Announced = the closed form to 1e-12 relative (measured: identical), and = where
+    the model inserts, exactly (one function gives both)."""
+    model = TetherModel()
+    log = InsertionLog(model)
+    announced = step_through_events(model, 11100.0, 10.0)
+    expected = law_events(model.params)
+    assert announced == pytest.approx([t for t, _ in expected], rel=1e-12)
+    insertions = [t for (t, what), a in zip(expected, announced, strict=True)
+                  if what.startswith("insertion")]
+    assert len(log.times) == len(insertions) == 3
+    made = [a for (_, what), a in zip(expected, announced, strict=True)
+            if what.startswith("insertion")]
+    assert log.times == made  # to the bit: 0 s, well inside 1e-12 s
+    assert model.n == model.params.n_segments
+    assert model.next_event_time() == math.inf  # fully deployed, the law's last piece
+
+
+def test_stepping_over_the_announced_times_inserts_at_the_same_instants():
+    """A fixed 10 s grid that ignores the announcement: the insertions are made at the
+    announced instants all the same (inside the steps)."""
+    announcer, ignorer = TetherModel(), TetherModel()
+    log_a, log_i = InsertionLog(announcer), InsertionLog(ignorer)
+    step_through_events(announcer, 11100.0, 10.0)
+    for t in range(10, 11101, 10):
+        ignorer.advance(float(t))
+    assert log_i.times == log_a.times and len(log_a.times) == 3
+
+
+def test_the_law_stopped_at_l_announces_its_last_join():
+    """l1 > L - l2: the law would overshoot L and is stopped there: a join at l = L."""
+    params = TetherParameters(l1=300.0, l2=760.0, alpha=1.0)
+    model = TetherModel(params)
+    announced = step_through_events(model, 12000.0, 50.0)
+    full = model.pieces[-2].t_end
+    assert model.pieces[-1].a == params.tether_length and announced[-1] == full
+    assert model.length() == pytest.approx(params.tether_length, abs=1e-9)
+
+
+def test_external_rate_announces_the_insertion_of_the_held_rate():
+    params = TetherParameters(mode=Mode.EXTERNAL_RATE)
+    model = TetherModel(params)
+    log = InsertionLog(model)
+    assert model.next_event_time() == math.inf  # no rate held yet
+    model.set_length_rate_command(2.0)
+    model.advance(1.0)
+    first = model.next_event_time()
+    expected = 1.0 + (params.segment_length + params.insertion_offset - model.length()) / 2.0
+    assert first == pytest.approx(expected, rel=1e-12)
+    model.advance(first)  # the same rate held: inserted exactly there
+    assert log.times == [first] and model.n == 2
+    model.set_length_rate_command(-0.01)  # retrieving: no insertion ahead
+    model.advance(first + 1.0)
+    assert model.next_event_time() == math.inf
+
+
+def test_stationkeeping_announces_nothing():
+    model = TetherModel(TetherParameters(mode=Mode.STATIONKEEPING,
+                                         stationkeeping_length=600.0))
+    model.advance(100.0)
+    assert model.n == 3 and model.next_event_time() == math.inf
+
+
+# ---- the FMU faces ----------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["TetherSpacecraft", "PointingElectronics"])
+def test_next_event_time_is_declared_by_the_convention(name):
+    path = fmu_path(name)
+    fmu_checks.assert_valid(path)
+    v = next(v for v in read_model_description(str(path)).modelVariables
+             if v.name == "next_event_time")
+    assert (v.type, v.causality, v.variability, v.initial, v.unit) == (
+        "Real", "output", "discrete", "calculated", "s")
+    assert "next" in v.description and v.start is None
+
+
+def test_the_tether_fmu_lands_on_its_announced_events_from_a_late_start_time():
+    """Start time 100 s (the sum start + event time costs an ulp, which the face takes
+    back), 50 s steps cut at each announcement: n_particles steps up exactly at the
+    announced insertions, every announcement is after the current time, and 1e300 once
+    none is ahead."""
+    start, h = 100.0, 50.0
+    core = law_events(TetherParameters())
+    with FmuInstance(fmu_path("TetherSpacecraft"), "late") as fmu:
+        fmu.initialize(start_time=start)
+        t, announced, steps_up = start, [], []
+        particles = fmu.get(["n_particles"])[0]
+        while t < start + 11100.0:
+            event = fmu.get(["next_event_time"])[0]
+            assert event > t
+            h_now = h
+            if event <= t + h:
+                h_now = event - t
+                announced.append(event)
+            fmu.step(t, h_now)
+            t += h_now
+            now = fmu.get(["n_particles"])[0]
+            if now != particles:
+                steps_up.append(t)
+            particles = now
+        assert fmu.get(["next_event_time"])[0] == NO_EVENT
+    assert announced == pytest.approx([start + e for e, _ in core], rel=1e-12)
+    assert steps_up == [a for a, (_, what) in zip(announced, core, strict=True)
+                        if what.startswith("insertion")]
+
+
+def ape_samples(start: float, sample_period: float, divisions: int, steps: int):
+    """The APE FMU stepped by a master that accumulates t += h (h = T_s / divisions):
+    after each step, (t, next_event_time, drive_command)."""
+    rows = []
+    with FmuInstance(fmu_path("PointingElectronics"), "ape") as fmu:
+        fmu.initialize({"sample_period": sample_period}, start_time=start)
+        rows.append((start, *fmu.get(["next_event_time", "drive_command"])))
+        t, h = start, sample_period / divisions
+        for _ in range(steps):
+            fmu.set({"measured_error": 1e-4 * math.sin(7.0 * t)})
+            fmu.step(t, h)
+            t += h
+            rows.append((t, *fmu.get(["next_event_time", "drive_command"])))
+    return rows
+
+
+@pytest.mark.parametrize("start, period, divisions", [
+    (0.0, 0.02, 1), (0.37, 0.02, 4), (1234.5, 0.1 / 3, 3)])
+def test_the_ape_announces_t0_plus_k_ts_from_an_integer_count(start, period, divisions):
+    """20 000 steps: every announcement is exactly start + k T_s with k one more than the
+    samples passed (a float sum of steps would be off by ulps after this many), strictly
+    after the current time, and the drive command changes only at the announced instants
+    (to the 1e-9 s the APE itself allows a master's accumulated time)."""
+    steps = 20_000
+    rows = ape_samples(start, period, divisions, steps)
+    for index, (t, announced, _) in enumerate(rows):
+        k = index // divisions + 1
+        assert announced == start + k * period, (index, t, announced)
+        assert announced > t
+    for (_, announced, before), (t, _, after) in itertools.pairwise(rows):
+        if after != before:
+            assert abs(t - announced) <= 1e-9 * max(1.0, abs(t))
+    assert sum(a != b for (*_, a), (*_, b) in itertools.pairwise(rows)) > steps // divisions // 2
+
+
+def test_the_ape_core_counts_its_sample_instants():
+    core = PointingElectronics(ApeParameters(sample_period=0.02))
+    assert core.next_sample == 1
+    assert core.next_sample_index(0.0) == 1
+    assert core.next_sample_index(0.02 * 3 - 1e-15) == 4  # within tolerance: sample 3 is now
+    assert core.next_sample_index(0.05) == 3
+    core.step(0.0, 0.01, 0.0, True)
+    assert core.next_sample == 1
+    core.step(0.01, 0.01, 0.0, True)
+    assert core.next_sample == 2
