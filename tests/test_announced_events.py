@@ -171,6 +171,25 @@ def test_the_tether_fmu_lands_on_its_announced_events_from_a_late_start_time():
                         if what.startswith("insertion")]
 
 
+def test_the_tether_fmu_in_mode_2_announces_the_insertion_of_the_held_rate():
+    """None before the first step (no rate held yet); after it, where the rate held on
+    inserts; a step to there inserts at its end."""
+    params = TetherParameters()
+    with FmuInstance(fmu_path("TetherSpacecraft"), "mode2") as fmu:
+        fmu.initialize({"mode": 2})
+        fmu.set({"length_rate_command": 2.0})
+        assert fmu.get(["next_event_time"])[0] == NO_EVENT
+        fmu.step(0.0, 1.0)
+        event = fmu.get(["next_event_time"])[0]
+        length = fmu.get(["length"])[0]
+        assert event == pytest.approx(
+            1.0 + (params.segment_length + params.insertion_offset - length) / 2.0, rel=1e-12)
+        fmu.step(1.0, event - 1.0)
+        assert fmu.get(["n_particles"])[0] == 2
+        assert fmu.get(["length"])[0] == pytest.approx(
+            params.segment_length + params.insertion_offset, rel=1e-12)
+
+
 def ape_samples(start: float, sample_period: float, divisions: int, steps: int):
     """The APE FMU stepped by a master that accumulates t += h (h = T_s / divisions):
     after each step, (t, next_event_time, drive_command)."""
