@@ -122,6 +122,21 @@ def test_external_rate_announces_the_insertion_of_the_held_rate():
     assert model.next_event_time() == math.inf
 
 
+def test_a_restored_state_announces_its_own_next_event():
+    """Rollback (FMU states, step doubling): the announcement follows the restored state,
+    never a value kept from before the restore."""
+    model = TetherModel()
+    model.advance(8000.0)
+    saved, before = model.snapshot(), model.next_event_time()
+    model.advance(9000.0)  # past the join at l1 and the first insertion
+    after = model.next_event_time()
+    assert model.n == 2 and after > 9000.0
+    model.restore(saved)
+    assert model.next_event_time() == before < after
+    model.advance(before)
+    assert model.next_event_time() > before
+
+
 def test_stationkeeping_announces_nothing():
     model = TetherModel(TetherParameters(mode=Mode.STATIONKEEPING,
                                          stationkeeping_length=600.0))

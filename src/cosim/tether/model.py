@@ -74,6 +74,7 @@ class TetherModel:
         self._observed_p = kernel.pointer(self._observed)
         self._pointer_owners: tuple = ()
         self._outputs: Outputs | None = None
+        self._event_cache: tuple | None = None  # (piece, n, next event): next_event_time
 
     # ---- set-up -------------------------------------------------------------------------
     def substep(self) -> float:
@@ -273,7 +274,16 @@ class TetherModel:
         if self.params.mode == Mode.EXTERNAL_RATE:
             piece = deployment.held_rate(self.time, math.inf, self.length(),
                                          self.length_rate_command)[0]
-        return self._next_stop(piece)[0]
+            return self._next_stop(piece)[0]
+        # A function of the piece and n alone: kept while both stay (the FMU asks twice per
+        # step, and the answer costs as much as 5 % of a step). The cache holds the piece
+        # itself, so a restored or new piece can never pass for it.
+        cached = self._event_cache
+        if cached is not None and cached[0] is piece and cached[1] == self.n:
+            return cached[2]
+        event = self._next_stop(piece)[0]
+        self._event_cache = (piece, self.n, event)
+        return event
 
     def _insert_particle(self, piece: deployment.LengthPiece) -> None:
         """TETHER.md's insertion: a particle of mass ms at delta from P0 on the line P0->P1,
