@@ -74,6 +74,7 @@ class TetherModel:
         self._observed_p = kernel.pointer(self._observed)
         self._pointer_owners: tuple = ()
         self._outputs: Outputs | None = None
+        self._event_cache: tuple | None = None  # (piece, n, next event): next_event_time
 
     # ---- set-up -------------------------------------------------------------------------
     def substep(self) -> float:
@@ -87,7 +88,9 @@ class TetherModel:
         return min(p.max_substep, SUBSTEP_PER_RADIAN / omega_fast)
 
     def _lay_out(self, initial_stretch: float) -> None:
-        """Circular orbit of C, B aligned with LVLH and turning with it, tether straight."""
+        """Circular orbit of C, B aligned with LVLH and turning with it, tether straight,
+        tilted by the initial in-plane and out-of-plane angles, and turning about P0 at the
+        initial rates relative to LVLH (B's axes are LVLH's at t = 0)."""
         p = self.params
         radius, omega = p.orbit_radius, p.orbit_rate
         length0 = p.stationkeeping_length if p.mode == Mode.STATIONKEEPING else p.initial_length
@@ -101,8 +104,15 @@ class TetherModel:
         n = min(p.n_segments, 1 + max(0, math.floor((length0 - delta) / ls)))
         self.masses = np.full(n, p.segment_mass)
         self.masses[-1] = p.payload_mass + 0.5 * p.segment_mass
-        theta = p.initial_in_plane_angle
-        direction = np.array([-math.cos(theta), math.sin(theta), 0.0])
+        theta, phi = p.initial_in_plane_angle, p.initial_out_of_plane_angle
+        # the unit vector P0 -> payload in (zenith, along-track, normal), and its
+        # derivatives in theta and phi
+        direction = np.array([-math.cos(theta) * math.cos(phi),
+                              math.sin(theta) * math.cos(phi), math.sin(phi)])
+        d_theta = np.array([math.sin(theta), math.cos(theta), 0.0]) * math.cos(phi)
+        d_phi = np.array([math.cos(theta) * math.sin(phi), -math.sin(theta) * math.sin(phi),
+                          math.cos(phi)])
+        swing = p.initial_in_plane_rate * d_theta + p.initial_out_of_plane_rate * d_phi
         y4 = length0 - (n - 1) * ls
         distances = y4 + np.arange(n) * (ls + initial_stretch)
         w = np.array([0.0, 0.0, omega])
@@ -110,6 +120,8 @@ class TetherModel:
         vC = np.array([0.0, radius * omega, 0.0])
         Q = distances[:, None] * direction
         V = vC + np.cross(w, self.constants.exit_offset + Q) + rate0 * direction
+        if swing.any():  # (not otherwise: adding zeros could flip the sign of a zero)
+            V = V + distances[:, None] * swing
         self.y = np.concatenate([w, vC, rC, [1.0, 0.0, 0.0, 0.0],
                                  np.hstack([V, Q]).ravel()])
         self.n = n
@@ -147,11 +159,8 @@ class TetherModel:
                                                self.length_rate_command)
         while self.time < t_end:
             piece = deployment.piece_at(self.pieces, self.time)
-            stop = min(t_end, piece.t_end)
-            insertion = math.inf
-            if self.n < p.n_segments:
-                insertion = piece.time_of(self.n * p.segment_length + p.insertion_offset)
-                stop = min(stop, insertion)
+            event, insertion = self._next_stop(piece)
+            stop = min(t_end, event)
             if stop <= self.time:  # an event exactly now: handled below without moving
                 stop = self.time
             else:
@@ -246,6 +255,36 @@ class TetherModel:
         return self._ydot.copy(), tau
 
     # ---- events -------------------------------------------------------------------------
+    def _next_stop(self, piece: deployment.LengthPiece) -> tuple[float, float]:
+        """(the next event, the next insertion) on `piece`, the length law's piece now: the
+        piece's end (a join, l = l1, l = l2, L) or the next insertion (l = n Ls + delta),
+        whichever comes first; math.inf for none. `_advance` stops there."""
+        p = self.params
+        insertion = math.inf
+        if self.n < p.n_segments:
+            insertion = piece.time_of(self.n * p.segment_length + p.insertion_offset)
+        return min(piece.t_end, insertion), insertion
+
+    def next_event_time(self) -> float:
+        """The model time of the next event strictly after now (math.inf if none is ahead),
+        where `advance` will stop: a join of the length law or a particle insertion. In
+        EXTERNAL_RATE mode, the insertion that the rate held over the last step gives if it
+        is held on (a new command moves it)."""
+        piece = deployment.piece_at(self.pieces, self.time)
+        if self.params.mode == Mode.EXTERNAL_RATE:
+            piece = deployment.held_rate(self.time, math.inf, self.length(),
+                                         self.length_rate_command)[0]
+            return self._next_stop(piece)[0]
+        # A function of the piece and n alone: kept while both stay (the FMU asks twice per
+        # step, and the answer costs as much as 5 % of a step). The cache holds the piece
+        # itself, so a restored or new piece can never pass for it.
+        cached = self._event_cache
+        if cached is not None and cached[0] is piece and cached[1] == self.n:
+            return cached[2]
+        event = self._next_stop(piece)[0]
+        self._event_cache = (piece, self.n, event)
+        return event
+
     def _insert_particle(self, piece: deployment.LengthPiece) -> None:
         """TETHER.md's insertion: a particle of mass ms at delta from P0 on the line P0->P1,
         paying out at l' with the tether; the old P1 becomes P2. Nothing else changes."""
