@@ -2,7 +2,8 @@
 disturbs (FMI 2.0 FMUs, SSP scenarios, this project's master).
 
     cosim run orchestration/SCENARIO.ssd [--stop-time S] [--set instance.param=value ...]
-              [--algorithm jacobi|gauss-seidel] [--output DIR]
+              [--algorithm jacobi|gauss-seidel] [--step-control none|richardson|indicator]
+              [--output DIR]
         Runs an SSP scenario with this project's master; CSV and plots.
     cosim deployment [--alpha A] [--stop-time S] [--step H] [--set name=value ...] [--output DIR]
         Runs the note's deployment from the TetherSpacecraft FMU, writes the CSV and the
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import errno
 import math
 import signal
@@ -329,10 +331,30 @@ def run_scenario(args) -> int:
         raise UsageError(f"--stop-time must be after the start time, got {stop}")
     out = _check_output(args.output, [f"{scenario.name}{suffix}" for suffix in (
         ".csv", ".png", "_pointing_error.png", "_first_insertion.png")])
+    if args.step_control is not None:
+        scenario = dataclasses.replace(scenario, step_control=args.step_control)
     columns, metadata, failure = _execute(scenario, stop, overrides, args.algorithm,
                                           scenario.name)
+    _coupling_summary(metadata)
     return _finish(columns, metadata, failure, out / f"{scenario.name}.csv",
                    lambda: draw(columns, scenario.name, out))
+
+
+def _coupling_summary(metadata: dict) -> None:
+    """The indicator's three worst connections, relative to their sources' ranges, and
+    the step control's counts (docs/master.md)."""
+    from cosim.master.estimate import describe, worst
+
+    rated = worst(metadata.get("coupling_error", []))
+    if rated:
+        print("coupling error (largest, relative to the source's range):")
+        for entry in rated:
+            print(f"  {describe(entry)}")
+    control = metadata.get("step_control")
+    if control:
+        print(f"step control: {control['accepted_steps']} steps accepted, "
+              f"{control['rejected_steps']} rejected, {control['accepted_at_hmin']} at hmin; "
+              f"steps {control['smallest_step']:.3g} to {control['largest_step']:.3g} s")
 
 
 def run_deployment(args) -> int:
@@ -570,6 +592,12 @@ def register_run(sub) -> None:
     run.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], default=None,
                      help="the coupling scheme (default: the scenario's, from its "
                           "org.cosim.run annotation, else jacobi)")
+    run.add_argument("--step-control", choices=["none", "richardson", "indicator"],
+                     default=None,
+                     help="control the communication step by the coupling error: "
+                          "richardson (step doubling, needs FMUs that roll back) or indicator"
+                          " (no rollback); docs/master.md (default: the scenario's, from its "
+                          "org.cosim.run annotation, else none: its fixed step)")
     run.add_argument("--output", default="results", metavar="DIR", help=OUTPUT_HELP)
     run.set_defaults(func=run_scenario)
 

@@ -11,7 +11,11 @@ What this reads, and what libcosim reads from the same file:
   step). This master's macro step is the largest hint; an instance with a smaller one
   takes sub-steps within it.
 - this master's own settings in an annotation of type `org.cosim.run` (libcosim ignores
-  it): algorithm, extrapolation, output interval and the variables to record.
+  it): algorithm, extrapolation, output interval and the variables to record; step
+  control (docs/master.md): stepControl (none, richardson, indicator), atol, rtol, hmin,
+  hmax, errorColumns (true/false), and sampled, the components (separated by spaces or
+  commas) that keep their step (hint or base step) as a fixed sample period under step
+  control.
 
 Reading checks, in this order, and stops at the first file that fails:
 1. the file is XML and valid against the SSP 1.0 schema FMPy ships (fmpy/ssp/schema);
@@ -109,6 +113,14 @@ class Scenario:
     extrapolation: str = "zoh"
     output_interval: float | None = None
     outputs: list[tuple[str, str]] = field(default_factory=list)
+    # step control (MasterSettings' fields of the same names; docs/master.md)
+    step_control: str = "none"
+    atol: float | None = None
+    rtol: float | None = None
+    hmin: float | None = None
+    hmax: float | None = None
+    error_columns: bool = False
+    sampled: list[str] = field(default_factory=list)
 
     def step_of(self, name: str) -> float:
         step = self.components[name].step
@@ -149,6 +161,8 @@ class Scenario:
         if self.output_interval is not None and not (math.isfinite(self.output_interval)
                                                      and self.output_interval > 0):
             out.append(f"outputInterval {self.output_interval} s must be > 0")
+        out += [f"sampled component '{name}' is not a component" for name in self.sampled
+                if name not in self.components]
         if not self.outputs:
             out.append("no variable to record (cosim:Output in the org.cosim.run annotation)")
         seen_outputs = set()
@@ -304,6 +318,15 @@ def read_ssd(path: str | Path) -> Scenario:
         scenario.extrapolation = run.get("extrapolation", scenario.extrapolation)
         if run.get("outputInterval") is not None:
             scenario.output_interval = _float(run, "outputInterval", where)
+        scenario.step_control = run.get("stepControl", scenario.step_control)
+        for attribute in ("atol", "rtol", "hmin", "hmax"):
+            if run.get(attribute) is not None:
+                setattr(scenario, attribute, _float(run, attribute, where))
+        if run.get("errorColumns") is not None:
+            scenario.error_columns = typed_value("Boolean", run.get("errorColumns"),
+                                                 f"{where} errorColumns")
+        scenario.sampled = re.split(r"[\s,]+", run.get("sampled", "").strip()) if run.get(
+            "sampled", "").strip() else []
         for output in run.iterfind("cosim:Output", NS):
             text = output.get("variable", "")
             element, dot, variable = text.partition(".")

@@ -67,7 +67,27 @@ typedef struct {
     double *real_buffer;  /* as long as the longest batch */
     int *int_buffer;
     int no_set_prior;  /* fmi2DoStep's noSetFMUStatePriorToCurrentPoint (the master's) */
+    /* the indicator (estimate.py): per connection, 1 where its rule extrapolates along a
+       line; the largest, summed-square and sample count of |new value - prediction|, the
+       source's range, the largest since the recorder last looked */
+    const double *rule_order;
+    double *largest, *squares, *count, *low, *high, *recent;
 } Executor;
+
+/* connection i has the new source value v at t > when[i]: the indicator, then the history
+ * (as Master._sample and Indicator.add) */
+static void observe(const Executor *x, int i, double v, double t) {
+    double e = v - (x->current[i] + x->rule_order[i] * x->slope[i] * (t - x->when[i]));
+    if (e < 0) e = -e;
+    if (e > x->largest[i]) x->largest[i] = e;
+    if (e > x->recent[i]) x->recent[i] = e;
+    x->squares[i] += e * e;
+    x->count[i] += 1.0;
+    if (v < x->low[i]) x->low[i] = v;
+    if (v > x->high[i]) x->high[i] = v;
+    x->slope[i] = (v - x->current[i]) / (t - x->when[i]);
+    x->when[i] = t;
+}
 
 static int get_values(const Executor *x, const Batch *b, double *out) {
     const Instance *in = &x->instances[b->instance];
@@ -94,10 +114,7 @@ static int sample(const Executor *x, const Batch *b, double t) {
     for (k = 0; k < b->count; k++) {
         int i = b->connections[k];
         double v = x->real_buffer[k];
-        if (t > x->when[i]) {
-            x->slope[i] = (v - x->current[i]) / (t - x->when[i]);
-            x->when[i] = t;
-        }
+        if (t > x->when[i]) observe(x, i, v, t);
         x->current[i] = v;
     }
     return status;
@@ -172,10 +189,7 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
             case PROP_READ: status = read_into(x, &x->batches[arg], x->values); break;
             case END:
                 for (k = 0; k < x->connection_count; k++) {
-                    if (t_end > x->when[k]) {
-                        x->slope[k] = (x->values[k] - x->current[k]) / (t_end - x->when[k]);
-                        x->when[k] = t_end;
-                    }
+                    if (t_end > x->when[k]) observe(x, k, x->values[k], t_end);
                     x->current[k] = x->values[k];
                 }
                 break;

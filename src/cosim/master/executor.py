@@ -53,7 +53,12 @@ class _Executor(ctypes.Structure):
                 ("values", POINTER(c_double)), ("instances", POINTER(_Instance)),
                 ("batches", POINTER(_Batch)), ("program", POINTER(c_int)),
                 ("program_length", c_int), ("real_buffer", POINTER(c_double)),
-                ("int_buffer", POINTER(c_int)), ("no_set_prior", c_int)]
+                ("int_buffer", POINTER(c_int)), ("no_set_prior", c_int),
+                # the indicator (estimate.Indicator's arrays) and each rule's order
+                ("rule_order", POINTER(c_double)), ("largest", POINTER(c_double)),
+                ("squares", POINTER(c_double)), ("count", POINTER(c_double)),
+                ("low", POINTER(c_double)), ("high", POINTER(c_double)),
+                ("recent", POINTER(c_double))]
 
 
 _library: ctypes.CDLL | None = None
@@ -95,6 +100,7 @@ class NativeExecutor:
         self.current, self.when, self.slope, self.fresh, self.values = (
             np.zeros(max(1, n)) for _ in range(5))
         self.instances = (_Instance * len(names))()
+        self._substeps = [master.settings.substeps.get(name, 1) for name in names]
         self._calls = [master.system.instances[name].calls for name in names]
         step_of = {turn.name: turn.h for turn in master._plan[0].turns}  # all step at 0
         for k, name in enumerate(names):
@@ -169,6 +175,11 @@ class NativeExecutor:
             when=_pointer(self.when), slope=_pointer(self.slope), fresh=_pointer(self.fresh),
             values=_pointer(self.values), instances=self.instances, batches=self.batches,
             program=flat, program_length=len(program), no_set_prior=int(master.no_set_prior))
+        self.rule_order = np.array(master._rule_order or [0.0])
+        self.indicator = master.indicator  # its arrays: the C side updates them
+        self.state.rule_order = _pointer(self.rule_order)
+        for name in self.indicator.FIELDS:
+            setattr(self.state, name, _pointer(getattr(self.indicator, name)))
         self._real_buffer = np.zeros(0)
         self._fit_buffers(max([b.count for b in batches], default=1))
         self._failed = c_int(-1)
@@ -194,7 +205,7 @@ class NativeExecutor:
     @classmethod
     def create(cls, master: Master) -> NativeExecutor | None:
         """The executor for this master, or None when its Python loop must run."""
-        if master.settings.iterative or not all(
+        if master.settings.iterative or master.settings.step_control != "none" or not all(
                 inst.calls.raw for inst in master.system.instances.values()):
             return None
         lib = library()
@@ -230,9 +241,13 @@ class NativeExecutor:
         self.when[:] = t
         self.slope[:] = 0.0
 
-    def macro_step(self, t: float) -> list:
+    def macro_step(self, t: float, H: float) -> list:
         """One macro step from t; the coupled values at t + H. An FMI call that fails
         raises FMICallException, as the Python loop's calls do."""
+        if self.state.macro_step != H:  # a step cut at an event
+            self.state.macro_step = H
+            for entry, n in zip(self.instances, self._substeps, strict=True):
+                entry.h = H / n
         status = self._lib.cosim_macro_step(ctypes.byref(self.state), t,
                                             ctypes.byref(self._failed))
         if status:

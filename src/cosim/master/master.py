@@ -39,12 +39,15 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from cosim.master.estimate import Indicator
 from cosim.master.executor import NativeExecutor
 from cosim.master.instance import RawCalls, explained
+from cosim.master.step_control import Controlled, FixedSteps, refusals
 from cosim.master.system import System, feedthrough_inputs
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 EXTRAPOLATIONS = ("zoh", "linear")
+STEP_CONTROLS = ("none", "richardson", "indicator")
 
 
 @dataclass
@@ -57,11 +60,38 @@ class MasterSettings:
     tolerance: float = 1e-8  # relative change of coupled values between passes
     max_iterations: int = 20
     native: bool = True  # run the macro steps in C (executor.c) where possible
+    error_columns: bool = False  # the indicator per connection as columns (estimate.py)
+    # step control (step_control.py): "none" (the fixed macro step), "richardson" (step
+    # doubling, rollback) or "indicator" (no rollback). macro_step is then the first step.
+    step_control: str = "none"
+    atol: float = 1e-6
+    rtol: float = 1e-3
+    hmin: float | None = None  # default macro_step / 1000
+    hmax: float | None = None  # default the run's length
+    # instances that keep a fixed sample period under step control (s), outside the
+    # adaptive part: stepped once per sample
+    sample_periods: dict[str, float] = field(default_factory=dict)
 
     def problems(self, instance_names) -> list[str]:
         out = []
         if not (math.isfinite(self.macro_step) and self.macro_step > 0):
             out.append(f"macro step {self.macro_step} must be > 0")
+        if self.step_control not in STEP_CONTROLS:
+            out.append(f"step control '{self.step_control}' is not one of "
+                       f"{', '.join(STEP_CONTROLS)}")
+        for name in ("atol", "rtol", "hmin", "hmax"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                out.append(f"{name} {value} must be finite and >= 0")
+        if self.atol == 0 and self.rtol == 0:
+            out.append("atol and rtol are both 0: no error is within tolerance")
+        if (self.hmin or 0) > (self.hmax if self.hmax is not None else math.inf):
+            out.append(f"hmin {self.hmin} s exceeds hmax {self.hmax} s")
+        for name, period in self.sample_periods.items():
+            if name not in instance_names:
+                out.append(f"sample period for unknown instance '{name}'")
+            elif not (math.isfinite(period) and period > 0):
+                out.append(f"sample period of '{name}' must be > 0, got {period}")
         if self.algorithm not in ALGORITHMS:
             out.append(f"algorithm '{self.algorithm}' is not one of {', '.join(ALGORITHMS)}")
         if self.extrapolation not in EXTRAPOLATIONS:
@@ -121,6 +151,7 @@ class _Ports:
 
     def __init__(self, master: Master, name: str):
         inst = master.system.instances[name]
+        self.name = name
         self.readers: list[_Reader] = []
         self.writers: list[_Writer] = []
         through = feedthrough_inputs(inst)
@@ -201,7 +232,8 @@ class _Turn:
     """One instance stepping in one micro step."""
     name: str
     do_step: Callable[[float, float, bool], None]
-    h: float
+    h: float  # at the settings' macro step
+    substeps: int
     batches: list[_Batch]
     ports: _Ports
 
@@ -226,10 +258,13 @@ class Master:
                 raise ValueError("iterative coupling needs fmi2Get/SetFMUstate, which "
                                  f"{', '.join(unable)} cannot do")
         self.connections = system.connections
+        refused = refusals(self)
+        if refused:
+            raise ValueError("; ".join(refused))
         # fmi2DoStep's noSetFMUStatePriorToCurrentPoint: true only if no state from before
         # the current point is ever restored; iterative coupling restores the macro step's
-        # start after each pass
-        self.no_set_prior = not settings.iterative
+        # start after each pass, step doubling its step's
+        self.no_set_prior = not (settings.iterative or settings.step_control == "richardson")
         self.rank = {name: i for i, name in enumerate(system.order)}
         self.discrete = np.array([system.instances[c.source].variable(c.output).variability
                                   in ("discrete", "fixed", "constant")
@@ -248,9 +283,16 @@ class Master:
         # value before (linear extrapolation): plain lists, indexed by connection
         n = len(self.connections)
         self._current, self._when, self._slope = [0.0] * n, [0.0] * n, [0.0] * n
+        # the order of each input's rule: 1 where it is extrapolated along a line (the
+        # indicator compares the source's new value with that line at its time)
+        self._rule_order = [0.0 if self.discrete[i] or settings.extrapolation == "zoh"
+                            else 1.0 for i in range(n)]
+        self.indicator = Indicator(n)
         self.executor = NativeExecutor.create(self) if settings.native else None
         self.iterations_total = 0
         self.unconverged_steps = 0
+        self.calls = {n: {"doStep": 0, "getFMUstate": 0, "setFMUstate": 0}
+                      for n in system.instances}
 
     def _micro_step_plan(self, j: int) -> _MicroStep:
         s = self.settings
@@ -276,33 +318,58 @@ class Master:
                     h_source = s.macro_step / s.substeps.get(source, 1)
                     fractions.append(0.5 * h / h_source)
                 batches.append(_Batch(writer, rules, fractions))
-            turns.append(_Turn(name, self.system.instances[name].calls.do_step, h, batches,
-                               ports))
+            turns.append(_Turn(name, self.system.instances[name].calls.do_step, h,
+                               s.substeps.get(name, 1), batches, ports))
             stepped.add(name)
         return _MicroStep([self.ports[n] for n in due] if j else [], turns)
 
     # ---- values -------------------------------------------------------------------------
-    def propagate(self, values):
+    def propagate(self, values, names=None):
         """Make the connected outputs consistent with each other now: in feedthrough order,
         set the inputs outputs depend on directly, then read the outputs. Returns the
         coupled values (a list, or the array given). The other inputs are set when their
-        instance steps next."""
+        instance steps next. names: only these instances (the others are not at this
+        time: instances of a fixed sample period between their samples)."""
         for ports in self._order_ports:
-            ports.write(values, ports.through_writers)
-            ports.read(values)
+            if names is None or ports.name in names:
+                ports.write(values, ports.through_writers)
+                ports.read(values)
         for ports in self._backward_ports:
-            ports.write(values, ports.through_writers)
+            if names is None or ports.name in names:
+                ports.write(values, ports.through_writers)
         return values
+
+    # ---- counted FMI calls (the step-control runs report them) ---------------------------
+    def do_step(self, name: str, step, t: float, h: float) -> None:
+        self.calls[name]["doStep"] += 1
+        step(t, h, self.no_set_prior)
+
+    def count_state(self, name: str, kind: str) -> None:
+        self.calls[name][f"{kind}FMUstate"] += 1
+
+    def get_state(self, name: str):
+        self.count_state(name, "get")
+        return self.system.instances[name].slave.getFMUstate()
+
+    def set_state(self, name: str, state) -> None:
+        self.count_state(name, "set")
+        self.system.instances[name].slave.setFMUstate(state)
+        self.ports[name].forget()
 
     def _start_history(self, values: list, t: float) -> None:
         self._current, self._when = list(values), [t] * len(values)
         self._slope = [0.0] * len(values)
+        self.indicator.reset(values)
 
     def _sample(self, idx: list[int], values, t: float) -> None:
-        """Connections idx have new source values at t: keep them and their slopes."""
-        current, when, slope = self._current, self._when, self._slope
+        """Connections idx have new source values at t: keep them and their slopes, and
+        the indicator: how far the rule's prediction for t was from the value (as
+        executor.c's `observe`)."""
+        current, when, slope, order = self._current, self._when, self._slope, self._rule_order
+        add = self.indicator.add
         for i, v in zip(idx, values, strict=True):
             if t > when[i]:
+                add(i, v - (current[i] + order[i] * slope[i] * (t - when[i])), v)
                 slope[i] = (v - current[i]) / (t - when[i])
                 when[i] = t
             current[i] = v
@@ -319,31 +386,34 @@ class Master:
             out[use] = (at_t + (fresh - at_t) * fraction)[use] if linear else fresh[use]
         return out
 
-    def _step_instance(self, name: str, t: float, at_t, before, fresh, fresh_mask) -> None:
+    def _step_instance(self, name: str, t: float, H: float, at_t, before, fresh,
+                       fresh_mask) -> None:
         """All of one instance's sub-steps in a macro step, inputs from the iteration."""
         n = self.settings.substeps.get(name, 1)
-        h = self.settings.macro_step / n
+        h = H / n
         ports = self.ports[name]
         step = self.system.instances[name].calls.do_step
         for j in range(n):
             if ports.writers:
                 ports.write(self._inputs_for((j + 0.5) / n, at_t, before, fresh, fresh_mask))
-            step(t + j * h, h, self.no_set_prior)
+            self.do_step(name, step, t + j * h, h)
 
     # ---- one macro step -----------------------------------------------------------------
-    def step(self, t: float, at_t, before):
-        """Advance every instance from t to t + H; returns the coupled values at t + H.
-        On entry the inputs hold at_t (the last propagation)."""
+    def step(self, t: float, at_t, before, H: float | None = None):
+        """Advance every instance from t to t + H (by default the macro step); returns the
+        coupled values at t + H. On entry the inputs hold at_t (the last propagation)."""
+        H = self.settings.macro_step if H is None else H
         if self.settings.iterative:
-            return self._iterate(t, np.asarray(at_t, float), np.asarray(before, float))
+            new = self._iterate(t, np.asarray(at_t, float), np.asarray(before, float), H)
+            self._sample(range(len(new)), new.tolist(), t + H)
+            return new
         if self.executor is not None:
-            return self.executor.macro_step(t)
-        return self._micro_steps(t)
+            return self.executor.macro_step(t, H)
+        return self._micro_steps(t, H)
 
-    def _micro_steps(self, t: float) -> list:
+    def _micro_steps(self, t: float, H: float) -> list:
         """One macro step as micro steps at the finest rate (see the module's docstring).
         Linear extrapolation uses each source's own last two values and their times."""
-        H = self.settings.macro_step
         micro = H / self._micro_count
         current, when, slope = self._current, self._when, self._slope
         sample, no_set_prior = self._sample, self.no_set_prior
@@ -354,10 +424,11 @@ class Master:
                     sample(reader.idx, reader.get(), tj)
             fresh = current[:] if self.settings.algorithm == "gauss-seidel" else None
             for turn in plan.turns:
-                t_mid = tj + 0.5 * turn.h
+                h = H / turn.substeps
+                t_mid = tj + 0.5 * h
                 for batch in turn.batches:
                     batch.writer.write(batch.values(current, slope, when, fresh, t_mid))
-                turn.do_step(tj, turn.h, no_set_prior)
+                turn.do_step(tj, h, no_set_prior)
                 if fresh is not None:
                     turn.ports.read(fresh)
         # the macro point t + H, where every source is
@@ -365,21 +436,22 @@ class Master:
         sample(range(len(values)), values, t + H)
         return values
 
-    def _iterate(self, t: float, at_t: np.ndarray, before: np.ndarray) -> np.ndarray:
+    def _iterate(self, t: float, at_t: np.ndarray, before: np.ndarray, H: float,
+                 names=None) -> np.ndarray:
+        """One iterated macro step of the instances `names` (all by default)."""
         s = self.settings
-        instances = self.system.instances
-        states = {n: i.slave.getFMUstate() for n, i in instances.items()}
+        instances = {n: self.system.instances[n] for n in (names or self.system.instances)}
+        states = {n: self.get_state(n) for n in instances}
         guess = at_t.copy() if s.extrapolation == "zoh" else 2 * at_t - before
         every = np.ones(len(self.connections), bool)
         try:
             for k in range(s.max_iterations):
                 if k:
-                    for n, i in instances.items():
-                        i.slave.setFMUstate(states[n])
-                        self.ports[n].forget()
+                    for n in instances:
+                        self.set_state(n, states[n])
                 for name in instances:
-                    self._step_instance(name, t, at_t, before, guess, every)
-                new = self.propagate(at_t.copy())
+                    self._step_instance(name, t, H, at_t, before, guess, every)
+                new = self.propagate(at_t.copy(), names)
                 self.iterations_total += 1
                 change = np.max(np.abs(new - guess) / (1.0 + np.abs(new)), initial=0.0)
                 guess = new
@@ -420,15 +492,25 @@ class Master:
 
     def check_run(self, stop_time: float, record: list[tuple[str, str]],
                   output_interval: float | None = None, start_time: float = 0.0,
-                  ) -> tuple[int, int]:
-        """Macro steps in the run and between outputs; ValueError naming what is wrong."""
+                  grid: bool | None = None) -> tuple[int, int]:
+        """Macro steps in the run and between outputs; ValueError naming what is wrong.
+        grid: whether the run is on the macro step's grid (default: without step control,
+        which needs no whole number of steps)."""
         H = self.settings.macro_step
+        if grid is None:
+            grid = self.settings.step_control == "none"
         steps = round((stop_time - start_time) / H)
-        if steps < 1 or abs(steps * H - (stop_time - start_time)) > 1e-9 * max(1, stop_time):
+        if not grid:
+            if not (math.isfinite(stop_time) and stop_time > start_time):
+                raise ValueError(f"the stop time {stop_time} s is not after the start time "
+                                 f"{start_time} s")
+            steps, every = 0, 0
+        elif steps < 1 or abs(steps * H - (stop_time - start_time)) > 1e-9 * max(1, stop_time):
             raise ValueError(f"the macro step {H} s does not divide the run "
                              f"{start_time}..{stop_time} s")
-        every = 1 if output_interval is None else round(output_interval / H)
-        if every < 1 or abs(every * H - (output_interval or H)) > 1e-9 * every * H:
+        every = 1 if output_interval is None or not grid else round(output_interval / H)
+        if grid and (every < 1 or abs(every * H - (output_interval or H))
+                     > 1e-9 * every * H):
             raise ValueError(f"the output interval {output_interval} s is not a whole "
                              f"number of macro steps of {H} s")
         for name, var in record:
@@ -442,57 +524,70 @@ class Master:
             progress: Callable[[float], bool] | None = None) -> tuple[dict[str, np.ndarray],
                                                                       dict]:
         """Run to stop_time; record (instance, variable) every output_interval (a whole
-        number of macro steps) and at stop_time. The metadata's reached_time is where the
-        FMUs were stepped to (an interrupted or failed run: past its last row, maybe).
-        progress(t) returning False stops the run early (what
-        was recorded is kept and the metadata says so). An FMU failing a later macro step
-        raises RunFailedError with what was recorded before it; failing the first, the FMI
-        error itself."""
-        H = self.settings.macro_step
-        steps, every = self.check_run(stop_time, record, output_interval, start_time)
+        number of macro steps; under step control, its instants) and at stop_time. The
+        metadata's reached_time is where the FMUs were stepped to (an interrupted or
+        failed run: past its last row, maybe). progress(t) returning False stops the run
+        early (what was recorded is kept and the metadata says so). An FMU failing a later
+        macro step raises RunFailedError with what was recorded before it; failing the
+        first, the FMI error itself. The metadata's coupling_error is the indicator per
+        connection (estimate.py)."""
+        if self.settings.step_control == "none":
+            self.check_run(stop_time, record, output_interval, start_time)
+            stepper = FixedSteps(self, start_time, stop_time, output_interval)
+        else:
+            self.check_run(stop_time, record, None, start_time, grid=False)
+            stepper = Controlled(self, start_time, stop_time, output_interval)
+        self.stepper = stepper  # the last run's (its trace, its counts)
         read = self._recorder(record)
         for ports in self.ports.values():
             ports.forget()
         at_t = self.propagate([0.0] * len(self.connections))
         at_t = self.propagate(at_t)  # once more: outputs read before their inputs were set
-        before = at_t
+        self._at_t = self._before = at_t
         self._start_history(at_t, start_time)  # no slope yet
         if self.executor is not None:
             self.executor.forget()
             self.executor.start(at_t, start_time)
-        times, rows = [], []
+        times, rows, windows = [], [], []
         started = clock.perf_counter()
         interrupted = False
         failure: Exception | None = None
         failed: dict | bool = False
-        reached = start_time  # where the FMUs are: the metadata's reached_time
-        for k in range(steps + 1):
-            t = reached = start_time + k * H
+        t, row_due, first = start_time, True, True
+        while True:
+            reached = t  # where the FMUs are: the metadata's reached_time
             try:
-                if k % every == 0 or k == steps:  # and the stop time's, whatever the interval
+                if row_due:  # and the stop time's, whatever the interval
                     row = read()  # before the time: a failed read records neither
                     times.append(t)
                     rows.append(row)
-                if k == steps:
+                    if self.settings.error_columns:
+                        windows.append(self.indicator.window())
+                if stepper.done(t):
                     break
                 if progress is not None and not progress(t):
                     interrupted = True
                     break
-                new = self.step(t, at_t, before)
+                t, row_due = stepper.advance(t)
+                first = False
             except Exception as error:
                 error = explained(error, self.system.instances.values())
-                if k == 0:  # nothing computed yet: the FMU refused the set-up
+                if first:  # nothing computed yet: the FMU refused the set-up
                     raise error from None
                 failure = error
-                failed = {"time": t, "instance": getattr(error, "instance", None),
+                failed = {"time": reached, "instance": getattr(error, "instance", None),
                           "message": str(error)}
                 break
-            before, at_t = at_t, new
         if progress is not None and not interrupted and failure is None:
-            progress(start_time + steps * H)
+            progress(t)
         data = np.array(rows, float).reshape(len(rows), len(record))
         columns = {"time": np.array(times)}
         columns |= {f"{n}.{v}": data[:, i] for i, (n, v) in enumerate(record)}
+        names = [str(c) for c in self.connections]
+        if self.settings.error_columns:
+            errors = np.array(windows, float).reshape(len(windows), len(names))
+            columns |= {f"coupling_error[{name}]": errors[:, i]
+                        for i, name in enumerate(names)}
         metadata = {"settings": asdict(self.settings), "start_time": start_time,
                     "stop_time": stop_time, "reached_time": float(reached),
                     "interrupted": interrupted, "failed": failed,
@@ -500,8 +595,23 @@ class Master:
                     "executor": "C" if self.executor is not None else "Python",
                     "iterations": self.iterations_total,
                     "unconverged_steps": self.unconverged_steps,
-                    "connections": [str(c) for c in self.connections],
-                    "order": self.system.order}
+                    "connections": names,
+                    "order": self.system.order,
+                    "coupling_error": self.indicator.summary(names)} | stepper.metadata()
         if failure is not None:
             raise RunFailedError(failure, columns, metadata)
         return columns, metadata
+
+    def advance_fixed(self, t: float, H: float) -> None:
+        """One macro step (or part of one, cut at an event) of a fixed-step run."""
+        new = self.step(t, self._at_t, self._before, H)
+        self._before, self._at_t = self._at_t, new
+
+    def history(self):
+        """The coupled values' history and the indicator, to restore after a rollback."""
+        return (self._current[:], self._when[:], self._slope[:], self.indicator.snapshot())
+
+    def restore_history(self, saved) -> None:
+        current, when, slope, indicator = saved
+        self._current[:], self._when[:], self._slope[:] = current, when, slope
+        self.indicator.restore(indicator)

@@ -12,6 +12,7 @@ ScenarioError, reported like any bad input.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
@@ -126,7 +127,16 @@ def prepare(source: str | Path | Scenario, stop_time: float | None = None,
         settings = MasterSettings(macro_step=scenario.macro_step,
                                   algorithm=algorithm or scenario.algorithm,
                                   extrapolation=scenario.extrapolation,
-                                  substeps=scenario.substeps())
+                                  substeps=scenario.substeps(),
+                                  error_columns=scenario.error_columns)
+        if scenario.step_control != "none":  # the first step: the base step
+            tolerances = {k: getattr(scenario, k) for k in ("atol", "rtol")
+                          if getattr(scenario, k) is not None}
+            settings = replace(settings, macro_step=scenario.base_step, substeps={},
+                               step_control=scenario.step_control, hmin=scenario.hmin,
+                               hmax=scenario.hmax, **tolerances,
+                               sample_periods={n: scenario.step_of(n)
+                                               for n in scenario.sampled})
         master = Master(system, settings)
         master.check_run(stop, scenario.outputs, scenario.output_interval, scenario.start_time)
         # connected inputs set in initialisation mode: consistent initial unknowns

@@ -1,0 +1,312 @@
+"""How a run advances: fixed macro steps, or a step the coupling error controls.
+
+**Fixed steps** (`step_control = "none"`): t_k = start + k H. A step that would cross an
+announced event (below) is split at it: [t_k, e] then [e, t_k+1], every instance taking
+both parts (an instance with substeps takes them in each part, so its steps there are
+shorter). The recorded grid stays t_k.
+
+**Step control** (`"richardson"`, `"indicator"`): the instances with a fixed sample period
+(`sample_periods`, a scenario's StepSizeHint) keep it: each is stepped once per sample,
+at t = start + k T (k an integer count, never an accumulated time), with its inputs at
+that instant; its outputs are read at its sample instants only. Every other instance is
+in the adaptive part, stepped together by one communication step h:
+- `richardson` (step doubling): from saved FMU states, one step of h, then (restored) two
+  of h / 2; err = weighted RMS over the connected Real outputs of the adaptive part of
+  (full - halves) / (2^p - 1) with atol, rtol (estimate.weighted_rms), p the coupling's
+  order (zoh 1, linear 2). err <= 1: accepted, continuing from the two half steps (the
+  more accurate); else the states are restored and h shrinks (estimate.next_step). At
+  hmin the step is accepted whatever err (counted, one warning): never an endless loop.
+- `indicator` (no rollback): one step; its indicator (the sources' new values against
+  the rule's prediction) gives err and the next h; nothing is retried.
+With iterative coupling each of those steps is an iterated step of the adaptive part.
+
+A communication step never passes, and lands exactly on (the step ends at the value
+itself, no accumulated float): the stop time, the output instants start + j interval, the
+fixed-period instances' sample instants, and the announced events. A landing closer than
+hmin beyond t + h is taken in this step rather than leaving a sliver. After landing on an
+event the step restarts at the first step (`macro_step`).
+
+**Known events** (an FMI 2.0 convention; hosts that ignore it see one more output): an
+FMU that knows its next event has a Real output `next_event_time` (s). After
+initialisation and after every doStep it holds the time of its next event strictly after
+its current time, 1e300 when none is ahead. The master reads it then.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cosim.master.estimate import next_step, weighted_rms
+
+if TYPE_CHECKING:
+    from cosim.master.master import Master
+
+NEXT_EVENT = "next_event_time"
+NONE_AHEAD = 1e300
+
+
+def event_getters(master: Master) -> dict[str, object]:
+    """Per instance announcing events: a function returning its next event's time."""
+    out = {}
+    for name, inst in master.system.instances.items():
+        v = inst.variables.get(NEXT_EVENT)
+        if v is not None and v.causality == "output" and v.type == "Real":
+            get = inst.calls.getter("Real", [v.valueReference])
+            out[name] = (lambda g=get: g()[0])
+    return out
+
+
+def refusals(master: Master) -> list[str]:
+    """Why this system cannot run under its step control (one line), or nothing."""
+    s = master.settings
+    if s.step_control == "none":
+        return []
+    if any(n != 1 for n in s.substeps.values()):
+        return [f"step control '{s.step_control}' keeps instances at their own rate by "
+                "sample_periods, not substeps"]
+    needs = [("canHandleVariableCommunicationStepSize", "take variable steps")]
+    if s.step_control == "richardson":
+        needs.insert(0, ("canGetAndSetFMUstate", "roll back"))
+    out = []
+    for name, inst in master.system.instances.items():
+        if name in s.sample_periods:
+            continue
+        cs = inst.description.coSimulation
+        missing = [what for flag, what in needs if not getattr(cs, flag)]
+        if missing:
+            out.append(f"step control '{s.step_control}': {name} ({inst.path.name}) cannot "
+                       f"{' or '.join(missing)} "
+                       f"({', '.join(f for f, w in needs if w in missing)} false)")
+    return out
+
+
+class FixedSteps:
+    """t_k = start + k H, recorded every `every` steps and at the stop time; steps split
+    at announced events."""
+
+    def __init__(self, master: Master, start: float, stop: float, interval: float | None):
+        self.m, self.start = master, start
+        self.steps, self.every = master.check_run(stop, [], interval, start)
+        self.k = 0
+        self.events = event_getters(master)
+        self.landed: list[float] = []
+
+    def done(self, t: float) -> bool:
+        return self.k == self.steps
+
+    def advance(self, t: float) -> tuple[float, bool]:
+        m, H = self.m, self.m.settings.macro_step
+        self.k += 1
+        t_end = self.start + self.k * H
+        segment = t
+        while self.events:
+            e = min(get() for get in self.events.values())
+            if not (segment + 1e-12 < e < t_end - 1e-12):
+                break
+            m.advance_fixed(segment, e - segment)
+            self.landed.append(e)
+            segment = e
+        # the whole step H as it is unless cut (t_end - t need not equal H to the bit)
+        m.advance_fixed(segment, H if segment == t else t_end - segment)
+        return t_end, self.k % self.every == 0 or self.k == self.steps
+
+    def metadata(self) -> dict:
+        return {"events_landed": self.landed} if self.events else {}
+
+
+class Controlled:
+    """A run whose communication step the coupling error controls (module docstring)."""
+
+    def __init__(self, master: Master, start: float, stop: float, interval: float | None):
+        m, s = master, master.settings
+        self.m, self.s, self.start, self.stop, self.interval = m, s, start, stop, interval
+        if interval is not None and not (math.isfinite(interval) and interval > 0):
+            raise ValueError(f"the output interval {interval} s must be > 0")
+        self.h = s.macro_step
+        self.hmin = s.hmin if s.hmin is not None else s.macro_step / 1000
+        self.hmax = s.hmax if s.hmax is not None else stop - start
+        self.fixed = {n: s.sample_periods[n] for n in m.system.order if n in s.sample_periods}
+        self.ticks = dict.fromkeys(self.fixed, 0)
+        self.adaptive = [n for n in m.system.order if n not in self.fixed]
+        self.adaptive_set = set(self.adaptive)
+        self.own = [i for i, c in enumerate(m.connections) if c.source in self.adaptive_set]
+        self.real = np.array([i for i in self.own if m.system.instances[
+            m.connections[i].source].variable(m.connections[i].output).type == "Real"], int)
+        self.p = 1 if s.extrapolation == "zoh" else 2  # the coupling's order
+        # the order in h of what err measures (estimate.py)
+        self.q = self.p + 1 if s.step_control == "richardson" else self.p
+        self.outputs_done = 0
+        self.events = event_getters(m)
+        self.next_events = {n: get() for n, get in self.events.items()}
+        self.accepted = self.rejected = self.at_hmin = 0
+        self.smallest, self.largest = math.inf, 0.0
+        self.landed: list[float] = []
+        self.trace: list[tuple[float, float, float, bool]] = []  # (t, h, err, accepted)
+
+    def done(self, t: float) -> bool:
+        return t >= self.stop
+
+    # ---- where the step may end -----------------------------------------------------------
+    def sample_time(self, name: str, k: int) -> float:
+        return self.start + k * self.fixed[name]
+
+    def output_time(self, j: int) -> float:
+        return self.start + j * self.interval
+
+    def _landing(self, t: float) -> tuple[float, str | None]:
+        """The end of the next step, and what it lands on (None: the controller's h)."""
+        h = min(max(self.h, self.hmin), self.hmax)
+        marks = [(self.stop, "stop")]
+        marks += [(self.sample_time(n, k), "sample") for n, k in self.ticks.items()]
+        if self.interval is not None:
+            marks.append((self.output_time(self.outputs_done + 1), "output"))
+        marks += [(e, "event") for e in self.next_events.values() if e > t]
+        mark, kind = min(marks)
+        if mark <= t + h + self.hmin:
+            return mark, kind
+        return t + h, None
+
+    # ---- one step ------------------------------------------------------------------------
+    def advance(self, t: float) -> tuple[float, bool]:
+        self._fixed_due(t)
+        t_next, kind = self._landing(t)
+        if self.s.step_control == "richardson":
+            landing = t_next
+            t_next, err = self._doubling(t, t_next)
+            if t_next != landing:  # shrunk after a rejection: lands on nothing
+                kind = None
+        else:
+            predicted = self._predicted(t_next)
+            new = self._step(t, t_next, commit=True)
+            err = weighted_rms(np.asarray(new)[self.real], predicted, self.s.atol, self.s.rtol)
+            self.trace.append((t, t_next - t, err, True))
+        h = t_next - t
+        self.accepted += 1
+        self.smallest, self.largest = min(self.smallest, h), max(self.largest, h)
+        proposal = next_step(h, err, self.q)
+        if kind is not None and err <= 1:  # a step cut to land does not shrink h
+            proposal = max(proposal, self.h)
+        self.h = min(max(proposal, self.hmin), self.hmax)
+        self.next_events = {n: get() for n, get in self.events.items()}
+        row = self.interval is None or t_next == self.stop
+        if self.interval is not None and t_next == self.output_time(self.outputs_done + 1):
+            self.outputs_done += 1
+            row = True
+        if kind == "event":
+            self.landed.append(t_next)
+            self.h = self.s.macro_step  # restart small
+        return t_next, row
+
+    def _fixed_due(self, t: float) -> None:
+        """Step the fixed-period instances whose sample instant is t, once each."""
+        m = self.m
+        for name, period in self.fixed.items():
+            if t != self.sample_time(name, self.ticks[name]):
+                continue
+            ports = m.ports[name]
+            for reader in ports.readers:
+                m._sample(reader.idx, reader.get(), t)
+            self._write_inputs(name, t + 0.5 * period, None, set())
+            m.do_step(name, m.system.instances[name].calls.do_step, t, period)
+            self.ticks[name] += 1
+            if name in self.events:
+                self.next_events[name] = self.events[name]()
+
+    def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
+        """An instance's inputs for a step whose midpoint is t_mid, by the master's rules."""
+        m = self.m
+        current, slope, when, order = m._current, m._slope, m._when, m._rule_order
+        linear = self.s.extrapolation == "linear"
+        for writer in m.ports[name].writers:
+            values = []
+            for i in writer.idx:
+                if fresh is not None and not m.discrete[i] and \
+                        m.connections[i].source in stepped:
+                    values.append(current[i] + (fresh[i] - current[i]) * 0.5 if linear
+                                  else fresh[i])
+                else:
+                    values.append(current[i] + order[i] * slope[i] * (t_mid - when[i]))
+            writer.write(values)
+
+    def _predicted(self, t: float) -> np.ndarray:
+        """What the rules predict for the adaptive part's Real outputs at t."""
+        m = self.m
+        return np.array([m._current[i] + m._rule_order[i] * m._slope[i] * (t - m._when[i])
+                         for i in self.real])
+
+    def _step(self, t: float, t_end: float, commit: bool) -> list:
+        """One communication step of the adaptive part from t to t_end; the coupled values
+        at t_end (the fixed-period instances' as they were). commit: into the history."""
+        m = self.m
+        h = t_end - t
+        if self.s.iterative:
+            at_t = np.array(m._current, float)
+            before = at_t - np.array(m._slope) * h
+            new = m._iterate(t, at_t, before, h, self.adaptive_set).tolist()
+        else:
+            seidel = self.s.algorithm == "gauss-seidel"
+            fresh = m._current[:] if seidel else None
+            stepped: set[str] = set()
+            instances = m.system.instances
+            for name in self.adaptive:
+                self._write_inputs(name, t + 0.5 * h, fresh, stepped)
+                m.do_step(name, instances[name].calls.do_step, t, h)
+                stepped.add(name)
+                if fresh is not None:
+                    m.ports[name].read(fresh)
+            new = m.propagate(m._current[:], self.adaptive_set)
+        if commit:
+            m._sample(self.own, [new[i] for i in self.own], t_end)
+        return new
+
+    def _doubling(self, t: float, t_next: float) -> tuple[float, float]:
+        """Step doubling from t towards t_next; the accepted end and its err."""
+        m = self.m
+        history = m.history()
+        states = {n: m.get_state(n) for n in self.adaptive}
+        scale = 2.0 ** self.p - 1.0
+        try:
+            while True:
+                full = np.asarray(self._step(t, t_next, commit=False))[self.real]
+                self._restore(states, history)
+                middle = t + 0.5 * (t_next - t)
+                self._step(t, middle, commit=True)
+                half = np.asarray(self._step(middle, t_next, commit=True))[self.real]
+                err = weighted_rms(full, half, self.s.atol, self.s.rtol) / scale
+                h = t_next - t
+                self.trace.append((t, h, err, err <= 1.0 or h <= self.hmin * (1 + 1e-12)))
+                if err <= 1.0:
+                    return t_next, err
+                if h <= self.hmin * (1 + 1e-12):
+                    self.at_hmin += 1
+                    if self.at_hmin == 1:
+                        warnings.warn(f"step control: a step at hmin = {self.hmin:g} s "
+                                      f"(t = {t:g} s) was accepted with error {err:.3g} "
+                                      "times the tolerance", RuntimeWarning, stacklevel=2)
+                    return t_next, err
+                self.rejected += 1
+                self._restore(states, history)
+                t_next = t + max(self.hmin, next_step(h, err, self.q))
+        finally:
+            unusable = m.system.unusable()
+            for n, state in states.items():
+                if n not in unusable:
+                    m.system.instances[n].slave.freeFMUstate(state)
+
+    def _restore(self, states: dict, history) -> None:
+        for n, state in states.items():
+            self.m.set_state(n, state)
+        self.m.restore_history(history)
+
+    def metadata(self) -> dict:
+        return {"step_control": {
+            "accepted_steps": self.accepted, "rejected_steps": self.rejected,
+            "accepted_at_hmin": self.at_hmin,
+            "smallest_step": self.smallest if self.accepted else None,
+            "largest_step": self.largest if self.accepted else None,
+            "hmin": self.hmin, "hmax": self.hmax, "calls": self.m.calls,
+            "events_landed": self.landed}}

@@ -1,0 +1,266 @@
+"""Step control (docs/master.md): a step repeated from a restored state is bit-identical;
+FMUs that cannot roll back are refused by name; at hmin the run ends; the step-doubling
+estimate is the true local error within a factor of 3; tighter tolerances give smaller
+errors; announced events are landed on exactly, in fixed-step and adaptive runs; a
+fixed-period instance is stepped exactly once per sample; iterative coupling works."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, fmu_path
+from pythonfmu import FmuBuilder
+from scipy.linalg import expm
+from test_master import (  # noqa: F401 (the fixture)
+    CONNECTIONS,
+    K1,
+    K2,
+    K3,
+    M1,
+    M2,
+    X1_0,
+    X2_0,
+    mass_fmu,
+    monolithic,
+    oscillator_run,
+)
+
+from cosim.fmi.build import FmuSpec, build
+from cosim.master import Connection, FmuInstance, Master, MasterSettings, System
+
+HERE = Path(__file__).parent
+
+
+@pytest.fixture(scope="module")
+def clock_fmu(tmp_path_factory) -> Path:
+    return build("EventClock", tmp_path_factory.mktemp("fmus"),
+                 spec=FmuSpec("event_clock.py", (), ()), script_dir=HERE / "fmus")
+
+
+@pytest.fixture(scope="module")
+def trivial_fmu(tmp_path_factory) -> Path:
+    """pythonfmu's defaults: no canGetAndSetFMUstate."""
+    return Path(FmuBuilder.build_FMU(ROOT / "benchmarks" / "fmus" / "trivial.py",
+                                     dest=tmp_path_factory.mktemp("trivial")))
+
+
+CLOCKS_SSD = """<?xml version='1.0' encoding='UTF-8'?>
+<ssd:SystemStructureDescription xmlns:cosim="urn:cosim:run-settings"
+  xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"
+  xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+  xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" name="clocks" version="1.0">
+  <ssd:System name="clocks"><ssd:Elements>
+    <ssd:Component name="a" source="{fmu}" /><ssd:Component name="b" source="{fmu}" />
+  </ssd:Elements><ssd:Connections>
+    <ssd:Connection startElement="a" startConnector="y" endElement="b" endConnector="u" />
+    <ssd:Connection startElement="b" startConnector="y" endElement="a" endConnector="u" />
+  </ssd:Connections></ssd:System>
+  <ssd:DefaultExperiment startTime="0.0" stopTime="1.0"><ssd:Annotations>
+    <ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>
+      <osp:FixedStepAlgorithm baseStepSize="0.02" /></osp:Algorithm></ssc:Annotation>
+    <ssc:Annotation type="org.cosim.run">
+      <cosim:Run algorithm="jacobi" extrapolation="zoh" outputInterval="0.1" {run}>
+        <cosim:Output variable="a.y" /><cosim:Output variable="b.crossed" /></cosim:Run>
+    </ssc:Annotation>
+  </ssd:Annotations></ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+
+
+def clocks_scenario(folder, fmu, run: str = "") -> str:
+    path = folder / "clocks.ssd"
+    path.write_text(CLOCKS_SSD.format(fmu=fmu, run=run))
+    return str(path)
+
+
+def test_a_step_repeated_from_a_restored_state_is_bit_identical():
+    """The tether FMU (its RK4 kernel and particle list) a few steps into a deployment:
+    the same step from the same restored state, twice, gives the same bits."""
+    inst = FmuInstance(fmu_path("TetherSpacecraft"), "tether")
+    try:
+        inst.initialize()
+        reals = [v.name for v in inst.description.modelVariables
+                 if v.causality == "output" and v.type == "Real"]
+        t = 0.0
+        for _ in range(20):
+            inst.step(t, 0.5)
+            t += 0.5
+        state = inst.slave.getFMUstate()
+        outcomes = []
+        for _ in range(3):
+            inst.slave.setFMUstate(state)
+            inst.step(t, 0.37)
+            inst.step(t + 0.37, 0.5)
+            outcomes.append(np.array(inst.get(reals)))
+        inst.slave.freeFMUstate(state)
+        assert len(reals) > 3
+        assert outcomes[0].tobytes() == outcomes[1].tobytes() == outcomes[2].tobytes()
+    finally:
+        inst.free()
+
+
+def ring(fmu: Path, names=("a", "b")) -> System:
+    instances = {n: FmuInstance(fmu, n) for n in names}
+    connections = [Connection(n, "y", m, "u") for n, m in zip(names, names[1:] + names[:1],
+                                                               strict=True)]
+    system = System(instances, connections)
+    system.initialize()
+    return system
+
+
+def test_fmus_that_cannot_roll_back_are_refused_by_name(trivial_fmu, clock_fmu):
+    system = ring(trivial_fmu)
+    try:
+        with pytest.raises(ValueError) as refusal:
+            Master(system, MasterSettings(0.01, step_control="richardson"))
+        message = str(refusal.value)
+        assert "\n" not in message
+        assert "a (Trivial.fmu) cannot roll back" in message and "b (Trivial.fmu)" in message
+        assert "canGetAndSetFMUstate" in message
+        # without rollback, the indicator may control it
+        Master(system, MasterSettings(0.01, step_control="indicator"))
+        # the same FMU outside the adaptive part, at its own sample period, is accepted
+        Master(system, MasterSettings(0.01, step_control="richardson",
+                                      sample_periods={"a": 0.01, "b": 0.01}))
+    finally:
+        system.free()
+
+
+def test_cosim_run_refuses_in_one_line_with_status_2(tmp_path, trivial_fmu):
+    ssd = clocks_scenario(tmp_path, trivial_fmu)
+    Path(ssd).write_text(Path(ssd).read_text().replace('<cosim:Output variable="b.crossed" />',
+                                                       ""))
+    run = subprocess.run([sys.executable, "-m", "cosim.cli", "run", ssd, "--step-control",
+                          "richardson", "--output", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "a (Trivial.fmu) cannot roll back" in lines[0], run.stderr
+
+
+def test_at_hmin_the_step_is_accepted_and_the_run_ends(mass_fmu):  # noqa: F811
+    """A tolerance no step can meet: every step shrinks to hmin, is accepted there with
+    one warning, and the run reaches its stop time."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        columns, meta = oscillator_run(mass_fmu, 0.2, macro_step=0.01, step_control="richardson",
+                                       atol=1e-300, rtol=1e-300, hmin=0.005)
+    control = meta["step_control"]
+    assert meta["reached_time"] == 0.2 and columns["time"][-1] == 0.2
+    assert control["accepted_at_hmin"] >= 30
+    assert control["smallest_step"] == pytest.approx(0.005)
+    assert sum("hmin" in str(w.message) for w in caught) == 1
+
+
+V1, V2 = 0.3, -0.2  # m/s: a moving state, so the held inputs are wrong from the start
+
+
+def exact_positions(h: float) -> np.ndarray:
+    A = np.array([[0, 1, 0, 0], [-(K1 + K2) / M1, 0, K2 / M1, 0],
+                  [0, 0, 0, 1], [K2 / M2, 0, -(K2 + K3) / M2, 0]])
+    return (expm(A * h) @ np.array([X1_0, V1, X2_0, V2]))[[0, 2]]
+
+
+@pytest.mark.parametrize("h", [0.2, 0.1, 0.05, 0.025])
+def test_the_doubling_estimate_is_the_true_local_error_within_3(mass_fmu, h):  # noqa: F811
+    """One step from a moving state: the estimate (atol 1 m, rtol 0: in metres) against
+    the accepted result's distance to the exact solution from the same state (RMS over
+    both positions). Measured: 0.60 at every h (the positions' local error is O(h^3)
+    here, the inputs acting on their second derivatives)."""
+    instances = {"m1": FmuInstance(mass_fmu, "m1"), "m2": FmuInstance(mass_fmu, "m2")}
+    system = System(instances, CONNECTIONS)
+    try:
+        system.initialize({"m1": {"mass": M1, "k_wall": K1, "k_coupling": K2, "x0": X1_0,
+                                  "v0": V1},
+                           "m2": {"mass": M2, "k_wall": K3, "k_coupling": K2, "x0": X2_0,
+                                  "v0": V2}})
+        master = Master(system, MasterSettings(h, step_control="richardson", atol=1.0,
+                                               rtol=0.0, hmax=h))
+        columns, _ = master.run(h, [("m1", "x"), ("m2", "x")])
+    finally:
+        system.free()
+    ((_, step, estimate, accepted),) = master.stepper.trace
+    assert step == h and accepted
+    result = np.array([columns["m1.x"][-1], columns["m2.x"][-1]])
+    true = float(np.sqrt(np.mean((result - exact_positions(h)) ** 2)))
+    assert 1 / 3 < estimate / true < 3
+
+
+def test_tighter_tolerances_give_smaller_errors_and_more_steps(mass_fmu):  # noqa: F811
+    errors, calls = [], []
+    for tol in (1e-3, 1e-4, 1e-5):
+        columns, meta = oscillator_run(mass_fmu, macro_step=0.01, step_control="richardson",
+                                       rtol=tol, atol=tol * 0.1)
+        errors.append(np.max(np.abs(columns["m1.x"] - monolithic(columns["time"]))))
+        calls.append(meta["step_control"]["calls"]["m1"]["doStep"])
+        control = meta["step_control"]
+        assert control["calls"]["m1"]["getFMUstate"] == control["accepted_steps"]
+        assert control["calls"]["m1"]["doStep"] == 3 * (control["accepted_steps"]
+                                                        + control["rejected_steps"])
+    assert errors[0] > errors[1] > errors[2]
+    assert calls[0] < calls[1] < calls[2]
+
+
+def test_iterative_coupling_works_under_step_control(mass_fmu):  # noqa: F811
+    plain, _ = oscillator_run(mass_fmu, macro_step=0.01, step_control="richardson",
+                              rtol=1e-4, atol=1e-5, extrapolation="linear")
+    columns, meta = oscillator_run(mass_fmu, macro_step=0.01, step_control="richardson",
+                                   rtol=1e-4, atol=1e-5, extrapolation="linear",
+                                   iterative=True, tolerance=1e-10)
+    error = np.max(np.abs(columns["m1.x"] - monolithic(columns["time"])))
+    assert meta["iterations"] > 2 * meta["step_control"]["accepted_steps"]
+    assert meta["unconverged_steps"] == 0
+    assert error < np.max(np.abs(plain["m1.x"] - monolithic(plain["time"])))
+
+
+def clocks(fmu: Path, settings: MasterSettings, stop: float = 1.0,
+           record=(("a", "hits"), ("a", "crossed"), ("a", "steps"), ("b", "steps"))):
+    system = ring(fmu)
+    try:
+        master = Master(system, settings)
+        return master.run(stop, list(record), None)
+    finally:
+        system.free()
+
+
+@pytest.mark.parametrize("control", ["none", "richardson", "indicator"])
+def test_announced_events_are_landed_on_exactly(clock_fmu, control):
+    """Events at 0.05 + 0.1 k s, steps of 0.02 s (fixed: each step crossing one is split
+    at it). Every event is a communication point, none is stepped over."""
+    events = [0.05 + 0.1 * k for k in range(10)]
+    columns, meta = clocks(clock_fmu, MasterSettings(0.02, step_control=control, rtol=1e-3,
+                                                     atol=1e-3))
+    landed = meta["events_landed"] if control == "none" else meta["step_control"][
+        "events_landed"]
+    assert landed == pytest.approx(events, abs=1e-15)
+    assert columns["a.hits"][-1] == 10 and columns["a.crossed"][-1] == 0
+    if control == "none":  # 50 steps, 10 of them split
+        assert columns["a.steps"][-1] == 60
+
+
+def test_the_landing_is_the_announced_value_itself(clock_fmu):
+    """With no output interval every communication point is a row: each announced float
+    is one of them, exactly (not t + h recomputed)."""
+    columns, meta = clocks(clock_fmu, MasterSettings(0.013, step_control="richardson"))
+    events = {0.05 + 0.1 * k for k in range(10)}
+    assert events <= set(columns["time"].tolist())
+    assert set(meta["step_control"]["events_landed"]) == events
+
+
+def test_a_fixed_period_instance_is_stepped_once_per_sample(clock_fmu):
+    """b keeps a sample period of 0.04 s; a is adaptive (step doubling). b is called once
+    per sample (25 in 1 s) and every one of its sample instants is a communication point."""
+    columns, meta = clocks(clock_fmu, MasterSettings(0.01, step_control="richardson",
+                                                     sample_periods={"b": 0.04}),
+                           record=(("a", "steps"), ("b", "steps")))
+    control = meta["step_control"]
+    assert columns["b.steps"][-1] == 25 == control["calls"]["b"]["doStep"]
+    assert control["calls"]["b"]["getFMUstate"] == 0
+    assert control["calls"]["a"]["doStep"] > 25
+    assert math.isclose(control["largest_step"], 0.04) or control["largest_step"] < 0.04
