@@ -264,3 +264,19 @@ def test_a_fixed_period_instance_is_stepped_once_per_sample(clock_fmu):
     assert control["calls"]["b"]["getFMUstate"] == 0
     assert control["calls"]["a"]["doStep"] > 25
     assert math.isclose(control["largest_step"], 0.04) or control["largest_step"] < 0.04
+
+
+def test_the_scenario_annotation_sets_step_control(tmp_path, clock_fmu):
+    """stepControl, rtol, hmax and sampled in the scenario's cosim:Run: b keeps the base
+    step (0.02 s) as its sample period, a is controlled."""
+    from cosim.scenarios import runner
+
+    ssd = clocks_scenario(tmp_path, clock_fmu,
+                          'stepControl="richardson" rtol="1e-4" hmax="0.05" sampled="b"')
+    columns, meta = runner.run(ssd)
+    settings, control = meta["settings"], meta["step_control"]
+    assert settings["step_control"] == "richardson" and settings["rtol"] == 1e-4
+    assert settings["sample_periods"] == {"b": 0.02} and settings["hmax"] == 0.05
+    assert control["calls"]["b"]["doStep"] == 50
+    assert control["largest_step"] <= 0.05 + 1e-15
+    assert columns["time"].tolist() == pytest.approx([0.1 * k for k in range(11)], abs=1e-12)

@@ -27,7 +27,11 @@ was last written is not written again.
 The plan of a macro step (who steps when, each input's rule) is made once. The steps run
 in C (executor.py, executor.c), calling the FMUs' fmi2 functions directly; the Python loop
 here is the reference, and the fallback without a C compiler, and with iterative coupling.
-The master knows FMI, not physics.
+
+Every run keeps the coupling-error indicator (estimate.py): at each new source value, its
+distance to what the input's rule (hold, line) predicted. How a run advances, fixed macro
+steps split at announced events or a step the error controls (step doubling, or the
+indicator), is step_control.py's (docs/master.md). The master knows FMI, not physics.
 """
 
 from __future__ import annotations

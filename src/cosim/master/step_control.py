@@ -47,6 +47,12 @@ if TYPE_CHECKING:
 
 NEXT_EVENT = "next_event_time"
 NONE_AHEAD = 1e300
+SAME_TIME = 1e-12  # s (relative beyond 1 s): marks this close are one instant
+
+
+def same_time(a: float, b: float) -> bool:
+    """Two marks at one instant: k T and j interval may differ by a rounding."""
+    return abs(a - b) <= SAME_TIME * max(1.0, abs(a))
 
 
 def event_getters(master: Master) -> dict[str, object]:
@@ -164,8 +170,8 @@ class Controlled:
         marks += [(self.sample_time(n, k), "sample") for n, k in self.ticks.items()]
         if self.interval is not None:
             marks.append((self.output_time(self.outputs_done + 1), "output"))
-        marks += [(e, "event") for e in self.next_events.values() if e > t]
-        mark, kind = min(marks)
+        marks += [(e, "event") for e in self.next_events.values()]
+        mark, kind = min((m, k) for m, k in marks if m > t and not same_time(m, t))
         if mark <= t + h + self.hmin:
             return mark, kind
         return t + h, None
@@ -192,10 +198,14 @@ class Controlled:
             proposal = max(proposal, self.h)
         self.h = min(max(proposal, self.hmin), self.hmax)
         self.next_events = {n: get() for n, get in self.events.items()}
-        row = self.interval is None or t_next == self.stop
-        if self.interval is not None and t_next == self.output_time(self.outputs_done + 1):
+        row = self.interval is None or same_time(t_next, self.stop)
+        while self.interval is not None and (
+                self.output_time(self.outputs_done + 1) < t_next
+                or same_time(self.output_time(self.outputs_done + 1), t_next)):
             self.outputs_done += 1
             row = True
+        if same_time(t_next, self.stop):
+            t_next = self.stop
         if kind == "event":
             self.landed.append(t_next)
             self.h = self.s.macro_step  # restart small
@@ -205,7 +215,7 @@ class Controlled:
         """Step the fixed-period instances whose sample instant is t, once each."""
         m = self.m
         for name, period in self.fixed.items():
-            if t != self.sample_time(name, self.ticks[name]):
+            if not same_time(t, self.sample_time(name, self.ticks[name])):
                 continue
             ports = m.ports[name]
             for reader in ports.readers:
