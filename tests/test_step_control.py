@@ -280,3 +280,11 @@ def test_the_scenario_annotation_sets_step_control(tmp_path, clock_fmu):
     assert control["calls"]["b"]["doStep"] == 50
     assert control["largest_step"] <= 0.05 + 1e-15
     assert columns["time"].tolist() == pytest.approx([0.1 * k for k in range(11)], abs=1e-12)
+
+
+def test_cosim_validate_checks_a_step_controlled_scenario(tmp_path, clock_fmu):
+    """validate runs the first output interval, under step control too."""
+    ssd = clocks_scenario(tmp_path, clock_fmu, 'stepControl="richardson" sampled="b"')
+    run = subprocess.run([sys.executable, "-m", "cosim.cli", "validate", ssd],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr

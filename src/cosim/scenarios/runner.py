@@ -182,8 +182,12 @@ def check(source: str | Path | Scenario) -> tuple[Scenario, int, int]:
     try:
         steps, every = master.check_run(stop, scenario.outputs, scenario.output_interval,
                                         scenario.start_time)
-        master.run(scenario.start_time + min(every, steps) * master.settings.macro_step,
-                   scenario.outputs, scenario.output_interval, scenario.start_time)
+        # under step control (no grid: steps 0) the first output interval, or first step
+        first = (min(every, steps) * master.settings.macro_step if steps else
+                 min(scenario.output_interval or master.settings.macro_step,
+                     stop - scenario.start_time))
+        master.run(scenario.start_time + first, scenario.outputs, scenario.output_interval,
+                   scenario.start_time)
     except RunFailedError as failure:
         raise ScenarioError(f"{scenario.path.name}: its first output interval "
                             f"{failure}") from None
