@@ -132,8 +132,9 @@ def pointing_run(step: float, **settings) -> dict:
     eq1 = np.radians(0.001) / (2 * np.pi * f_a)
     peak = float(np.max(np.abs(columns["sensor.pointing_error"][late])) / eq1)
     control = meta.get("step_control")
+    # fixed steps: every instance, the APE included, steps every macro step
     calls = (sum(c["doStep"] for c in control["calls"].values()) if control else
-             round(stop / step) * (len(system.instances) - 1) + round(stop / p["T_s"]))
+             round(stop / step) * len(system.instances))
     return {"steady_peak_over_eq1": peak, "doStep": calls, "wall_s": meta["wall_time_s"],
             "step_control": control and {k: v for k, v in control.items()
                                          if k not in ("calls", "events_landed")}}
