@@ -188,6 +188,9 @@ def build(name: str, out_dir: Path, spec: FmuSpec | None = None,
     with tempfile.TemporaryDirectory(prefix=f"stage_{name}_") as tmp:
         script, files = stage(spec, Path(tmp), Path(script_dir) / spec.script)
         sys.path.insert(0, tmp)  # the builder imports the script, which imports the bundle
+        # an instance of this FMU loaded in this process left modules of these names (the
+        # bridge runs the slave here): the builder would import those, not the staged copy
+        forget_bundle(files[0].name, script.stem)
         try:
             fmu = FmuBuilder.build_FMU(script, dest=out_dir / f"{name}.fmu",
                                        project_files=files, canGetAndSetFMUstate=True,
