@@ -8,6 +8,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative, one_of, positive
 from cosim.tether import TetherModel, TetherParameters
+from cosim.tether.parameters import Integrator
 
 # name, unit, description, check (all bound to TetherParameters fields of the same name)
 PARAMETERS = [
@@ -38,6 +39,10 @@ PARAMETERS = [
     ("initial_in_plane_angle", "rad", "in-plane tilt of the laid-out tether, positive leading",
      finite),
     ("max_substep", "s", "upper bound of the internal RK4 step", positive),
+    ("rtol", None, "relative tolerance of the adaptive integrators (1 and 2)", positive),
+    ("atol", None, "absolute tolerance of the adaptive integrators, in each state's SI unit",
+     positive),
+    ("max_step", "s", "upper bound of the adaptive integrators' step", positive),
 ]
 
 
@@ -54,7 +59,7 @@ class TetherSpacecraft(CosimSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.params = TetherParameters()
+        self.params = TetherParameters(integrator=Integrator.RK4.value)  # FMI: an Integer
         self.torque = [0.0, 0.0, 0.0]
         self.length_rate_command = 0.0
         for name, unit, text, check in PARAMETERS:
@@ -63,6 +68,10 @@ class TetherSpacecraft(CosimSlave):
                        "segments when fully deployed (n_max)", positive, integer=True)
         self.parameter("mode", self.params, "mode", None,
                        "0 rate law, 1 stationkeeping, 2 external rate", one_of(0, 1, 2),
+                       integer=True)
+        self.parameter("integrator", self.params, "integrator", None,
+                       "0 fixed-step RK4 (the reference), 1 adaptive Dormand-Prince 5(4), "
+                       "2 adaptive DOP853", one_of(*(m.value for m in Integrator)),
                        integer=True)
         for axis in range(3):
             self.input(f"torque_{axis + 1}", *self.item(self.torque, axis), "N.m",

@@ -15,7 +15,9 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-DIMENSIONLESS_OK = {"alpha", "n_segments", "mode", "n_particles", "slack", "slack_segments"}
+# rtol is a ratio; atol is in each state component's own unit (m, m/s, rad/s): no one unit
+DIMENSIONLESS_OK = {"alpha", "n_segments", "mode", "n_particles", "slack", "slack_segments",
+                    "integrator", "rtol", "atol"}
 
 
 def assert_valid(path: Path) -> None:

@@ -194,6 +194,23 @@ double tether_derivatives_dense(double t, const double *y, int n, const double *
     return b[size];
 }
 
+static double derive(int dense, double t, const double *y, int n, const double *m,
+                     const double *k, const double *piece, double *out, double *solver) {
+    return dense ? tether_derivatives_dense(t, y, n, m, k, piece, out, solver)
+                 : tether_derivatives(t, y, n, m, k, piece, out);
+}
+
+/* The attitude quaternion back on the unit sphere (it carries no dynamics); the same
+ * factor on its rate when one is given (the FSAL stage belongs to the normalised state). */
+static void renormalise(double *y, double *ydot) {
+    double norm = sqrt(y[9] * y[9] + y[10] * y[10] + y[11] * y[11] + y[12] * y[12]);
+    int i;
+    for (i = 9; i < 13; ++i) {
+        y[i] /= norm;
+        if (ydot) ydot[i] /= norm;
+    }
+}
+
 /* Classical RK4 over [t0, t1] in `steps` equal steps, y updated in place.
  * work: 5 * dim doubles (+ the dense solver's space when dense != 0).
  * Returns 0, or the number of the step (from 1) after which the state stopped being finite. */
@@ -203,26 +220,274 @@ int tether_rk4(double t0, double t1, int steps, double *y, int n, const double *
     double h = (t1 - t0) / steps;
     double *k1 = work, *k2 = k1 + dim, *k3 = k2 + dim, *k4 = k3 + dim, *yt = k4 + dim;
     double *solver = yt + dim;
-#define DERIV(T, Y, OUT) (dense ? tether_derivatives_dense(T, Y, n, m, k, piece, OUT, solver) \
-                                : tether_derivatives(T, Y, n, m, k, piece, OUT))
     for (s = 0; s < steps; ++s) {
-        double t = t0 + s * h, norm;
-        DERIV(t, y, k1);
+        double t = t0 + s * h;
+        derive(dense, t, y, n, m, k, piece, k1, solver);
         for (i = 0; i < dim; ++i) yt[i] = y[i] + 0.5 * h * k1[i];
-        DERIV(t + 0.5 * h, yt, k2);
+        derive(dense, t + 0.5 * h, yt, n, m, k, piece, k2, solver);
         for (i = 0; i < dim; ++i) yt[i] = y[i] + 0.5 * h * k2[i];
-        DERIV(t + 0.5 * h, yt, k3);
+        derive(dense, t + 0.5 * h, yt, n, m, k, piece, k3, solver);
         for (i = 0; i < dim; ++i) yt[i] = y[i] + h * k3[i];
-        DERIV(t + h, yt, k4);
+        derive(dense, t + h, yt, n, m, k, piece, k4, solver);
         for (i = 0; i < dim; ++i) y[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-        /* keep the attitude quaternion on the unit sphere (it carries no dynamics) */
-        norm = sqrt(y[9] * y[9] + y[10] * y[10] + y[11] * y[11] + y[12] * y[12]);
-        for (i = 9; i < 13; ++i) y[i] /= norm;
+        renormalise(y, NULL);
         for (i = 0; i < dim; ++i)
             if (!isfinite(y[i])) return s + 1;
     }
-#undef DERIV
     return 0;
+}
+
+/* The weighted sum of squares of the error controller (Hairer, Norsett & Wanner I, II.4):
+ * sum_i (e_i / (atol + rtol max(|y_i|, |z_i|)))^2 over the whole state, except that a
+ * particle's velocity counts relative to C's (e_vj - e_vC, scaled by |vj - vC|): the
+ * inertial 7.5 km/s would otherwise let rtol swallow the tether's own motion (mm/s). */
+static double scaled_squares(const double *e, const double *y, const double *z, int dim,
+                             double rtol, double atol) {
+    double sum = 0.0;
+    int i;
+    for (i = 0; i < dim; ++i) {
+        int slot = i < BODY ? -1 : (i - BODY) % PART, c = 3 + slot;
+        double ei = e[i], yi = fabs(y[i]), zi = fabs(z[i]), r;
+        if (slot >= 0 && slot < 3) {  /* vj relative to vC */
+            ei -= e[c];
+            yi = fabs(y[i] - y[c]);
+            zi = fabs(z[i] - z[c]);
+        }
+        r = ei / (atol + rtol * fmax(yi, zi));
+        sum += r * r;
+    }
+    return sum;
+}
+
+static double rms(const double *e, const double *y, const double *z, int dim, double rtol,
+                  double atol) {
+    return sqrt(scaled_squares(e, y, z, dim, rtol, atol) / dim);
+}
+
+/* An explicit embedded pair: `stages` stages, the last one at t + h on the new solution
+ * (first same as last), a[stages][stages - 1] (its last row b), c[stages - 1]. The error is
+ * h sum_j e_j k_j over all the stages; DOP853 adds a third-order estimate e3 and combines
+ * the two as Hairer's dop853.f does. `order`: of the error estimate (the exponent is
+ * 1/(order + 1)); beta: the PI controller's, 0.04 for both (Hairer's dop853.f uses 0:
+ * on the note's 6 h run that rejected 22 % of the steps, 0.04 rejects 5 %). */
+typedef struct {
+    int stages;
+    const double *a, *c, *e, *e3;
+    double order, beta;
+} Pair;
+
+/* Dormand & Prince (1980), HNW I, Table II.5.2. Row 6 of DP_A is b. */
+static const double DP_C[6] = {0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0};
+static const double DP_A[7][6] = {
+    {0},
+    {0.2},
+    {3.0 / 40.0, 9.0 / 40.0},
+    {44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0},
+    {19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0},
+    {9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0},
+    {35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0}};
+/* b5 - b4, the embedded error estimate's weights */
+static const double DP_E[7] = {71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0,
+                               -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0};
+
+/* DOP853 (Hairer, Norsett & Wanner I, II.10; Hairer's dop853.f), the coefficients
+ * transcribed from scipy.integrate._ivp.dop853_coefficients (shortest round-trip
+ * decimal of each double). Row 12 of D8_A is b. */
+static const double D8_C[12] = {
+    0.0, 0.05260015195876773, 0.0789002279381516, 0.1183503419072274, 0.2816496580927726,
+    0.3333333333333333, 0.25, 0.3076923076923077, 0.6512820512820513, 0.6,
+    0.8571428571428571, 1.0};
+static const double D8_A[13][12] = {
+    {
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.05260015195876773, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.0197250569845379, 0.0591751709536137, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        0.0, 0.0},
+    {
+        0.02958758547680685, 0.0, 0.08876275643042054, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        0.0, 0.0},
+    {
+        0.2413651341592667, 0.0, -0.8845494793282861, 0.924834003261792, 0.0, 0.0, 0.0,
+        0.0, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.037037037037037035, 0.0, 0.0, 0.17082860872947386, 0.12546768756682242, 0.0,
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.037109375, 0.0, 0.0, 0.17025221101954405, 0.06021653898045596, -0.017578125,
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.03709200011850479, 0.0, 0.0, 0.17038392571223998, 0.10726203044637328,
+        -0.015319437748624402, 0.008273789163814023, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.6241109587160757, 0.0, 0.0, -3.3608926294469414, -0.868219346841726,
+        27.59209969944671, 20.154067550477894, -43.48988418106996, 0.0, 0.0, 0.0, 0.0},
+    {
+        0.47766253643826434, 0.0, 0.0, -2.4881146199716677, -0.590290826836843,
+        21.230051448181193, 15.279233632882423, -33.28821096898486, -0.020331201708508627,
+        0.0, 0.0, 0.0},
+    {
+        -0.9371424300859873, 0.0, 0.0, 5.186372428844064, 1.0914373489967295,
+        -8.149787010746927, -18.52006565999696, 22.739487099350505, 2.4936055526796523,
+        -3.0467644718982196, 0.0, 0.0},
+    {
+        2.273310147516538, 0.0, 0.0, -10.53449546673725, -2.0008720582248625,
+        -17.9589318631188, 27.94888452941996, -2.8589982771350235, -8.87285693353063,
+        12.360567175794303, 0.6433927460157636, 0.0},
+    {
+        0.054293734116568765, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003,
+        -5.801203960010585, 0.3111643669578199, -0.1521609496625161, 0.20136540080403034,
+        0.04471061572777259},
+};
+static const double D8_E3[13] = {
+    -0.18980075407240762, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003,
+    -5.801203960010585, -0.4226823213237919, -0.1521609496625161, 0.20136540080403034,
+    0.02265179219836082, 0.0};
+static const double D8_E5[13] = {
+    0.01312004499419488, 0.0, 0.0, 0.0, 0.0, -1.2251564463762044, -0.4957589496572502,
+    1.6643771824549864, -0.35032884874997366, 0.3341791187130175, 0.08192320648511571,
+    -0.022355307863886294, 0.0};
+
+static const Pair PAIRS[2] = {
+    {7, &DP_A[0][0], DP_C, DP_E, NULL, 4.0, 0.04},
+    {13, &D8_A[0][0], D8_C, D8_E5, D8_E3, 7.0, 0.04},
+};
+enum { MAX_STAGES = 13 };
+
+/* Hairer's starting step (HNW I, II.4): h with h^(p+1) |f'| about the tolerance, after one
+ * explicit Euler trial; at most hmax and the span. f0 holds f(t, y); trial, f1: dim each. */
+static double starting_step(const Pair *pair, double t, const double *y, const double *f0,
+                            int dim, double rtol, double atol, double hmax, double span,
+                            int n, const double *m, const double *k, const double *piece,
+                            int dense, double *trial, double *f1, double *solver,
+                            double *evaluations) {
+    double d0 = rms(y, y, y, dim, rtol, atol), d1 = rms(f0, y, y, dim, rtol, atol), d2, h1;
+    double h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+    int i;
+    h0 = fmin(h0, fmin(hmax, span));
+    for (i = 0; i < dim; ++i) trial[i] = y[i] + h0 * f0[i];
+    derive(dense, t + h0, trial, n, m, k, piece, f1, solver);
+    *evaluations += 1;
+    for (i = 0; i < dim; ++i) f1[i] -= f0[i];
+    d2 = rms(f1, y, y, dim, rtol, atol) / h0;
+    h1 = fmax(d1, d2) <= 1e-15 ? fmax(1e-6, 1e-3 * h0)
+                               : pow(0.01 / fmax(d1, d2), 1.0 / (pair->order + 1.0));
+    return fmin(fmin(100.0 * h0, h1), fmin(hmax, span));
+}
+
+/* The error of a step of length h, in units of the tolerance (accept when <= 1). */
+static double step_error(const Pair *pair, double *const *K, double h, const double *y,
+                         const double *z, int dim, double rtol, double atol, double *e,
+                         double *e3) {
+    int i, s;
+    memset(e, 0, sizeof(double) * dim);
+    memset(e3, 0, sizeof(double) * dim);
+    for (s = 0; s < pair->stages; ++s) {
+        const double f = h * pair->e[s], f3 = pair->e3 ? h * pair->e3[s] : 0.0, *ks = K[s];
+        if (f != 0.0)
+            for (i = 0; i < dim; ++i) e[i] += f * ks[i];
+        if (f3 != 0.0)
+            for (i = 0; i < dim; ++i) e3[i] += f3 * ks[i];
+    }
+    if (!pair->e3) return rms(e, y, z, dim, rtol, atol);
+    {
+        double s5 = scaled_squares(e, y, z, dim, rtol, atol);
+        double s3 = scaled_squares(e3, y, z, dim, rtol, atol);
+        if (s5 == 0.0 && s3 == 0.0) return 0.0;
+        return s5 / sqrt((s5 + 0.01 * s3) * dim);
+    }
+}
+
+/* An embedded explicit Runge-Kutta pair (method 0: Dormand-Prince 5(4), 1: DOP853) with
+ * first-same-as-last and Hairer's PI step control, over [t0, t1], y updated in place (the
+ * higher-order solution is propagated; the quaternion renormalised after each step).
+ *   h:      in, the step to try first (<= 0: chosen by starting_step, as after an event);
+ *           out, the step proposed for the next call.
+ *   tol:    rtol, atol, hmax, max_steps.
+ *   counts: in/out accepted, rejected, evaluations (added to); out [3] the time reached.
+ *   work:   (stages + 3) * dim doubles (+ the dense solver's space when dense != 0).
+ * The last step ends exactly on t1 (an event, or the end of a communication step).
+ * Returns 0; 1 the state stopped being finite; 2 the step fell below 1e-14 |t|; 3 more
+ * than max_steps steps were needed; 4 no such method. */
+int tether_adaptive(int method, double t0, double t1, double *h, const double *tol,
+                    double *y, int n, const double *m, const double *k, const double *piece,
+                    int dense, double *work, double *counts) {
+    const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
+    const double safe = 0.9, shrink = 0.2, grow = 10.0;
+    const Pair *pair;
+    int dim = BODY + PART * n, i, j, s, S, rejected_last = 0, status = 0;
+    double *K[MAX_STAGES], *yt, *z, *e3, *solver, t = t0, step = *h, err_old = 1e-4, taken = 0.0;
+    double expo;
+
+    if (method < 0 || method > 1) return 4;
+    pair = &PAIRS[method];
+    S = pair->stages;
+    expo = 1.0 / (pair->order + 1.0) - 0.75 * pair->beta;
+    for (s = 0; s < S; ++s) K[s] = work + s * dim;
+    yt = work + S * dim;
+    z = yt + dim;
+    e3 = z + dim;
+    solver = e3 + dim;
+    derive(dense, t, y, n, m, k, piece, K[0], solver);
+    counts[2] += 1;
+    if (!(step > 0.0))
+        step = starting_step(pair, t, y, K[0], dim, rtol, atol, hmax, t1 - t0, n, m, k,
+                             piece, dense, yt, K[1], solver, &counts[2]);
+    while (t < t1) {
+        double wanted = fmin(step, hmax), used = wanted, err, fac;
+        int last = 0;
+        if (taken >= max_steps) { status = 3; break; }
+        if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
+        if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
+        for (s = 1; s < S; ++s) {  /* stage s at t + c_s h; the last is the new solution z */
+            const double *a = pair->a + s * (S - 1);
+            double *target = s < S - 1 ? yt : z;
+            memcpy(target, y, sizeof(double) * dim);
+            for (j = 0; j < s; ++j) {  /* row by row: contiguous, and DOP853's zeros skipped */
+                const double f = used * a[j], *kj = K[j];
+                if (f != 0.0)
+                    for (i = 0; i < dim; ++i) target[i] += f * kj[i];
+            }
+            derive(dense, t + (s < S - 1 ? pair->c[s] : 1.0) * used, target, n, m, k,
+                   piece, K[s], solver);
+        }
+        counts[2] += S - 1;
+        err = step_error(pair, K, used, y, z, dim, rtol, atol, yt, e3);
+        taken += 1;
+        if (!isfinite(err)) {  /* a stage left the model's range: much smaller */
+            counts[1] += 1;
+            step = shrink * used;
+            rejected_last = 1;
+            continue;
+        }
+        fac = pow(err, expo);
+        if (err <= 1.0) {
+            double proposal = used / fmax(1.0 / grow, fmin(1.0 / shrink,
+                                                           fac / pow(err_old, pair->beta)
+                                                           / safe));
+            err_old = fmax(err, 1e-4);
+            if (rejected_last) proposal = fmin(proposal, used);
+            rejected_last = 0;
+            renormalise(z, K[S - 1]);
+            memcpy(y, z, sizeof(double) * dim);
+            memcpy(K[0], K[S - 1], sizeof(double) * dim);  /* first same as last */
+            counts[0] += 1;
+            t = last ? t1 : t + used;
+            /* a step cut short by t1 says nothing against the step wanted */
+            step = (last && proposal >= used) ? fmax(proposal, wanted) : proposal;
+            for (i = 0; i < dim; ++i)
+                if (!isfinite(y[i])) { status = 1; break; }
+            if (status) break;
+        } else {
+            counts[1] += 1;
+            step = used / fmin(1.0 / shrink, fac / safe);
+            rejected_last = 1;
+        }
+    }
+    *h = step;
+    counts[3] = t;
+    return status;
 }
 
 /* What users look at (model.py's Outputs, computed as frames.py does), in one call:

@@ -153,6 +153,10 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.tether_rk4.argtypes = [ctypes.c_double, ctypes.c_double, ctypes.c_int, _double_p,
                                ctypes.c_int, _double_p, _double_p, _double_p, ctypes.c_int,
                                _double_p]
+    lib.tether_adaptive.restype = ctypes.c_int
+    lib.tether_adaptive.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, _double_p,
+                                    _double_p, _double_p, ctypes.c_int, _double_p, _double_p,
+                                    _double_p, ctypes.c_int, _double_p, _double_p]
     lib.tether_observe.restype = None
     lib.tether_observe.argtypes = [ctypes.c_double, _double_p, ctypes.c_int, _double_p,
                                    _double_p, _double_p, _double_p, _double_p]

@@ -1,9 +1,11 @@
 """The tether/spacecraft simulator: state, the length law's events, insertions, outputs.
 
 `TetherModel` advances the equations of `dynamics.py` (computed by `kernel.c`) with fixed
-RK4 sub-steps, and stops exactly at every instant where the motion is not smooth: the
-length law's joins (l = l1, l = l2) and particle insertions (l = n Ls + delta). Because l(t)
-is known in closed form, those instants are computed, not searched for.
+RK4 sub-steps (the default and the reference) or an error-controlled embedded pair
+(`integrator` "dopri5" or "dop853", tolerances `rtol`, `atol`), and stops exactly at every
+instant where the motion is not smooth: the length law's joins (l = l1, l = l2, L) and
+particle insertions (l = n Ls + delta). Because l(t) is known in closed form, those instants
+are computed, not searched for; the adaptive step restarts small after each.
 """
 
 from __future__ import annotations
@@ -15,13 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from cosim.tether import deployment, dynamics, frames, kernel
-from cosim.tether.parameters import Mode, TetherParameters
+from cosim.tether.parameters import Integrator, Mode, TetherParameters
 from cosim.vector import cross, norm
 
 SUBSTEP_PER_RADIAN = 0.1  # omega h of the stiffest chain mode, for RK4 accuracy over hours
 # RK4 sub-steps one advance may take: about a minute of computing (the note's whole 6 h run
 # is 2.2 million). Past it the call is refused at once rather than hanging its host.
 MAX_SUBSTEPS_PER_ADVANCE = 100_000_000
+MAX_ADAPTIVE_STEPS = 20_000_000  # the same minute for Dormand-Prince (7 stages a step)
 
 
 @dataclass
@@ -63,6 +66,7 @@ class TetherModel:
         self.length_rate_command = 0.0
         self.dense = dense
         self._lib = kernel.load() if use_kernel else None
+        self._set_up_integrator()
         self.time = 0.0
         self._lay_out(initial_stretch)
         c = self.constants
@@ -76,6 +80,21 @@ class TetherModel:
         self._outputs: Outputs | None = None
 
     # ---- set-up -------------------------------------------------------------------------
+    def _set_up_integrator(self) -> None:
+        p = self.params
+        self.integrator = Integrator.of(p.integrator)
+        if self.integrator != Integrator.RK4 and self._lib is None:
+            raise ValueError(f"integrator {self.integrator.name.lower()} runs in the compiled "
+                             "kernel only; the numpy reference steps rk4")
+        # rtol, atol, hmax, steps one advance may take (accepted and rejected)
+        self._tolerances = np.array([p.rtol, p.atol, p.max_step, MAX_ADAPTIVE_STEPS])
+        self._step = np.zeros(1)  # the adaptive step to try next; 0: choose (after events)
+        # steps accepted, rejected, evaluations (summed over the run, RK4's too), and the
+        # time the adaptive integrator last reached
+        self.step_counts = np.zeros(4)
+        self._adaptive_pointers = tuple(kernel.pointer(a) for a in (
+            self._step, self._tolerances, self.step_counts))
+
     def substep(self) -> float:
         """RK4 step for the dynamics present now: omega h <= 0.1 for the fastest of the
         constraint's Baumgarte poles and, once springs are out, the chain's highest mode
@@ -129,7 +148,7 @@ class TetherModel:
         if not (math.isfinite(t_end) and t_end > self.time):
             raise ValueError(f"end time {t_end} must be after the current time {self.time}")
         substeps = (t_end - self.time) / self.substep()
-        if substeps > MAX_SUBSTEPS_PER_ADVANCE:
+        if self.integrator == Integrator.RK4 and substeps > MAX_SUBSTEPS_PER_ADVANCE:
             raise ValueError(f"a step of {t_end - self.time:.6g} s needs {substeps:.3g} RK4 "
                              f"sub-steps (at most {MAX_SUBSTEPS_PER_ADVANCE:.0e} per call): "
                              "take shorter communication steps")
@@ -145,6 +164,7 @@ class TetherModel:
         if p.mode == Mode.EXTERNAL_RATE:
             self.pieces = deployment.held_rate(self.time, t_end, self.length(),
                                                self.length_rate_command)
+            self._step[0] = 0.0  # l' may jump here: an event
         while self.time < t_end:
             piece = deployment.piece_at(self.pieces, self.time)
             stop = min(t_end, piece.t_end)
@@ -157,6 +177,8 @@ class TetherModel:
             else:
                 self._integrate(self.time, stop, piece)
                 self.time = stop
+            if stop == insertion or stop == piece.t_end:
+                self._step[0] = 0.0  # the motion is not smooth here: restart small
             if stop == insertion:
                 self._insert_particle(piece)
             self._check_deployable(piece)
@@ -166,7 +188,12 @@ class TetherModel:
         self._outputs = None
 
     def _integrate(self, t0: float, t1: float, piece: deployment.LengthPiece) -> None:
+        if self.integrator != Integrator.RK4:
+            self._integrate_adaptive(t0, t1, piece)
+            return
         steps = max(1, math.ceil((t1 - t0) / self.substep() - 1e-9))
+        self.step_counts[0] += steps
+        self.step_counts[2] += 4 * steps
         if self._lib is None:
             self._integrate_reference(t0, t1, steps, piece)
             return
@@ -177,6 +204,24 @@ class TetherModel:
         if status:
             raise SimulationError(f"state not finite after t = {t0 + status * (t1 - t0) / steps}"
                                   " s (the tether motion diverged)")
+
+    def _integrate_adaptive(self, t0: float, t1: float, piece: deployment.LengthPiece) -> None:
+        """The embedded pair in the kernel from t0 exactly to t1 (docs: Integrator)."""
+        self._load_kernel_arrays(piece)
+        y, masses, constants, piece_p, work, _ = self._pointers()
+        step, tolerances, counts = self._adaptive_pointers
+        status = self._lib.tether_adaptive(self.integrator - 1, t0, t1, step, tolerances, y,
+                                           self.n, masses, constants, piece_p,
+                                           int(self.dense), work, counts)
+        if status:
+            reached = self.step_counts[3]
+            why = {1: "the state is not finite (the tether motion diverged)",
+                   2: f"the step fell to {self._step[0]:.3g} s (the motion is not smooth "
+                      "there, or diverged)",
+                   3: f"more than {MAX_ADAPTIVE_STEPS:.0e} steps in one call (take shorter "
+                      "communication steps, or loosen rtol)"}[status]
+            name = self.integrator.name.lower()
+            raise SimulationError(f"{name} stopped at t = {reached} s: {why}")
 
     def _integrate_reference(self, t0, t1, steps, piece) -> None:
         h = (t1 - t0) / steps
@@ -223,7 +268,8 @@ class TetherModel:
         (insertion, restore): making one costs microseconds."""
         if self._pointer_owners[:2] != (id(self.y), id(self.masses)):
             dim = self.y.size
-            self._work = np.empty(5 * dim + ((8 + 3 * self.n) ** 2 if self.dense else 0))
+            stages = {Integrator.RK4: 5, Integrator.DOPRI5: 10}.get(self.integrator, 16)
+            self._work = np.empty(stages * dim + ((8 + 3 * self.n) ** 2 if self.dense else 0))
             self._ydot = np.empty(dim)
             self._pointer_owners = (id(self.y), id(self.masses), self.y, self.masses)
             self._pointer_cache = tuple(kernel.pointer(a) for a in (
@@ -334,11 +380,13 @@ class TetherModel:
     def snapshot(self) -> dict:
         return {"time": self.time, "y": self.y.copy(), "n": self.n,
                 "masses": self.masses.copy(), "pieces": list(self.pieces),
-                "torque": self.torque.copy(), "length_rate_command": self.length_rate_command}
+                "torque": self.torque.copy(), "length_rate_command": self.length_rate_command,
+                "step": self._step.copy()}
 
     def restore(self, snap: dict) -> None:
         snap = copy.deepcopy(snap)
         self.time, self.y, self.n = snap["time"], snap["y"], snap["n"]
         self.masses, self.pieces = snap["masses"], snap["pieces"]
         self.torque, self.length_rate_command = snap["torque"], snap["length_rate_command"]
+        self._step[:] = snap.get("step", 0.0)  # the adaptive step: a repeated step repeats
         self._outputs = None

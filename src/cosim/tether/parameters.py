@@ -12,6 +12,26 @@ from enum import IntEnum
 from cosim.constants import MU_EARTH, NAUTICAL_MILE, R_EARTH
 
 
+class Integrator(IntEnum):
+    """How the equations are stepped (docs/tether-model.md, Integrator)."""
+
+    RK4 = 0  # classical RK4 at a fixed step set by the chain's highest mode: the reference
+    DOPRI5 = 1  # Dormand-Prince 5(4), error-controlled by rtol and atol, steps up to max_step
+    DOP853 = 2  # Hairer's 8(5,3) pair, the same control: fewer steps at tight tolerances
+
+    @classmethod
+    def of(cls, value: str | int) -> Integrator:
+        """From its name ("rk4", "dopri5") or its number (the FMU's parameter)."""
+        if isinstance(value, str):
+            return cls[value.strip().upper()]
+        if float(value) != int(value):
+            raise ValueError(value)
+        return cls(int(value))
+
+
+INTEGRATORS = ", ".join(f"{m.name.lower()} ({m.value})" for m in Integrator)
+
+
 class Mode(IntEnum):
     """How the deployed length is driven."""
 
@@ -52,6 +72,10 @@ class TetherParameters:
     initial_in_plane_angle: float = 0.0  # rad, tilt of the laid-out tether (positive leading)
     # Integration
     max_substep: float = 0.02  # s, bound of the internal RK4 step (also set by the dynamics)
+    integrator: str = "rk4"  # or "dopri5", "dop853" (an Integrator name, or its number)
+    rtol: float = 1e-11  # relative tolerance of the adaptive step (docs: Integrator, the norm)
+    atol: float = 1e-11  # absolute tolerance, in each state component's SI unit (m, m/s, rad/s)
+    max_step: float = 5.0  # s, bound of the adaptive step
 
     # The note's stiffness is per segment for 4 segments; this keeps EA when n changes.
     REFERENCE_SEGMENTS = 4
@@ -92,22 +116,24 @@ class TetherParameters:
 
     def problems(self) -> list[str]:
         """What is wrong with these values, in words; empty when they can be run."""
-        out = []
+        out = self._integrator_problems()
         for f in fields(self):
             value = getattr(self, f.name)
-            if not math.isfinite(float(value)):
+            if f.name != "integrator" and not math.isfinite(float(value)):
                 out.append(f"{f.name} = {value} is not finite")
         if out:
             return out
         positive = [
             "orbit_altitude", "spacecraft_mass", "inertia_1", "inertia_2", "inertia_3",
             "payload_mass", "tether_length", "segment_stiffness", "l1", "kv", "kp",
-            "initial_length", "insertion_offset", "max_substep",
+            "initial_length", "insertion_offset", "max_substep", "rtol", "atol", "max_step",
         ]
         out += [f"{name} = {getattr(self, name)} must be > 0"
                 for name in positive if getattr(self, name) <= 0]
         if self.tether_mass < 0 or self.segment_damping < 0 or self.alpha < 0:
             out.append("tether_mass, segment_damping and alpha must be >= 0")
+        if 0 < self.rtol < 1e-13:
+            out.append(f"rtol = {self.rtol} must be >= 1e-13 (below it the step is roundoff)")
         if int(self.n_segments) != self.n_segments or not 1 <= self.n_segments <= 1000:
             out.append(f"n_segments = {self.n_segments} must be a whole number in 1..1000")
         if int(self.mode) not in {m.value for m in Mode}:
@@ -131,6 +157,13 @@ class TetherParameters:
         if self.spacecraft_mass + self.tether_mass + self.payload_mass <= 0:
             out.append("total mass must be > 0")
         return out
+
+    def _integrator_problems(self) -> list[str]:
+        try:
+            Integrator.of(self.integrator)
+        except (KeyError, ValueError, TypeError, AttributeError, OverflowError):
+            return [f"integrator = {self.integrator!r} must be one of {INTEGRATORS}"]
+        return []
 
     def check(self) -> None:
         problems = self.problems()
