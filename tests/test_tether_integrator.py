@@ -1,0 +1,195 @@
+"""The adaptive integrators (docs/tether-model.md, Integrator) against today's fixed-step
+RK4: window means, convergence as rtol tightens, exact events, the physics tests' identities
+under the adaptive method, and clear refusals of bad tolerances."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import test_tether_physics as physics
+
+from cosim.tether import Mode, TetherModel, TetherParameters, deployment
+from cosim.tether.parameters import Integrator
+
+ADAPTIVE = ("dopri5", "dop853")
+WINDOW = 200.0  # s, the window of the means compared (TETHER.md: means, not samples)
+SAMPLE = 0.5  # s, as the FMU's default experiment
+
+
+def window_means(params: TetherParameters, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+    """200 s window means of the exit tension and the in-plane angle, sampled every 0.5 s."""
+    model = TetherModel(params)
+    times = np.arange(SAMPLE, t_end + 1e-9, SAMPLE)
+    tension, angle = np.empty(times.size), np.empty(times.size)
+    for i, t in enumerate(times):
+        model.advance(float(t))
+        out = model.outputs()
+        tension[i], angle[i] = out.tension, out.in_plane_angle
+    per = round(WINDOW / SAMPLE)
+    return tension.reshape(-1, per).mean(axis=1), angle.reshape(-1, per).mean(axis=1)
+
+
+def worst(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a / b - 1.0)))
+
+
+@pytest.fixture(scope="module")
+def rk4_to_third_insertion():
+    """Today's RK4 over the note's run up to 11 200 s: three insertions, the joins at l1
+    and l2, and the chain ringing after each insertion."""
+    return window_means(TetherParameters(), 11200.0)
+
+
+@pytest.mark.parametrize("method", ADAPTIVE)
+def test_adaptive_window_means_agree_with_rk4(method, rk4_to_third_insertion):
+    """At the default tolerance every 200 s window mean of tension and in-plane angle is
+    within 0.01 % of RK4's (the note's run; benchmarks/tether_cost.py does all 6 h)."""
+    tension, angle = window_means(TetherParameters(integrator=method), 11200.0)
+    rk4_tension, rk4_angle = rk4_to_third_insertion
+    assert worst(tension, rk4_tension) < 1e-4
+    assert worst(angle, rk4_angle) < 1e-4
+
+
+def test_adaptive_converges_as_rtol_tightens(rk4_to_third_insertion):
+    """DOP853's distance from RK4 falls as rtol tightens, and the runs at 1e-9 and 1e-10
+    differ less than 1e-8 and 1e-9 do: the answer converges, and towards RK4's."""
+    rk4_tension, _ = rk4_to_third_insertion
+    runs = {tol: window_means(TetherParameters(integrator="dop853", rtol=tol, atol=tol),
+                              11200.0)[0] for tol in (1e-8, 1e-9, 1e-10, 1e-11)}
+    distance = {tol: worst(t, rk4_tension) for tol, t in runs.items()}
+    assert distance[1e-8] > distance[1e-10] > distance[1e-11]
+    assert worst(runs[1e-10], runs[1e-11]) < worst(runs[1e-8], runs[1e-9])
+    assert distance[1e-11] < 1e-4
+
+
+def insertion_times(params: TetherParameters, t_end: float) -> tuple[list, TetherModel]:
+    model = TetherModel(params)
+    times = []
+    insert = model._insert_particle
+
+    def capture_then_insert(piece):
+        times.append(model.time)
+        insert(piece)
+        assert model._step[0] == 0.0  # the next step is chosen afresh: a restart
+
+    model._insert_particle = capture_then_insert
+    for t in np.arange(100.0, t_end + 1e-9, 100.0):
+        model.advance(float(t))
+    return times, model
+
+
+def law_insertion_times(params: TetherParameters) -> list[float]:
+    pieces = deployment.rate_law(0.0, params.initial_length, params.alpha, params.orbit_rate,
+                                 params.l1, params.l2, params.tether_length)
+    out = []
+    for n in range(1, params.n_segments):
+        target = n * params.segment_length + params.insertion_offset
+        out.append(min(piece.time_of(target) for piece in pieces))
+    return out
+
+
+@pytest.mark.parametrize("method, tol", [("rk4", 1e-11), ("dopri5", 1e-6), ("dopri5", 1e-11),
+                                         ("dop853", 1e-6), ("dop853", 1e-12)])
+def test_every_insertion_is_where_the_length_law_puts_it(method, tol):
+    params = TetherParameters(integrator=method, rtol=tol, atol=tol)
+    times, model = insertion_times(params, 12000.0)
+    assert model.n == params.n_segments
+    assert times == law_insertion_times(params)  # the same instants, not found by steps
+    for t, n in zip(times, range(1, params.n_segments), strict=True):
+        target = n * params.segment_length + params.insertion_offset
+        piece = deployment.piece_at(model.pieces, t)
+        assert abs(piece.length(t) - target) / piece.rate(t) < 1e-9  # s
+
+
+def test_the_length_laws_joins_are_located_to_a_nanosecond():
+    """l(t) reaches l1, l2 and (when the law would overshoot) L at the pieces' ends, to
+    1e-9 s, and each end is where the next piece starts."""
+    for l1, l2, length in ((250.0, 750.0, 1000.0), (400.0, 700.0, 1000.0)):
+        p = TetherParameters(l1=l1, l2=l2, tether_length=length)
+        pieces = deployment.rate_law(0.0, p.initial_length, p.alpha, p.orbit_rate, l1, l2,
+                                     length)
+        targets = [l1, l2] + ([length] if l1 + l2 > length else [])
+        assert len(pieces) == len(targets) + 1
+        for piece, after, target in zip(pieces, pieces[1:], targets, strict=False):
+            assert after.t0 == piece.t_end
+            assert abs(piece.length(piece.t_end) - target) / piece.rate(piece.t_end) < 1e-9
+
+
+class Adaptive(TetherModel):
+    """TetherModel with DOP853 at the default tolerances, for the physics tests."""
+
+    def __init__(self, params: TetherParameters | None = None, **kwargs):
+        params = dataclasses.replace(params or TetherParameters(), integrator="dop853")
+        super().__init__(params, **kwargs)
+
+
+@pytest.mark.parametrize("test", [
+    physics.test_insertion_identities,
+    physics.test_angular_momentum_about_earth_is_conserved_between_insertions,
+    physics.test_constraint_error_follows_baumgarte_solution,
+    physics.test_damping_dissipates_energy,
+    physics.test_small_libration_period,
+    physics.test_dominant_tension_frequency_is_the_chains_eigenfrequency,
+], ids=lambda test: test.__name__.removeprefix("test_"))
+def test_physics_holds_under_the_adaptive_method(test, monkeypatch):
+    monkeypatch.setattr(physics, "TetherModel", Adaptive)
+    test()
+
+
+def energy_drift(tol: float) -> float:
+    params = TetherParameters(mode=Mode.STATIONKEEPING, integrator="dop853", rtol=tol,
+                              atol=tol)
+    model = TetherModel(params, initial_stretch=0.2)
+    return physics.energy_drift(model, 1000.0)
+
+
+def test_energy_drift_falls_as_rtol_tightens():
+    """Undamped stationkeeping, springs going slack once a cycle (the physics test's case,
+    over 1000 s): the drift falls as rtol tightens until it meets the roundoff of the total
+    energy, -8.9e9 J, whose ulp is 2e-6 J (measured 2.3e-2 J at 1e-5, 1.6e-4 J at 1e-9,
+    1.5e-4 J at 1e-11; RK4 at its default step: 5.5e-3 J over 2000 s)."""
+    oscillation_energy = 3 * 0.5 * TetherParameters().spring_stiffness * 0.2**2  # 22 J
+    loose, tight, default = energy_drift(1e-5), energy_drift(1e-9), energy_drift(1e-11)
+    assert tight < loose / 10
+    assert default < 2e-5 * oscillation_energy
+
+
+@pytest.mark.parametrize("change, says", [
+    ({"rtol": 0.0}, "rtol = 0.0 must be > 0"),
+    ({"rtol": -1e-6}, "rtol = -1e-06 must be > 0"),
+    ({"rtol": 1e-15}, "rtol = 1e-15 must be >= 1e-13"),
+    ({"atol": math.nan}, "atol = nan is not finite"),
+    ({"atol": 0.0}, "atol = 0.0 must be > 0"),
+    ({"max_step": math.inf}, "max_step = inf is not finite"),
+    ({"integrator": "euler"}, "integrator = 'euler' must be one of rk4 (0), dopri5 (1), "
+                              "dop853 (2)"),
+    ({"integrator": 7}, "integrator = 7 must be one of"),
+])
+def test_bad_tolerances_are_clear_errors(change, says):
+    params = TetherParameters(**change)
+    assert any(problem.startswith(says) for problem in params.problems()), params.problems()
+    with pytest.raises(ValueError, match=says.split(" must")[0].replace("(", r"\(")):
+        TetherModel(params)
+
+
+def test_integrator_names_and_numbers():
+    assert [Integrator.of(x) for x in ("rk4", "DOPRI5", " dop853", 0, 1, 2, 2.0)] == [
+        Integrator.RK4, Integrator.DOPRI5, Integrator.DOP853, Integrator.RK4,
+        Integrator.DOPRI5, Integrator.DOP853, Integrator.DOP853]
+
+
+def test_adaptive_run_counts_its_steps_and_a_rollback_repeats_it():
+    model = TetherModel(TetherParameters(integrator="dop853", mode=Mode.STATIONKEEPING),
+                        initial_stretch=0.01)
+    model.advance(10.0)
+    saved = model.snapshot()
+    model.advance(20.0)
+    after, counts = model.y.copy(), model.step_counts.copy()
+    accepted, rejected, evaluations = counts[:3]
+    assert accepted > 0 and evaluations >= 12 * (accepted + rejected)
+    model.restore(saved)
+    model.advance(20.0)
+    assert np.array_equal(model.y, after)  # the carried step is part of the state
