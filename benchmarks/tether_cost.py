@@ -16,20 +16,22 @@
       in-plane angle from RK4's;
    b. n = 10, 30, 100 "fully deployed over 6 h": the note's deployment (alpha = 0.7, 21 600
       s) with n_segments = n, so the run ends with all n particles out (the last insertion
-      at l = (n - 1) Ls + delta, before 16 000 s). Adaptive only, one run each: wall time,
-      steps, rejected. RK4 over the same 6 h is estimated from item 3's 20 s run;
+      at l = (n - 1) Ls + delta, before 16 000 s). Adaptive only (DOPRI5 unless
+      --deploy-with), one run each: wall time, steps, rejected. RK4 over the same 6 h is
+      estimated from item 3's 20 s fully deployed run;
    c. the cost of a simulated second against n, with the fitted exponent.
 
 Medians of repeated measurements; ratios are taken within this one run. Writes
 benchmarks/results/tether_cost.json and prints a Markdown table for the README.
 
-    python benchmarks/tether_cost.py [--quick]
+    python benchmarks/tether_cost.py [--quick] [--integrators-only] [--deploy-with dopri5 dop853]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -40,7 +42,8 @@ import numpy as np
 from cosim.tether import Mode, TetherModel, TetherParameters
 
 ROOT = Path(__file__).resolve().parents[1]
-FMU = ROOT / "build" / "fmus" / "TetherSpacecraft.fmu"
+# COSIM_FMU_DIR: FMUs built elsewhere (as the tests take them)
+FMU = Path(os.environ.get("COSIM_FMU_DIR") or ROOT / "build" / "fmus") / "TetherSpacecraft.fmu"
 SEGMENTS = [4, 10, 30, 100]
 NOTE_SPAN = 21600.0  # s, the note's run
 WINDOW = 200.0  # s
@@ -177,7 +180,7 @@ def print_integrators(note: dict, deployments: list[dict], rows: list[dict], spa
         print(f"| {d['n_segments']} | {d['integrator']} | {d['wall_s']:.1f} | {d['accepted']} | "
               f"{d['rejected']} | {d['evaluations']} | {d['particles_at_end']} | "
               f"{d['per_simulated_s_ms']:.3f} | {estimate:.0f} |")
-    for name in ADAPTIVE:
+    for name in sorted({d["integrator"] for d in deployments}):
         mine = [d for d in deployments if d["integrator"] == name]
         ns = [d["n_segments"] for d in mine]
         print(f"\ncost of a simulated second grows as n^"
@@ -192,6 +195,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats, shorter runs")
     parser.add_argument("--integrators-only", action="store_true",
                         help="item 4 only (with item 3's closed-form runs for RK4's cost)")
+    parser.add_argument("--deploy-with", nargs="+", default=["dopri5"], choices=ADAPTIVE,
+                        help="the adaptive integrators of item 4b (default dopri5: at large n "
+                        "it steps at the stability limit; DOP853 pays for its accuracy there)")
     args = parser.parse_args()
     span = 5.0 if args.quick else 20.0
     results: dict = {"machine": platform.processor() or platform.machine(),
@@ -215,9 +221,10 @@ def main() -> None:
     results["note_case"] = note_case(note_span, 1 if args.quick else 3)
     deployments = []
     for n in SEGMENTS[1:]:
-        for name in ADAPTIVE:
+        for name in args.deploy_with:
             print(f"deployment, n_segments = {n}, {name} ...", flush=True)
             deployments.append(deployment_run(n, name, deploy_span))
+            print(f"  {deployments[-1]}", flush=True)  # a long run: each row when done
     results["deployments"] = deployments
     out = ROOT / "benchmarks" / "results" / "tether_cost.json"
     out.parent.mkdir(parents=True, exist_ok=True)
