@@ -7,6 +7,10 @@
  *
  * constants[]: mu, mB, I1, I2, I3, p1, p2, p3, k_s, c_s, Ls, kv, kp, M1, M2, M3
  * piece[]:     t0, a, b, c, d   with l(t) = a + b exp(c (t - t0)) + d (t - t0)
+ *
+ * Integrators: tether_rk4 (fixed step, the reference) and tether_adaptive (the embedded
+ * pairs DOPRI5 and DOP853 with error control; docs/tether-model.md, Integrator). Both
+ * integrate one smooth stretch: the caller stops them at every event.
  */
 #include <math.h>
 #include <string.h>
