@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.tether import TetherModel, TetherParameters
-from cosim.tether.modes import chain_frequencies, continuum_frequencies
+from cosim.tether.modes import chain_frequencies, continuum_frequencies, spectral_peak
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -41,6 +41,7 @@ SEGMENTS = [4, 10, 30, 100]
 SAMPLE = 0.05  # s
 WINDOW = 200.0  # s, the window of the means
 SPECTRUM = (20000.0, 21000.0)  # s, fully deployed for n <= 100 (last insertion ~15 800 s)
+BAND = (0.8, 2.0)  # Hz, where the chains' second longitudinal mode lies for n = 4..100
 DEPLOY_END = 21600.0
 SLACK_END = 6000.0
 MEAN_SPAN = 10.0  # s, running mean of tension for the slack time (about 14 periods of 1.36 Hz)
@@ -70,17 +71,6 @@ def _deployed_substep(params: TetherParameters) -> float:
     omega_fast = max(params.kv, math.sqrt(params.kp),
                      2.0 * math.sqrt(params.spring_stiffness / params.segment_mass))
     return min(params.max_substep, 0.1 / omega_fast)
-
-
-def dominant_frequency(signal: np.ndarray, dt: float) -> float:
-    """Peak of the Hann-windowed spectrum above 0.1 Hz, refined by a parabola through the
-    log spectrum's three bins around it."""
-    signal = signal - signal.mean()
-    freqs = np.fft.rfftfreq(signal.size, dt)
-    spectrum = np.log(np.abs(np.fft.rfft(signal * np.hanning(signal.size))))
-    k = int(np.argmax(np.where(freqs > 0.1, spectrum, -np.inf)))
-    below, at, above = spectrum[k - 1:k + 2]
-    return float(freqs[k] + 0.5 * (below - above) / (below - 2 * at + above) * freqs[1])
 
 
 class Recorder:
@@ -139,7 +129,7 @@ class Recorder:
         i0, i1 = (round(t / SAMPLE) for t in SPECTRUM)
         if tension.size >= i1:
             out["spectrum_window_s"] = list(SPECTRUM)
-            out["dominant_frequency_hz"] = dominant_frequency(tension[i0:i1], SAMPLE)
+            out["dominant_frequency_hz"] = spectral_peak(tension[i0:i1], SAMPLE)[0]
             out["tension_mean_spectrum_window_n"] = float(tension[i0:i1].mean())
             out["spectrum_tension_n"] = tension[i0:i1].tolist()  # for other spectral reads
         return out
@@ -222,6 +212,16 @@ def window_differences(run: dict, ref: dict) -> dict:
             "worst_tension_window_s": float(starts[int(np.argmax(rel))])}
 
 
+def band_cell(run: dict) -> str:
+    """The tension's highest peak in the 0.8-2 Hz band (the n = 4 chain's 1.36 Hz mode and
+    the larger chains' second mode), against the dominant peak's amplitude."""
+    if "spectrum_tension_n" not in run:
+        return "–"
+    band_f, band_a = spectral_peak(run["spectrum_tension_n"], SAMPLE, BAND)
+    top = spectral_peak(run["spectrum_tension_n"], SAMPLE)[1]
+    return f"{band_f:.4f} ({band_a / top:.2f})"
+
+
 def slack_cell(run: dict, key: str) -> str:
     if run[f"{key}_s"] is None:
         return f"none in {run['simulated_s']:.0f} s"
@@ -246,8 +246,9 @@ def table() -> None:
           f"{', '.join(f'{f:.4f}' for f in continuum)} Hz.\n")
     print("| n | RK4 step [ms] | wall [s] | 200 s means: max \\|ΔT\\| [N] (rel.) | median rel. "
           "\\|ΔT\\| | max \\|Δθ\\| [deg] | t ≥ 16 000 s: max rel. \\|ΔT\\|, \\|Δθ\\| [deg] | "
-          "dominant f, 20 000-21 000 s [Hz] | chain modes 1-3 [Hz] | peak θ [deg] at [s] |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "dominant f, 20 000-21 000 s [Hz] | peak in 0.8-2 Hz [Hz] (amplitude / dominant's) | "
+          "chain modes 1-3 [Hz] | peak θ [deg] at [s] |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in SEGMENTS:
         run = deploy[n]
         if run is None:
@@ -260,7 +261,7 @@ def table() -> None:
               f"({100 * d['tension_rel']:.2f} %) | {100 * d['tension_rel_median']:.3f} % | "
               f"{d['angle_deg']:.3f} | {fmt(100 * d['tension_late_rel'], '.3f')} %, "
               f"{fmt(d['angle_late_deg'], '.4f')} | "
-              f"{fmt(run.get('dominant_frequency_hz'), '.4f')} | {modes} | "
+              f"{fmt(run.get('dominant_frequency_hz'), '.4f')} | {band_cell(run)} | {modes} | "
               f"{run['peak_angle_deg']:.3f} at {run['peak_angle_time_s']:.0f} |")
     slack_table()
     print("\nSelected 200 s window means, tension [N] / in-plane angle [deg]:\n")

@@ -10,20 +10,9 @@ import pytest
 from conftest import record
 
 from cosim.tether import Mode, TetherModel, TetherParameters
-from cosim.tether.modes import chain_frequencies, continuum_frequencies
+from cosim.tether.modes import chain_frequencies, continuum_frequencies, spectral_peak
 
 SAMPLE = 0.05  # s
-
-
-def dominant_frequency(signal: np.ndarray, dt: float) -> float:
-    """Peak of the Hann-windowed spectrum above 0.1 Hz, refined by a parabola through the
-    log spectrum's three bins around it."""
-    signal = signal - signal.mean()
-    freqs = np.fft.rfftfreq(signal.size, dt)
-    spectrum = np.log(np.abs(np.fft.rfft(signal * np.hanning(signal.size))))
-    k = int(np.argmax(np.where(freqs > 0.1, spectrum, -np.inf)))
-    below, at, above = spectrum[k - 1:k + 2]
-    return float(freqs[k] + 0.5 * (below - above) / (below - 2 * at + above) * freqs[1])
 
 
 def test_continuum_frequencies_solve_the_end_conditions():
@@ -63,6 +52,6 @@ def test_stationkeeping_tension_rings_at_the_chains_own_first_mode(n_segments):
     params = TetherParameters(mode=Mode.STATIONKEEPING, n_segments=n_segments)
     run = record(TetherModel(params), SAMPLE * np.arange(1, 8001), fields=("tension",))
     first = chain_frequencies(params, 1)[0]
-    assert dominant_frequency(run["tension"], SAMPLE) == pytest.approx(first, abs=1e-3)
+    assert spectral_peak(run["tension"], SAMPLE)[0] == pytest.approx(first, abs=1e-3)
     other = chain_frequencies(TetherParameters(n_segments=12 - n_segments), 1)[0]
     assert abs(other - first) > 0.02

@@ -59,3 +59,20 @@ def continuum_frequencies(params: TetherParameters, count: int = 4) -> list[floa
             roots.append(brentq(mismatch, lo, hi, xtol=1e-12))
         lo, f_lo = hi, f_hi
     return [r / (2 * math.pi) for r in roots]
+
+
+def spectral_peak(signal, dt: float, band: tuple[float, float] = (0.1, math.inf)
+                  ) -> tuple[float, float]:
+    """Frequency (Hz) and amplitude of the highest peak of a sampled signal's Hann-windowed
+    spectrum inside `band` (by default above 0.1 Hz: above libration and drift), refined by
+    a parabola through the log spectrum's three bins around it."""
+    signal = np.asarray(signal, float)
+    signal = signal - signal.mean()
+    freqs = np.fft.rfftfreq(signal.size, dt)
+    amplitude = np.abs(np.fft.rfft(signal * np.hanning(signal.size)))
+    spectrum = np.log(amplitude)
+    inside = (freqs > band[0]) & (freqs < band[1])
+    k = int(np.argmax(np.where(inside, spectrum, -np.inf)))
+    below, at, above = spectrum[k - 1:k + 2]
+    return (float(freqs[k] + 0.5 * (below - above) / (below - 2 * at + above) * freqs[1]),
+            float(amplitude[k]))
