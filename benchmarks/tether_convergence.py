@@ -8,6 +8,8 @@ ks = EA / Ls and ms = m_tether / n), two cases through the core (TetherModel):
   means of tension and in-plane angle, the peak in-plane angle, and the dominant tension
   frequency in 20 000-21 000 s (fully deployed for every n here; Hann window, the peak
   above 0.1 Hz refined by a parabola through the log spectrum, as the physics test does).
+- `ring`: stationkeeping at 1 km, laid out at natural length, 1000 s: the tension's
+  spectrum, which every n can afford fully deployed.
 - `slack`: alpha = 0.8 with a negligible exit offset (1e-6 m), sampled each 0.05 s over
   6000 s: the first sample with a negative exit tension, and the first time its 10 s
   running mean is negative (an insertion's ringing can touch zero before the mean does).
@@ -32,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.tether import TetherModel, TetherParameters
+from cosim.tether import Mode, TetherModel, TetherParameters
 from cosim.tether.modes import chain_frequencies, continuum_frequencies, spectral_peak
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,6 +46,7 @@ SPECTRUM = (20000.0, 21000.0)  # s, fully deployed for n <= 100 (last insertion 
 BAND = (0.8, 2.0)  # Hz, where the chains' second longitudinal mode lies for n = 4..100
 DEPLOY_END = 21600.0
 SLACK_END = 6000.0
+RING_END = 1000.0  # s of stationkeeping at 1 km, laid out at natural length
 MEAN_SPAN = 10.0  # s, running mean of tension for the slack time (about 14 periods of 1.36 Hz)
 SAVE_EVERY = 1000.0  # s simulated between rewrites of the JSON
 
@@ -56,6 +59,8 @@ def result_path(case: str, n: int, substep_factor: float) -> Path:
 def parameters(case: str, n: int) -> TetherParameters:
     if case == "deploy":
         return TetherParameters(alpha=0.7, n_segments=n)
+    if case == "ring":
+        return TetherParameters(mode=Mode.STATIONKEEPING, n_segments=n)
     return TetherParameters(alpha=0.8, n_segments=n, exit_offset_1=-1e-6)
 
 
@@ -113,6 +118,11 @@ class Recorder:
         }
         if self.case == "slack":
             return out | self.slack_summary(tension, p.orbit_rate)
+        if self.case == "ring":
+            out["dominant_frequency_hz"] = spectral_peak(tension, SAMPLE)[0]
+            out["tension_mean_n"] = float(tension.mean())
+            out["spectrum_tension_n"] = tension.tolist()
+            return out
         blocks = slice(0, whole * per_window)
         shaped = (whole, per_window)
         out["window_start_s"] = [WINDOW * i for i in range(whole)]
@@ -173,7 +183,7 @@ class Recorder:
 
 
 def run_case(case: str, n: int, substep_factor: float, horizon: float | None) -> dict:
-    end = horizon or (DEPLOY_END if case == "deploy" else SLACK_END)
+    end = horizon or {"deploy": DEPLOY_END, "slack": SLACK_END, "ring": RING_END}[case]
     rec = Recorder(case, n, substep_factor, end)
     path = result_path(case, n, substep_factor)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -197,8 +207,8 @@ def load(case: str, n: int, substep_factor: float = 1.0) -> dict | None:
 
 
 def window_differences(run: dict, ref: dict) -> dict:
-    """Largest |difference| of the 200 s window means from the reference, over the windows
-    both have (and over the fully deployed ones, t >= 16 000 s)."""
+    """|Differences| of the 200 s window means from the reference, over the windows both
+    have (and over the fully deployed ones, t >= 16 000 s)."""
     count = min(len(run["window_tension_n"]), len(ref["window_tension_n"]))
     starts = np.asarray(ref["window_start_s"][:count])
     dt = np.abs(np.subtract(run["window_tension_n"][:count], ref["window_tension_n"][:count]))
@@ -207,9 +217,18 @@ def window_differences(run: dict, ref: dict) -> dict:
     late = starts >= 16000.0
     return {"windows": count, "tension_n": float(dt.max()), "tension_rel": float(rel.max()),
             "tension_rel_median": float(np.median(rel)), "angle_deg": float(da.max()),
+            "angle_median_deg": float(np.median(da)),
             "tension_late_rel": float(rel[late].max()) if late.any() else math.nan,
             "angle_late_deg": float(da[late].max()) if late.any() else math.nan,
-            "worst_tension_window_s": float(starts[int(np.argmax(rel))])}
+            "worst_tension_window_s": float(starts[int(np.argmax(rel))]),
+            "worst_angle_window_s": float(starts[int(np.argmax(da))])}
+
+
+def sampling_uncertainty(run: dict) -> np.ndarray:
+    """Relative uncertainty of each 20 Hz window mean of tension from the sampling alone:
+    a third (1/sqrt 10) of its difference from the mean of every 10th sample."""
+    fine, coarse = np.asarray(run["window_tension_n"]), np.asarray(run["window_tension_0p5s_n"])
+    return np.abs(coarse - fine) / np.abs(fine) / math.sqrt(10.0)
 
 
 def band_cell(run: dict) -> str:
@@ -234,35 +253,52 @@ def fmt(x, spec: str) -> str:
 
 def table() -> None:
     deploy = {n: load("deploy", n) for n in SEGMENTS}
-    finest = max((n for n in SEGMENTS if deploy[n]), default=None)
-    if finest is None:
+    if not any(deploy.values()):
         print("no results yet")
         return
-    ref = deploy[finest]
     continuum = continuum_frequencies(TetherParameters(), 3)
-    print(f"alpha = 0.7, the note's defaults. Differences are from n = {finest} "
-          f"({ref['simulated_s']:.0f} s simulated{'' if ref['complete'] else ', incomplete'})."
-          f" Continuous tether (same EA, mass per length): modes "
-          f"{', '.join(f'{f:.4f}' for f in continuum)} Hz.\n")
-    print("| n | RK4 step [ms] | wall [s] | 200 s means: max \\|ΔT\\| [N] (rel.) | median rel. "
-          "\\|ΔT\\| | max \\|Δθ\\| [deg] | t ≥ 16 000 s: max rel. \\|ΔT\\|, \\|Δθ\\| [deg] | "
-          "dominant f, 20 000-21 000 s [Hz] | peak in 0.8-2 Hz [Hz] (amplitude / dominant's) | "
-          "chain modes 1-3 [Hz] | peak θ [deg] at [s] |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("alpha = 0.7, the note's defaults, outputs every 0.05 s. Continuous tether (same EA "
+          f"and mass per length): modes {', '.join(f'{f:.4f}' for f in continuum)} Hz.\n")
+    print("| n | RK4 step [ms] | wall [s] | dominant f, 20 000-21 000 s [Hz] | peak in 0.8-2 Hz "
+          "[Hz] (amplitude / dominant's) | chain modes 1-3 [Hz] | peak θ [deg] at [s] | "
+          "samples T < 0 | most springs slack at once |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in SEGMENTS:
         run = deploy[n]
         if run is None:
             continue
-        d = window_differences(run, ref)
         modes = ", ".join(f"{f:.4f}" for f in run["chain_modes_hz"][:3])
         wall = f"{run['wall_s']:.0f}" + ("" if run["complete"] else
-                                         f" ({run['simulated_s']:.0f} s sim.)")
-        print(f"| {n} | {1e3 * run['substep_s']:.3f} | {wall} | {d['tension_n']:.2e} "
-              f"({100 * d['tension_rel']:.2f} %) | {100 * d['tension_rel_median']:.3f} % | "
-              f"{d['angle_deg']:.3f} | {fmt(100 * d['tension_late_rel'], '.3f')} %, "
-              f"{fmt(d['angle_late_deg'], '.4f')} | "
+                                         f" ({run['simulated_s']:.0f} s simulated)")
+        print(f"| {n} | {1e3 * run['substep_s']:.3f} | {wall} | "
               f"{fmt(run.get('dominant_frequency_hz'), '.4f')} | {band_cell(run)} | {modes} | "
-              f"{run['peak_angle_deg']:.3f} at {run['peak_angle_time_s']:.0f} |")
+              f"{run['peak_angle_deg']:.3f} at {run['peak_angle_time_s']:.0f} | "
+              f"{run['slack_samples']} | {run['max_slack_segments']} |")
+    for ref_n in (100, 30):
+        ref = deploy[ref_n]
+        if ref is None:
+            continue
+        print(f"\n200 s window means against n = {ref_n} (over its "
+              f"{ref['simulated_s']:.0f} s):\n")
+        print("| n | windows | max rel. \\|ΔT\\| (window start [s]) | median rel. \\|ΔT\\| | "
+              "sampling uncertainty, median / max | max \\|Δθ\\| [deg] (window start [s]) | "
+              "median \\|Δθ\\| [deg] | t ≥ 16 000 s: max rel. \\|ΔT\\|, max \\|Δθ\\| [deg] |")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for n in SEGMENTS:
+            run = deploy[n]
+            if run is None or n >= ref_n:
+                continue
+            d = window_differences(run, ref)
+            count = d["windows"]
+            noise = np.maximum(sampling_uncertainty(run)[:count],
+                               sampling_uncertainty(ref)[:count])
+            print(f"| {n} | {count} | {100 * d['tension_rel']:.2f} % "
+                  f"({d['worst_tension_window_s']:.0f}) | {100 * d['tension_rel_median']:.2f} % | "
+                  f"{100 * np.median(noise):.3f} % / {100 * noise.max():.2f} % | "
+                  f"{d['angle_deg']:.3f} ({d['worst_angle_window_s']:.0f}) | "
+                  f"{d['angle_median_deg']:.4f} | {fmt(100 * d['tension_late_rel'], '.3f')} %, "
+                  f"{fmt(d['angle_late_deg'], '.4f')} |")
+    ring_table()
     slack_table()
     print("\nSelected 200 s window means, tension [N] / in-plane angle [deg]:\n")
     picks = [0.0, 2000.0, 6000.0, 8000.0, 8200.0, 11000.0, 14000.0, 21400.0]
@@ -280,6 +316,21 @@ def table() -> None:
                          f"{run['window_tension_n'][k]:.5f} / {run['window_angle_deg'][k]:.3f}")
         print(f"| {start:.0f} | " + " | ".join(cells) + " |")
     step_table(deploy)
+
+
+def ring_table() -> None:
+    rows = [(n, load("ring", n)) for n in SEGMENTS]
+    rows = [(n, r) for n, r in rows if r is not None]
+    if not rows:
+        return
+    print("\nStationkeeping at 1 km, laid out at natural length, 1000 s of tension at 20 Hz:\n")
+    print("| n | dominant f [Hz] | peak in 0.8-2 Hz [Hz] (amplitude / dominant's) | "
+          "chain modes 1-2 [Hz] | mean T [N] |")
+    print("|---:|---:|---:|---:|---:|")
+    for n, run in rows:
+        modes = ", ".join(f"{f:.4f}" for f in run["chain_modes_hz"][:2])
+        print(f"| {n} | {run['dominant_frequency_hz']:.4f} | {band_cell(run)} | {modes} | "
+              f"{run['tension_mean_n']:.5f} |")
 
 
 def slack_table() -> None:
@@ -312,16 +363,6 @@ def step_table(deploy: dict) -> None:
         rows.append(f"| {n} | {d['tension_n']:.2e} ({100 * d['tension_rel']:.3f} %) | "
                     f"{100 * d['tension_rel_median']:.4f} % | {d['angle_deg']:.2e} | "
                     f"{fmt(half.get('dominant_frequency_hz'), '.4f')} |")
-    sampling = []
-    for n in SEGMENTS:
-        run = deploy[n]
-        if run is None:
-            continue
-        rel = np.abs(np.subtract(run["window_tension_0p5s_n"], run["window_tension_n"])) / (
-            np.abs(run["window_tension_n"]))
-        sampling.append(f"n = {n}: {100 * rel.max():.3f} %")
-    print("\nSampling: the window means from every 10th sample (0.5 s) against 0.05 s, largest "
-          "relative tension difference: " + "; ".join(sampling))
     if rows:
         print("\nHalf the stable step against the stable step (same n):\n")
         print("| n | max \\|ΔT\\| [N] (rel.) | median rel. \\|ΔT\\| | max \\|Δθ\\| [deg] | "
@@ -332,7 +373,7 @@ def step_table(deploy: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", choices=("deploy", "slack"))
+    parser.add_argument("--case", choices=("deploy", "slack", "ring"))
     parser.add_argument("--n", type=int, choices=SEGMENTS)
     parser.add_argument("--substep-factor", type=float, default=1.0,
                         help="RK4 step as a fraction of the stable one (1: today's)")
