@@ -10,6 +10,8 @@ ks = EA / Ls and ms = m_tether / n), two cases through the core (TetherModel):
   above 0.1 Hz refined by a parabola through the log spectrum, as the physics test does).
 - `ring`: stationkeeping at 1 km, laid out at natural length, 1000 s: the tension's
   spectrum, which every n can afford fully deployed.
+- `spectrum`: the deployment again, the tension in 20 000-21 000 s sampled each 0.01 s
+  (Nyquist 50 Hz: the larger chains' modes reach past the 20 Hz samples' 10 Hz).
 - `slack`: alpha = 0.8 with a negligible exit offset (1e-6 m), sampled each 0.05 s over
   6000 s: the first sample with a negative exit tension, and the first time its 10 s
   running mean is negative (an insertion's ringing can touch zero before the mean does).
@@ -41,6 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 SEGMENTS = [4, 10, 30, 100]
 SAMPLE = 0.05  # s
+FINE_SAMPLE = 0.01  # s, for the spectrum case
 WINDOW = 200.0  # s, the window of the means
 SPECTRUM = (20000.0, 21000.0)  # s, fully deployed for n <= 100 (last insertion ~15 800 s)
 BAND = (0.8, 2.0)  # Hz, where the chains' second longitudinal mode lies for n = 4..100
@@ -201,6 +204,48 @@ def run_case(case: str, n: int, substep_factor: float, horizon: float | None) ->
     return summary
 
 
+def run_spectrum(n: int) -> dict:
+    """The deployment's tension spectrum in SPECTRUM, sampled at FINE_SAMPLE (Nyquist 50 Hz,
+    above n = 30's highest mode): is the 20 Hz sampling's peak aliased?"""
+    model = make_model("deploy", n, 1.0)
+    start = time.perf_counter()
+    for t in np.arange(10.0, SPECTRUM[0] + 1e-9, 10.0):
+        model.advance(float(t))
+    tension = []
+    for t in SPECTRUM[0] + FINE_SAMPLE * np.arange(1, round(np.diff(SPECTRUM)[0] / FINE_SAMPLE)
+                                                   + 1):
+        model.advance(float(t))
+        tension.append(model.outputs().tension)
+    top_f, top_a = spectral_peak(tension, FINE_SAMPLE)
+    band_f, band_a = spectral_peak(tension, FINE_SAMPLE, BAND)
+    low_f, low_a = spectral_peak(tension, FINE_SAMPLE, (0.1, 10.0))
+    out = {"case": "spectrum", "n_segments": n, "sample_s": FINE_SAMPLE,
+           "spectrum_window_s": list(SPECTRUM), "wall_s": time.perf_counter() - start,
+           "dominant_frequency_hz": top_f, "band_frequency_hz": band_f,
+           "band_over_dominant": band_a / top_a, "below_10hz_frequency_hz": low_f,
+           "below_10hz_over_dominant": low_a / top_a,
+           "chain_modes_hz": chain_frequencies(model.params)}
+    path = RESULTS / f"tether_convergence_spectrum_n{n}.json"
+    path.write_text(json.dumps(out, indent=1))
+    return out
+
+
+def spectrum_table() -> None:
+    rows = [load("spectrum", n) for n in SEGMENTS]
+    rows = [r for r in rows if r is not None]
+    if not rows:
+        return
+    print(f"\nDeployment, tension in {SPECTRUM[0]:.0f}-{SPECTRUM[1]:.0f} s sampled every "
+          f"{FINE_SAMPLE} s:\n")
+    print("| n | dominant f [Hz] | highest below 10 Hz [Hz] (amplitude / dominant's) | "
+          "peak in 0.8-2 Hz [Hz] (amplitude / dominant's) |")
+    print("|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['n_segments']} | {r['dominant_frequency_hz']:.4f} | "
+              f"{r['below_10hz_frequency_hz']:.4f} ({r['below_10hz_over_dominant']:.2f}) | "
+              f"{r['band_frequency_hz']:.4f} ({r['band_over_dominant']:.2f}) |")
+
+
 def load(case: str, n: int, substep_factor: float = 1.0) -> dict | None:
     path = result_path(case, n, substep_factor)
     return json.loads(path.read_text()) if path.exists() else None
@@ -298,6 +343,7 @@ def table() -> None:
                   f"{d['angle_deg']:.3f} ({d['worst_angle_window_s']:.0f}) | "
                   f"{d['angle_median_deg']:.4f} | {fmt(100 * d['tension_late_rel'], '.3f')} %, "
                   f"{fmt(d['angle_late_deg'], '.4f')} |")
+    spectrum_table()
     ring_table()
     slack_table()
     print("\nSelected 200 s window means, tension [N] / in-plane angle [deg]:\n")
@@ -373,7 +419,7 @@ def step_table(deploy: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", choices=("deploy", "slack", "ring"))
+    parser.add_argument("--case", choices=("deploy", "slack", "ring", "spectrum"))
     parser.add_argument("--n", type=int, choices=SEGMENTS)
     parser.add_argument("--substep-factor", type=float, default=1.0,
                         help="RK4 step as a fraction of the stable one (1: today's)")
@@ -385,6 +431,9 @@ def main() -> None:
         return
     if args.case is None or args.n is None:
         parser.error("give --case and --n, or --table")
+    if args.case == "spectrum":
+        print(json.dumps(run_spectrum(args.n)))
+        return
     summary = run_case(args.case, args.n, args.substep_factor, args.horizon)
     keys = ("first_slack_s", "first_slack_omega_t", "peak_angle_deg", "dominant_frequency_hz")
     print(json.dumps({k: summary[k] for k in ("n_segments", "wall_s", "substep_s", *keys)
