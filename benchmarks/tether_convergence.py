@@ -224,10 +224,19 @@ def run_spectrum(n: int) -> dict:
            "dominant_frequency_hz": top_f, "band_frequency_hz": band_f,
            "band_over_dominant": band_a / top_a, "below_10hz_frequency_hz": low_f,
            "below_10hz_over_dominant": low_a / top_a,
-           "chain_modes_hz": chain_frequencies(model.params)}
+           "chain_modes_hz": chain_frequencies(model.params),
+           "mode_peaks": mode_peaks(tension, FINE_SAMPLE, chain_frequencies(model.params)),
+           "spectrum_tension_n": tension}
     path = RESULTS / f"tether_convergence_spectrum_n{n}.json"
     path.write_text(json.dumps(out, indent=1))
     return out
+
+
+def mode_peaks(tension, dt: float, modes: list[float]) -> list[list[float]]:
+    """[frequency, amplitude / the dominant's] of the highest peak within 5 % of each mode."""
+    top = spectral_peak(tension, dt)[1]
+    peaks = [spectral_peak(tension, dt, (0.95 * f, 1.05 * f)) for f in modes]
+    return [[f, a / top] for f, a in peaks]
 
 
 def spectrum_table() -> None:
@@ -238,12 +247,13 @@ def spectrum_table() -> None:
     print(f"\nDeployment, tension in {SPECTRUM[0]:.0f}-{SPECTRUM[1]:.0f} s sampled every "
           f"{FINE_SAMPLE} s:\n")
     print("| n | dominant f [Hz] | highest below 10 Hz [Hz] (amplitude / dominant's) | "
-          "peak in 0.8-2 Hz [Hz] (amplitude / dominant's) |")
-    print("|---:|---:|---:|---:|")
+          "near chain modes 1-4 [Hz] (amplitude / dominant's) |")
+    print("|---:|---:|---:|---|")
     for r in rows:
+        modes = ", ".join(f"{f:.4f} ({a:.2f})" for f, a in r.get("mode_peaks", []))
         print(f"| {r['n_segments']} | {r['dominant_frequency_hz']:.4f} | "
               f"{r['below_10hz_frequency_hz']:.4f} ({r['below_10hz_over_dominant']:.2f}) | "
-              f"{r['band_frequency_hz']:.4f} ({r['band_over_dominant']:.2f}) |")
+              f"{modes or '–'} |")
 
 
 def load(case: str, n: int, substep_factor: float = 1.0) -> dict | None:
@@ -432,7 +442,8 @@ def main() -> None:
     if args.case is None or args.n is None:
         parser.error("give --case and --n, or --table")
     if args.case == "spectrum":
-        print(json.dumps(run_spectrum(args.n)))
+        print(json.dumps({k: v for k, v in run_spectrum(args.n).items()
+                          if k != "spectrum_tension_n"}))
         return
     summary = run_case(args.case, args.n, args.substep_factor, args.horizon)
     keys = ("first_slack_s", "first_slack_omega_t", "peak_angle_deg", "dominant_frequency_hz")
