@@ -1,7 +1,7 @@
 """Convergence of the tether model in the number of segments (issue 18), fixed-step RK4.
 
 For n_segments = 4, 10, 30, 100, EA and the mass per length kept (TetherParameters derives
-ks = EA / Ls and ms = m_tether / n), two cases through the core (TetherModel):
+ks = EA / Ls and ms = m_tether / n), four cases through the core (TetherModel):
 
 - `deploy`: the note's 6 h deployment (alpha = 0.7, defaults), every output sampled each
   0.05 s (20 Hz: resolves the 1-2 Hz tension band). From the samples: the 200 s window
@@ -13,8 +13,9 @@ ks = EA / Ls and ms = m_tether / n), two cases through the core (TetherModel):
 - `spectrum`: the deployment again, the tension in 20 000-21 000 s sampled each 0.01 s
   (Nyquist 50 Hz: the larger chains' modes reach past the 20 Hz samples' 10 Hz).
 - `slack`: alpha = 0.8 with a negligible exit offset (1e-6 m), sampled each 0.05 s over
-  6000 s: the first sample with a negative exit tension, and the first time its 10 s
-  running mean is negative (an insertion's ringing can touch zero before the mean does).
+  6000 s: the first sample with a negative exit tension, the first time its 10 s running
+  mean is negative (an insertion's ringing can touch zero before the mean does), and the
+  first time the line (exit or any spring) is unloaded for more than half of 10 s.
 
 Each case is one process writing benchmarks/results/tether_convergence_<case>_n<n>.json,
 rewritten every 1000 s simulated so a long run loses nothing (`complete` says whether it
@@ -37,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.tether import Mode, TetherModel, TetherParameters
+from cosim.tether.model import SUBSTEP_PER_RADIAN
 from cosim.tether.modes import chain_frequencies, continuum_frequencies, spectral_peak
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +80,7 @@ def _deployed_substep(params: TetherParameters) -> float:
     """The RK4 step once springs are out (what the kernel uses after the first insertion)."""
     omega_fast = max(params.kv, math.sqrt(params.kp),
                      2.0 * math.sqrt(params.spring_stiffness / params.segment_mass))
-    return min(params.max_substep, 0.1 / omega_fast)
+    return min(params.max_substep, SUBSTEP_PER_RADIAN / omega_fast)
 
 
 class Recorder:
