@@ -420,3 +420,33 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
     for line, row in zip(lines[1:], run, strict=True):  # fmusim prints %.16g, 1/0
         assert line.split(",") == [f"{v:.16g}" if isinstance(v, float) else str(int(v))
                                    for v in row.tolist()]
+
+
+# ---- the command line reads FMI 3 archives ----------------------------------------------
+def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_refuses_them(tmp_path):
+    import sys
+
+    fmu = FMU_DIR / "fmi3" / "BoomMode.fmu"
+    cosim = [sys.executable, "-m", "cosim.cli"]
+    info = subprocess.run([*cosim, "info", str(fmu)], capture_output=True, text=True,
+                          timeout=120)
+    assert info.returncode == 0, info.stderr
+    assert "(FMI 3.0," in info.stdout.splitlines()[0]
+    frequency = next(line for line in info.stdout.splitlines() if line.startswith("frequency"))
+    assert frequency.split()[2:4] == ["Float64", "Hz"], frequency
+    valid = subprocess.run([*cosim, "validate", str(fmu)], capture_output=True, text=True,
+                           timeout=120)
+    assert valid.returncode == 0 and valid.stdout.split() == ["BoomMode.fmu", "valid"], \
+        (valid.stdout, valid.stderr)
+    scenario = tmp_path / "boom.ssd"  # the master hosts FMI 2.0: one line says so
+    text = (Path(__file__).parents[1] / "orchestration" / "pointing.ssd").read_text()
+    scenario.write_text(text.replace('source="../build/fmus/BoomMode.fmu"',
+                                     f'source="{fmu}"')
+                        .replace('source="pointing/', 'source="'
+                                 f'{Path(__file__).parents[1] / "orchestration" / "pointing"}/')
+                        .replace('source="../build/fmus/', f'source="{FMU_DIR}/'))
+    run = subprocess.run([*cosim, "run", str(scenario), "--output", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2, (run.stdout, run.stderr)
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "FMI 3.0, not 2.0" in lines[0], run.stderr

@@ -131,16 +131,19 @@ def test_a_start_time_reaches_the_fmus(tmp_path):
     assert columns["sensor.pointing_error"][0] == pytest.approx(rate * 10.0, rel=1e-12)
 
 
-def test_validate_finds_a_step_the_fmu_refuses(tmp_path):
-    """`run` refuses it at the first step (exit 2); `validate` must not call it valid."""
+def test_a_base_step_off_the_sample_grid_is_split_at_the_ape_s_samples(tmp_path):
+    """A 0.03 s base step does not divide the APE's 0.02 s period. The APE refuses such a
+    step from any host (the FMU's own check); this master lands on the sample instants the
+    APE announces (next_event_time), so it steps 0.02 + 0.01 s instead, and `run` and
+    `validate` agree that the scenario runs. Before announced events, `run` refused it."""
     path = mutated(tmp_path, "pointing", {"pointing.ssd": ('baseStepSize="0.02"',
                                                            'baseStepSize="0.03"')})
     path.write_text(path.read_text().replace('outputInterval="0.02"', 'outputInterval="0.03"')
-                    .replace('stopTime="30.0"', 'stopTime="0.03"'))
-    says = "communication step 0.03 s must divide the sample period 0.02 s"
-    assert_refused(*cosim("run", path, "--output", tmp_path / "out")[::2], says)
+                    .replace('stopTime="30.0"', 'stopTime="0.3"'))
+    status, out, err = cosim("run", path, "--output", tmp_path / "out")
+    assert status == 0, err
     status, out, err = cosim("validate", path)
-    assert status == 1 and says in out and "valid (" not in out, out + err
+    assert status == 0 and "valid (" in out, out + err
 
 
 def test_a_boolean_is_read_as_xs_boolean_spells_it(tmp_path):

@@ -426,7 +426,7 @@ def _model_description(path: Path):
     from cosim.fmu_archive import ArchiveError, check_fmu
 
     try:  # not a zip, unsafe members, no modelDescription.xml, a broken one, ...
-        return check_fmu(path)
+        return check_fmu(path, versions=("2.0", "3.0"))
     except ArchiveError as error:
         raise UsageError(str(error)) from None
 
@@ -532,7 +532,7 @@ def validate_all(args) -> int:
                 raise UsageError(f"not an .fmu or .ssd file: {path}")
             if path.suffix == ".fmu":
                 try:  # a file that is no FMU archive at all is bad input, not a finding
-                    check_fmu(path)
+                    check_fmu(path, versions=("2.0", "3.0"))
                 except ArchiveError as error:
                     raise UsageError(str(error)) from None
     else:

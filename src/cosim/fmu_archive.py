@@ -45,8 +45,9 @@ def one_line(error: BaseException) -> str:
     return lines[0].rstrip(":") + (f" (and {more} more line{'s' * (more > 1)})" if more else "")
 
 
-def check_fmu(path: str | Path, *, here: bool = True):
-    """The FMU's model description if `path` is a usable FMU 2.0 co-simulation archive,
+def check_fmu(path: str | Path, *, here: bool = True, versions: tuple[str, ...] = ("2.0",)):
+    """The FMU's model description if `path` is a usable co-simulation archive of one of
+    the FMI `versions` (the master hosts 2.0; `cosim info` and `validate` read 3.0 too),
     else ArchiveError. `here`: it must have a binary for this platform (to be run or
     validated here; `cosim pack` packs for other tools and asks only for binaries/)."""
     path = Path(path)
@@ -69,22 +70,24 @@ def check_fmu(path: str | Path, *, here: bool = True):
         names = {info.filename for info in infos}
     if MODEL_DESCRIPTION not in names:
         raise ArchiveError(f"{path}: not an FMU (no {MODEL_DESCRIPTION})")
-    from fmpy import platform, read_model_description, sharedLibraryExtension
+    from fmpy import platform, platform_tuple, read_model_description, sharedLibraryExtension
 
     try:
         description = read_model_description(str(path))
     except Exception as error:  # broken XML, not FMI 2.0's schema, ...
         raise ArchiveError(f"{path}: not an FMU ({one_line(error)})") from None
-    if description.fmiVersion != "2.0":
+    if description.fmiVersion not in versions:
         raise ArchiveError(f"{path}: FMI {description.fmiVersion}, not 2.0 (this master "
-                           "hosts FMI 2.0 co-simulation FMUs)")
+                           "hosts FMI 2.0 co-simulation FMUs; `cosim info` and `cosim "
+                           "validate` read FMI 3.0 too)")
     if description.coSimulation is None:
         raise ArchiveError(f"{path}: a Model Exchange FMU without Co-Simulation (this master "
                            "hosts co-simulation FMUs)")
     if not any(name.startswith("binaries/") for name in names):
         raise ArchiveError(f"{path}: no binaries/ folder (an FMU without its compiled "
                            "model cannot run)")
-    binary = (f"binaries/{platform}/{description.coSimulation.modelIdentifier}"
+    folder = platform_tuple if description.fmiVersion.startswith("3") else platform
+    binary = (f"binaries/{folder}/{description.coSimulation.modelIdentifier}"
               f"{sharedLibraryExtension}")
     if here and binary not in names:
         raise ArchiveError(f"{path}: no {binary} (no binary for this platform)")
