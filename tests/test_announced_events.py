@@ -250,3 +250,21 @@ def test_the_ape_core_counts_its_sample_instants():
     assert core.next_sample == 1
     core.step(0.01, 0.01, 0.0, True)
     assert core.next_sample == 2
+
+
+def test_the_master_lands_on_every_event_of_the_deployment_scenario():
+    """End to end: `orchestration/deployment.ssd` (the real tether FMU, the C executor,
+    fixed 0.5 s steps): every join and insertion of the length law is a communication
+    point, to 1e-12 relative, and there is no other landing."""
+    from conftest import ROOT
+
+    from cosim.scenarios import runner
+
+    columns, metadata = runner.run(ROOT / "orchestration" / "deployment.ssd")
+    landed = metadata["events_landed"]
+    expected = [t for t, _ in law_events(TetherParameters(alpha=0.7))]
+    assert len(landed) == len(expected), (landed, expected)
+    for t, e in zip(landed, expected, strict=True):
+        assert abs(t - e) <= 1e-12 * e, (t, e)
+    assert metadata["reached_time"] == 21600.0
+    assert columns["tether.n_particles"][-1] == 4
