@@ -44,6 +44,16 @@ def any_bridge(request, monkeypatch) -> str:
     return _use_bridge(request, monkeypatch)
 
 
+@pytest.fixture(scope="session")
+def crasher_fmu(tmp_path_factory) -> Path:
+    """tests/fmus/crasher.py as an FMU: y = value t; its doStep fails from crash_time
+    (0.5 s) on when value == fail_value (-2), and segfaults when value == crash_value."""
+    from cosim.fmi.build import FmuSpec, build
+
+    return build("Crasher", tmp_path_factory.mktemp("crasher"),
+                 spec=FmuSpec("crasher.py", ()), script_dir=Path(__file__).parent / "fmus")
+
+
 def fmu_path(name: str) -> Path:
     path = FMU_DIR / f"{name}.fmu"
     if not path.exists():

@@ -74,14 +74,40 @@ def test_ape_gives_the_same_samples_for_any_dividing_step():
         assert np.allclose(other, loops[0], rtol=1e-6, atol=1e-15)
 
 
-@pytest.mark.parametrize("step", [0.015, 0.04])
-def test_ape_refuses_a_step_that_does_not_divide_its_period(step):
+@pytest.mark.parametrize(("steps", "says"), [
+    ((0.04,), "longer than the sample period 0.02"),
+    ((0.015, 0.01), "from t = 0.015 s steps over the sample instant 0.02 s"),
+    ((0.03,), "longer than the sample period 0.02"),
+])
+def test_ape_refuses_a_step_over_a_sample_instant(steps, says):
     with FmuInstance(fmu_path("PointingElectronics"), "ape") as ape:
         ape.initialize(asdict(SUBREFLECTOR.ape()))
+        t = 0.0
+        for h in steps[:-1]:
+            ape.step(t, h)
+            t += h
         with pytest.raises(FMICallException) as info:
-            ape.step(0.0, step)
+            ape.step(t, steps[-1])
         assert info.value.status == 3
-        assert any("must divide the sample period 0.02" in m for m in ape.errors())
+        assert any(says in m for m in ape.errors()), ape.errors()
+
+
+def test_ape_takes_steps_cut_at_other_events_if_they_land_on_its_samples():
+    """0.015 + 0.005 + 0.02: every sample instant is a communication point, so the
+    commands equal those of 0.02 s steps (the master cuts steps at announced events)."""
+    def commands(steps):
+        with FmuInstance(fmu_path("PointingElectronics"), "ape") as ape:
+            ape.initialize(asdict(SUBREFLECTOR.ape()))
+            t, out = 0.0, {}
+            for h in steps:
+                ape._set({"measured_error": 1e-6})
+                ape.step(t, h)
+                t = round(t + h, 12)
+                out[t] = ape.get(["drive_command"])[0]
+            return {k: v for k, v in out.items() if round(k / 0.02, 9).is_integer()}
+    cut = commands([0.015, 0.005] * 5)
+    whole = commands([0.02] * 5)
+    assert cut == whole and len(whole) == 5 and any(v != 0 for v in whole.values())
 
 
 RAMP = math.radians(0.001)

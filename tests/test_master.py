@@ -8,12 +8,12 @@ import math
 
 import numpy as np
 import pytest
-from conftest import fmu_path
 from scipy.linalg import expm
 
 from cosim.fmi.build import FmuSpec, build
 from cosim.master import AlgebraicLoopError, Connection, FmuInstance, Master, MasterSettings
 from cosim.master.instance import FmuCallError
+from cosim.master.master import RunFailedError
 from cosim.master.system import System
 
 M1, M2, K1, K2, K3 = 1.0, 2.0, 4.0, 3.0, 1.5  # kg, N/m
@@ -183,15 +183,19 @@ def test_c_executor_gives_the_python_loops_numbers(mass_fmu, settings):
 
 
 @pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
-def test_an_fmu_failing_mid_run_is_named_with_its_message(native):
-    """A step of 0.03 s does not divide the APE's 0.02 s sample period: its doStep fails."""
-    instances = {"ape": FmuInstance(fmu_path("PointingElectronics"), "ape")}
+def test_an_fmu_failing_mid_run_is_named_with_its_message(native, crasher_fmu):
+    """The Crasher with value = fail_value fails its doStep from t = 0.5 s on (the APE,
+    which this test stepped before, now takes every step this master gives it: the
+    master lands on its announced samples)."""
+    instances = {"x": FmuInstance(crasher_fmu, "x")}
     system = System(instances, [])
     try:
-        system.initialize()
-        master = Master(system, MasterSettings(0.03, native=native))
-        with pytest.raises(FmuCallError, match=r"ape: .*must divide the sample period"):
-            master.run(0.3, [("ape", "drive_command")])
+        system.initialize({"x": {"value": -2.0, "fail_value": -2.0}})
+        master = Master(system, MasterSettings(0.1, native=native))
+        with pytest.raises(RunFailedError, match=r"x: doStep at t = 0\.5 s: diverged") as info:
+            master.run(1.0, [("x", "y")])
+        assert isinstance(info.value.error, FmuCallError)
+        assert info.value.columns["time"][-1] == pytest.approx(0.5)  # what ran is kept
     finally:
         system.free()
 

@@ -122,21 +122,25 @@ def life_calls(monkeypatch) -> list[tuple[str, str]]:
 
 
 @pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
-def test_an_instance_that_returned_fmi2error_is_freed_not_terminated(life_calls, native):
-    """Two APEs at a step of 0.03 s, which does not divide their 0.02 s sample period: the
-    first to step returns fmi2Error. It is freed without fmi2Terminate; the other, which
-    never failed, is terminated, then freed."""
-    path = fmu_path("PointingElectronics")
-    system = System({"a": FmuInstance(path, "a"), "b": FmuInstance(path, "b")}, [])
+def test_an_instance_that_returned_fmi2error_is_freed_not_terminated(life_calls, native,
+                                                                     crasher_fmu):
+    """Two Crashers; a's doStep returns fmi2Error from t = 0.5 s on (value = fail_value).
+    It is freed without fmi2Terminate; b, which never failed, is terminated, then freed.
+    (Two APEs at a 0.03 s step failed here before the master landed on their announced
+    samples.)"""
+    system = System({"a": FmuInstance(crasher_fmu, "a"), "b": FmuInstance(crasher_fmu, "b")},
+                    [])
     try:
-        system.initialize()
-        with pytest.raises(FMICallException) as info:
-            Master(system, MasterSettings(0.03, native=native)).run(0.3, [("a", "drive_command")])
-        assert info.value.status == 3
+        system.initialize({"a": {"value": -2.0}, "b": {"value": 1.0}})
+        with pytest.raises(RunFailedError) as info:  # what ran is kept: a failed run
+            Master(system, MasterSettings(0.1, native=native)).run(1.0, [("a", "y")])
+        error = info.value.error
+        assert isinstance(error, FMICallException) and error.status == 3
     finally:
         system.free()
-    failed = info.value.instance
-    sound = ({"a", "b"} - {failed}).pop()
+    failed = error.instance
+    assert failed == "a"
+    sound = "b"
     assert (failed, "terminate") not in life_calls, life_calls
     assert (failed, "freeInstance") in life_calls
     assert life_calls.index((sound, "terminate")) < life_calls.index((sound, "freeInstance"))

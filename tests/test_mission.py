@@ -109,8 +109,9 @@ AFTER_INSERTION = 60.0  # s: the window after an insertion where its peak falls
 
 
 @pytest.fixture(scope="module")
-def mission(tmp_path_factory):
-    """The full run, as `make run` does it: 21 600 s, recorded every 0.2 s."""
+def mission_run(tmp_path_factory):
+    """The full run, as `make run` does it: 21 600 s, recorded every 0.2 s: its columns
+    and its CSV's metadata."""
     fmu_path("TetherSpacecraft")
     out = tmp_path_factory.mktemp("mission")
     run = subprocess.run([sys.executable, "-m", "cosim.cli", "run",
@@ -120,7 +121,29 @@ def mission(tmp_path_factory):
     columns, metadata = results.read_csv(out / "mission.csv")
     assert metadata["interrupted"] is False
     assert columns["time"][-1] == pytest.approx(21600.0)
-    return columns
+    return columns, metadata
+
+
+@pytest.fixture(scope="module")
+def mission(mission_run):
+    return mission_run[0]
+
+
+@pytest.mark.slow
+def test_full_mission_lands_on_every_insertion_and_join(mission_run):
+    """Every join and insertion of the length law is a communication point of the
+    mission (the tether announces them: docs/fmi-contract.md), to 1e-12 relative, and the
+    master lands nowhere else; the insertions seen in the record are these."""
+    from test_announced_events import law_events
+
+    landed = mission_run[1]["events_landed"]
+    expected = [t for t, _ in law_events(TetherParameters(alpha=0.7))]
+    assert len(landed) == len(expected), (landed, expected)
+    for t, e in zip(landed, expected, strict=True):
+        assert abs(t - e) <= 1e-12 * e, (t, e)
+    inserted = [e for e, (_, what) in zip(expected, law_events(TetherParameters(alpha=0.7)),
+                                          strict=True) if what.startswith("insertion")]
+    assert insertions(mission_run[0]) == pytest.approx(inserted, abs=0.2)  # 0.2 s records
 
 
 def insertions(columns) -> np.ndarray:

@@ -119,8 +119,6 @@ def broken_copy(tmp_path: Path, old: str, new: str) -> Path:
     ('startConnector="attitude"', 'startConnector="altitude"', "no variable 'altitude'"),
     ('endConnector="drive_command"', 'endConnector="drive_angle"', "is not an input"),
     ('startConnector="valid"', 'startConnector="pointing_error"', "type mismatch"),
-    ('baseStepSize="0.02"|outputInterval="0.02"', 'baseStepSize="0.03"|outputInterval="0.03"',
-     "ape: doStep at t = 0.0 s: communication step 0.03 s must divide the sample period 0.02 s"),
     ('baseStepSize="0.02"', 'baseStepSize="0.03"', "is not a whole number of macro steps"),
 ])
 def test_bad_scenarios_get_one_line_and_status_2(tmp_path, old, new, says):

@@ -6,8 +6,9 @@
 Timing: theta_m is sampled at t_k = k T_s, and theta_cmd[k] is output from t_(k+1) on (one
 sample of computation delay, as a digital controller has). The output therefore changes
 only at sample instants, has no direct feedthrough, and is the same for any communication
-step that divides T_s. A step that does not divide T_s is refused. When `valid` is false
-the integrator holds.
+step that lands on every sample instant (one that divides T_s, or steps cut short at other
+events). A step that steps over a sample instant, or is longer than T_s, is refused. When
+`valid` is false the integrator holds.
 
 Steady state under an attitude ramp w_m t: the command must ramp at -w_m / K_b, so the
 sampled error settles at exactly w_m T_s / (K_b gain) = w_m / (2 pi f_a): the fragment's
@@ -22,7 +23,6 @@ from dataclasses import dataclass
 from cosim.adcs.checks import checked, non_finite
 
 TIME_TOLERANCE = 1e-9  # relative, for "is this instant a sample instant"
-CHECKED_STEPS_KEPT = 16  # step sizes remembered as dividing T_s
 
 
 @dataclass
@@ -58,7 +58,6 @@ class PointingElectronics:
         self.command = initial_command  # the output now
         self.samples: list[tuple[float, float]] = []  # (t_k, theta_m) kept for inspection
         self.keep_samples = False
-        self._steps_checked: set[float] = set()
         self.next_sample = 1  # k of the next sample instant k T_s after now (t = 0 is k = 0)
 
     def _sample_index(self, t: float) -> int | None:
@@ -72,19 +71,26 @@ class PointingElectronics:
         k = self._sample_index(t)
         return k + 1 if k is not None else math.floor(t / self.params.sample_period) + 1
 
-    def check_step(self, h: float) -> None:
-        if h in self._steps_checked:
-            return
+    def check_step(self, t: float, h: float) -> None:
+        """A step may end at or before the next sample instant, never beyond it: each
+        instant k T_s must be a communication point (the APE samples only there). Steps
+        that divide T_s do this; so do a host's steps cut at other FMUs' events, as long
+        as they land on the samples this model announces (next_event_time)."""
         ts = self.params.sample_period
-        ratio = ts / h
-        if h > ts * (1 + TIME_TOLERANCE) or abs(ratio - round(ratio)) > 1e-6 * ratio:
-            raise ValueError(f"communication step {h} s must divide the sample period {ts} s")
-        if len(self._steps_checked) < CHECKED_STEPS_KEPT:
-            self._steps_checked.add(h)
+        if h > ts * (1 + TIME_TOLERANCE):
+            raise ValueError(f"communication step {h} s is longer than the sample period "
+                             f"{ts} s (each sample instant k T_s must be a communication "
+                             "point)")
+        k = self.next_sample_index(t)
+        end, instant = t + h, k * ts
+        if end > instant + TIME_TOLERANCE * max(1.0, abs(instant)):
+            raise ValueError(f"communication step {h} s from t = {t:.9g} s steps over the "
+                             f"sample instant {instant:.9g} s (the sample period is {ts} s: "
+                             "each instant k T_s must be a communication point)")
 
     def step(self, t: float, h: float, measured_error: float, valid: bool) -> None:
         """Advance over [t, t + h]; measured_error and valid are the inputs at t."""
-        self.check_step(h)
+        self.check_step(t, h)
         p = self.params
         if self._sample_index(t) is not None:
             if self.keep_samples:
