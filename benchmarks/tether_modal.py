@@ -18,6 +18,7 @@ Prints a table and writes benchmarks/results/tether_modal_<n>.json.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import time
@@ -140,10 +141,10 @@ def dopri5(model: TetherModel, t1: float, norm: Norm, h0: float, hmax: float = 5
         wanted = min(h, hmax)
         used = t1 - t if t + 1.01 * wanted >= t1 else wanted
         for s in range(1, 7):
-            ys = y + used * sum(a * kj for a, kj in zip(A[s], k[:s]) if a != 0.0)
+            ys = y + used * sum(a * kj for a, kj in zip(A[s], k[:s], strict=False) if a != 0.0)
             k[s] = f(t + C[s] * used, ys)[0]
         z = ys
-        e = used * sum(c * kj for c, kj in zip(E, k))
+        e = used * sum(c * kj for c, kj in zip(E, k, strict=True))
         err = norm(e, y, z)
         if not math.isfinite(err) or not np.all(np.isfinite(z)):
             rejected += 1
@@ -247,6 +248,26 @@ def detrend(rows: np.ndarray) -> np.ndarray:
     return rows - basis @ coef
 
 
+def kernel_profile(n: int, damping: float, rtol: float, duration: float) -> dict:
+    """The kernel's DOPRI5 from the case's start, one advance per stretch of time: the mean
+    step and the share rejected in each (how fast the step recovers after the start)."""
+    snap = start(n, damping).snapshot()
+    model = TetherModel(params_for(n, damping, "dopri5"))
+    model._tolerances[:2] = rtol
+    model.restore(snap)
+    model._step[:] = 0.0
+    t0 = model.time
+    edges = [e for e in (0.0, 1.0, 5.0, 20.0, 60.0) if e < duration] + [duration]
+    rows, wall = [], time.perf_counter()
+    for a, b in itertools.pairwise(edges):
+        before = model.step_counts.copy()
+        model.advance(t0 + b)
+        d = model.step_counts - before
+        rows.append({"from": a, "to": b, "h_mean": (b - a) / d[0],
+                     "rejected_share": d[1] / (d[0] + d[1])})
+    return {"c_s": damping, "rtol": rtol, "kernel": rows, "wall": time.perf_counter() - wall}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=30)
@@ -260,6 +281,8 @@ def main() -> None:
     ap.add_argument("--modes", action="store_true", help="modal envelopes only")
     ap.add_argument("--rk4", type=float, nargs="*", default=[],
                     help="also fixed-step RK4 at these omega_max h (the reference: 0.1)")
+    ap.add_argument("--kernel", action="store_true",
+                    help="the kernel's DOPRI5 step profile only (rtol 1e-11 and 1e-8)")
     ap.add_argument("--insertion", type=int, default=0,
                     help="start after this insertion of the deployment (0: stationkeeping)")
     args = ap.parse_args()
@@ -272,6 +295,18 @@ def main() -> None:
         T = dt * math.floor(window(probe, T) / dt)
         print(f"start after insertion {INSERTION} at t = {probe.time:.3f} s, {probe.n} "
               f"particles, l = {probe.length():.2f} m; run {T} s")
+    if args.kernel:
+        out = {"n": n, "insertion": INSERTION, "rows": []}
+        for c in args.damping:
+            for rtol in (1e-11, 1e-8):
+                row = kernel_profile(n, c, rtol, T)
+                out["rows"].append(row)
+                print(f"kernel DOPRI5, n = {n}, c_s = {c}, rtol = atol = {rtol}: " + "; ".join(
+                    f"{r['from']:.0f}-{r['to']:.0f} s {r['h_mean'] * 1e3:.2f} ms "
+                    f"({r['rejected_share']:.0%} rejected)" for r in row["kernel"])
+                    + f"; {row['wall']:.1f} s")
+        write(out, f"tether_modal_kernel_{n}.json")
+        return
     results = {"n": n, "duration": T, "dt": dt, "rtol": args.rtol, "insertion": INSERTION,
                "rows": []}
     if args.modes:
@@ -306,7 +341,7 @@ def main() -> None:
                                 "mean_tension": float(np.mean(ref[:, 1])),
                                 "tension_sampling_noise": float(noise)})
         undamped = ref if undamped is None else undamped
-        if c != args.damping[0]:  # what the damping does to the physics: its RK4 run against the first c_s's
+        if c != args.damping[0]:  # the damping's effect on the physics: RK4 against RK4
             change = compare(undamped, ref)
             results["rows"][-1]["against_first_c_s"] = change
             print(f"  the model change, RK4 against c_s = {args.damping[0]}: {describe(change)}")
@@ -337,8 +372,9 @@ def main() -> None:
                         "wall": wall})
             results["rows"].append(row)
             print(f"  keep {keep!s:>4}: {acc:6d} steps, {rej:5d} rejected, h median "
-                  f"{row['h_median'] * 1e3:.3f} ms, mean {row['h_mean'] * 1e3:.3f} (2nd half {row['h_median_late'] * 1e3:.3f},"
-                  f" max {row['h_max'] * 1e3:.3f}); {describe(row)}; {wall:.1f} s")
+                  f"{row['h_median'] * 1e3:.3f} ms, mean {row['h_mean'] * 1e3:.3f} (2nd half "
+                  f"{row['h_median_late'] * 1e3:.3f}, max {row['h_max'] * 1e3:.3f}); "
+                  f"{describe(row)}; {wall:.1f} s")
     write(results, f"tether_modal_{n}.json")
 
 
