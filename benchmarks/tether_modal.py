@@ -268,6 +268,45 @@ def kernel_profile(n: int, damping: float, rtol: float, duration: float) -> dict
     return {"c_s": damping, "rtol": rtol, "kernel": rows, "wall": time.perf_counter() - wall}
 
 
+def full_deployment(n: int, damping: float, span: float = 21_600.0) -> dict:
+    """The note's deployment with the kernel's DOPRI5 at its default tolerances, in 200 s
+    calls (tether_cost.py's deployment row, with segment damping)."""
+    model = TetherModel(TetherParameters(n_segments=n, segment_damping=damping,
+                                         integrator="dopri5"))
+    wall = time.perf_counter()
+    for i in range(1, round(span / 200.0) + 1):
+        model.advance(200.0 * i)
+    wall = time.perf_counter() - wall
+    acc, rej, evals, _ = model.step_counts
+    return {"n": n, "c_s": damping, "wall": wall, "steps": acc, "rejected": rej,
+            "evaluations": evals, "ms_per_simulated_s": 1e3 * wall / span}
+
+
+def damping_effect(n: int, damping: float, span: float = 21_600.0) -> dict:
+    """200 s window means of tension and in-plane angle (outputs every 0.5 s) of the note's
+    deployment with c_s = damping against c_s = 0, both with the kernel's DOPRI5 at its
+    defaults: the model change over the whole run."""
+    means = []
+    for c in (0.0, damping):
+        model = TetherModel(TetherParameters(n_segments=n, segment_damping=c,
+                                             integrator="dopri5"))
+        times = np.arange(0.5, span + 1e-9, 0.5)
+        rows = np.empty((times.size, 2))
+        for i, t in enumerate(times):
+            model.advance(float(t))
+            rows[i] = observe(model)
+        means.append(rows.reshape(-1, 400, 2).mean(axis=1))
+    undamped, damped = means
+    d_tension = np.abs(damped[:, 1] / undamped[:, 1] - 1)
+    d_angle = np.abs(damped[:, 0] - undamped[:, 0])
+    return {"n": n, "c_s": damping, "tension_max": float(d_tension.max()),
+            "tension_median": float(np.median(d_tension)),
+            "tension_worst_window_start": float(200.0 * np.argmax(d_tension)),
+            "angle_max": float(d_angle.max()), "angle_median": float(np.median(d_angle)),
+            "late_tension_max": float(d_tension[80:].max()),
+            "late_angle_max": float(d_angle[80:].max())}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=30)
@@ -281,6 +320,10 @@ def main() -> None:
     ap.add_argument("--modes", action="store_true", help="modal envelopes only")
     ap.add_argument("--rk4", type=float, nargs="*", default=[],
                     help="also fixed-step RK4 at these omega_max h (the reference: 0.1)")
+    ap.add_argument("--effect", action="store_true",
+                    help="the damping's effect on the deployment's 200 s window means")
+    ap.add_argument("--full", action="store_true",
+                    help="the whole 6 h deployment with the kernel's DOPRI5 (cost only)")
     ap.add_argument("--kernel", action="store_true",
                     help="the kernel's DOPRI5 step profile only (rtol 1e-11 and 1e-8)")
     ap.add_argument("--insertion", type=int, default=0,
@@ -295,6 +338,25 @@ def main() -> None:
         T = dt * math.floor(window(probe, T) / dt)
         print(f"start after insertion {INSERTION} at t = {probe.time:.3f} s, {probe.n} "
               f"particles, l = {probe.length():.2f} m; run {T} s")
+    if args.effect:
+        for c in args.damping:
+            row = damping_effect(n, c)
+            print(f"deployment, n = {n}: 200 s window means with c_s = {c} against c_s = 0: "
+                  f"tension max {row['tension_max']:.2e} (window at "
+                  f"{row['tension_worst_window_start']:.0f} s), median "
+                  f"{row['tension_median']:.2e}; angle max {row['angle_max']:.2e} rad, median "
+                  f"{row['angle_median']:.2e}; t >= 16 000 s: {row['late_tension_max']:.2e}, "
+                  f"{row['late_angle_max']:.2e} rad")
+            write(row, f"tether_modal_effect_{n}_{c:g}.json")
+        return
+    if args.full:
+        for c in args.damping:
+            row = full_deployment(n, c)
+            print(f"deployment, n = {n}, c_s = {c}, DOPRI5 at the defaults: {row['wall']:.1f} s,"
+                  f" {row['steps']:.0f} steps, {row['rejected']:.0f} rejected, "
+                  f"{row['evaluations']:.0f} evaluations")
+            write(row, f"tether_modal_full_{n}_{c:g}.json")
+        return
     if args.kernel:
         out = {"n": n, "insertion": INSERTION, "rows": []}
         for c in args.damping:
