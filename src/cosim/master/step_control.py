@@ -110,8 +110,11 @@ class FixedSteps:
         t_end = self.start + self.k * H
         segment = t
         while self.events:
-            e = min(get() for get in self.events.values())
-            if not (segment + 1e-12 < e < t_end - 1e-12):
+            e = self.next_off_grid_event()
+            # relative: at t = 1e4 s two roundings of one instant differ by 2e-12 s, and
+            # a step that short would wreck the linear extrapolation's slope
+            if e is None or not (segment < e < t_end) or same_time(e, segment) or \
+                    same_time(e, t_end):
                 break
             m.advance_fixed(segment, e - segment)
             self.landed.append(e)
@@ -119,6 +122,21 @@ class FixedSteps:
         # the whole step H as it is unless cut (t_end - t need not equal H to the bit)
         m.advance_fixed(segment, H if segment == t else t_end - segment)
         return t_end, self.k % self.every == 0 or self.k == self.steps
+
+    def next_off_grid_event(self) -> float | None:
+        """The earliest announced event that is not already a communication point of the
+        instance announcing it: an event on its own step grid (the APE's samples at its
+        sub-step) is landed on by the multi-rate plan, and splitting every instance's
+        step there would only make the whole system step at the fastest rate."""
+        s, out = self.m.settings, None
+        for name, get in self.events.items():
+            e = get()
+            h = s.macro_step / s.substeps.get(name, 1)
+            k = round((e - self.start) / h)
+            if same_time(e, self.start + k * h):
+                continue
+            out = e if out is None else min(out, e)
+        return out
 
     def metadata(self) -> dict:
         return {"events_landed": self.landed} if self.events else {}
