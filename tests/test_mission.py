@@ -132,15 +132,19 @@ def mission(mission_run):
 @pytest.mark.slow
 def test_full_mission_lands_on_every_insertion_and_join(mission_run):
     """Every join and insertion of the length law is a communication point of the
-    mission (the tether announces them: docs/fmi-contract.md), to 1e-12 relative, and the
-    master lands nowhere else; the insertions seen in the record are these."""
+    mission (the tether announces them: docs/fmi-contract.md), to 1e-12 relative; the
+    other landings are the APEs' samples inside those steps; the insertions seen in the
+    record are these."""
     from test_announced_events import law_events
 
     landed = mission_run[1]["events_landed"]
     expected = [t for t, _ in law_events(TetherParameters(alpha=0.7))]
-    assert len(landed) == len(expected), (landed, expected)
-    for t, e in zip(landed, expected, strict=True):
+    # a step holding an insertion is split there and at the APEs' samples inside it
+    off_grid = [t for t in landed if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
+    assert len(off_grid) == len(expected), (off_grid, expected)
+    for t, e in zip(off_grid, expected, strict=True):
         assert abs(t - e) <= 1e-12 * e, (t, e)
+    assert len(landed) <= 5 * len(expected)  # only those steps: at most 4 samples each
     inserted = [e for e, (_, what) in zip(expected, law_events(TetherParameters(alpha=0.7)),
                                           strict=True) if what.startswith("insertion")]
     assert insertions(mission_run[0]) == pytest.approx(inserted, abs=0.2)  # 0.2 s records
@@ -177,20 +181,24 @@ def test_full_mission_attitude(mission):
 @pytest.mark.slow
 def test_full_mission_pointing_error_at_the_insertions(mission):
     """Three insertions (t = 8098, 9565, 11031 s). In the minute after each, the pitch
-    pointing error peaks at 1.8e-4, 1.6e-4 and 1.1e-4 deg (measured 1.80e-4, 1.64e-4,
-    1.13e-4); roll, which sees only its own sensor's noise (seed 2), at 0.9 to 1.1e-4 deg
-    (measured 0.93e-4, 0.97e-4, 0.86e-4). The worst error of the run on either axis is the
-    first pitch peak: a margin of 5.6 on the 0.001 deg target."""
+    pointing error peaks at 1.5e-4, 1.9e-4 and 0.9e-4 deg (measured 1.46e-4, 1.95e-4,
+    0.91e-4); roll, which sees only its own sensor's noise (seed 2), at 0.9 to 1.1e-4 deg
+    (measured 0.93e-4, 1.13e-4, 0.95e-4). The worst error of the run on either axis is the
+    second pitch peak: a margin of 5.1 on the 0.001 deg target. (Before the master landed
+    on the insertions: 1.80e-4, 1.64e-4, 1.13e-4 and a margin of 5.6. The peaks are mostly
+    the sensor's noise, one draw per step, and the steps split at each insertion change
+    the draws after it; the coupling error in the window around the first insertion is
+    the same, 3.1 %.)"""
     assert len(insertions(mission)) == 3
     pitch = np.degrees(mission["pitch_sensor.pointing_error"])
     roll = np.degrees(mission["roll_sensor.pointing_error"])
     windows = after_insertions(mission)
     pitch_peaks = [peak(pitch[w]) for w in windows]
-    assert pitch_peaks == pytest.approx([1.8e-4, 1.6e-4, 1.1e-4], abs=0.05e-4)
+    assert pitch_peaks == pytest.approx([1.46e-4, 1.95e-4, 0.91e-4], abs=0.05e-4)
     assert all(0.85e-4 <= peak(roll[w]) < 1.15e-4 for w in windows)
     worst = max(peak(pitch), peak(roll))
-    assert worst == pitch_peaks[0]
-    assert TARGET_DEG / worst == pytest.approx(5.6, abs=0.05)
+    assert worst == pitch_peaks[1]
+    assert TARGET_DEG / worst == pytest.approx(5.1, abs=0.05)
 
 
 @pytest.mark.slow

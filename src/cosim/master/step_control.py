@@ -109,12 +109,13 @@ class FixedSteps:
         self.k += 1
         t_end = self.start + self.k * H
         segment = t
-        while self.events:
-            e = self.next_off_grid_event()
-            # relative: at t = 1e4 s two roundings of one instant differ by 2e-12 s, and
-            # a step that short would wreck the linear extrapolation's slope
-            if e is None or not (segment < e < t_end) or same_time(e, segment) or \
-                    same_time(e, t_end):
+        # Only a step holding an event off its FMU's own grid (an insertion) is split, and
+        # then at every announced event in it (the APE's samples too), so that each
+        # sub-stepped instance still lands on its samples in the pieces.
+        split = self.events and self.inside(self.next_off_grid_event(), segment, t_end)
+        while split:
+            e = min(get() for get in self.events.values())
+            if not self.inside(e, segment, t_end):
                 break
             m.advance_fixed(segment, e - segment)
             self.landed.append(e)
@@ -122,6 +123,13 @@ class FixedSteps:
         # the whole step H as it is unless cut (t_end - t need not equal H to the bit)
         m.advance_fixed(segment, H if segment == t else t_end - segment)
         return t_end, self.k % self.every == 0 or self.k == self.steps
+
+    @staticmethod
+    def inside(e: float | None, a: float, b: float) -> bool:
+        """e strictly inside (a, b), "the same instant" relative: at t = 1e4 s two
+        roundings of one instant differ by 2e-12 s, and a step that short would wreck the
+        linear extrapolation's slope."""
+        return e is not None and a < e < b and not same_time(e, a) and not same_time(e, b)
 
     def next_off_grid_event(self) -> float | None:
         """The earliest announced event that is not already a communication point of the
