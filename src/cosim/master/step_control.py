@@ -1,9 +1,11 @@
 """How a run advances: fixed macro steps, or a step the coupling error controls.
 
-**Fixed steps** (`step_control = "none"`): t_k = start + k H. A step that would cross an
-announced event (below) is split at it: [t_k, e] then [e, t_k+1], every instance taking
-both parts (an instance with substeps takes them in each part, so its steps there are
-shorter). The recorded grid stays t_k.
+**Fixed steps** (`step_control = "none"`): t_k = start + k H. A step that holds an
+announced event off its FMU's own step grid (below; an insertion, not the APE's samples,
+which the multi-rate plan lands on) is split there and at every announced event inside
+it: [t_k, e1], [e1, e2], ..., every instance taking every piece (an instance with
+substeps takes them in each piece, so its steps there are shorter). The recorded grid
+stays t_k.
 
 **Step control** (`"richardson"`, `"indicator"`): the instances with a fixed sample period
 (`sample_periods`, a scenario's StepSizeHint) keep it: each is stepped once per sample,
