@@ -12,6 +12,7 @@ from conftest import record
 from scipy.integrate import solve_ivp
 
 from cosim.tether import Mode, TetherModel, TetherParameters, deployment, dynamics
+from cosim.tether.modes import chain_frequencies, spectral_peak
 
 LIBRATION_SAMPLE = 5.0
 
@@ -304,20 +305,6 @@ def test_small_libration_period():
     assert float(np.mean(periods)) == pytest.approx(expected, abs=1.0)
 
 
-def chain_frequencies(params: TetherParameters) -> np.ndarray:
-    """Longitudinal eigenfrequencies (Hz) of the deployed chain: B with P1 (held by the
-    constraint), then the free particles joined by springs k_s."""
-    ms, k, n = params.segment_mass, params.spring_stiffness, params.n_segments
-    masses = np.full(n, ms)
-    masses[0] += params.spacecraft_mass
-    masses[-1] = params.payload_mass + ms / 2
-    stiffness = np.zeros((n, n))
-    for i in range(n - 1):
-        stiffness[i:i + 2, i:i + 2] += k * np.array([[1, -1], [-1, 1]])
-    omega2 = np.linalg.eigvalsh(np.diag(masses**-0.5) @ stiffness @ np.diag(masses**-0.5))
-    return np.sqrt(np.clip(omega2[1:], 0, None)) / (2 * math.pi)
-
-
 def test_dominant_tension_frequency_is_the_chains_eigenfrequency():
     """Fully deployed, 1000 s of tension at 20 Hz: the spectrum's peak above 0.1 Hz,
     refined by a parabola through the log spectrum's three bins around it (0.001 Hz apart),
@@ -327,12 +314,7 @@ def test_dominant_tension_frequency_is_the_chains_eigenfrequency():
     model.advance(20000.0)  # fully deployed
     dt = 0.05
     run = record(model, 20000.0 + dt * np.arange(1, 20001), fields=("tension",))
-    signal = run["tension"] - run["tension"].mean()
-    freqs = np.fft.rfftfreq(signal.size, dt)
-    spectrum = np.log(np.abs(np.fft.rfft(signal * np.hanning(signal.size))))
-    k = int(np.argmax(np.where(freqs > 0.1, spectrum, -np.inf)))  # above libration, drift
-    below, at, above = spectrum[k - 1:k + 2]
-    dominant = freqs[k] + 0.5 * (below - above) / (below - 2 * at + above) * freqs[1]
+    dominant, _ = spectral_peak(run["tension"], dt)  # above 0.1 Hz: libration, drift
     modes = chain_frequencies(model.params)
     assert modes[:3] == pytest.approx([0.273, 1.361, 2.289], abs=5e-4)  # why 21.8 kg
     assert dominant == pytest.approx(modes[1], abs=1e-4)  # the note's 1.36 Hz band
