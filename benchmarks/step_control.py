@@ -107,9 +107,10 @@ def indicator_overhead(baseline: Path, repeats: int, steps: int = 5000) -> dict:
 POINTING = {"ratio": 0.45, "f_n": 10.0, "damping": 0.02, "T_s": 0.02}
 
 
-def pointing_run(step: float, **settings) -> dict:
+def pointing_run(step: float, stop: float | None = None, **settings) -> dict:
     """The subreflector loop near its limit (f_a / f_n = 0.45, noise-free): the steady
-    peak pointing error (last tenth of 100 boom periods) over Eq. (1)'s."""
+    peak pointing error (last tenth of the run, 100 boom periods unless `stop`) over
+    Eq. (1)'s."""
     from cosim.master import Master, MasterSettings
     from cosim.scenarios import runner
     from cosim.ssp import read_ssd
@@ -119,7 +120,7 @@ def pointing_run(step: float, **settings) -> dict:
     f_a = p["ratio"] * p["f_n"]
     overrides = {"ape": {"control_frequency": f_a}, "apm": {"servo_bandwidth": 5 * f_a},
                  "sensor": {"noise_std": 0.0}, "boom": {"damping": p["damping"]}}
-    stop = 100 / p["f_n"]
+    stop = 100 / p["f_n"] if stop is None else stop
     start_values = runner.check_scenario(scenario, overrides)
     system = runner.build_system(scenario, overrides)
     try:

@@ -5,6 +5,13 @@ x(t + h) = Ad x(t) + Bd u, with [Ad Bd; 0 I] = expm([A B; 0 0] h). Exact for any
 
 The step works on plain floats: these systems have two states, and numpy's per-call cost
 (about a microsecond per small product) would be most of an FMU step.
+
+The exponential is `expm` below (Higham's scaling and squaring, Pade 13) on numpy, not
+scipy.linalg.expm: on the shared two-core machine scipy's OpenBLAS took 7.8 ms for this
+4 x 4 block (its threads waking), 25 us with one thread, and this one takes tens of us.
+A fixed step pays it once (cached); a master varying its step pays it at every new h.
+The object is immutable after construction (A, B and a cache that is a function of h),
+so a copy of the core, as an FMU state, shares it rather than copying it.
 """
 
 from __future__ import annotations
@@ -14,12 +21,49 @@ import warnings
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg import expm
 
 CACHE_SIZE = 16  # step sizes kept; a master varying its step clears it
 
 
+# Higham (2005), "The scaling and squaring method for the matrix exponential revisited"
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+           1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+           33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """The matrix exponential of a small square matrix: scaling and squaring with the
+    [13/13] Pade approximant (Higham 2005), the scaling from max(||a^4||^(1/4),
+    ||a^5||^(1/5)) rather than ||a|| (Al-Mohy and Higham 2009, Thm 4.2): an input block
+    makes ||a|| far larger than a's powers grow, and each needless squaring loses digits."""
+    a = np.asarray(a, float)
+    if not np.all(np.isfinite(a)):
+        return np.full_like(a, np.nan)
+    a4 = np.linalg.matrix_power(a, 4)
+    d4 = float(np.max(np.sum(np.abs(a4), axis=0))) ** 0.25
+    d5 = float(np.max(np.sum(np.abs(a4 @ a), axis=0))) ** 0.2
+    alpha = max(d4, d5)
+    s = max(0, math.ceil(math.log2(alpha / _THETA13))) if alpha > _THETA13 else 0
+    a = a / 2.0 ** s
+    b, eye = _PADE13, np.eye(a.shape[0])
+    a2 = a @ a
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2)
+             + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
+    v = (a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2)
+         + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye)
+    r = np.linalg.solve(v - u, v + u)
+    for _ in range(s):
+        r = r @ r
+    return r
+
+
 class HeldInputSystem:
+    def __deepcopy__(self, memo) -> HeldInputSystem:
+        return self  # immutable after construction (module docstring)
+
     def __init__(self, A, B):
         self.A = np.atleast_2d(np.asarray(A, float))
         self.B = np.asarray(B, float).reshape(self.A.shape[0], -1)
