@@ -143,11 +143,13 @@ def pointing_run(step: float, stop: float | None = None, **settings) -> dict:
 
 def pointing_study() -> dict:
     T_s = POINTING["T_s"]
-    out = {"fixed T_s/4": pointing_run(T_s / 4), "fixed T_s/16": pointing_run(T_s / 16)}
-    for tol in (1e-2, 1e-3):
-        out[f"richardson tol {tol:g}, no step given"] = pointing_run(
-            T_s, step_control="richardson", rtol=tol, atol=tol * 1e-6, hmax=T_s,
-            sample_periods={"ape": T_s})
+    out = {f"fixed T_s/{n}": pointing_run(T_s / n) for n in (4, 16, 64)}
+    # no step given: the first step is T_s, hmax = T_s; the APE keeps its sample period
+    for mode in ("richardson", "indicator"):
+        for scale in ("value", "range"):
+            out[f"{mode}, rtol 1e-2, atol 1e-8, scale {scale}"] = pointing_run(
+                T_s, step_control=mode, rtol=1e-2, atol=1e-8, hmax=T_s,
+                sample_periods={"ape": T_s}, error_scale=scale)
     return out
 
 

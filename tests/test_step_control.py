@@ -267,15 +267,17 @@ def test_a_fixed_period_instance_is_stepped_once_per_sample(clock_fmu):
 
 
 def test_the_scenario_annotation_sets_step_control(tmp_path, clock_fmu):
-    """stepControl, rtol, hmax and sampled in the scenario's cosim:Run: b keeps the base
-    step (0.02 s) as its sample period, a is controlled."""
+    """stepControl, rtol, errorScale, hmax and sampled in the scenario's cosim:Run: b
+    keeps the base step (0.02 s) as its sample period, a is controlled."""
     from cosim.scenarios import runner
 
     ssd = clocks_scenario(tmp_path, clock_fmu,
-                          'stepControl="richardson" rtol="1e-4" hmax="0.05" sampled="b"')
+                          'stepControl="richardson" rtol="1e-4" hmax="0.05" sampled="b" '
+                          'errorScale="range"')
     columns, meta = runner.run(ssd)
     settings, control = meta["settings"], meta["step_control"]
     assert settings["step_control"] == "richardson" and settings["rtol"] == 1e-4
+    assert settings["error_scale"] == "range"
     assert settings["sample_periods"] == {"b": 0.02} and settings["hmax"] == 0.05
     assert control["calls"]["b"]["doStep"] == 50
     assert control["largest_step"] <= 0.05 + 1e-15
@@ -288,3 +290,69 @@ def test_cosim_validate_checks_a_step_controlled_scenario(tmp_path, clock_fmu):
     run = subprocess.run([sys.executable, "-m", "cosim.cli", "validate", ssd],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
+
+
+def test_the_range_scale_holds_a_signal_through_zero_to_rtol_of_its_swing():
+    from cosim.master.estimate import weighted_rms
+
+    a, b = np.array([1e-9, 2.0]), np.array([-1e-9, 2.0])  # the first crosses zero
+    assert weighted_rms(a, b, 1e-12, 1e-2) == pytest.approx(math.sqrt(0.5) * 2e-9 / (
+        1e-12 + 1e-11), rel=1e-12)
+    span = np.array([1e-4, 0.0])  # what its source has swung through so far
+    assert weighted_rms(a, b, 1e-12, 1e-2, span) == pytest.approx(
+        math.sqrt(0.5) * 2e-9 / (1e-12 + 1e-6), rel=1e-12)
+
+
+def test_an_unknown_error_scale_is_refused_in_one_line():
+    problems = MasterSettings(0.01, error_scale="nominal").problems([])
+    assert problems == ["error scale 'nominal' is not one of value, range"]
+
+
+def _pointing(tmp_path, stop: float, step: float, **settings) -> tuple[np.ndarray, dict]:
+    """The subreflector loop near its limit (benchmarks/step_control.py's), with the
+    FMUs under test."""
+    import shutil
+
+    from conftest import FMU_DIR
+
+    from cosim.scenarios import runner
+    from cosim.ssp import read_ssd
+
+    studies = ROOT / "orchestration" / "studies"
+    shutil.copytree(studies / "pointing-subreflector", tmp_path / "pointing-subreflector",
+                    dirs_exist_ok=True)
+    ssd = tmp_path / "pointing.ssd"
+    ssd.write_text((studies / "pointing-subreflector.ssd").read_text().replace(
+        "../../build/fmus", str(FMU_DIR)))
+    overrides = {"ape": {"control_frequency": 4.5}, "apm": {"servo_bandwidth": 22.5},
+                 "sensor": {"noise_std": 0.0}, "boom": {"damping": 0.02}}
+    scenario = read_ssd(ssd)
+    start_values = runner.check_scenario(scenario, overrides)
+    system = runner.build_system(scenario, overrides)
+    try:
+        system.initialize(start_values, 0.0, stop)
+        columns, meta = Master(system, MasterSettings(step, **settings)).run(
+            stop, [("sensor", "pointing_error")], 0.02)
+    finally:
+        system.free()
+    return columns["sensor.pointing_error"], meta
+
+
+def test_pointing_loop_under_the_range_scale_rejects_few_steps(tmp_path):
+    """The APE's command jumps at each of its samples: the step restarts there at what
+    the previous sample's first step proposed, instead of being rejected down from the
+    grown h each time (measured over 0.5 s: 11 rejected for 164 accepted; 129 for 156
+    without the restart, 262 for 434 with the value scale and no restart). And it is
+    more accurate than fixed T_s / 16 against T_s / 64 (0.14 against 0.21 of the
+    largest error over 0.5 s)."""
+    stop, T = 0.3, 0.02
+    reference, _ = _pointing(tmp_path, stop, T / 64)
+    fixed, _ = _pointing(tmp_path, stop, T / 16)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no step at hmin
+        adaptive, meta = _pointing(tmp_path, stop, T, step_control="richardson", rtol=1e-2,
+                                   atol=1e-8, hmax=T, sample_periods={"ape": T},
+                                   error_scale="range")
+    control = meta["step_control"]
+    assert control["rejected_steps"] <= 0.2 * control["accepted_steps"]
+    assert np.max(np.abs(adaptive - reference)) < np.max(np.abs(fixed - reference))

@@ -13,10 +13,10 @@ What this reads, and what libcosim reads from the same file:
   largest hint; an instance with a smaller one takes sub-steps within it.
 - this master's own settings in an annotation of type `org.cosim.run` (libcosim ignores
   it): algorithm, extrapolation, output interval and the variables to record; step
-  control (docs/master.md): stepControl (none, richardson, indicator), atol, rtol, hmin,
-  hmax, errorColumns (true/false), and sampled, the components (separated by spaces or
-  commas) that keep their step (hint or base step) as a fixed sample period under step
-  control.
+  control (docs/master.md): stepControl (none, richardson, indicator), atol, rtol,
+  errorScale (value, range), hmin, hmax, errorColumns (true/false), and sampled, the
+  components (separated by spaces or commas) that keep their step (hint or base step) as
+  a fixed sample period under step control.
 
 Reading checks, in this order, and stops at the first file that fails:
 1. the file is XML and valid against the SSP 1.0 schema FMPy ships (fmpy/ssp/schema);
@@ -118,6 +118,7 @@ class Scenario:
     step_control: str = "none"
     atol: float | None = None
     rtol: float | None = None
+    error_scale: str = "value"
     hmin: float | None = None
     hmax: float | None = None
     error_columns: bool = False
@@ -329,6 +330,7 @@ def read_ssd(path: str | Path) -> Scenario:
             scenario.components[name].step = _float(hint, "value",
                                                     f"{path.name}: {name} StepSizeHint")
         scenario.step_control = run.get("stepControl", scenario.step_control)
+        scenario.error_scale = run.get("errorScale", scenario.error_scale)
         for attribute in ("atol", "rtol", "hmin", "hmax"):
             if run.get(attribute) is not None:
                 setattr(scenario, attribute, _float(run, attribute, where))

@@ -38,11 +38,17 @@ def next_step(h: float, err: float, order: float) -> float:
     return h * min(GROW, max(SHRINK, SAFETY * err ** (-1.0 / order)))
 
 
-def weighted_rms(a: np.ndarray, b: np.ndarray, atol: float, rtol: float) -> float:
-    """RMS of (a - b) / (atol + rtol max(|a|, |b|)): 1 is on the tolerance."""
+def weighted_rms(a: np.ndarray, b: np.ndarray, atol: float, rtol: float,
+                 span: np.ndarray | None = None) -> float:
+    """RMS of (a - b) / (atol + rtol max(|a|, |b|, span)): 1 is on the tolerance. span:
+    per value, the range its source has produced (error_scale "range"), so a signal
+    passing through zero is held to rtol of its swing there, not to atol alone."""
     if a.size == 0:
         return 0.0
-    scale = atol + rtol * np.maximum(np.abs(a), np.abs(b))
+    size = np.maximum(np.abs(a), np.abs(b))
+    if span is not None:
+        size = np.maximum(size, span)
+    scale = atol + rtol * size
     return float(np.sqrt(np.mean(((a - b) / scale) ** 2)))
 
 

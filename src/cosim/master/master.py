@@ -52,6 +52,7 @@ from cosim.master.system import System, feedthrough_inputs
 ALGORITHMS = ("jacobi", "gauss-seidel")
 EXTRAPOLATIONS = ("zoh", "linear")
 STEP_CONTROLS = ("none", "richardson", "indicator")
+ERROR_SCALES = ("value", "range")
 
 
 @dataclass
@@ -70,6 +71,10 @@ class MasterSettings:
     step_control: str = "none"
     atol: float = 1e-6
     rtol: float = 1e-3
+    # what rtol is relative to (estimate.weighted_rms): "value" (max(|a|, |b|)) or "range"
+    # (also the range the source has produced so far: a signal through zero is not held
+    # to atol there)
+    error_scale: str = "value"
     hmin: float | None = None  # default macro_step / 1000
     hmax: float | None = None  # default the run's length
     # instances that keep a fixed sample period under step control (s), outside the
@@ -87,6 +92,9 @@ class MasterSettings:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 out.append(f"{name} {value} must be finite and >= 0")
+        if self.error_scale not in ERROR_SCALES:
+            out.append(f"error scale '{self.error_scale}' is not one of "
+                       f"{', '.join(ERROR_SCALES)}")
         if self.atol == 0 and self.rtol == 0:
             out.append("atol and rtol are both 0: no error is within tolerance")
         if (self.hmin or 0) > (self.hmax if self.hmax is not None else math.inf):

@@ -146,6 +146,10 @@ class Controlled:
         # the order in h of what err measures (estimate.py)
         self.q = self.p + 1 if s.step_control == "richardson" else self.p
         self.outputs_done = 0
+        # the step proposed after the first step from a sample instant: the next sample
+        # starts with it (a fixed-period output jumps there; h grown since would be
+        # rejected down to it again, several times per sample)
+        self.after_sample: float | None = None
         self.events = event_getters(m)
         self.next_events = {n: get() for n, get in self.events.items()}
         self.accepted = self.rejected = self.at_hmin = 0
@@ -178,7 +182,9 @@ class Controlled:
 
     # ---- one step ------------------------------------------------------------------------
     def advance(self, t: float) -> tuple[float, bool]:
-        self._fixed_due(t)
+        sampled = self._fixed_due(t)
+        if sampled and self.after_sample is not None:
+            self.h = self.after_sample
         t_next, kind = self._landing(t)
         if self.s.step_control == "richardson":
             landing = t_next
@@ -188,7 +194,7 @@ class Controlled:
         else:
             predicted = self._predicted(t_next)
             new = self._step(t, t_next, commit=True)
-            err = weighted_rms(np.asarray(new)[self.real], predicted, self.s.atol, self.s.rtol)
+            err = self._err(np.asarray(new)[self.real], predicted)
             self.trace.append((t, t_next - t, err, True))
         h = t_next - t
         self.accepted += 1
@@ -197,6 +203,8 @@ class Controlled:
         if kind is not None and err <= 1:  # a step cut to land does not shrink h
             proposal = max(proposal, self.h)
         self.h = min(max(proposal, self.hmin), self.hmax)
+        if sampled:
+            self.after_sample = self.h
         self.next_events = {n: get() for n, get in self.events.items()}
         row = self.interval is None or same_time(t_next, self.stop)
         while self.interval is not None and (
@@ -211,9 +219,18 @@ class Controlled:
             self.h = self.s.macro_step  # restart small
         return t_next, row
 
-    def _fixed_due(self, t: float) -> None:
-        """Step the fixed-period instances whose sample instant is t, once each."""
+    def _err(self, a: np.ndarray, b: np.ndarray) -> float:
+        span = None
+        if self.s.error_scale == "range":  # the sources' range so far (the indicator's)
+            ind = self.m.indicator
+            span = np.maximum(ind.high[self.real] - ind.low[self.real], 0.0)
+        return weighted_rms(a, b, self.s.atol, self.s.rtol, span)
+
+    def _fixed_due(self, t: float) -> bool:
+        """Step the fixed-period instances whose sample instant is t, once each; whether
+        any was."""
         m = self.m
+        due = False
         for name, period in self.fixed.items():
             if not same_time(t, self.sample_time(name, self.ticks[name])):
                 continue
@@ -223,8 +240,10 @@ class Controlled:
             self._write_inputs(name, t + 0.5 * period, None, set())
             m.do_step(name, m.system.instances[name].calls.do_step, t, period)
             self.ticks[name] += 1
+            due = True
             if name in self.events:
                 self.next_events[name] = self.events[name]()
+        return due
 
     def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
         """An instance's inputs for a step whose midpoint is t_mid, by the master's rules."""
@@ -286,7 +305,7 @@ class Controlled:
                 middle = t + 0.5 * (t_next - t)
                 self._step(t, middle, commit=True)
                 half = np.asarray(self._step(middle, t_next, commit=True))[self.real]
-                err = weighted_rms(full, half, self.s.atol, self.s.rtol) / scale
+                err = self._err(full, half) / scale
                 h = t_next - t
                 self.trace.append((t, h, err, err <= 1.0 or h <= self.hmin * (1 + 1e-12)))
                 if err <= 1.0:
