@@ -19,6 +19,9 @@ in the adaptive part, stepped together by one communication step h:
 - `indicator` (no rollback): one step; its indicator (the sources' new values against
   the rule's prediction) gives err and the next h; nothing is retried.
 With iterative coupling each of those steps is an iterated step of the adaptive part.
+The weights' rtol is relative to the values, or (error_scale "range") also to the range
+each source has produced so far. At a fixed-period instance's sample instant (its outputs
+jump) the step restarts at the step proposed after the previous sample's first step.
 
 A communication step never passes, and lands exactly on (the step ends at the value
 itself, no accumulated float): the stop time, the output instants start + j interval, the
