@@ -1,4 +1,4 @@
-# The make script: set-up, FMUs, the main scenario, tests, benchmarks.
+# The make script: set-up, FMUs, the main scenario, tests, docs, benchmarks.
 # Everything runs in .venv, created on first use from python3.11.
 
 PYTHON_BASE ?= $(shell command -v python3.11 || command -v python3)
@@ -9,7 +9,7 @@ FMU_DIR := build/fmus
 SOURCES := $(shell find src fmus -name '*.py' -o -name '*.c' -o -name '*.h')
 FMUS_BUILT := $(FMU_DIR)/.built
 
-.PHONY: all setup fmus run test lint bench clean
+.PHONY: all setup fmus run test lint docs bench clean
 
 all: fmus
 
@@ -32,10 +32,16 @@ run: fmus
 
 test: fmus
 	$(VENV)/bin/ruff check src fmus tests benchmarks
+	$(MAKE) docs
 	$(PY) -m pytest
 
 lint: $(INSTALLED)
 	$(VENV)/bin/ruff check src fmus tests benchmarks
+
+# The docs site (mkdocs.yml), into site/. Strict: a broken link or anchor, in docs/ or in
+# the README it includes, fails it, and `make test` with it.
+docs: $(INSTALLED)
+	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
 
 bench: fmus
 	$(PY) benchmarks/tether_cost.py
@@ -48,5 +54,5 @@ bench: fmus
 	$(PY) benchmarks/long_lived.py
 
 clean:
-	rm -rf build results benchmarks/results src/cosim/tether/_kernel*.so \
+	rm -rf build results site benchmarks/results src/cosim/tether/_kernel*.so \
 		src/cosim/master/_executor.so

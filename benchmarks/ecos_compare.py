@@ -8,7 +8,7 @@ convergence study is noise-free. The APE samples at T_s whatever the step (its s
 are the same for any step that divides T_s), so halving the step refines only the
 coupling of the continuous FMUs (sensor lag, APM, boom).
 
-- (a) ecos at 0.02 s (its command in the README and in tests/test_any_host.py), driven
+- (a) ecos at 0.02 s (its command in docs/fmus.md and in tests/test_any_host.py), driven
   through ecospy's API so the values are read as doubles (its CSV writes 6 decimals:
   1e-6 against a pointing error of 3e-6 rad and a torque of 1e-4 N m); the CSV of
   `ecos simulate` at 0.02 s is checked to equal the API's run to those 6 decimals.
@@ -62,7 +62,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 import host_checks as hc  # noqa: E402  (the ecos replica and ecos's own helpers)
 
-STEP = 0.02  # ecos's step in the README and the tests; the scenario's, and T_s
+STEP = 0.02  # ecos's step in docs/fmus.md and the tests; the scenario's, and T_s
 TOLERANCE = 1e-3  # of the torque's peak: a halving that changes less is "converged"
 CHAIN_DEPTH = 3  # exchanges that resolve APE -> APM torque -> boom tip accel -> APM
 TORQUE, ERROR = "apm.drive_torque", "sensor.pointing_error"
@@ -101,7 +101,7 @@ def ecos_run(ssp: Path, step: float, stop: float) -> Run:
 
 
 def ecos_cli_matches(ssp: Path, api: Run, stop: float, folder: Path) -> float:
-    """`ecos simulate` (the README's command) at the API run's step: the largest
+    """`ecos simulate` (docs/fmus.md's command) at the API run's step: the largest
     difference from the API's values, which must be within the 6 decimals it writes."""
     ecos = hc.ecos_binary(folder)
     done = hc.run_ecos(ecos, ssp, api.step, stop, folder, "--parameterSet", "pointing")
@@ -254,7 +254,7 @@ def main() -> None:
         scenarios = {kind: hc.pointing_scenario(tmp / kind, noise=kind == "noisy")
                      for kind in ("noisy", "noise-free")}
 
-        print("## At 0.02 s, as the README compares them", flush=True)
+        print("## At 0.02 s, as docs/fmus.md compares them", flush=True)
         at_step = {}
         for kind, (ssd, ssp) in scenarios.items():
             ecos, master = ecos_run(ssp, STEP, stop), master_run(ssd, STEP, stop)

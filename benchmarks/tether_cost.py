@@ -22,7 +22,7 @@
    c. the cost of a simulated second against n, with the fitted exponent.
 
 Medians of repeated measurements; ratios are taken within this one run. Writes
-benchmarks/results/tether_cost.json and prints a Markdown table for the README.
+benchmarks/results/tether_cost.json and prints a Markdown table for docs/cost.md.
 
     python benchmarks/tether_cost.py [--quick] [--integrators-only] [--deploy-with dopri5 dop853]
 """

@@ -148,7 +148,7 @@ def main() -> None:
         ["tether.tension", "tether.length", "tether.n_particles", "tether.in_plane_angle",
          *(f"tether.{a}" for a in attitude), "acs.torque_1", "acs.torque_2", "acs.torque_3",
          "roll_sensor.pointing_error", "pitch_sensor.pointing_error"], 0.2,
-        extrapolation="linear")  # the 0.1 s attitude into 0.02 s loops: see the README
+        extrapolation="linear")  # the 0.1 s attitude into 0.02 s loops: docs/scenarios.md
 
 
 if __name__ == "__main__":

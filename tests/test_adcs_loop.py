@@ -142,7 +142,7 @@ def simulated_outcome(drive, ratio) -> str:
     return "neither"
 
 
-# the README's figures, from the linear analysis on the study's grid (step 0.001)
+# docs/pointing-loop.md's figures, from the linear analysis on the study's grid (step 0.001)
 STABILITY_LIMITS = {"subreflector": 0.49, "main reflector": 0.26}
 
 
@@ -195,7 +195,8 @@ def test_linear_analysis_rigid_limit_is_the_sampled_integrators():
         assert (np.max(np.abs(interesting)) < 1) == expected
 
 
-# the README's table: drive -> (Eq. (1), steady peak, steady RMS [deg], margin to 0.001 deg)
+# docs/pointing-loop.md's table: drive -> (Eq. (1), steady peak, steady RMS [deg],
+# margin to 0.001 deg)
 CONCLUSION = {"subreflector": (1.6e-4, 2.5e-4, 1.6e-4, 4.1),
               "main reflector": (8.0e-4, 8.7e-4, 8.0e-4, 1.16)}
 
@@ -204,7 +205,7 @@ CONCLUSION = {"subreflector": (1.6e-4, 2.5e-4, 1.6e-4, 4.1),
 def test_fragment_conclusion_each_drive_holds_0_001_deg(drive):
     """Flexible boom, the real sensor (lag, 1e-4 deg noise), each drive at its own
     f_a = f_n / 10, coupled at T_s / 4, under 0.001 deg/s: the steady true pointing error
-    (second half of the run) stays below 0.001 deg. Each figure of the README's table,
+    (second half of the run) stays below 0.001 deg. Each figure of docs/pointing-loop.md's table,
     to the digits it gives (measured: subreflector peak 2.47e-4, RMS 1.58e-4, margin
     4.06; main reflector peak 8.65e-4, RMS 7.95e-4, margin 1.156)."""
     eq1, peak, rms, margin = CONCLUSION[drive.name]

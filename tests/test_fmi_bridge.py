@@ -189,7 +189,7 @@ int main(int argc, char **argv) {
 
 def test_a_host_without_python_runs_the_fmu_on_both_bridges(tmp_path):
     """A C program (benchmarks/fmi_calls.c's calls: set, get, 500 steps) with libpython only
-    preloaded, as the README tells non-Python hosts: the bridge initialises Python itself;
+    preloaded, as docs/fmus.md tells non-Python hosts: the bridge initialises Python itself;
     each call succeeds and the process exits cleanly."""
     import sysconfig
 

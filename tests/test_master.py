@@ -82,7 +82,7 @@ def measured_order(fmu, **settings) -> tuple[float, float]:
 ])
 def test_coupling_converges_at_its_order(mass_fmu, algorithm, extrapolation, expected,
                                          error_at_0_01):
-    """The README's table: each scheme's order, and its error at H = 0.01 s to the digits
+    """docs/scenarios.md's table: each scheme's order, and its error at H = 0.01 s to the digits
     given (measured orders 1.007, 0.996, 1.999, 1.983)."""
     order, error = measured_order(mass_fmu, algorithm=algorithm, extrapolation=extrapolation)
     assert order == pytest.approx(expected, abs=0.05)
@@ -107,7 +107,7 @@ def test_iterative_coupling_reaches_the_monolithic_solution(mass_fmu):
     jacobi, _ = coupled_error(mass_fmu, 0.01, algorithm="jacobi")
     assert meta["unconverged_steps"] == 0
     assert meta["iterations"] > 2 * 400  # it iterated: several passes per macro step
-    assert error == to_two_digits(1.5e-5)  # the README's table
+    assert error == to_two_digits(1.5e-5)  # docs/scenarios.md's table
     assert error < jacobi / 100
     assert math.log(error / finer, 2) == pytest.approx(2.0, abs=0.05)
 

@@ -1,8 +1,8 @@
 """The mission scenario against a monolithic integration of the same equations: the cores
 of every FMU stepped together at 1 ms, every value exchanged at every step (no hold), over
 a window around the first particle insertion. Then the full mission, run once as
-`cosim run orchestration/mission.ssd` (about 2 minutes), against each figure the README
-gives for it, to the digits it gives them."""
+`cosim run orchestration/mission.ssd` (about 2 minutes), against each figure docs/scenarios.md
+(The mission) gives for it, to the digits it gives them."""
 
 from __future__ import annotations
 

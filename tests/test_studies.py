@@ -343,7 +343,7 @@ def test_slack_boundary_matches_the_massless_tether_equation(tmp_path):
     for alpha in (0.8, 0.9):  # the first slack time itself, against the equation's
         expected = references.first_slack_time(alpha, params.orbit_rate, 8000.0)
         assert by_alpha[alpha]["first_slack_time"] == pytest.approx(expected, abs=1.0)
-    # the note's 1 m offset: alpha = 0.8 does not go slack (README, findings), 0.9 does
+    # the note's 1 m offset: alpha = 0.8 does not go slack (docs/tether.md, findings), 0.9 does
     note = {r["tether.alpha"]: r for r in rows if r["tether.exit_offset_1"] == -1.0}
     assert not note[0.8]["slack_in_exponential_phase"]
     assert note[0.8]["exponential_ends_before_slack"]
@@ -426,7 +426,7 @@ def test_study_file_with_a_design_error_is_refused_before_any_run(tmp_path):
 @pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_study_stopped_by_a_signal_exits_128_plus_its_number(crash_folder, tmp_path,
                                                                signum, status):
-    """The README's exit statuses: 130 for Ctrl-C (SIGINT), 143 for SIGTERM (what timeout
+    """The exit statuses (docs/usage.md): 130 for Ctrl-C (SIGINT), 143 for SIGTERM (what timeout
     and batch schedulers send), sent to the study's process alone; finished runs kept."""
     path = crasher_study(crash_folder, [float(v) for v in range(10)], step_delay=0.05,
                          name=f"stop-{signum}")

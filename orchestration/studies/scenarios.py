@@ -5,8 +5,8 @@ coupled at T_s / 16, for the stability map.
 
 Why T_s / 16: the APM and the boom exchange torque and tip acceleration with a one-step
 hold, which moves the stability boundary. At T_s / 4 it destabilises a loop the linear
-analysis calls stable (README, the 1/10 rule). At T_s / 8 the boundary in f_a / f_n is
-still off by up to 0.04 (the main reflector's loop more stable than the analysis says,
+analysis calls stable (docs/pointing-loop.md, the 1/10 rule). At T_s / 8 the boundary in
+f_a / f_n is still off by up to 0.04 (the main reflector's loop more stable than the analysis says,
 the subreflector's less: docs/studies.md); at T_s / 16 and finer the co-simulated loop
 diverges where the analysis says. It reuses orchestration/scenarios.py's writer.
 """
