@@ -20,6 +20,8 @@ markdown_extensions:
   - pymdownx.superfences   # fenced code inside list items, as GitHub renders it
   - mdx_truly_sane_lists:  # 2-space nested lists, as GitHub renders them
       nested_indent: 2
+hooks:
+  - mkdocs_hooks.py         # lists as GitHub reads them
 plugins:
   - search
   - include-markdown       # docs/index.md is the README, its links rewritten
