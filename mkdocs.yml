@@ -16,6 +16,9 @@ validation:
 markdown_extensions:
   - toc:
       permalink: true
+      # anchors as GitHub makes them (Unicode kept, no runs of '-' merged), so a link
+      # written for GitHub resolves here too and the anchor check holds it to that
+      slugify: !!python/object/apply:pymdownx.slugs.slugify {kwds: {case: lower}}
   - tables
   - pymdownx.superfences   # fenced code inside list items, as GitHub renders it
   - mdx_truly_sane_lists:  # 2-space nested lists, as GitHub renders them
