@@ -88,7 +88,6 @@ def test_the_fmi3_twin_validates_and_describes_the_same_variables(name):
     with zipfile.ZipFile(fmu3_path(name)) as archive:
         cs = ElementTree.fromstring(archive.read("modelDescription.xml")).find("CoSimulation")
     assert cs.get("canGetAndSetFMUState") == cs.get("canSerializeFMUState") == "true"
-    assert cs.get("hasEventMode") == cs.get("mightReturnEarlyFromDoStep") == "false"
     assert cs.get("modelIdentifier") == name
     types = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
@@ -197,7 +196,7 @@ def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message(capf
                  ("enterStepMode",)]:
         assert fmu.call(*call) == ERROR, call
     assert fmu.call("exitInitializationMode") == OK
-    assert fmu.errors()[-1].startswith("fmi3EnterStepMode: only in Event Mode")
+    assert fmu.errors()[-1].startswith("fmi3EnterStepMode: this FMU has no Event Mode")
     for call in [("exitInitializationMode",), ("enterInitializationMode", None, 0.0),
                  ("doStep", 1.0, h), ("doStep", 0.0, -h), ("enterStepMode",),
                  ("enterEventMode",), ("updateDiscreteStates",)]:
@@ -450,3 +449,255 @@ def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_refuses_them(tmp_pa
     assert run.returncode == 2, (run.stdout, run.stderr)
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "FMI 3.0, not 2.0" in lines[0], run.stderr
+
+
+# ---- events: early return and Event Mode (docs/fmi3.md) -----------------------------------
+ANNOUNCERS = ("TetherSpacecraft", "PointingElectronics")  # the `next_event_time` outputs
+
+
+@dataclasses.dataclass
+class EventRun:
+    """A run of fmusim's and FMPy's co-simulation loop over an FMI 3 instance: steps to
+    the grid points k h, each cut short where the FMU returns early, Event Mode where it
+    asks for it. `rows` are (time, Float64 outputs...) after each step."""
+    rows: list[list[float]]
+    early: list[float]  # lastSuccessfulTime of each early return
+    events: list[tuple[float, float | None]]  # (time, nextEventTime) after each Event Mode
+    flags: list[tuple[bool, bool, bool]]  # (eventHandlingNeeded, terminate, earlyReturn)
+    particles: list[int]  # TetherSpacecraft: n_particles after each step
+
+
+def event_run(name: str, h: float, n: int, values: dict[str, float] | None = None,
+              **instantiate) -> EventRun:
+    fmu = Instance3(name, **instantiate)
+    event_mode = instantiate.get("eventModeUsed", False)
+    early_return = instantiate.get("earlyReturnAllowed", False)
+    run = EventRun([], [], [], [], [])
+    for key, value in (values or {}).items():
+        assert fmu.call("setFloat64", [fmu.vr[key]], [value]) == OK, fmu.errors()
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK, fmu.errors()
+    assert fmu.call("exitInitializationMode") == OK, fmu.errors()
+
+    def settle(time: float) -> None:
+        need, terminate, _, _, defined, next_time = fmu.slave.updateDiscreteStates()
+        assert (need, terminate) == (False, False)
+        run.events.append((time, next_time if defined else None))
+        fmu.slave.enterStepMode()
+    if event_mode:
+        settle(0.0)
+    t = 0.0
+    for k in range(n):
+        grid = (k + 1) * h
+        while True:
+            step = grid - t if early_return else h  # as fmusim's and FMPy's loops
+            event, terminate, early, last = fmu.slave.doStep(t, step)
+            run.flags.append((event, terminate, early))
+            t = last if early else grid if early_return else t + step
+            run.rows.append([t, *fmu.outputs()])
+            if name == "TetherSpacecraft":
+                run.particles.append(fmu.slave.getInt32([fmu.vr["n_particles"]])[0])
+            if early:
+                run.early.append(last)
+            if event:
+                fmu.slave.enterEventMode()
+                settle(t)
+            if not early:
+                break
+    assert fmu.errors() == []
+    fmu.slave.freeInstance()
+    return run
+
+
+def announced_run_fmi2(name: str, h: float, n: int, values: dict[str, float] | None = None,
+                       honour: bool = True) -> list[list[float]]:
+    """The FMI 2 twin under docs/fmi-contract.md's convention: a master that reads
+    `next_event_time` after each step and ends the next one there if it falls inside
+    (`honour`; else fixed steps t, h)."""
+    folder = extract(str(fmu_path(name)))
+    md = read_model_description(folder)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    slave.instantiate()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    for key, value in (values or {}).items():
+        slave.setReal([vr[key]], [value])
+    slave.exitInitializationMode()
+    outputs = [u.variable.valueReference for u in md.outputs if u.variable.type == "Real"]
+    rows, t = [], 0.0
+    for k in range(n):
+        grid = (k + 1) * h
+        while not honour:
+            slave.doStep(t, h)
+            t += h
+            rows.append([t, *slave.getReal(outputs)])
+            break
+        while honour:
+            event = slave.getReal([vr["next_event_time"]])[0]
+            early = t < event < grid and not (math.isclose(event, grid, rel_tol=1e-12,
+                                                           abs_tol=1e-12)
+                                              or math.isclose(event, t, rel_tol=1e-12,
+                                                              abs_tol=1e-12))
+            step = event - t if early else grid - t
+            slave.doStep(t, step)
+            t = t + step if early else grid
+            rows.append([t, *slave.getReal(outputs)])
+            if not early:
+                break
+    slave.freeInstance()
+    return rows
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_announcers_alone_declare_event_mode_and_early_return(name):
+    with zipfile.ZipFile(fmu3_path(name)) as archive:
+        root = ElementTree.fromstring(archive.read("modelDescription.xml"))
+    cs = root.find("CoSimulation")
+    announces = any(v.get("name") == "next_event_time" and v.get("causality") == "output"
+                    for v in root.find("ModelVariables"))
+    assert announces == (name in ANNOUNCERS)
+    expected = "true" if announces else "false"
+    assert cs.get("hasEventMode") == cs.get("mightReturnEarlyFromDoStep") == expected
+    assert cs.get("canReturnEarlyAfterIntermediateUpdate") == "false"  # no such callback
+    assert cs.get("providesIntermediateUpdate") == "false"
+
+
+TETHER_H, TETHER_STEPS = 100.0, 112  # past the note's whole deployment (11 031 s)
+
+
+@pytest.mark.parametrize("event_mode", [False, True], ids=["early-return", "event-mode"])
+def test_the_tether_returns_early_at_each_insertion_and_join_of_the_length_law(event_mode):
+    """lastSuccessfulTime = the length law's closed-form joins and insertions to 1e-12,
+    n_particles steps up exactly there, and the numbers are the FMI 2 twin's under a
+    master that honours `next_event_time`, to the bit."""
+    from test_announced_events import law_events
+
+    from cosim.tether import TetherParameters
+
+    run = event_run("TetherSpacecraft", TETHER_H, TETHER_STEPS, earlyReturnAllowed=True,
+                    eventModeUsed=event_mode)
+    expected = law_events(TetherParameters())
+    assert run.early == pytest.approx([t for t, _ in expected], rel=1e-12, abs=0)
+    assert all(t % TETHER_H != 0 for t in run.early)  # off the grid: real early returns
+    rows = np.array(run.rows)
+    for (_, what), after in zip(expected, run.early, strict=True):
+        index = int(np.flatnonzero(rows[:, 0] == after)[0])
+        jump = run.particles[index] - run.particles[index - 1]
+        assert jump == (1 if what.startswith("insertion") else 0), (what, after)
+    assert run.particles[-1] - run.particles[0] == 3
+    # event handling asked exactly where it returned early, and only with Event Mode
+    assert [f[0] for f in run.flags] == [event_mode and f[2] for f in run.flags]
+    if event_mode:
+        assert [t for t, _ in run.events] == [0.0, *run.early]
+        nexts = [t for t, _ in run.events]  # each Event Mode names the next event
+        assert [n for _, n in run.events[:-1]] == pytest.approx(nexts[1:], rel=1e-12)
+        assert run.events[-1][1] is None  # fully out: none ahead
+    assert run.rows == announced_run_fmi2("TetherSpacecraft", TETHER_H, TETHER_STEPS)
+
+
+APE_H, APE_STEPS, APE_T = 0.07, 15, 0.02  # steps that straddle the samples k T_s
+
+
+def test_the_ape_returns_early_at_its_samples_and_its_output_changes_only_there():
+    values = {"measured_error": 1e-5}
+    run = event_run("PointingElectronics", APE_H, APE_STEPS, values,
+                    earlyReturnAllowed=True, eventModeUsed=True)
+    samples = [k * APE_T for k in range(1, int(APE_H * APE_STEPS / APE_T) + 1)]
+    off_grid = [s for s in samples
+                if not any(math.isclose(s, g * APE_H, rel_tol=1e-12)
+                           for g in range(1, APE_STEPS + 1))]
+    assert len(off_grid) >= 40
+    assert run.early == pytest.approx(off_grid, rel=1e-12, abs=0)
+    rows = np.array(run.rows)
+    command = rows[:, 1 + [u.variable.name for u in Instance3(
+        "PointingElectronics").md.outputs].index("drive_command")]
+    changed = rows[1:, 0][np.diff(command) != 0]
+    assert len(changed) > 30
+    assert all(any(math.isclose(t, s, rel_tol=1e-12) for s in samples) for t in changed)
+    assert run.rows == announced_run_fmi2("PointingElectronics", APE_H, APE_STEPS, values)
+
+
+@pytest.mark.parametrize("name, h, n", [("TetherSpacecraft", TETHER_H, TETHER_STEPS),
+                                        ("PointingElectronics", APE_T, 20)])
+def test_event_mode_without_early_return_gives_the_fmi2_numbers_to_the_bit(name, h, n):
+    """Events inside a step (the tether's, h = 100 s) stay the FMU's own, as in FMI 2; a
+    step that ends on one (each of the APE's, h = T_s) asks for Event Mode, which changes
+    nothing. Both are the FMI 2 twin's fixed steps, to the bit."""
+    values = CASES[name].inputs
+    plain = event_run(name, h, n, values)
+    with_events = event_run(name, h, n, values, eventModeUsed=True)
+    assert plain.rows == announced_run_fmi2(name, h, n, values, honour=False)
+    assert with_events.rows == plain.rows
+    assert all(f == (False, False, False) for f in plain.flags)
+    asked = [f[0] for f in with_events.flags]
+    assert asked == [name == "PointingElectronics"] * n
+    assert not any(f[2] for f in with_events.flags)  # early return not allowed: never
+
+
+def test_event_mode_keeps_fmi3s_state_machine_and_refuses_calls_out_of_turn(capfd):
+    """With eventModeUsed: Event Mode after initialisation (FMI 3.0), doStep only in Step
+    Mode, updateDiscreteStates and enterStepMode only in Event Mode, enterEventMode only
+    in Step Mode, terminate from either; each refusal one fmi3Error message naming the
+    call and the mode, the instance unchanged."""
+    fmu = Instance3("PointingElectronics", eventModeUsed=True, earlyReturnAllowed=True)
+    h = APE_T
+
+    def refused(*call, says: str) -> None:
+        seen = len(fmu.errors())
+        assert fmu.call(*call) == ERROR, call
+        assert len(fmu.errors()) == seen + 1, (call, fmu.errors())
+        assert says in fmu.errors()[-1], fmu.errors()[-1]
+    refused("enterEventMode", says="fmi3EnterEventMode is not allowed in Instantiated")
+    refused("updateDiscreteStates", says="not allowed in Instantiated (only in Event Mode)")
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK
+    refused("enterStepMode", says="fmi3EnterStepMode is not allowed in Initialization Mode")
+    assert fmu.call("exitInitializationMode") == OK  # into Event Mode
+    refused("doStep", 0.0, h, says="fmi3DoStep is not allowed in Event Mode (only in Step "
+                                   "Mode: fmi3EnterStepMode first)")
+    refused("enterEventMode", says="not allowed in Event Mode (only in Step Mode)")
+    refused("exitInitializationMode", says="not allowed in Event Mode")
+    refused("enterInitializationMode", None, 0.0, says="not allowed in Event Mode")
+    assert fmu.slave.updateDiscreteStates() == (False, False, False, False, True, h)
+    assert fmu.call("enterStepMode") == OK
+    refused("enterStepMode", says="not allowed in Step Mode (only in Event Mode)")
+    refused("updateDiscreteStates", says="not allowed in Step Mode (only in Event Mode)")
+    assert fmu.slave.doStep(0.0, 1.5 * h) == (True, False, True, h)  # early, at T_s
+    assert fmu.call("enterEventMode") == OK
+    assert fmu.slave.updateDiscreteStates()[4:] == (True, 2 * h)
+    assert fmu.call("setFloat64", [fmu.vr["measured_error"]], [2e-5]) == OK  # an input
+    assert fmu.call("terminate") == OK  # from Event Mode
+    refused("enterEventMode", says="not allowed in Terminated")
+    refused("doStep", h, h, says="not allowed in Terminated")
+    assert fmu.call("reset") == OK
+    refused("doStep", 0.0, h, says="not allowed in Instantiated")
+    fmu.slave.freeInstance()
+    # an instance made without it, of an FMU that has Event Mode
+    plain = Instance3("PointingElectronics")
+    plain.initialize()
+    assert plain.call("enterEventMode") == ERROR
+    assert "eventModeUsed false" in plain.errors()[-1]
+    assert plain.call("doStep", 0.0, 1.5 * h) == ERROR  # no early return: the FMI 2 rule
+    assert "longer than the sample period" in plain.errors()[-1]
+    plain.slave.freeInstance()
+    assert capfd.readouterr() == ("", "")
+
+
+def test_a_restored_state_brings_its_mode_and_event_mode_stays():
+    fmu = Instance3("PointingElectronics", eventModeUsed=True, earlyReturnAllowed=True)
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK
+    initial = fmu.slave.getFMUState()  # in Initialization Mode
+    assert fmu.call("exitInitializationMode") == OK
+    fmu.slave.updateDiscreteStates()
+    fmu.slave.enterStepMode()
+    fmu.slave.doStep(0.0, APE_T)
+    stepping = fmu.slave.getFMUState()  # in Step Mode, at T_s
+    fmu.slave.enterEventMode()
+    fmu.slave.setFMUState(stepping)
+    assert fmu.call("doStep", APE_T, APE_T) == ERROR  # still in Event Mode
+    fmu.slave.enterStepMode()
+    assert fmu.slave.doStep(APE_T, APE_T) == (True, False, False, 2 * APE_T)
+    fmu.slave.setFMUState(initial)  # back in Initialization Mode
+    assert fmu.call("exitInitializationMode") == OK
+    assert fmu.call("doStep", 0.0, APE_T) == ERROR  # and from there into Event Mode
+    assert fmu.slave.updateDiscreteStates()[5] == APE_T

@@ -736,3 +736,17 @@ EXPORT fmi2Status cosim_bridge_time(fmi2Component c, fmi2Real *value) {
     leave(b, gil);
     return status;
 }
+
+/* The slave's FMI mode (slave.py's INSTANTIATED .. TERMINATED, 0 .. 3): the FMI 3 face
+ * keeps its own mode and reads this one after a restored FMU state, which carries it. */
+EXPORT fmi2Status cosim_bridge_mode(fmi2Component c, fmi2Integer *value) {
+    Bridge *b = c;
+    fmi2Status status = fmi2OK;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *mode = PyObject_GetAttrString(b->slave, "mode");
+    *value = mode && PyLong_Check(mode) ? (fmi2Integer)PyLong_AsLong(mode) : -1;
+    if (mode == NULL || PyErr_Occurred()) status = python_failed(b, "mode");
+    Py_XDECREF(mode);
+    leave(b, gil);
+    return status;
+}

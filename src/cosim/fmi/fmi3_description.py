@@ -15,7 +15,11 @@ element:
   after the slave's last, which the FMI 3 face serves from the slave's communication point
   (the build compiles the reference into it);
 - `CoSimulation` says what the FMI 3 face does: FMU states and their serialization, any
-  step size, no Event Mode, no early return, no intermediate update.
+  step size, no intermediate update; Event Mode and early return (`hasEventMode`,
+  `mightReturnEarlyFromDoStep`) where the FMU announces its events by the `next_event_time`
+  output (docs/fmi-contract.md), which the face reads for both. Never
+  `canReturnEarlyAfterIntermediateUpdate`: that is an early return the importer asks for
+  from the intermediate-update callback, and there is none.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from xml.etree.ElementTree import Element, SubElement
 from cosim.fmi.units import unit_definitions
 
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+ANNOUNCEMENT = "next_event_time"  # docs/fmi-contract.md, "Announced events"
 ROOT_KEPT = ("modelName", "description", "author", "version", "copyright", "license",
              "generationTool", "generationDateAndTime", "variableNamingConvention")
 VARIABLE_KEPT = ("name", "valueReference", "description", "causality", "variability",
@@ -36,8 +41,6 @@ CO_SIMULATION = {
     "canGetAndSetFMUState": "true",
     "canSerializeFMUState": "true",
     "canHandleVariableCommunicationStepSize": "true",
-    "hasEventMode": "false",
-    "mightReturnEarlyFromDoStep": "false",
     "canReturnEarlyAfterIntermediateUpdate": "false",
     "providesIntermediateUpdate": "false",
 }
@@ -57,8 +60,9 @@ def model_description(fmi2: Element) -> Element:
             root.set(key, fmi2.get(key))
     root.set("instantiationToken", fmi2.get("guid"))
     co_simulation = fmi2.find("CoSimulation")
+    events = "true" if announcement(fmi2) is not None else "false"
     SubElement(root, "CoSimulation", modelIdentifier=co_simulation.get("modelIdentifier"),
-               **CO_SIMULATION)
+               **CO_SIMULATION, hasEventMode=events, mightReturnEarlyFromDoStep=events)
     used = {unit.get("name") for unit in fmi2.iter("Unit")} | {"s"}  # "s": the time's
     root.append(unit_definitions(used))  # the same elements in FMI 3.0
     log_categories(fmi2, root)
@@ -68,6 +72,14 @@ def model_description(fmi2: Element) -> Element:
     reference_of = model_variables(fmi2, SubElement(root, "ModelVariables"))
     model_structure(fmi2, SubElement(root, "ModelStructure"), reference_of)
     return root
+
+
+def announcement(description: Element) -> Element | None:
+    """The output announcing the FMU's next event (FMI 2 or 3 description), or None."""
+    for variable in description.find("ModelVariables"):
+        if variable.get("name") == ANNOUNCEMENT and variable.get("causality") == "output":
+            return variable
+    return None
 
 
 def log_categories(fmi2: Element, root: Element) -> None:

@@ -413,6 +413,16 @@ fmi2Status cosim_entry_time(fmi2Component c, fmi2Real *value) {
     return target ? target(INNER(c), value) : fmi2Error;
 }
 
+/* The slave's FMI mode (0 instantiated .. 3 terminated), for the FMI 3 face after a
+ * restored state: cosim's bridge only, never exported. */
+fmi2Status cosim_entry_mode(fmi2Component c, fmi2Integer *value) {
+    static fmi2Status (*target)(fmi2Component, fmi2Integer *);
+    if (c == NULL || value == NULL) return fmi2Error;
+    if (target == NULL)
+        target = (fmi2Status(*)(fmi2Component, fmi2Integer *))inner_symbol("cosim_bridge_mode");
+    return target ? target(INNER(c), value) : fmi2Error;
+}
+
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                       const fmi2String categories[]) {
     Instance *self = c;

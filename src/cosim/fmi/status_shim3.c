@@ -9,18 +9,31 @@
  * same state machine (the slave's), the same FMU-state registry and serialization format,
  * failures returned in-band. Only what FMI 3 says differently is here:
  *
+ * - the state machine of FMI 3.0 co-simulation (Instantiated, Initialization Mode, Step
+ *   Mode, Event Mode, Terminated; Configuration Mode unused): this face keeps the mode and
+ *   refuses a call out of turn with fmi3Error and one message naming the call and the
+ *   mode; Event Mode is the slave's step mode. A restored FMU state carries the slave's
+ *   mode (docs/fmi-contract.md); Event Mode stays Event Mode if the state is in step mode;
  * - fmi3EnterInitializationMode carries the experiment: fmi2SetupExperiment then
- *   fmi2EnterInitializationMode (the slave refuses either out of turn);
- * - fmi3DoStep's outputs: no event handling, no early return (the model description says
- *   hasEventMode and mightReturnEarlyFromDoStep false), terminateSimulation only with a
- *   discarded step that asks for it, lastSuccessfulTime t + h after a step, else t;
+ *   fmi2EnterInitializationMode;
+ * - events (FMUs with the `next_event_time` output, docs/fmi-contract.md, whose value
+ *   reference the build passes as COSIM_NEXT_EVENT_VR): with earlyReturnAllowed, a step
+ *   that would pass the announced time steps only to it and returns early there; with
+ *   eventModeUsed, a step that ends on it asks for Event Mode (eventHandlingNeeded), and
+ *   fmi3UpdateDiscreteStates gives the next announced time. The event itself happens in
+ *   the step (the slave's), so Event Mode has nothing left to update. Without either
+ *   flag the announcement is not even read: the FMI 2 twin's steps, to the bit;
+ * - fmi3DoStep's other outputs: terminateSimulation only with a discarded step that asks
+ *   for it, lastSuccessfulTime the slave's new time t + h (h cut short at an early return)
+ *   after a step, else t;
  * - the independent variable, time (value reference COSIM_TIME_VR, given by the build: the
  *   one after the slave's last), is read from the slave (its current communication point)
  *   and never set;
  * - Float64, Int32 and Boolean values are FMI 2's Real, Integer and Boolean (fmi3Boolean
  *   is a C bool, converted); every variable is a scalar, so nValues must equal nvr;
- * - what these FMUs do not have (other types, clocks, Event Mode, Configuration Mode,
- *   derivatives, intermediate variables) is fmi3Error with a message naming the call;
+ * - what these FMUs do not have (other types, clocks, Configuration Mode, derivatives,
+ *   intermediate variables, and Event Mode where nothing is announced) is fmi3Error with
+ *   a message naming the call;
  * - messages are plain text (FMI 3's logMessage takes no format), errors always sent.
  *
  * Nothing is written to the host's stdout or stderr.
@@ -66,12 +79,33 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component, fmi2FMUstate, size_t *);
 fmi2Status fmi2SerializeFMUstate(fmi2Component, fmi2FMUstate, fmi2Byte[], size_t);
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component, const fmi2Byte[], size_t, fmi2FMUstate *);
 fmi2Status cosim_entry_time(fmi2Component, fmi2Real *);
+fmi2Status cosim_entry_mode(fmi2Component, fmi2Integer *);
+
+#ifdef COSIM_NEXT_EVENT_VR
+#define HAS_EVENTS 1 /* the FMU announces its events: it has Event Mode, returns early */
+#else
+#define HAS_EVENTS 0
+#define COSIM_NEXT_EVENT_VR 0u
+#endif
+#define NO_EVENT 1e300 /* the announcement's "none ahead" (docs/fmi-contract.md) */
+/* The tether's rule for "a step ends on the event" (fmus/tether_spacecraft.py EVENT_SNAP):
+ * 1e-12 relative, floor 1 s; with a start time other than 0 two roundings differ an ulp. */
+#define SAME_INSTANT 1e-12
+
+/* FMI 3.0's co-simulation modes; the slave's (slave.py) are the first four, Event Mode is
+ * the slave's step mode. */
+typedef enum { INSTANTIATED, INITIALIZATION, STEP, TERMINATED, EVENT } Mode;
+static const char *const MODE_NAMES[] = {"Instantiated", "Initialization Mode", "Step Mode",
+                                         "Terminated", "Event Mode"};
+#define IN(mode) (1u << (mode))
 
 typedef struct {
     fmi2Component inner; /* the FMI 2 face's instance */
     fmi3InstanceEnvironment environment;
     fmi3LogMessageCallback log; /* may be NULL: the host wants no messages */
     fmi2CallbackFunctions callbacks; /* given to the FMI 2 face: its logger is relay() */
+    Mode mode;
+    int event_mode_used, early_return_allowed; /* as instantiated */
 } Face;
 
 /* fmi2Status and fmi3Status number OK, Warning, Discard, Error and Fatal alike */
@@ -101,6 +135,24 @@ static fmi3Status refuse(const Face *face, const char *format, ...) {
 
 #define FACE(instance) ((Face *)(instance))
 
+/* Is the call allowed in the instance's mode? If not: why, to the host, and 0. */
+static int allowed(const Face *face, const char *call, unsigned modes, const char *where) {
+    if (modes & IN(face->mode)) return 1;
+    refuse(face, "%s is not allowed in %s (only in %s)", call, MODE_NAMES[face->mode], where);
+    return 0;
+}
+
+static int same_instant(double a, double b) {
+    double scale = b < 0 ? -b : b, difference = a > b ? a - b : b - a;
+    return difference <= SAME_INSTANT * (scale > 1.0 ? scale : 1.0);
+}
+
+/* The FMU's next announced event, from its `next_event_time` output. */
+static fmi2Status announced(const Face *face, double *time) {
+    const fmi2ValueReference reference = COSIM_NEXT_EVENT_VR;
+    return fmi2GetReal(face->inner, &reference, 1, time);
+}
+
 /* ---- version, logging, instances ------------------------------------------------------- */
 
 EXPORT3 const char *fmi3GetVersion(void) { return "3.0"; }
@@ -118,7 +170,6 @@ EXPORT3 fmi3Instance fmi3InstantiateCoSimulation(
     size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
     Face *face = calloc(1, sizeof *face);
-    (void)earlyReturnAllowed; /* allowed or not, these FMUs never return early */
     (void)requiredIntermediateVariables;
     (void)intermediateUpdate; /* providesIntermediateUpdate is false */
     if (face == NULL) return NULL;
@@ -128,7 +179,10 @@ EXPORT3 fmi3Instance fmi3InstantiateCoSimulation(
     face->callbacks.allocateMemory = calloc;
     face->callbacks.freeMemory = free;
     face->callbacks.componentEnvironment = face;
-    if (eventModeUsed) {
+    face->mode = INSTANTIATED;
+    face->event_mode_used = eventModeUsed != fmi3False;
+    face->early_return_allowed = earlyReturnAllowed != fmi3False; /* only announcers do */
+    if (eventModeUsed && !HAS_EVENTS) {
         refuse(face, "cosim FMU: fmi3InstantiateCoSimulation with eventModeUsed: this FMU "
                "has no Event Mode (hasEventMode is false in its modelDescription.xml)");
     } else if (nRequiredIntermediateVariables > 0) {
@@ -153,53 +207,149 @@ EXPORT3 void fmi3FreeInstance(fmi3Instance instance) {
 
 /* ---- the state machine ----------------------------------------------------------------- */
 
+/* A transition of the FMI 2 face's: the new mode if it succeeded. */
+static fmi3Status moved(Face *face, fmi2Status status, Mode to) {
+    if (status <= fmi2Warning) face->mode = to;
+    return AS3(status);
+}
+
 EXPORT3 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance,
                                                fmi3Boolean toleranceDefined,
                                                fmi3Float64 tolerance, fmi3Float64 startTime,
                                                fmi3Boolean stopTimeDefined,
                                                fmi3Float64 stopTime) {
+    Face *face = FACE(instance);
     fmi2Status status;
     if (instance == NULL) return fmi3Error;
-    status = fmi2SetupExperiment(FACE(instance)->inner, toleranceDefined, tolerance,
-                                 startTime, stopTimeDefined, stopTime);
+    if (!allowed(face, "fmi3EnterInitializationMode", IN(INSTANTIATED), "Instantiated"))
+        return fmi3Error;
+    status = fmi2SetupExperiment(face->inner, toleranceDefined, tolerance, startTime,
+                                 stopTimeDefined, stopTime);
     if (status >= fmi2Error) return AS3(status);
-    return AS3(fmi2EnterInitializationMode(FACE(instance)->inner));
+    return moved(face, fmi2EnterInitializationMode(face->inner), INITIALIZATION);
 }
 
+/* FMI 3.0: with eventModeUsed the instance leaves Initialization Mode into Event Mode. */
 EXPORT3 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    return instance ? AS3(fmi2ExitInitializationMode(FACE(instance)->inner)) : fmi3Error;
+    Face *face = FACE(instance);
+    if (instance == NULL) return fmi3Error;
+    if (!allowed(face, "fmi3ExitInitializationMode", IN(INITIALIZATION), "Initialization Mode"))
+        return fmi3Error;
+    return moved(face, fmi2ExitInitializationMode(face->inner),
+                 face->event_mode_used ? EVENT : STEP);
 }
 
 EXPORT3 fmi3Status fmi3Terminate(fmi3Instance instance) {
-    return instance ? AS3(fmi2Terminate(FACE(instance)->inner)) : fmi3Error;
+    Face *face = FACE(instance);
+    if (instance == NULL) return fmi3Error;
+    if (!allowed(face, "fmi3Terminate", IN(STEP) | IN(EVENT), "Step Mode or Event Mode"))
+        return fmi3Error;
+    return moved(face, fmi2Terminate(face->inner), TERMINATED);
 }
 
 EXPORT3 fmi3Status fmi3Reset(fmi3Instance instance) {
-    return instance ? AS3(fmi2Reset(FACE(instance)->inner)) : fmi3Error;
+    return instance ? moved(FACE(instance), fmi2Reset(FACE(instance)->inner), INSTANTIATED)
+                    : fmi3Error;
 }
 
+/* Event Mode: only for an instance made with eventModeUsed, of an FMU that has it. */
+static int event_mode_possible(const Face *face, const char *call) {
+    if (!HAS_EVENTS) {
+        refuse(face, "%s: this FMU has no Event Mode (hasEventMode is false: it announces no "
+               "events)", call);
+        return 0;
+    }
+    if (!face->event_mode_used) {
+        refuse(face, "%s: this instance does not use Event Mode (fmi3InstantiateCoSimulation "
+               "had eventModeUsed false)", call);
+        return 0;
+    }
+    return 1;
+}
+
+EXPORT3 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    Face *face = FACE(instance);
+    if (instance == NULL) return fmi3Error;
+    if (!event_mode_possible(face, "fmi3EnterEventMode")
+        || !allowed(face, "fmi3EnterEventMode", IN(STEP), "Step Mode"))
+        return fmi3Error;
+    face->mode = EVENT;
+    return fmi3OK;
+}
+
+EXPORT3 fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    Face *face = FACE(instance);
+    if (instance == NULL) return fmi3Error;
+    if (!event_mode_possible(face, "fmi3EnterStepMode")
+        || !allowed(face, "fmi3EnterStepMode", IN(EVENT), "Event Mode"))
+        return fmi3Error;
+    face->mode = STEP;
+    return fmi3OK;
+}
+
+/* The event happened in the step that reached it (the slave's), so there is nothing left
+ * to update: one call settles Event Mode, and says when the next event is. */
+EXPORT3 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance,
+                                            fmi3Boolean *discreteStatesNeedUpdate,
+                                            fmi3Boolean *terminateSimulation,
+                                            fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                            fmi3Boolean *valuesOfContinuousStatesChanged,
+                                            fmi3Boolean *nextEventTimeDefined,
+                                            fmi3Float64 *nextEventTime) {
+    Face *face = FACE(instance);
+    double event = NO_EVENT;
+    fmi2Status status;
+    if (instance == NULL) return fmi3Error;
+    if (!event_mode_possible(face, "fmi3UpdateDiscreteStates")
+        || !allowed(face, "fmi3UpdateDiscreteStates", IN(EVENT), "Event Mode"))
+        return fmi3Error;
+    if ((status = announced(face, &event)) >= fmi2Error) return AS3(status);
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = event < NO_EVENT;
+    if (nextEventTime) *nextEventTime = event < NO_EVENT ? event : 0.0;
+    return AS3(status);
+}
+
+/* With early return allowed, a step that would pass the announced event ends on it. */
 EXPORT3 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
                               fmi3Float64 communicationStepSize,
                               fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                               fmi3Boolean *eventHandlingNeeded,
                               fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
                               fmi3Float64 *lastSuccessfulTime) {
+    Face *face = FACE(instance);
+    const double t = currentCommunicationPoint, end = t + communicationStepSize;
+    double h = communicationStepSize, event = NO_EVENT;
+    int early = 0, on_event = 0, taken;
     fmi2Status status;
     fmi2Boolean terminate = fmi2False;
     if (instance == NULL) return fmi3Error;
     if (!eventHandlingNeeded || !terminateSimulation || !earlyReturn || !lastSuccessfulTime)
-        return refuse(FACE(instance), "fmi3DoStep: an output argument is NULL");
-    status = fmi2DoStep(FACE(instance)->inner, currentCommunicationPoint,
-                        communicationStepSize, noSetFMUStatePriorToCurrentPoint);
+        return refuse(face, "fmi3DoStep: an output argument is NULL");
+    if (!allowed(face, "fmi3DoStep", IN(STEP),
+                 face->mode == EVENT ? "Step Mode: fmi3EnterStepMode first" : "Step Mode"))
+        return fmi3Error;
+    if (HAS_EVENTS && (face->early_return_allowed || face->event_mode_used)) {
+        if ((status = announced(face, &event)) >= fmi2Error) return AS3(status);
+        if (face->early_return_allowed && event > t && event < end
+            && !same_instant(event, end) && !same_instant(event, t)) {
+            h = event - t;
+            early = 1;
+        }
+        on_event = early || same_instant(end, event);
+    }
+    status = fmi2DoStep(face->inner, t, h, noSetFMUStatePriorToCurrentPoint);
     if (status == fmi2Discard)
-        fmi2GetBooleanStatus(FACE(instance)->inner, fmi2Terminated, &terminate);
-    *eventHandlingNeeded = fmi3False;
-    *earlyReturn = fmi3False;
+        fmi2GetBooleanStatus(face->inner, fmi2Terminated, &terminate);
+    taken = status <= fmi2Warning;
+    *earlyReturn = early && taken;
+    *eventHandlingNeeded = face->event_mode_used && on_event && taken;
     *terminateSimulation = terminate != fmi2False;
     /* as the slave's time: t + h in double, or unchanged for a step not taken */
-    *lastSuccessfulTime = status <= fmi2Warning
-                              ? currentCommunicationPoint + communicationStepSize
-                              : currentCommunicationPoint;
+    *lastSuccessfulTime = taken ? t + h : t;
     return AS3(status);
 }
 
@@ -208,22 +358,13 @@ EXPORT3 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunic
     EXPORT3 fmi3Status NAME PARAMS {                                                        \
         return instance ? refuse(FACE(instance), #NAME ": " WHY) : fmi3Error;               \
     }
-#define NO_EVENT_MODE "this FMU has no Event Mode (hasEventMode is false)"
 
 NOT_USED(fmi3EnterConfigurationMode, (fmi3Instance instance),
          "this FMU has no structural parameters: Configuration Mode is not used")
 NOT_USED(fmi3ExitConfigurationMode, (fmi3Instance instance),
          "this FMU has no structural parameters: Configuration Mode is not used")
-NOT_USED(fmi3EnterEventMode, (fmi3Instance instance), NO_EVENT_MODE)
-NOT_USED(fmi3EnterStepMode, (fmi3Instance instance),
-         "only in Event Mode, and " NO_EVENT_MODE ": it is in Step Mode after "
-         "fmi3ExitInitializationMode")
-NOT_USED(fmi3EvaluateDiscreteStates, (fmi3Instance instance), NO_EVENT_MODE)
-NOT_USED(fmi3UpdateDiscreteStates,
-         (fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-          fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
-          fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
-          fmi3Float64 *nextEventTime), NO_EVENT_MODE)
+NOT_USED(fmi3EvaluateDiscreteStates, (fmi3Instance instance),
+         "not provided: the discrete states change in fmi3DoStep (this FMU has no clocks)")
 
 /* ---- values ---------------------------------------------------------------------------- */
 
@@ -452,8 +593,22 @@ EXPORT3 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
     return instance ? AS3(fmi2GetFMUstate(FACE(instance)->inner, state)) : fmi3Error;
 }
 
+/* The state carries the slave's mode (docs/fmi-contract.md): the face follows it. Event
+ * Mode is not in the state: an instance in Event Mode given a state in step mode stays in
+ * Event Mode (FMI 3.0 has no transition for fmi3SetFMUState). */
 EXPORT3 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
-    return instance ? AS3(fmi2SetFMUstate(FACE(instance)->inner, state)) : fmi3Error;
+    Face *face = FACE(instance);
+    fmi2Integer mode = -1;
+    fmi2Status status, read;
+    if (instance == NULL) return fmi3Error;
+    status = fmi2SetFMUstate(face->inner, state);
+    if (status > fmi2Warning) return AS3(status);
+    if ((read = cosim_entry_mode(face->inner, &mode)) > status) status = read;
+    if (mode < INSTANTIATED || mode > TERMINATED)
+        return refuse(face, "fmi3SetFMUState: the restored slave is in no FMI mode (%d)",
+                      (int)mode);
+    if (!(mode == STEP && face->mode == EVENT)) face->mode = (Mode)mode;
+    return AS3(status);
 }
 
 EXPORT3 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
