@@ -1,5 +1,6 @@
 """Shared by the FMI contract tests: every project FMU with a step it accepts and inputs
-to drive it, and an instance whose calls return FMI statuses instead of raising."""
+to drive it, and an instance whose calls return FMI statuses instead of raising (for
+either standard: `status_of`)."""
 
 from __future__ import annotations
 
@@ -35,6 +36,15 @@ CASES = {
 NAMES = list(CASES)
 
 
+def status_of(slave, method: str, *args) -> int:
+    """FMPy's call `method` on `slave` (an FMU2Slave or FMU3Slave), as its FMI status."""
+    try:
+        getattr(slave, method)(*args)
+    except FMICallException as error:
+        return error.status
+    return OK
+
+
 @functools.cache
 def unzipped(name: str, bridge: str) -> Path:
     """The FMU extracted once per test session and bridge (instances are many, extraction is
@@ -53,11 +63,7 @@ class Instance(FmuInstance):
         self.reals = [v.valueReference for v in self.outputs if v.type == "Real"]
 
     def call(self, method: str, *args) -> int:
-        try:
-            getattr(self.slave, method)(*args)
-        except FMICallException as error:
-            return error.status
-        return OK
+        return status_of(self.slave, method, *args)
 
     def setup(self, start: float = 0.0) -> None:
         assert self.call("setupExperiment", None, start) == OK

@@ -20,9 +20,8 @@ import host_checks as hc
 import numpy as np
 import pytest
 from conftest import FMU_DIR, fmu_path
-from fmi_contract import CASES, ERROR, NAMES, OK
+from fmi_contract import CASES, ERROR, NAMES, OK, status_of
 from fmpy import extract, read_model_description, simulate_fmu
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
@@ -142,11 +141,7 @@ class Instance3:
         self.log.append((status, message.decode()))
 
     def call(self, method: str, *args) -> int:
-        try:
-            getattr(self.slave, method)(*args)
-        except FMICallException as error:
-            return error.status
-        return OK
+        return status_of(self.slave, method, *args)
 
     def errors(self) -> list[str]:
         return [message for status, message in self.log if status >= ERROR]
@@ -371,12 +366,13 @@ def test_a_c_host_without_python_runs_the_twins_to_the_same_bits(tmp_path):
 FMUSIM = os.environ.get("COSIM_FMUSIM")
 
 
-def fmusim(fmu: Path, case, values: dict[str, float], folder: Path) -> tuple[str, bytes]:
-    """fmusim's CSV and final serialized FMU state for 20 steps of `fmu`."""
+def fmusim(fmu: Path, case, values: dict[str, float], folder: Path, steps: int = 20,
+           options: tuple[str, ...] = ()) -> tuple[str, bytes]:
+    """fmusim's CSV and final serialized FMU state for `steps` steps of `fmu`."""
     csv, state = folder / f"{fmu.stem}.csv", folder / f"{fmu.stem}.state"
-    command = [FMUSIM, "--interface-type", "cs", "--stop-time", repr(20 * case.step),
+    command = [FMUSIM, "--interface-type", "cs", "--stop-time", repr(steps * case.step),
                "--output-interval", repr(case.step), "--output-file", str(csv),
-               "--final-fmu-state-file", str(state)]
+               "--final-fmu-state-file", str(state), *options]
     for name, value in values.items():
         command += ["--start-value", name, repr(value)]
     run = subprocess.run([*command, str(fmu)], capture_output=True, text=True, timeout=300)
@@ -413,12 +409,52 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
     assert fmpy_final_state(name, values) == state3
     run = simulate_fmu(str(fmu3_path(name)), stop_time=20 * case.step,
                        output_interval=case.step, start_values=values)
-    lines = csv3.splitlines()
+    assert_csv_is(csv3, run)
+
+
+def assert_csv_is(csv: str, run: np.ndarray) -> None:
+    """fmusim's CSV text is FMPy's result, at fmusim's %.16g (Booleans 1/0)."""
+    lines = csv.splitlines()
     header = [h.strip('"') for h in lines[0].split(",")]
     assert header == list(run.dtype.names)
-    for line, row in zip(lines[1:], run, strict=True):  # fmusim prints %.16g, 1/0
+    for line, row in zip(lines[1:], run, strict=True):
         assert line.split(",") == [f"{v:.16g}" if isinstance(v, float) else str(int(v))
                                    for v in row.tolist()]
+
+
+@pytest.mark.skipif(not FMUSIM, reason="COSIM_FMUSIM names no fmusim")
+def test_fmusim_returns_early_in_event_mode_where_fmpy_does(tmp_path):
+    """fmusim --event-mode-used --early-return-allowed and FMPy's simulate_fmu with
+    use_event_mode and early_return_allowed: the same rows (both record before and after
+    each Event Mode); the tether's early returns are the length
+    law's events, the APE's its samples off the output grid."""
+    from test_announced_events import law_events
+
+    from cosim.tether import TetherParameters
+
+    setups = [("TetherSpacecraft", dataclasses.replace(CASES["TetherSpacecraft"],
+                                                       step=TETHER_H, inputs={}), 111),
+              ("PointingElectronics", dataclasses.replace(CASES["PointingElectronics"],
+                                                          step=APE_H), APE_STEPS)]
+    times = {}
+    for name, case, steps in setups:
+        (tmp_path / name).mkdir()
+        csv, _ = fmusim(fmu3_path(name), case, case.inputs, tmp_path / name, steps,
+                            ("--event-mode-used", "--early-return-allowed"))
+        run = simulate_fmu(str(fmu3_path(name)), stop_time=steps * case.step,
+                           output_interval=case.step, start_values=case.inputs,
+                           use_event_mode=True, early_return_allowed=True)
+        assert_csv_is(csv, run)
+        off_grid = sorted({t for t in run["time"]
+                           if not math.isclose(t / case.step, round(t / case.step),
+                                               rel_tol=0, abs_tol=1e-9)})
+        times[name] = off_grid
+    assert times["TetherSpacecraft"] == pytest.approx(
+        [t for t, _ in law_events(TetherParameters())], rel=1e-12, abs=0)
+    samples = [k * APE_T for k in range(1, int(APE_H * APE_STEPS / APE_T) + 1)]
+    assert times["PointingElectronics"] == pytest.approx(
+        [s for s in samples if not math.isclose(s / APE_H, round(s / APE_H), abs_tol=1e-9)],
+        rel=1e-12, abs=0)
 
 
 # ---- the command line reads FMI 3 archives ----------------------------------------------
@@ -701,3 +737,40 @@ def test_a_restored_state_brings_its_mode_and_event_mode_stays():
     assert fmu.call("exitInitializationMode") == OK
     assert fmu.call("doStep", 0.0, APE_T) == ERROR  # and from there into Event Mode
     assert fmu.slave.updateDiscreteStates()[5] == APE_T
+
+
+def test_a_c_host_in_event_mode_returns_early_where_fmpy_does_to_the_bits(tmp_path):
+    """tests/hosts/fmi3_host.c --event-mode --early-return, no Python in it, cleared
+    environment, two instances each of the tether and the APE side by side: the same
+    early returns, Event Modes (with their next event times) and outputs, in %a, as FMPy's
+    FMU3Slave in the same loop (event_run)."""
+    host3 = tmp_path / "fmi3_host"
+    subprocess.run([native.compiler(), "-O2", "-std=c99", "-Wall", "-Werror",
+                    str(hc.HOSTS / "fmi3_host.c"), "-o", str(host3), "-ldl"], check=True,
+                   capture_output=True, text=True)
+    setups = [("TetherSpacecraft", TETHER_H, TETHER_STEPS, {}),
+              ("PointingElectronics", APE_H, APE_STEPS, {"measured_error": 1e-5})]
+    plans, expected = [], []
+    for name, h, n, values in setups:
+        folder = hc.extract(fmu3_path(name), tmp_path / name)
+        md = read_model_description(str(folder))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        plans.append(hc.Plan(folder, h, n, instances=2,
+                             sets={vr[k]: v for k, v in values.items()},
+                             outputs=[u.variable.valueReference for u in md.outputs
+                                      if u.variable.type == "Float64"]))
+        expected.append(event_run(name, h, n, values, eventModeUsed=True,
+                                  earlyReturnAllowed=True))
+    run = hc.run_host(host3, plans, options=("--event-mode", "--early-return"))
+    assert (run.returncode, run.stderr) == (0, ""), run.stdout[-2000:]
+    lines = [line.split() for line in run.stdout.splitlines()]
+    for f, reference in enumerate(expected):
+        for k in range(2):
+            assert run.values(f, k).tolist() == reference.rows, (f, k)
+            early = [float.fromhex(p[3]) for p in lines
+                     if p[0] == "EARLY" and p[1:3] == [str(f), str(k)]]
+            assert early == reference.early
+            events = [(float.fromhex(p[3]), None if p[4] == "-" else float.fromhex(p[4]))
+                      for p in lines if p[0] == "EVENT" and p[1:3] == [str(f), str(k)]]
+            assert events == reference.events
+    assert len(expected[0].early) == 5 and len(expected[1].early) >= 40

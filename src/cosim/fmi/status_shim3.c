@@ -6,7 +6,7 @@
  * instance is the FMI 2 face's instance: the same resource handling (FMI 3's resourcePath
  * is a native path, checked by uri.c), Python started or found the same way, the same GUID
  * check (instantiationToken is the GUID), the same bridge (cosim_bridge.so) and slave, the
- * same state machine (the slave's), the same FMU-state registry and serialization format,
+ * same FMU-state registry and serialization format,
  * failures returned in-band. Only what FMI 3 says differently is here:
  *
  * - the state machine of FMI 3.0 co-simulation (Instantiated, Initialization Mode, Step
