@@ -25,6 +25,7 @@
 #include <string.h>
 
 #include "../../src/cosim/fmi/fmi3.h"
+#include "host_fmu.h"
 
 typedef fmi3Instance (*Instantiate)(fmi3String, fmi3String, fmi3String, fmi3Boolean,
                                     fmi3Boolean, fmi3Boolean, fmi3Boolean,
@@ -42,17 +43,8 @@ typedef fmi3Status (*Update)(fmi3Instance, fmi3Boolean *, fmi3Boolean *, fmi3Boo
                              fmi3Boolean *, fmi3Boolean *, fmi3Float64 *);
 typedef void (*Free)(fmi3Instance);
 
-#define MAX_VALUES 64
-#define MAX_INSTANCES 8
-
 typedef struct {
-    const char *dir, *model, *token;
-    int instances, steps;
-    double step;
-    fmi3ValueReference outputs[MAX_VALUES], set_refs[MAX_VALUES];
-    double set_values[MAX_VALUES];
-    size_t n_outputs, n_sets;
-    void *library;
+    HostFmu a; /* its arguments and library */
     fmi3Instance instances_[MAX_INSTANCES];
     Instantiate instantiate;
     EnterInit enter;
@@ -71,31 +63,6 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
     fflush(stdout);
 }
 
-static size_t parse_refs(const char *text, fmi3ValueReference *refs, double *values) {
-    size_t n = 0;
-    char *copy, *item, *save = NULL;
-    if (strcmp(text, "-") == 0) return 0;
-    copy = strdup(text);
-    for (item = strtok_r(copy, ",", &save); item && n < MAX_VALUES;
-         item = strtok_r(NULL, ",", &save)) {
-        char *equals = strchr(item, '=');
-        refs[n] = (fmi3ValueReference)strtoul(item, NULL, 10);
-        if (values != NULL) values[n] = equals ? strtod(equals + 1, NULL) : 0.0;
-        n++;
-    }
-    free(copy);
-    return n;
-}
-
-static void *symbol(Fmu *fmu, const char *name) {
-    void *found = dlsym(fmu->library, name);
-    if (found == NULL) {
-        printf("ERROR %s lacks %s\n", fmu->model, name);
-        exit(5);
-    }
-    return found;
-}
-
 /* Event Mode until the discrete states are settled, then Step Mode (FMI 3.0, 4.2.x). */
 static fmi3Status settle(Fmu *fmu, int f, int k, double time) {
     fmi3Boolean again = fmi3True, terminate, nominals, values, defined = fmi3False;
@@ -112,8 +79,8 @@ static fmi3Status settle(Fmu *fmu, int f, int k, double time) {
 }
 
 int main(int argc, char **argv) {
-    static char names[8][MAX_INSTANCES][256];
-    Fmu fmus[8];
+    static char names[MAX_FMUS][MAX_INSTANCES][256];
+    Fmu fmus[MAX_FMUS];
     int n_fmus = 0, log_all = 0, event_mode = 0, early_return = 0, a = 1, f, k, s;
     int max_steps = 0, failed = 0;
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
@@ -127,46 +94,30 @@ int main(int argc, char **argv) {
                         "OUTPUTS SETS)...\n");
         return 2;
     }
-    for (; a < argc && n_fmus < 8; a += 8, n_fmus++) {
+    for (; a < argc && n_fmus < MAX_FMUS; a += FMU_ARGUMENTS, n_fmus++) {
         Fmu *fmu = &fmus[n_fmus];
-        char library[4096];
-        memset(fmu, 0, sizeof *fmu);
-        fmu->dir = argv[a];
-        fmu->model = argv[a + 1];
-        fmu->token = argv[a + 2];
-        fmu->instances = atoi(argv[a + 3]);
-        fmu->step = strtod(argv[a + 4], NULL);
-        fmu->steps = atoi(argv[a + 5]);
-        fmu->n_outputs = parse_refs(argv[a + 6], fmu->outputs, NULL);
-        fmu->n_sets = parse_refs(argv[a + 7], fmu->set_refs, fmu->set_values);
-        if (fmu->instances < 1 || fmu->instances > MAX_INSTANCES) return 2;
-        if (fmu->steps > max_steps) max_steps = fmu->steps;
-        snprintf(library, sizeof library, "%s/binaries/x86_64-linux/%s.so", fmu->dir,
-                 fmu->model);
-        fmu->library = dlopen(library, RTLD_NOW | RTLD_LOCAL);
-        if (fmu->library == NULL) {
-            printf("ERROR cannot load %s: %s\n", library, dlerror());
-            return 5;
-        }
-        fmu->instantiate = (Instantiate)symbol(fmu, "fmi3InstantiateCoSimulation");
-        fmu->enter = (EnterInit)symbol(fmu, "fmi3EnterInitializationMode");
-        fmu->exit_init = (Plain)symbol(fmu, "fmi3ExitInitializationMode");
-        fmu->terminate = (Plain)symbol(fmu, "fmi3Terminate");
-        fmu->enter_event = (Plain)symbol(fmu, "fmi3EnterEventMode");
-        fmu->enter_step = (Plain)symbol(fmu, "fmi3EnterStepMode");
-        fmu->update = (Update)symbol(fmu, "fmi3UpdateDiscreteStates");
-        fmu->get = (Floats)symbol(fmu, "fmi3GetFloat64");
-        fmu->set = (Floats)symbol(fmu, "fmi3SetFloat64");
-        fmu->do_step = (DoStep)symbol(fmu, "fmi3DoStep");
-        fmu->free_instance = (Free)symbol(fmu, "fmi3FreeInstance");
+        int problem = read_fmu(&fmu->a, &argv[a], "x86_64-linux");
+        if (problem) return problem;
+        if (fmu->a.steps > max_steps) max_steps = fmu->a.steps;
+        fmu->instantiate = (Instantiate)symbol(&fmu->a, "fmi3InstantiateCoSimulation");
+        fmu->enter = (EnterInit)symbol(&fmu->a, "fmi3EnterInitializationMode");
+        fmu->exit_init = (Plain)symbol(&fmu->a, "fmi3ExitInitializationMode");
+        fmu->terminate = (Plain)symbol(&fmu->a, "fmi3Terminate");
+        fmu->enter_event = (Plain)symbol(&fmu->a, "fmi3EnterEventMode");
+        fmu->enter_step = (Plain)symbol(&fmu->a, "fmi3EnterStepMode");
+        fmu->update = (Update)symbol(&fmu->a, "fmi3UpdateDiscreteStates");
+        fmu->get = (Floats)symbol(&fmu->a, "fmi3GetFloat64");
+        fmu->set = (Floats)symbol(&fmu->a, "fmi3SetFloat64");
+        fmu->do_step = (DoStep)symbol(&fmu->a, "fmi3DoStep");
+        fmu->free_instance = (Free)symbol(&fmu->a, "fmi3FreeInstance");
     }
     for (f = 0; f < n_fmus; f++) {
         Fmu *fmu = &fmus[f];
         char resources[4096];
-        snprintf(resources, sizeof resources, "%s/resources/", fmu->dir);
-        for (k = 0; k < fmu->instances; k++) {
-            snprintf(names[f][k], sizeof names[f][k], "%s_%d", fmu->model, k);
-            fmu->instances_[k] = fmu->instantiate(names[f][k], fmu->token, resources,
+        snprintf(resources, sizeof resources, "%s/resources/", fmu->a.dir);
+        for (k = 0; k < fmu->a.instances; k++) {
+            snprintf(names[f][k], sizeof names[f][k], "%s_%d", fmu->a.model, k);
+            fmu->instances_[k] = fmu->instantiate(names[f][k], fmu->a.token, resources,
                                                   fmi3False, log_all, event_mode, early_return,
                                                   NULL, 0, names[f][k], logger, NULL);
             if (fmu->instances_[k] == NULL) {
@@ -180,16 +131,16 @@ int main(int argc, char **argv) {
     do {                                                                                     \
         fmi3Status status_ = (CALL);                                                         \
         if (status_ != fmi3OK) {                                                             \
-            printf("FAILED %s %d: %s -> %d\n", fmus[f].model, k, #CALL, (int)status_);       \
+            printf("FAILED %s %d: %s -> %d\n", fmus[f].a.model, k, #CALL, (int)status_);       \
             failed = 1;                                                                      \
         }                                                                                    \
     } while (0)
     for (f = 0; f < n_fmus; f++)
-        for (k = 0; k < fmus[f].instances; k++) {
+        for (k = 0; k < fmus[f].a.instances; k++) {
             fmi3Instance c = fmus[f].instances_[k];
-            if (fmus[f].n_sets)
-                CHECK(fmus[f].set(c, fmus[f].set_refs, fmus[f].n_sets, fmus[f].set_values,
-                                  fmus[f].n_sets));
+            if (fmus[f].a.n_sets)
+                CHECK(fmus[f].set(c, fmus[f].a.set_refs, fmus[f].a.n_sets, fmus[f].a.set_values,
+                                  fmus[f].a.n_sets));
             CHECK(fmus[f].enter(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
             CHECK(fmus[f].exit_init(c));
             if (event_mode) CHECK(settle(&fmus[f], f, k, 0.0));
@@ -197,22 +148,22 @@ int main(int argc, char **argv) {
         }
     for (s = 0; s < max_steps && !failed; s++)
         for (f = 0; f < n_fmus; f++)
-            for (k = 0; k < fmus[f].instances && s < fmus[f].steps && !failed; k++) {
+            for (k = 0; k < fmus[f].a.instances && s < fmus[f].a.steps && !failed; k++) {
                 fmi3Instance c = fmus[f].instances_[k];
-                double values[MAX_VALUES], grid = (s + 1) * fmus[f].step, last = -1.0;
+                double values[MAX_VALUES], grid = (s + 1) * fmus[f].a.step, last = -1.0;
                 fmi3Boolean event = fmi3True, terminate = fmi3True, early = fmi3True;
                 size_t v;
                 do { /* to the grid point, in one step or in several early returns */
                     /* fmi_host's steps (s h, h) unless early returns move the time off
                      * the grid: then, as fmusim and FMPy, from there to the grid point */
-                    double t = early_return ? fmus[f].time[k] : s * fmus[f].step;
-                    double h = early_return ? grid - t : fmus[f].step;
+                    double t = early_return ? fmus[f].time[k] : s * fmus[f].a.step;
+                    double h = early_return ? grid - t : fmus[f].a.step;
                     CHECK(fmus[f].do_step(c, t, h, fmi3True, &event, &terminate, &early,
                                           &last));
                     if (terminate || (early && !early_return) || (event && !event_mode)
                         || (early ? !(last > t && last < t + h) : last != t + h)) {
                         printf("FAILED %s %d: doStep flags %d %d %d, last %a\n",
-                               fmus[f].model, k, event, terminate, early, last);
+                               fmus[f].a.model, k, event, terminate, early, last);
                         failed = 1;
                         break;
                     }
@@ -220,10 +171,10 @@ int main(int argc, char **argv) {
                     /* fmusim's time: lastSuccessfulTime after an early return, else the
                      * grid point (the FMU's t + h may be an ulp off it: within its rule) */
                     fmus[f].time[k] = early ? last : early_return ? grid : t + h;
-                    CHECK(fmus[f].get(c, fmus[f].outputs, fmus[f].n_outputs, values,
-                                      fmus[f].n_outputs));
+                    CHECK(fmus[f].get(c, fmus[f].a.outputs, fmus[f].a.n_outputs, values,
+                                      fmus[f].a.n_outputs));
                     printf("OUT %d %d %d %a", f, k, s, fmus[f].time[k]);
-                    for (v = 0; v < fmus[f].n_outputs; v++) printf(" %a", values[v]);
+                    for (v = 0; v < fmus[f].a.n_outputs; v++) printf(" %a", values[v]);
                     printf("\n");
                     if (event) {
                         CHECK(fmus[f].enter_event(c));
@@ -232,11 +183,11 @@ int main(int argc, char **argv) {
                 } while (early && !failed);
             }
     for (f = 0; f < n_fmus; f++) {
-        for (k = 0; k < fmus[f].instances; k++) {
+        for (k = 0; k < fmus[f].a.instances; k++) {
             CHECK(fmus[f].terminate(fmus[f].instances_[k]));
             fmus[f].free_instance(fmus[f].instances_[k]);
         }
-        dlclose(fmus[f].library);
+        dlclose(fmus[f].a.library);
     }
     fflush(stdout);
     return failed ? 4 : 0;

@@ -23,6 +23,7 @@
 #include <string.h>
 
 #include "../../src/cosim/fmi/fmi2.h"
+#include "host_fmu.h"
 
 typedef fmi2Component (*Instantiate)(fmi2String, int, fmi2String, fmi2String,
                                      const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
@@ -33,17 +34,8 @@ typedef fmi2Status (*Reals)(fmi2Component, const fmi2ValueReference *, size_t, f
 typedef fmi2Status (*DoStep)(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
 typedef void (*Free)(fmi2Component);
 
-#define MAX_VALUES 64
-#define MAX_INSTANCES 8
-
 typedef struct {
-    const char *dir, *model, *guid;
-    int instances, steps;
-    double step;
-    fmi2ValueReference outputs[MAX_VALUES], set_refs[MAX_VALUES];
-    double set_values[MAX_VALUES];
-    size_t n_outputs, n_sets;
-    void *library;
+    HostFmu a; /* its arguments and library */
     fmi2Component components[MAX_INSTANCES];
     Instantiate instantiate;
     Setup setup;
@@ -65,22 +57,6 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     fflush(stdout);
 }
 
-static size_t parse_refs(const char *text, fmi2ValueReference *refs, double *values) {
-    size_t n = 0;
-    char *copy, *item, *save = NULL;
-    if (strcmp(text, "-") == 0) return 0;
-    copy = strdup(text);
-    for (item = strtok_r(copy, ",", &save); item && n < MAX_VALUES;
-         item = strtok_r(NULL, ",", &save)) {
-        char *equals = strchr(item, '=');
-        refs[n] = (fmi2ValueReference)strtoul(item, NULL, 10);
-        if (values != NULL) values[n] = equals ? strtod(equals + 1, NULL) : 0.0;
-        n++;
-    }
-    free(copy);
-    return n;
-}
-
 /* The folder's file: URI, every byte outside RFC 3986's unreserved set and '/' escaped. */
 static char *file_uri(const char *dir, int escaped) {
     static const char *unreserved = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -100,17 +76,8 @@ static char *file_uri(const char *dir, int escaped) {
     return uri;
 }
 
-static void *symbol(Fmu *fmu, const char *name) {
-    void *found = dlsym(fmu->library, name);
-    if (found == NULL) {
-        printf("ERROR %s lacks %s\n", fmu->model, name);
-        exit(5);
-    }
-    return found;
-}
-
 int main(int argc, char **argv) {
-    Fmu fmus[8];
+    Fmu fmus[MAX_FMUS];
     int n_fmus = 0, escaped = 1, log_all = 0, a = 1, f, k, s, max_steps = 0, failed = 0;
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
@@ -123,43 +90,28 @@ int main(int argc, char **argv) {
                         "STEP STEPS OUTPUTS SETS)...\n");
         return 2;
     }
-    for (; a < argc && n_fmus < 8; a += 8, n_fmus++) {
+    for (; a < argc && n_fmus < MAX_FMUS; a += FMU_ARGUMENTS, n_fmus++) {
         Fmu *fmu = &fmus[n_fmus];
-        char library[4096];
-        memset(fmu, 0, sizeof *fmu);
-        fmu->dir = argv[a];
-        fmu->model = argv[a + 1];
-        fmu->guid = argv[a + 2];
-        fmu->instances = atoi(argv[a + 3]);
-        fmu->step = strtod(argv[a + 4], NULL);
-        fmu->steps = atoi(argv[a + 5]);
-        fmu->n_outputs = parse_refs(argv[a + 6], fmu->outputs, NULL);
-        fmu->n_sets = parse_refs(argv[a + 7], fmu->set_refs, fmu->set_values);
-        if (fmu->instances < 1 || fmu->instances > MAX_INSTANCES) return 2;
-        if (fmu->steps > max_steps) max_steps = fmu->steps;
-        snprintf(library, sizeof library, "%s/binaries/linux64/%s.so", fmu->dir, fmu->model);
-        fmu->library = dlopen(library, RTLD_NOW | RTLD_LOCAL);
-        if (fmu->library == NULL) {
-            printf("ERROR cannot load %s: %s\n", library, dlerror());
-            return 5;
-        }
-        fmu->instantiate = (Instantiate)symbol(fmu, "fmi2Instantiate");
-        fmu->setup = (Setup)symbol(fmu, "fmi2SetupExperiment");
-        fmu->enter = (Plain)symbol(fmu, "fmi2EnterInitializationMode");
-        fmu->exit_init = (Plain)symbol(fmu, "fmi2ExitInitializationMode");
-        fmu->terminate = (Plain)symbol(fmu, "fmi2Terminate");
-        fmu->get_real = (Reals)symbol(fmu, "fmi2GetReal");
-        fmu->set_real = (Reals)symbol(fmu, "fmi2SetReal");
-        fmu->do_step = (DoStep)symbol(fmu, "fmi2DoStep");
-        fmu->free_instance = (Free)symbol(fmu, "fmi2FreeInstance");
+        int problem = read_fmu(&fmu->a, &argv[a], "linux64");
+        if (problem) return problem;
+        if (fmu->a.steps > max_steps) max_steps = fmu->a.steps;
+        fmu->instantiate = (Instantiate)symbol(&fmu->a, "fmi2Instantiate");
+        fmu->setup = (Setup)symbol(&fmu->a, "fmi2SetupExperiment");
+        fmu->enter = (Plain)symbol(&fmu->a, "fmi2EnterInitializationMode");
+        fmu->exit_init = (Plain)symbol(&fmu->a, "fmi2ExitInitializationMode");
+        fmu->terminate = (Plain)symbol(&fmu->a, "fmi2Terminate");
+        fmu->get_real = (Reals)symbol(&fmu->a, "fmi2GetReal");
+        fmu->set_real = (Reals)symbol(&fmu->a, "fmi2SetReal");
+        fmu->do_step = (DoStep)symbol(&fmu->a, "fmi2DoStep");
+        fmu->free_instance = (Free)symbol(&fmu->a, "fmi2FreeInstance");
     }
     for (f = 0; f < n_fmus; f++) {
         Fmu *fmu = &fmus[f];
-        char *uri = file_uri(fmu->dir, escaped);
-        for (k = 0; k < fmu->instances; k++) {
+        char *uri = file_uri(fmu->a.dir, escaped);
+        for (k = 0; k < fmu->a.instances; k++) {
             char name[256];
-            snprintf(name, sizeof name, "%s_%d", fmu->model, k);
-            fmu->components[k] = fmu->instantiate(name, 1, fmu->guid, uri, &callbacks, 0,
+            snprintf(name, sizeof name, "%s_%d", fmu->a.model, k);
+            fmu->components[k] = fmu->instantiate(name, 1, fmu->a.token, uri, &callbacks, 0,
                                                    log_all);
             if (fmu->components[k] == NULL) {
                 printf("NULL %s\n", name);
@@ -173,38 +125,38 @@ int main(int argc, char **argv) {
     do {                                                                                     \
         fmi2Status status_ = (CALL);                                                         \
         if (status_ != fmi2OK) {                                                             \
-            printf("FAILED %s %d: %s -> %d\n", fmus[f].model, k, #CALL, (int)status_);       \
+            printf("FAILED %s %d: %s -> %d\n", fmus[f].a.model, k, #CALL, (int)status_);       \
             failed = 1;                                                                      \
         }                                                                                    \
     } while (0)
     for (f = 0; f < n_fmus; f++)
-        for (k = 0; k < fmus[f].instances; k++) {
+        for (k = 0; k < fmus[f].a.instances; k++) {
             fmi2Component c = fmus[f].components[k];
             CHECK(fmus[f].setup(c, 0, 0.0, 0.0, 0, 0.0));
-            if (fmus[f].n_sets)
-                CHECK(fmus[f].set_real(c, fmus[f].set_refs, fmus[f].n_sets,
-                                       fmus[f].set_values));
+            if (fmus[f].a.n_sets)
+                CHECK(fmus[f].set_real(c, fmus[f].a.set_refs, fmus[f].a.n_sets,
+                                       fmus[f].a.set_values));
             CHECK(fmus[f].enter(c));
             CHECK(fmus[f].exit_init(c));
         }
     for (s = 0; s < max_steps && !failed; s++)
         for (f = 0; f < n_fmus; f++)
-            for (k = 0; k < fmus[f].instances && s < fmus[f].steps; k++) {
+            for (k = 0; k < fmus[f].a.instances && s < fmus[f].a.steps; k++) {
                 fmi2Component c = fmus[f].components[k];
-                double values[MAX_VALUES], t = s * fmus[f].step;
+                double values[MAX_VALUES], t = s * fmus[f].a.step;
                 size_t v;
-                CHECK(fmus[f].do_step(c, t, fmus[f].step, 1));
-                CHECK(fmus[f].get_real(c, fmus[f].outputs, fmus[f].n_outputs, values));
-                printf("OUT %d %d %d %a", f, k, s, t + fmus[f].step);
-                for (v = 0; v < fmus[f].n_outputs; v++) printf(" %a", values[v]);
+                CHECK(fmus[f].do_step(c, t, fmus[f].a.step, 1));
+                CHECK(fmus[f].get_real(c, fmus[f].a.outputs, fmus[f].a.n_outputs, values));
+                printf("OUT %d %d %d %a", f, k, s, t + fmus[f].a.step);
+                for (v = 0; v < fmus[f].a.n_outputs; v++) printf(" %a", values[v]);
                 printf("\n");
             }
     for (f = 0; f < n_fmus; f++) {
-        for (k = 0; k < fmus[f].instances; k++) {
+        for (k = 0; k < fmus[f].a.instances; k++) {
             CHECK(fmus[f].terminate(fmus[f].components[k]));
             fmus[f].free_instance(fmus[f].components[k]);
         }
-        dlclose(fmus[f].library);
+        dlclose(fmus[f].a.library);
     }
     fflush(stdout);
     return failed ? 4 : 0;
