@@ -504,14 +504,14 @@ class EventRun:
 
 
 def event_run(name: str, h: float, n: int, values: dict[str, float] | None = None,
-              **instantiate) -> EventRun:
+              start: float = 0.0, **instantiate) -> EventRun:
     fmu = Instance3(name, **instantiate)
     event_mode = instantiate.get("eventModeUsed", False)
     early_return = instantiate.get("earlyReturnAllowed", False)
     run = EventRun([], [], [], [], [])
     for key, value in (values or {}).items():
         assert fmu.call("setFloat64", [fmu.vr[key]], [value]) == OK, fmu.errors()
-    assert fmu.call("enterInitializationMode", None, 0.0) == OK, fmu.errors()
+    assert fmu.call("enterInitializationMode", None, start) == OK, fmu.errors()
     assert fmu.call("exitInitializationMode") == OK, fmu.errors()
 
     def settle(time: float) -> None:
@@ -520,10 +520,10 @@ def event_run(name: str, h: float, n: int, values: dict[str, float] | None = Non
         run.events.append((time, next_time if defined else None))
         fmu.slave.enterStepMode()
     if event_mode:
-        settle(0.0)
-    t = 0.0
+        settle(start)
+    t = start
     for k in range(n):
-        grid = (k + 1) * h
+        grid = start + (k + 1) * h
         while True:
             step = grid - t if early_return else h  # as fmusim's and FMPy's loops
             event, terminate, early, last = fmu.slave.doStep(t, step)
@@ -545,7 +545,7 @@ def event_run(name: str, h: float, n: int, values: dict[str, float] | None = Non
 
 
 def announced_run_fmi2(name: str, h: float, n: int, values: dict[str, float] | None = None,
-                       honour: bool = True) -> list[list[float]]:
+                       honour: bool = True, start: float = 0.0) -> list[list[float]]:
     """The FMI 2 twin under docs/fmi-contract.md's convention: a master that reads
     `next_event_time` after each step and ends the next one there if it falls inside
     (`honour`; else fixed steps t, h)."""
@@ -555,15 +555,15 @@ def announced_run_fmi2(name: str, h: float, n: int, values: dict[str, float] | N
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     slave.instantiate()
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    slave.setupExperiment(startTime=0.0)
+    slave.setupExperiment(startTime=start)
     slave.enterInitializationMode()
     for key, value in (values or {}).items():
         slave.setReal([vr[key]], [value])
     slave.exitInitializationMode()
     outputs = [u.variable.valueReference for u in md.outputs if u.variable.type == "Real"]
-    rows, t = [], 0.0
+    rows, t = [], start
     for k in range(n):
-        grid = (k + 1) * h
+        grid = start + (k + 1) * h
         while not honour:
             slave.doStep(t, h)
             t += h
@@ -602,18 +602,21 @@ def test_the_announcers_alone_declare_event_mode_and_early_return(name):
 TETHER_H, TETHER_STEPS = 100.0, 112  # past the note's whole deployment (11 031 s)
 
 
-@pytest.mark.parametrize("event_mode", [False, True], ids=["early-return", "event-mode"])
-def test_the_tether_returns_early_at_each_insertion_and_join_of_the_length_law(event_mode):
-    """lastSuccessfulTime = the length law's closed-form joins and insertions to 1e-12,
-    n_particles steps up exactly there, and the numbers are the FMI 2 twin's under a
-    master that honours `next_event_time`, to the bit."""
+@pytest.mark.parametrize("event_mode, start", [(False, 0.0), (True, 0.0), (True, 1000.0)],
+                         ids=["early-return", "event-mode", "event-mode-from-1000-s"])
+def test_the_tether_returns_early_at_each_insertion_and_join_of_the_length_law(event_mode,
+                                                                               start):
+    """lastSuccessfulTime = the length law's closed-form joins and insertions (from the
+    start time, where the deployment begins) to 1e-12, n_particles steps up exactly there,
+    and the numbers are the FMI 2 twin's under a master that honours `next_event_time`,
+    to the bit."""
     from test_announced_events import law_events
 
     from cosim.tether import TetherParameters
 
-    run = event_run("TetherSpacecraft", TETHER_H, TETHER_STEPS, earlyReturnAllowed=True,
-                    eventModeUsed=event_mode)
-    expected = law_events(TetherParameters())
+    run = event_run("TetherSpacecraft", TETHER_H, TETHER_STEPS, start=start,
+                    earlyReturnAllowed=True, eventModeUsed=event_mode)
+    expected = [(start + t, what) for t, what in law_events(TetherParameters())]
     assert run.early == pytest.approx([t for t, _ in expected], rel=1e-12, abs=0)
     assert all(t % TETHER_H != 0 for t in run.early)  # off the grid: real early returns
     rows = np.array(run.rows)
@@ -625,23 +628,26 @@ def test_the_tether_returns_early_at_each_insertion_and_join_of_the_length_law(e
     # event handling asked exactly where it returned early, and only with Event Mode
     assert [f[0] for f in run.flags] == [event_mode and f[2] for f in run.flags]
     if event_mode:
-        assert [t for t, _ in run.events] == [0.0, *run.early]
+        assert [t for t, _ in run.events] == [start, *run.early]
         nexts = [t for t, _ in run.events]  # each Event Mode names the next event
         assert [n for _, n in run.events[:-1]] == pytest.approx(nexts[1:], rel=1e-12)
         assert run.events[-1][1] is None  # fully out: none ahead
-    assert run.rows == announced_run_fmi2("TetherSpacecraft", TETHER_H, TETHER_STEPS)
+    assert run.rows == announced_run_fmi2("TetherSpacecraft", TETHER_H, TETHER_STEPS,
+                                          start=start)
 
 
 APE_H, APE_STEPS, APE_T = 0.07, 15, 0.02  # steps that straddle the samples k T_s
 
 
-def test_the_ape_returns_early_at_its_samples_and_its_output_changes_only_there():
+@pytest.mark.parametrize("start", [0.0, 10.0])
+def test_the_ape_returns_early_at_its_samples_and_its_output_changes_only_there(start):
+    """Its samples start + k T_s (in the host's time, docs/fmi-contract.md)."""
     values = {"measured_error": 1e-5}
-    run = event_run("PointingElectronics", APE_H, APE_STEPS, values,
+    run = event_run("PointingElectronics", APE_H, APE_STEPS, values, start,
                     earlyReturnAllowed=True, eventModeUsed=True)
-    samples = [k * APE_T for k in range(1, int(APE_H * APE_STEPS / APE_T) + 1)]
+    samples = [start + k * APE_T for k in range(1, int(APE_H * APE_STEPS / APE_T) + 1)]
     off_grid = [s for s in samples
-                if not any(math.isclose(s, g * APE_H, rel_tol=1e-12)
+                if not any(math.isclose(s, start + g * APE_H, rel_tol=1e-12)
                            for g in range(1, APE_STEPS + 1))]
     assert len(off_grid) >= 40
     assert run.early == pytest.approx(off_grid, rel=1e-12, abs=0)
@@ -651,7 +657,8 @@ def test_the_ape_returns_early_at_its_samples_and_its_output_changes_only_there(
     changed = rows[1:, 0][np.diff(command) != 0]
     assert len(changed) > 30
     assert all(any(math.isclose(t, s, rel_tol=1e-12) for s in samples) for t in changed)
-    assert run.rows == announced_run_fmi2("PointingElectronics", APE_H, APE_STEPS, values)
+    assert run.rows == announced_run_fmi2("PointingElectronics", APE_H, APE_STEPS, values,
+                                          start=start)
 
 
 @pytest.mark.parametrize("name, h, n", [("TetherSpacecraft", TETHER_H, TETHER_STEPS),
