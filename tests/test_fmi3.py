@@ -20,9 +20,8 @@ import host_checks as hc
 import numpy as np
 import pytest
 from conftest import FMU_DIR, fmu_path
-from fmi_contract import CASES, ERROR, NAMES, OK
+from fmi_contract import CASES, ERROR, NAMES, OK, status_of
 from fmpy import extract, read_model_description, simulate_fmu
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
@@ -88,7 +87,6 @@ def test_the_fmi3_twin_validates_and_describes_the_same_variables(name):
     with zipfile.ZipFile(fmu3_path(name)) as archive:
         cs = ElementTree.fromstring(archive.read("modelDescription.xml")).find("CoSimulation")
     assert cs.get("canGetAndSetFMUState") == cs.get("canSerializeFMUState") == "true"
-    assert cs.get("hasEventMode") == cs.get("mightReturnEarlyFromDoStep") == "false"
     assert cs.get("modelIdentifier") == name
     types = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
@@ -143,11 +141,7 @@ class Instance3:
         self.log.append((status, message.decode()))
 
     def call(self, method: str, *args) -> int:
-        try:
-            getattr(self.slave, method)(*args)
-        except FMICallException as error:
-            return error.status
-        return OK
+        return status_of(self.slave, method, *args)
 
     def errors(self) -> list[str]:
         return [message for status, message in self.log if status >= ERROR]
@@ -197,7 +191,7 @@ def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message(capf
                  ("enterStepMode",)]:
         assert fmu.call(*call) == ERROR, call
     assert fmu.call("exitInitializationMode") == OK
-    assert fmu.errors()[-1].startswith("fmi3EnterStepMode: only in Event Mode")
+    assert fmu.errors()[-1].startswith("fmi3EnterStepMode: this FMU has no Event Mode")
     for call in [("exitInitializationMode",), ("enterInitializationMode", None, 0.0),
                  ("doStep", 1.0, h), ("doStep", 0.0, -h), ("enterStepMode",),
                  ("enterEventMode",), ("updateDiscreteStates",)]:
@@ -372,12 +366,13 @@ def test_a_c_host_without_python_runs_the_twins_to_the_same_bits(tmp_path):
 FMUSIM = os.environ.get("COSIM_FMUSIM")
 
 
-def fmusim(fmu: Path, case, values: dict[str, float], folder: Path) -> tuple[str, bytes]:
-    """fmusim's CSV and final serialized FMU state for 20 steps of `fmu`."""
+def fmusim(fmu: Path, case, values: dict[str, float], folder: Path, steps: int = 20,
+           options: tuple[str, ...] = ()) -> tuple[str, bytes]:
+    """fmusim's CSV and final serialized FMU state for `steps` steps of `fmu`."""
     csv, state = folder / f"{fmu.stem}.csv", folder / f"{fmu.stem}.state"
-    command = [FMUSIM, "--interface-type", "cs", "--stop-time", repr(20 * case.step),
+    command = [FMUSIM, "--interface-type", "cs", "--stop-time", repr(steps * case.step),
                "--output-interval", repr(case.step), "--output-file", str(csv),
-               "--final-fmu-state-file", str(state)]
+               "--final-fmu-state-file", str(state), *options]
     for name, value in values.items():
         command += ["--start-value", name, repr(value)]
     run = subprocess.run([*command, str(fmu)], capture_output=True, text=True, timeout=300)
@@ -414,12 +409,52 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
     assert fmpy_final_state(name, values) == state3
     run = simulate_fmu(str(fmu3_path(name)), stop_time=20 * case.step,
                        output_interval=case.step, start_values=values)
-    lines = csv3.splitlines()
+    assert_csv_is(csv3, run)
+
+
+def assert_csv_is(csv: str, run: np.ndarray) -> None:
+    """fmusim's CSV text is FMPy's result, at fmusim's %.16g (Booleans 1/0)."""
+    lines = csv.splitlines()
     header = [h.strip('"') for h in lines[0].split(",")]
     assert header == list(run.dtype.names)
-    for line, row in zip(lines[1:], run, strict=True):  # fmusim prints %.16g, 1/0
+    for line, row in zip(lines[1:], run, strict=True):
         assert line.split(",") == [f"{v:.16g}" if isinstance(v, float) else str(int(v))
                                    for v in row.tolist()]
+
+
+@pytest.mark.skipif(not FMUSIM, reason="COSIM_FMUSIM names no fmusim")
+def test_fmusim_returns_early_in_event_mode_where_fmpy_does(tmp_path):
+    """fmusim --event-mode-used --early-return-allowed and FMPy's simulate_fmu with
+    use_event_mode and early_return_allowed: the same rows (both record before and after
+    each Event Mode); the tether's early returns are the length
+    law's events, the APE's its samples off the output grid."""
+    from test_announced_events import law_events
+
+    from cosim.tether import TetherParameters
+
+    setups = [("TetherSpacecraft", dataclasses.replace(CASES["TetherSpacecraft"],
+                                                       step=TETHER_H, inputs={}), 111),
+              ("PointingElectronics", dataclasses.replace(CASES["PointingElectronics"],
+                                                          step=APE_H), APE_STEPS)]
+    times = {}
+    for name, case, steps in setups:
+        (tmp_path / name).mkdir()
+        csv, _ = fmusim(fmu3_path(name), case, case.inputs, tmp_path / name, steps,
+                            ("--event-mode-used", "--early-return-allowed"))
+        run = simulate_fmu(str(fmu3_path(name)), stop_time=steps * case.step,
+                           output_interval=case.step, start_values=case.inputs,
+                           use_event_mode=True, early_return_allowed=True)
+        assert_csv_is(csv, run)
+        off_grid = sorted({t for t in run["time"]
+                           if not math.isclose(t / case.step, round(t / case.step),
+                                               rel_tol=0, abs_tol=1e-9)})
+        times[name] = off_grid
+    assert times["TetherSpacecraft"] == pytest.approx(
+        [t for t, _ in law_events(TetherParameters())], rel=1e-12, abs=0)
+    samples = [k * APE_T for k in range(1, int(APE_H * APE_STEPS / APE_T) + 1)]
+    assert times["PointingElectronics"] == pytest.approx(
+        [s for s in samples if not math.isclose(s / APE_H, round(s / APE_H), abs_tol=1e-9)],
+        rel=1e-12, abs=0)
 
 
 # ---- the command line reads FMI 3 archives ----------------------------------------------
@@ -450,3 +485,299 @@ def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_refuses_them(tmp_pa
     assert run.returncode == 2, (run.stdout, run.stderr)
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "FMI 3.0, not 2.0" in lines[0], run.stderr
+
+
+# ---- events: early return and Event Mode (docs/fmi3.md) -----------------------------------
+ANNOUNCERS = ("TetherSpacecraft", "PointingElectronics")  # the `next_event_time` outputs
+
+
+@dataclasses.dataclass
+class EventRun:
+    """A run of fmusim's and FMPy's co-simulation loop over an FMI 3 instance: steps to
+    the grid points k h, each cut short where the FMU returns early, Event Mode where it
+    asks for it. `rows` are (time, Float64 outputs...) after each step."""
+    rows: list[list[float]]
+    early: list[float]  # lastSuccessfulTime of each early return
+    events: list[tuple[float, float | None]]  # (time, nextEventTime) after each Event Mode
+    flags: list[tuple[bool, bool, bool]]  # (eventHandlingNeeded, terminate, earlyReturn)
+    particles: list[int]  # TetherSpacecraft: n_particles after each step
+
+
+def event_run(name: str, h: float, n: int, values: dict[str, float] | None = None,
+              start: float = 0.0, **instantiate) -> EventRun:
+    fmu = Instance3(name, **instantiate)
+    event_mode = instantiate.get("eventModeUsed", False)
+    early_return = instantiate.get("earlyReturnAllowed", False)
+    run = EventRun([], [], [], [], [])
+    for key, value in (values or {}).items():
+        assert fmu.call("setFloat64", [fmu.vr[key]], [value]) == OK, fmu.errors()
+    assert fmu.call("enterInitializationMode", None, start) == OK, fmu.errors()
+    assert fmu.call("exitInitializationMode") == OK, fmu.errors()
+
+    def settle(time: float) -> None:
+        need, terminate, _, _, defined, next_time = fmu.slave.updateDiscreteStates()
+        assert (need, terminate) == (False, False)
+        run.events.append((time, next_time if defined else None))
+        fmu.slave.enterStepMode()
+    if event_mode:
+        settle(start)
+    t = start
+    for k in range(n):
+        grid = start + (k + 1) * h
+        while True:
+            step = grid - t if early_return else h  # as fmusim's and FMPy's loops
+            event, terminate, early, last = fmu.slave.doStep(t, step)
+            run.flags.append((event, terminate, early))
+            t = last if early else grid if early_return else t + step
+            run.rows.append([t, *fmu.outputs()])
+            if name == "TetherSpacecraft":
+                run.particles.append(fmu.slave.getInt32([fmu.vr["n_particles"]])[0])
+            if early:
+                run.early.append(last)
+            if event:
+                fmu.slave.enterEventMode()
+                settle(t)
+            if not early:
+                break
+    assert fmu.errors() == []
+    fmu.slave.freeInstance()
+    return run
+
+
+def announced_run_fmi2(name: str, h: float, n: int, values: dict[str, float] | None = None,
+                       honour: bool = True, start: float = 0.0) -> list[list[float]]:
+    """The FMI 2 twin under docs/fmi-contract.md's convention: a master that reads
+    `next_event_time` after each step and ends the next one there if it falls inside
+    (`honour`; else fixed steps t, h)."""
+    folder = extract(str(fmu_path(name)))
+    md = read_model_description(folder)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    slave.instantiate()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave.setupExperiment(startTime=start)
+    slave.enterInitializationMode()
+    for key, value in (values or {}).items():
+        slave.setReal([vr[key]], [value])
+    slave.exitInitializationMode()
+    outputs = [u.variable.valueReference for u in md.outputs if u.variable.type == "Real"]
+    rows, t = [], start
+    for k in range(n):
+        grid = start + (k + 1) * h
+        while not honour:
+            slave.doStep(t, h)
+            t += h
+            rows.append([t, *slave.getReal(outputs)])
+            break
+        while honour:
+            event = slave.getReal([vr["next_event_time"]])[0]
+            early = t < event < grid and not (math.isclose(event, grid, rel_tol=1e-12,
+                                                           abs_tol=1e-12)
+                                              or math.isclose(event, t, rel_tol=1e-12,
+                                                              abs_tol=1e-12))
+            step = event - t if early else grid - t
+            slave.doStep(t, step)
+            t = t + step if early else grid
+            rows.append([t, *slave.getReal(outputs)])
+            if not early:
+                break
+    slave.freeInstance()
+    return rows
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_announcers_alone_declare_event_mode_and_early_return(name):
+    with zipfile.ZipFile(fmu3_path(name)) as archive:
+        root = ElementTree.fromstring(archive.read("modelDescription.xml"))
+    cs = root.find("CoSimulation")
+    announces = any(v.get("name") == "next_event_time" and v.get("causality") == "output"
+                    for v in root.find("ModelVariables"))
+    assert announces == (name in ANNOUNCERS)
+    expected = "true" if announces else "false"
+    assert cs.get("hasEventMode") == cs.get("mightReturnEarlyFromDoStep") == expected
+    assert cs.get("canReturnEarlyAfterIntermediateUpdate") == "false"  # no such callback
+    assert cs.get("providesIntermediateUpdate") == "false"
+
+
+TETHER_H, TETHER_STEPS = 100.0, 112  # past the note's whole deployment (11 031 s)
+
+
+@pytest.mark.parametrize("event_mode, start", [(False, 0.0), (True, 0.0), (True, 1000.0)],
+                         ids=["early-return", "event-mode", "event-mode-from-1000-s"])
+def test_the_tether_returns_early_at_each_insertion_and_join_of_the_length_law(event_mode,
+                                                                               start):
+    """lastSuccessfulTime = the length law's closed-form joins and insertions (from the
+    start time, where the deployment begins) to 1e-12, n_particles steps up exactly there,
+    and the numbers are the FMI 2 twin's under a master that honours `next_event_time`,
+    to the bit."""
+    from test_announced_events import law_events
+
+    from cosim.tether import TetherParameters
+
+    run = event_run("TetherSpacecraft", TETHER_H, TETHER_STEPS, start=start,
+                    earlyReturnAllowed=True, eventModeUsed=event_mode)
+    expected = [(start + t, what) for t, what in law_events(TetherParameters())]
+    assert run.early == pytest.approx([t for t, _ in expected], rel=1e-12, abs=0)
+    assert all(t % TETHER_H != 0 for t in run.early)  # off the grid: real early returns
+    rows = np.array(run.rows)
+    for (_, what), after in zip(expected, run.early, strict=True):
+        index = int(np.flatnonzero(rows[:, 0] == after)[0])
+        jump = run.particles[index] - run.particles[index - 1]
+        assert jump == (1 if what.startswith("insertion") else 0), (what, after)
+    assert run.particles[-1] - run.particles[0] == 3
+    # event handling asked exactly where it returned early, and only with Event Mode
+    assert [f[0] for f in run.flags] == [event_mode and f[2] for f in run.flags]
+    if event_mode:
+        assert [t for t, _ in run.events] == [start, *run.early]
+        nexts = [t for t, _ in run.events]  # each Event Mode names the next event
+        assert [n for _, n in run.events[:-1]] == pytest.approx(nexts[1:], rel=1e-12)
+        assert run.events[-1][1] is None  # fully out: none ahead
+    assert run.rows == announced_run_fmi2("TetherSpacecraft", TETHER_H, TETHER_STEPS,
+                                          start=start)
+
+
+APE_H, APE_STEPS, APE_T = 0.07, 15, 0.02  # steps that straddle the samples k T_s
+
+
+@pytest.mark.parametrize("start", [0.0, 10.0])
+def test_the_ape_returns_early_at_its_samples_and_its_output_changes_only_there(start):
+    """Its samples start + k T_s (in the host's time, docs/fmi-contract.md)."""
+    values = {"measured_error": 1e-5}
+    run = event_run("PointingElectronics", APE_H, APE_STEPS, values, start,
+                    earlyReturnAllowed=True, eventModeUsed=True)
+    samples = [start + k * APE_T for k in range(1, int(APE_H * APE_STEPS / APE_T) + 1)]
+    off_grid = [s for s in samples
+                if not any(math.isclose(s, start + g * APE_H, rel_tol=1e-12)
+                           for g in range(1, APE_STEPS + 1))]
+    assert len(off_grid) >= 40
+    assert run.early == pytest.approx(off_grid, rel=1e-12, abs=0)
+    rows = np.array(run.rows)
+    command = rows[:, 1 + [u.variable.name for u in Instance3(
+        "PointingElectronics").md.outputs].index("drive_command")]
+    changed = rows[1:, 0][np.diff(command) != 0]
+    assert len(changed) > 30
+    assert all(any(math.isclose(t, s, rel_tol=1e-12) for s in samples) for t in changed)
+    assert run.rows == announced_run_fmi2("PointingElectronics", APE_H, APE_STEPS, values,
+                                          start=start)
+
+
+@pytest.mark.parametrize("name, h, n", [("TetherSpacecraft", TETHER_H, TETHER_STEPS),
+                                        ("PointingElectronics", APE_T, 20)])
+def test_event_mode_without_early_return_gives_the_fmi2_numbers_to_the_bit(name, h, n):
+    """Events inside a step (the tether's, h = 100 s) stay the FMU's own, as in FMI 2; a
+    step that ends on one (each of the APE's, h = T_s) asks for Event Mode, which changes
+    nothing. Both are the FMI 2 twin's fixed steps, to the bit."""
+    values = CASES[name].inputs
+    plain = event_run(name, h, n, values)
+    with_events = event_run(name, h, n, values, eventModeUsed=True)
+    assert plain.rows == announced_run_fmi2(name, h, n, values, honour=False)
+    assert with_events.rows == plain.rows
+    assert all(f == (False, False, False) for f in plain.flags)
+    asked = [f[0] for f in with_events.flags]
+    assert asked == [name == "PointingElectronics"] * n
+    assert not any(f[2] for f in with_events.flags)  # early return not allowed: never
+
+
+def test_event_mode_keeps_fmi3s_state_machine_and_refuses_calls_out_of_turn(capfd):
+    """With eventModeUsed: Event Mode after initialisation (FMI 3.0), doStep only in Step
+    Mode, updateDiscreteStates and enterStepMode only in Event Mode, enterEventMode only
+    in Step Mode, terminate from either; each refusal one fmi3Error message naming the
+    call and the mode, the instance unchanged."""
+    fmu = Instance3("PointingElectronics", eventModeUsed=True, earlyReturnAllowed=True)
+    h = APE_T
+
+    def refused(*call, says: str) -> None:
+        seen = len(fmu.errors())
+        assert fmu.call(*call) == ERROR, call
+        assert len(fmu.errors()) == seen + 1, (call, fmu.errors())
+        assert says in fmu.errors()[-1], fmu.errors()[-1]
+    refused("enterEventMode", says="fmi3EnterEventMode is not allowed in Instantiated")
+    refused("updateDiscreteStates", says="not allowed in Instantiated (only in Event Mode)")
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK
+    refused("enterStepMode", says="fmi3EnterStepMode is not allowed in Initialization Mode")
+    assert fmu.call("exitInitializationMode") == OK  # into Event Mode
+    refused("doStep", 0.0, h, says="fmi3DoStep is not allowed in Event Mode (only in Step "
+                                   "Mode: fmi3EnterStepMode first)")
+    refused("enterEventMode", says="not allowed in Event Mode (only in Step Mode)")
+    refused("exitInitializationMode", says="not allowed in Event Mode")
+    refused("enterInitializationMode", None, 0.0, says="not allowed in Event Mode")
+    assert fmu.slave.updateDiscreteStates() == (False, False, False, False, True, h)
+    assert fmu.call("enterStepMode") == OK
+    refused("enterStepMode", says="not allowed in Step Mode (only in Event Mode)")
+    refused("updateDiscreteStates", says="not allowed in Step Mode (only in Event Mode)")
+    assert fmu.slave.doStep(0.0, 1.5 * h) == (True, False, True, h)  # early, at T_s
+    assert fmu.call("enterEventMode") == OK
+    assert fmu.slave.updateDiscreteStates()[4:] == (True, 2 * h)
+    assert fmu.call("setFloat64", [fmu.vr["measured_error"]], [2e-5]) == OK  # an input
+    assert fmu.call("terminate") == OK  # from Event Mode
+    refused("enterEventMode", says="not allowed in Terminated")
+    refused("doStep", h, h, says="not allowed in Terminated")
+    assert fmu.call("reset") == OK
+    refused("doStep", 0.0, h, says="not allowed in Instantiated")
+    fmu.slave.freeInstance()
+    # an instance made without it, of an FMU that has Event Mode
+    plain = Instance3("PointingElectronics")
+    plain.initialize()
+    assert plain.call("enterEventMode") == ERROR
+    assert "eventModeUsed false" in plain.errors()[-1]
+    assert plain.call("doStep", 0.0, 1.5 * h) == ERROR  # no early return: the FMI 2 rule
+    assert "longer than the sample period" in plain.errors()[-1]
+    plain.slave.freeInstance()
+    assert capfd.readouterr() == ("", "")
+
+
+def test_a_restored_state_brings_its_mode_and_event_mode_stays():
+    fmu = Instance3("PointingElectronics", eventModeUsed=True, earlyReturnAllowed=True)
+    assert fmu.call("enterInitializationMode", None, 0.0) == OK
+    initial = fmu.slave.getFMUState()  # in Initialization Mode
+    assert fmu.call("exitInitializationMode") == OK
+    fmu.slave.updateDiscreteStates()
+    fmu.slave.enterStepMode()
+    fmu.slave.doStep(0.0, APE_T)
+    stepping = fmu.slave.getFMUState()  # in Step Mode, at T_s
+    fmu.slave.enterEventMode()
+    fmu.slave.setFMUState(stepping)
+    assert fmu.call("doStep", APE_T, APE_T) == ERROR  # still in Event Mode
+    fmu.slave.enterStepMode()
+    assert fmu.slave.doStep(APE_T, APE_T) == (True, False, False, 2 * APE_T)
+    fmu.slave.setFMUState(initial)  # back in Initialization Mode
+    assert fmu.call("exitInitializationMode") == OK
+    assert fmu.call("doStep", 0.0, APE_T) == ERROR  # and from there into Event Mode
+    assert fmu.slave.updateDiscreteStates()[5] == APE_T
+
+
+def test_a_c_host_in_event_mode_returns_early_where_fmpy_does_to_the_bits(tmp_path):
+    """tests/hosts/fmi3_host.c --event-mode --early-return, no Python in it, cleared
+    environment, two instances each of the tether and the APE side by side: the same
+    early returns, Event Modes (with their next event times) and outputs, in %a, as FMPy's
+    FMU3Slave in the same loop (event_run)."""
+    host3 = tmp_path / "fmi3_host"
+    subprocess.run([native.compiler(), "-O2", "-std=c99", "-Wall", "-Werror",
+                    str(hc.HOSTS / "fmi3_host.c"), "-o", str(host3), "-ldl"], check=True,
+                   capture_output=True, text=True)
+    setups = [("TetherSpacecraft", TETHER_H, TETHER_STEPS, {}),
+              ("PointingElectronics", APE_H, APE_STEPS, {"measured_error": 1e-5})]
+    plans, expected = [], []
+    for name, h, n, values in setups:
+        folder = hc.extract(fmu3_path(name), tmp_path / name)
+        md = read_model_description(str(folder))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        plans.append(hc.Plan(folder, h, n, instances=2,
+                             sets={vr[k]: v for k, v in values.items()},
+                             outputs=[u.variable.valueReference for u in md.outputs
+                                      if u.variable.type == "Float64"]))
+        expected.append(event_run(name, h, n, values, eventModeUsed=True,
+                                  earlyReturnAllowed=True))
+    run = hc.run_host(host3, plans, options=("--event-mode", "--early-return"))
+    assert (run.returncode, run.stderr) == (0, ""), run.stdout[-2000:]
+    lines = [line.split() for line in run.stdout.splitlines()]
+    for f, reference in enumerate(expected):
+        for k in range(2):
+            assert run.values(f, k).tolist() == reference.rows, (f, k)
+            early = [float.fromhex(p[3]) for p in lines
+                     if p[0] == "EARLY" and p[1:3] == [str(f), str(k)]]
+            assert early == reference.early
+            events = [(float.fromhex(p[3]), None if p[4] == "-" else float.fromhex(p[4]))
+                      for p in lines if p[0] == "EVENT" and p[1:3] == [str(f), str(k)]]
+            assert events == reference.events
+    assert len(expected[0].early) == 5 and len(expected[1].early) >= 40
