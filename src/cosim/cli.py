@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import errno
 import math
 import signal
@@ -87,14 +86,15 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict[str, str]
     return values
 
 
-def parse_instance_assignments(items: list[str]) -> dict[str, dict[str, str]]:
-    out: dict[str, dict[str, str]] = {}
-    for name, value in parse_assignments(items).items():
-        instance, dot, param = name.partition(".")
-        if not dot or not instance or not param:
-            raise UsageError(f"--set expects instance.param=value, got '{name}={value}'")
-        out.setdefault(instance, {})[param] = value
-    return out
+def instance_overrides(parameters: dict[str, str]) -> dict[str, dict[str, str]]:
+    """{"instance.param": value} as {instance: {param: value}} (cosim.api's rule, its
+    refusal as the command's)."""
+    from cosim import overrides
+
+    try:
+        return overrides.instance_overrides(parameters)
+    except overrides.ParameterError as error:
+        raise UsageError(str(error)) from None
 
 
 class _Tracked:
@@ -202,14 +202,11 @@ def _check_output(folder: str, names: list[str]) -> Path:
     return Path(folder)
 
 
-def _execute(source, stop: float, overrides: dict, algorithm: str | None, label: str,
+def _execute(scenario, stop: float, parameters: dict, settings, label: str,
              ) -> tuple[dict, dict, str | None]:
-    """Run through the runner with a progress bar: the columns, the metadata, and the
-    failure's one-line account (None if the run did not fail)."""
-    from fmpy.fmi1 import FMICallException
-
-    from cosim.scenarios import runner
-    from cosim.ssp import ScenarioError
+    """Run through the API (cosim.api.run) with a progress bar: the columns, the metadata,
+    and the failure's one-line account (None if the run did not fail)."""
+    from cosim import api
 
     bars: list[Progress] = []
     failure = None
@@ -218,15 +215,15 @@ def _execute(source, stop: float, overrides: dict, algorithm: str | None, label:
             bars.append(Progress(stop_time, label, stops))
             return bars[0]
         try:
-            columns, metadata = runner.run(source, stop, overrides, algorithm,
-                                           start_progress)
-        except runner.RunFailedError as error:
-            columns, metadata, failure = error.columns, error.metadata, str(error)
-        except (ScenarioError, FMICallException) as error:
+            result = api.run(scenario, stop, parameters, settings, progress=start_progress)
+        except api.FmuError as error:
+            result, failure = error.result, str(error)
+        except api.ScenarioError as error:
             raise UsageError(str(error)) from None
         finally:
             for bar in bars:
                 bar.close()
+    columns, metadata = result.columns(), result.metadata
     signum = stops.signal
     metadata["interrupted"] = signum is not None
     if signum is not None:
@@ -247,7 +244,7 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
         except OSError as error:  # the folder went away or became unwritable in the run
             lost = error
         if failure is not None:
-            print(f"cosim: run {failure}", file=sys.stderr)
+            print(f"cosim: {failure}", file=sys.stderr)
         print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
               + (" - interrupted, partial results kept" if metadata["interrupted"] else "")
               + (" - failed, results up to the failure kept" if failure else ""))
@@ -301,43 +298,33 @@ def _keep_elsewhere(csv_path: Path, columns: dict, metadata: dict, error: OSErro
     return EXIT_NOT_WRITTEN
 
 
-def fmu_problems(scenario) -> list[str]:
-    """Each component's FMU that exists but is no usable FMU archive, before anything is
-    extracted (cosim.fmu_archive); a missing one is the runner's to name."""
-    from cosim.fmu_archive import ArchiveError, check_fmu
-
-    problems = []
-    for name, component in scenario.components.items():
-        if component.source.is_file():
-            try:
-                check_fmu(component.source)
-            except ArchiveError as error:
-                problems.append(f"{error} (component {name})")
-    return problems
-
-
 def run_scenario(args) -> int:
-    from cosim.ssp import ScenarioError, read_ssd
+    parameters = parse_assignments(args.set)
+    instance_overrides(parameters)  # its form refused before the scenario is read
+    from cosim import api
 
-    overrides = parse_instance_assignments(args.set)
-    try:
-        scenario = read_ssd(args.scenario)
-    except ScenarioError as error:
-        raise UsageError(str(error)) from None
-    if problems := fmu_problems(scenario):
-        raise UsageError(problems[0])
-    stop = args.stop_time if args.stop_time is not None else scenario.stop_time
-    if not (math.isfinite(stop) and stop > scenario.start_time):
-        raise UsageError(f"--stop-time must be after the start time, got {stop}")
-    out = _check_output(args.output, [f"{scenario.name}{suffix}" for suffix in (
-        ".csv", ".png", "_pointing_error.png", "_first_insertion.png")])
-    if args.step_control is not None:
-        scenario = dataclasses.replace(scenario, step_control=args.step_control)
-    columns, metadata, failure = _execute(scenario, stop, overrides, args.algorithm,
-                                          scenario.name)
+    with _refused(), api.open_scenario(args.scenario) as scenario:
+        stop = api.stop_time_of(scenario, args.stop_time)
+        out = _check_output(args.output, [f"{scenario.name}{suffix}" for suffix in (
+            ".csv", ".png", "_pointing_error.png", "_first_insertion.png")])
+        settings = api.RunSettings(algorithm=args.algorithm, step_control=args.step_control)
+        columns, metadata, failure = _execute(scenario, stop, parameters, settings,
+                                              scenario.name)
     _coupling_summary(metadata)
     return _finish(columns, metadata, failure, out / f"{scenario.name}.csv",
-                   lambda: draw(columns, scenario.name, out))
+                   lambda: draw(columns, scenario.name, out, metadata.get("units")))
+
+
+@contextlib.contextmanager
+def _refused() -> Iterator[None]:
+    """The API's refusals of bad input (cosim.errors.ScenarioError and its
+    ParameterError) as the command's: one line, exit status 2."""
+    from cosim.errors import ScenarioError
+
+    try:
+        yield
+    except ScenarioError as error:
+        raise UsageError(str(error)) from None
 
 
 def _coupling_summary(metadata: dict) -> None:
@@ -387,9 +374,13 @@ def run_deployment(args) -> int:
         raise UsageError(str(error).replace("tether.", "")) from None
     tag = f"deployment_alpha{alpha:g}"
     out = _check_output(args.output, [f"{tag}.csv", f"{tag}_fig2.png"])
-    columns, metadata, failure = _execute(scenario, args.stop_time, {"tether": params}, None,
+    columns, metadata, failure = _execute(scenario, args.stop_time,
+                                          {f"tether.{k}": v for k, v in params.items()}, None,
                                           f"deployment alpha={alpha:g}")
     columns = {name.removeprefix("tether."): values for name, values in columns.items()}
+    if "units" in metadata:
+        metadata["units"] = {name.removeprefix("tether."): unit
+                             for name, unit in metadata["units"].items()}
     metadata = {"scenario": "deployment", "fmu": str(fmu), "parameters": typed,
                 "requested_stop_time": args.stop_time, "communication_step": args.step
                 } | metadata
@@ -414,11 +405,13 @@ def _summarise(columns) -> None:
                        f"{slack.mean() * 100:.1f} % of samples" if slack.any() else "none"))
 
 
-def draw(columns, name: str, out: Path) -> list[Path]:
+def draw(columns, name: str, out: Path, units: dict | None = None) -> list[Path]:
+    """What `cosim run` and `cosim plot` draw (cosim.api.Result.plot too), in `units`
+    (column -> unit, as the run's metadata give them)."""
     from cosim import plots
 
-    figures = [plots.time_histories(columns, out / f"{name}.png", name)]
-    return figures + plots.pointing_figures(columns, out, name)
+    figures = [plots.time_histories(columns, out / f"{name}.png", name, units)]
+    return figures + plots.pointing_figures(columns, out, name, units)
 
 
 # ---- the other commands ---------------------------------------------------------------
@@ -502,7 +495,7 @@ def plot_result(args) -> int:
     if not path.is_file():
         raise UsageError(f"result not found: {path}")
     try:
-        columns, _ = results.read_csv(path)
+        columns, metadata = results.read_csv(path)
     except (ValueError, UnicodeDecodeError) as error:
         raise UsageError(f"{path}: not a cosim result ({error})") from None
     if "time" not in columns:
@@ -510,7 +503,9 @@ def plot_result(args) -> int:
     if not len(columns["time"]):
         raise UsageError(f"{path}: no rows to draw")
     _check_output(str(path.parent), [f"{path.stem}.png"])
-    for figure in draw(columns, path.stem, path.parent):
+    units = metadata.get("units")  # a CSV from before units were recorded has none
+    for figure in draw(columns, path.stem, path.parent,
+                       units if isinstance(units, dict) else None):
         print(f"figure:  {figure}")
     return EXIT_OK
 
@@ -521,6 +516,7 @@ def validate_all(args) -> int:
     of the parameter values, and its first output interval run: a step an FMU refuses)."""
     from fmpy.validation import validate_fmu
 
+    from cosim.api import fmu_problems
     from cosim.fmu_archive import ArchiveError, check_fmu
     from cosim.scenarios import runner
     from cosim.ssp import ScenarioError, read_ssd

@@ -1,4 +1,13 @@
-"""Pictures of results."""
+"""Pictures of results, their axes labelled in units.
+
+A result's columns come with their units (`units`: column -> {"unit", and where the FMU
+names one "display_unit", "factor", "offset"}, as cosim.scenarios.runner.column_units
+gives them and a result CSV's metadata keeps them). A column is drawn in its display unit
+where it declares one (degrees for angles), else in its unit; where the largest value
+would be below 0.1 the unit takes an SI prefix (mdeg, µrad, nm) so the tick labels are
+numbers a reader can take in. Dimensionless columns say [-]; a column whose unit is not
+known (a CSV written before units were recorded) is labelled without one.
+"""
 
 from __future__ import annotations
 
@@ -74,8 +83,8 @@ def sweep_figure(sweeps: dict[str, list], limits: dict[str, float], path: Path) 
     top.axhline(0.001, color="k", ls=":", lw=0.8)
     top.set_ylabel("peak pointing error under a\n0.001 deg/s ramp [deg]")
     bottom.axhline(1.0, color="k", lw=0.8)
-    bottom.set_ylabel("closed-loop spectral radius\n(> 1: unstable)")
-    bottom.set_xlabel("control frequency / boom eigenfrequency, f_a / f_n")
+    bottom.set_ylabel("closed-loop spectral radius [-]\n(> 1: unstable)")
+    bottom.set_xlabel("control frequency / boom eigenfrequency, f_a / f_n [-]")
     for ax in (top, bottom):
         ax.axvline(0.1, color="0.5", ls=":", lw=1.0)
         ax.grid(alpha=0.3)
@@ -133,34 +142,57 @@ def panels(columns: dict[str, np.ndarray]) -> tuple[dict[str, list[str]], list[s
             }, constant
 
 
-def _drawable(values: np.ndarray) -> tuple[np.ndarray, str]:
-    """Finite values scaled by a power of ten where their span would overflow the axis
-    arithmetic (near 1e308), with the label's note."""
-    values = np.where(np.isfinite(values), values, np.nan)
-    peak = np.nanmax(np.abs(values)) if np.any(np.isfinite(values)) else 0.0
-    if peak > 1e150:
+PREFIXES = {-3: "m", -6: "µ", -9: "n"}
+Units = dict[str, dict]
+
+
+def in_unit(arrays: list[np.ndarray], unit: dict | None) -> tuple[list[np.ndarray], str]:
+    """Arrays of one quantity, as one axis draws them: non-finite values left out, in
+    the display unit `unit` declares (else its unit), scaled by one SI prefix where the
+    largest is below 0.1, or by a power of ten where it would overflow the axis
+    arithmetic (near 1e308). Returns them and the label's unit text (' [mdeg]'; '' for
+    an unknown unit)."""
+    arrays = [np.where(np.isfinite(a), a, np.nan)
+              for a in (np.asarray(a, float) for a in arrays)]
+    peak = max((np.nanmax(np.abs(a)) for a in arrays if np.any(np.isfinite(a))), default=0.0)
+    if peak > 1e150:  # before the display factor, which would overflow it to inf
         exponent = int(np.floor(np.log10(peak)))
-        return values / 10.0**exponent, f" [x 1e{exponent}]"
-    return values, ""
+        arrays = [a / 10.0**exponent for a in arrays]
+        peak /= 10.0**exponent
+        note = f" [x 1e{exponent}]"
+    else:
+        note = ""
+    if unit is None:
+        return arrays, note
+    name = unit.get("unit") or ""
+    if unit.get("display_unit"):
+        factor, offset = unit.get("factor", 1.0), 0.0 if note else unit.get("offset", 0.0)
+        arrays = [factor * a + offset for a in arrays]
+        peak = abs(factor) * peak + abs(offset)
+        name = unit["display_unit"]
+    if name and not name[0].isdigit() and 0 < peak < 0.1 and not note and \
+            not unit.get("offset"):
+        exponent = max(-9, 3 * int(np.floor((np.log10(peak) + 1) / 3)))
+        arrays = [a / 10.0**exponent for a in arrays]
+        name = PREFIXES[exponent] + name
+    return arrays, f" [{name or '-'}]{note}"
 
 
-def time_histories(columns: dict[str, np.ndarray], path: Path, title: str) -> Path:
+def time_histories(columns: dict[str, np.ndarray], path: Path, title: str,
+                   units: Units | None = None) -> Path:
     """Every recorded variable against time: related columns (axes, indices) share a
-    panel; constant columns are listed with their value instead of drawn as flat lines.
-    Non-finite values are left out."""
+    panel and its unit; constant columns are listed with their value instead of drawn as
+    flat lines. Non-finite values are left out."""
     groups, constant = panels(columns)
     t = columns["time"]
     count = max(len(groups), 1)
     fig, axes = plt.subplots(count, 1, figsize=(8, 1.8 * count + 1.4), sharex=True,
                              squeeze=False)
     for ax, (key, names) in zip(axes[:, 0], groups.items(), strict=False):
-        notes = set()
-        for name in names:
-            values, note = _drawable(np.asarray(columns[name], float))
-            notes.add(note)
-            label = name if len(names) > 1 else None
-            ax.plot(t, values, lw=0.6, label=label)
-        ax.set_ylabel(key + "".join(sorted(notes)), fontsize=7, rotation=0, ha="right")
+        drawn, unit = in_unit([columns[n] for n in names], _unit(units, names[0]))
+        for name, values in zip(names, drawn, strict=True):
+            ax.plot(t, values, lw=0.6, label=name if len(names) > 1 else None)
+        ax.set_ylabel(key + unit, fontsize=7, rotation=0, ha="right")
         if len(names) > 1:
             ax.legend(fontsize=6, loc="best")
         ax.grid(alpha=0.3)
@@ -169,11 +201,32 @@ def time_histories(columns: dict[str, np.ndarray], path: Path, title: str) -> Pa
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(title)
     if constant:
-        listed = ", ".join(f"{n} = {columns[n][0] + 0.0:g}" for n in constant)  # no -0
+        listed = ", ".join(f"{n} = {columns[n][0] + 0.0:g}{_unit_text(units, n)}"
+                           for n in constant)  # + 0.0: no -0
         fig.text(0.01, 0.005, textwrap.fill(f"constant, not drawn: {listed}", 130),
                  fontsize=6, va="bottom")
     fig.tight_layout(rect=(0, 0.02 + 0.012 * (len(constant) // 6) if constant else 0, 1, 1))
     return _save(fig, path)
+
+
+def _unit(units: Units | None, column: str) -> dict | None:
+    return None if units is None else units.get(column)
+
+
+def _unit_text(units: Units | None, column: str) -> str:
+    """' unit' for a constant's value, in SI (the CSV's)."""
+    unit = (_unit(units, column) or {}).get("unit")
+    return f" {unit}" if unit else ""
+
+
+# what a pointing figure assumes of a result without recorded units (older CSVs)
+POINTING_UNITS = {"pointing_error": {"unit": "rad", "display_unit": "deg",
+                                     "factor": float(np.degrees(1.0)), "offset": 0.0},
+                  "tension": {"unit": "N"}}
+
+
+def _pointing_unit(units: Units | None, column: str) -> dict:
+    return _unit(units, column) or POINTING_UNITS[column.rpartition(".")[2]]
 
 
 def insertion_times(columns: dict[str, np.ndarray]) -> np.ndarray:
@@ -184,51 +237,54 @@ def insertion_times(columns: dict[str, np.ndarray]) -> np.ndarray:
     return np.array([])
 
 
-def pointing_figures(columns: dict[str, np.ndarray], out: Path, name: str) -> list[Path]:
+def pointing_figures(columns: dict[str, np.ndarray], out: Path, name: str,
+                     units: Units | None = None) -> list[Path]:
     """Pointing error per axis over the whole run, insertions marked, and a zoom around
-    the first insertion."""
+    the first insertion. The axes' errors share one scale and unit."""
     errors = [k for k in columns if k.endswith("pointing_error")]
     if not errors:
         return []
     t = columns["time"]
     inserts = insertion_times(columns)
-    paths = []
-    fig, axes = plt.subplots(len(errors) + 1, 1, figsize=(9, 2.4 * (len(errors) + 1)),
-                             sharex=True)
-    drawn = {key: _drawable(columns[key]) for key in errors}  # scaled before the
-    # conversion to mdeg, which would overflow values near 1e308 to inf
-    for ax, key in zip(axes, errors, strict=False):
-        ax.plot(t / 3600, np.degrees(drawn[key][0]) * 1e3, lw=0.4)
-        ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]{drawn[key][1]}")
     tension = next((k for k in columns if k.endswith("tension")), None)
-    if tension:
-        drawn[tension] = _drawable(columns[tension])
-        axes[-1].plot(t / 3600, drawn[tension][0], lw=0.3, color="k")
-        axes[-1].set_ylabel(f"tether tension [N]{drawn[tension][1]}")
-    for ax in axes:
-        for ti in inserts:
-            ax.axvline(ti / 3600, color="r", lw=0.7, ls="--")
-        ax.grid(alpha=0.3)
-    axes[0].set_title(f"{name}: pointing error over the deployment (red: particle insertions)")
-    axes[-1].set_xlabel("time [h]")
-    fig.tight_layout()
-    paths.append(_save(fig, out / f"{name}_pointing_error.png"))
+    paths = [_pointing_figure(columns, errors, tension, units, t / 3600, slice(None),
+                              [ti / 3600 for ti in inserts],
+                              f"{name}: pointing error over the deployment (red: particle "
+                              "insertions)", "time [h]", out / f"{name}_pointing_error.png")]
     if len(inserts):
         t0 = inserts[0]
         window = (t > t0 - 20) & (t < t0 + 60)
-        fig, axes = plt.subplots(len(errors) + 1, 1, figsize=(9, 2.4 * (len(errors) + 1)),
-                                 sharex=True)
-        for ax, key in zip(axes, errors, strict=False):
-            ax.plot(t[window] - t0, np.degrees(drawn[key][0][window]) * 1e3, lw=0.8)
-            ax.set_ylabel(f"{key.split('.')[0]}\npointing error [mdeg]{drawn[key][1]}")
-        if tension:
-            axes[-1].plot(t[window] - t0, drawn[tension][0][window], lw=0.8, color="k")
-            axes[-1].set_ylabel(f"tether tension [N]{drawn[tension][1]}")
-        for ax in axes:
-            ax.axvline(0.0, color="r", lw=0.7, ls="--")
-            ax.grid(alpha=0.3)
-        axes[0].set_title(f"{name}: around the first insertion (t = {t0:.1f} s)")
-        axes[-1].set_xlabel("time from the insertion [s]")
-        fig.tight_layout()
-        paths.append(_save(fig, out / f"{name}_first_insertion.png"))
+        paths.append(_pointing_figure(
+            columns, errors, tension, units, t[window] - t0, window, [0.0],
+            f"{name}: around the first insertion (t = {t0:.1f} s)",
+            "time from the insertion [s]", out / f"{name}_first_insertion.png"))
     return paths
+
+
+def _pointing_figure(columns, errors: list[str], tension: str | None, units: Units | None,
+                     t: np.ndarray, rows, marks: list[float], title: str, xlabel: str,
+                     path: Path) -> Path:
+    """One panel per pointing error (sharing a y axis and its unit), and the tension."""
+    count = len(errors) + (tension is not None)
+    fig, axes = plt.subplots(count, 1, figsize=(9, 2.4 * count), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    drawn, unit = in_unit([np.asarray(columns[k])[rows] for k in errors],
+                          _pointing_unit(units, errors[0]))
+    for ax, key, values in zip(axes, errors, drawn, strict=False):
+        ax.plot(t, values, lw=0.4 if isinstance(rows, slice) else 0.8)
+        ax.set_ylabel(f"{key.split('.')[0]}\npointing error{unit}")
+        if ax is not axes[0]:
+            ax.sharey(axes[0])
+    if tension:
+        (values,), unit = in_unit([np.asarray(columns[tension])[rows]],
+                                  _pointing_unit(units, tension))
+        axes[-1].plot(t, values, lw=0.3 if isinstance(rows, slice) else 0.8, color="k")
+        axes[-1].set_ylabel(f"tether tension{unit}")
+    for ax in axes:
+        for mark in marks:
+            ax.axvline(mark, color="r", lw=0.7, ls="--")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel(xlabel)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -39,6 +39,8 @@ from pathlib import Path
 
 from lxml import etree
 
+from cosim.errors import ScenarioError  # defined there, imported from here too
+
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
@@ -50,10 +52,6 @@ FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)
 XS_BOOLEAN = {"true": True, "1": True, "false": False, "0": False}
 # A time grid t = k H stays exact in double precision only while k < 2^52
 MAX_STEPS = 2**52
-
-
-class ScenarioError(ValueError):
-    """The scenario file is not usable: says what and where."""
 
 
 def typed_value(kind: str, value: str | float | int | bool, where: str) -> float | int | bool:

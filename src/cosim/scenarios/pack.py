@@ -23,6 +23,8 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path, PurePosixPath
 
+from cosim.errors import CosimError
+
 # cosim.ssp (lxml) and cosim.results (numpy) are imported when packing, not for --help
 
 SYSTEM_STRUCTURE = "SystemStructure.ssd"  # the name SSP 1.0 gives the archive's root
@@ -36,7 +38,7 @@ OMS_NAMESPACE = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/mast
 OMS_ANNOTATION = "org.openmodelica"
 
 
-class PackError(ValueError):
+class PackError(CosimError, ValueError):
     """The scenario cannot be packed: says what."""
 
 

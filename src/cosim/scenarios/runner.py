@@ -17,6 +17,7 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
+from cosim.errors import ParameterError
 from cosim.master.instance import FmuInstance, model_description
 from cosim.master.master import Master, MasterSettings, RunFailedError
 from cosim.master.system import Connection, System
@@ -37,10 +38,11 @@ def _description(comp) -> object:
                             f"(component {comp.name})") from None
 
 
-def _settable(variables: dict, component: str, param: str, where: str):
+def _settable(variables: dict, component: str, param: str, where: str,
+              refusal: type[ScenarioError] = ScenarioError):
     v = variables.get(param)
     if v is None or v.causality not in ("parameter", "input"):
-        raise ScenarioError(f"{where}unknown parameter {component}.{param}")
+        raise refusal(f"{where}unknown parameter {component}.{param}")
     return v
 
 
@@ -58,8 +60,8 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
                                 "`make fmus` builds the project's FMUs)")
     for name in overrides:
         if name not in scenario.components:
-            raise ScenarioError(f"{source(name)}: no component '{name}' in "
-                                f"{scenario.path.name}")
+            raise ParameterError(f"{source(name)}: no component '{name}' in "
+                                 f"{scenario.path.name}")
     start_values = {}
     for name, comp in scenario.components.items():
         variables = {v.name: v for v in _description(comp).modelVariables}
@@ -73,8 +75,11 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
             values[param] = value
         for param, value in overrides.get(name, {}).items():
             where = source(f"{name}.{param}")
-            v = _settable(variables, name, param, f"{where}: ")
-            values[param] = typed_value(v.type, value, f"{where} {name}.{param}")
+            v = _settable(variables, name, param, f"{where}: ", ParameterError)
+            try:
+                values[param] = typed_value(v.type, value, f"{where} {name}.{param}")
+            except ScenarioError as error:  # the value given, not the scenario's
+                raise ParameterError(str(error)) from None
         start_values[name] = values
     for element, variable in scenario.outputs:
         if element not in scenario.components:
@@ -84,6 +89,26 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
             raise ScenarioError(f"output {element}.{variable}: no variable '{variable}' in "
                                 f"{scenario.components[element].source.name}")
     return start_values
+
+
+def column_units(scenario: Scenario) -> dict[str, dict]:
+    """Each recorded column's unit as its FMU declares it (the variable's unit, else its
+    type's; "" for none), and where the variable names a display unit, that unit with
+    its factor and offset (FMI 2.0: display value = factor * value + offset)."""
+    out: dict[str, dict] = {"time": {"unit": "s"}}
+    for element, variable in scenario.outputs:
+        md = _description(scenario.components[element])
+        v = next(v for v in md.modelVariables if v.name == variable)
+        declared = v.declaredType
+        unit = v.unit or (declared.unit if declared is not None else None) or ""
+        display = v.displayUnit or (declared.displayUnit if declared is not None else None)
+        entry: dict = {"unit": unit}
+        for definition in md.unitDefinitions:
+            for d in definition.displayUnits if definition.name == unit else ():
+                if d.name == display:
+                    entry |= {"display_unit": d.name, "factor": d.factor, "offset": d.offset}
+        out[f"{element}.{variable}"] = entry
+    return out
 
 
 def build_system(scenario: Scenario, overrides: Overrides | None = None) -> System:
@@ -159,7 +184,8 @@ def run(path: str | Path | Scenario, stop_time: float | None = None,
     and checked, returns the per-step callback (False from it stops the run)."""
     overrides = overrides or {}
     scenario, system, master, stop = prepare(path, stop_time, overrides, algorithm)
-    extra = {"scenario": str(scenario.path), "overrides": overrides}
+    extra = {"scenario": str(scenario.path), "overrides": overrides,
+             "units": column_units(scenario)}
     try:
         on_step = progress(scenario, stop) if progress is not None else None
         columns, metadata = master.run(stop, scenario.outputs, scenario.output_interval,

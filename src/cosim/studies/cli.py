@@ -90,23 +90,21 @@ def output_problem(output: Path) -> str:
 
 
 def run_study_command(args) -> int:
+    from cosim.api import study_settings
+    from cosim.errors import ParameterError
     from cosim.ssp import ScenarioError
-    from cosim.studies.dask_run import StudySettings, dry_run, run_study
+    from cosim.studies.dask_run import dry_run, run_study
     from cosim.studies.study import StudyError, read_study
 
     try:
         study = read_study(args.study_file)
     except (StudyError, ScenarioError) as error:
         return fail(str(error))
-    if problem := output_problem(Path(args.output)):
-        return fail(problem)
-    output = Path(args.output) / study.name
-    if not output.resolve().is_relative_to(Path(args.output).resolve()) or \
-            output.resolve() == Path(args.output).resolve():
-        return fail(f"study.name '{study.name}' would write outside --output {args.output}")
-    settings = StudySettings(output, args.workers, args.scheduler, not args.no_progress)
-    if problems := settings.problems():
-        return fail("; ".join(problems))
+    try:
+        settings = study_settings(study, args.output, args.workers, args.scheduler,
+                                  not args.no_progress)
+    except ParameterError as error:
+        return fail(str(error))
     if args.dry_run:
         try:
             print("\n".join(dry_run(study, settings)))

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.errors import CosimError
 from cosim.studies import expressions, schema
 from cosim.studies.bundle import Bundle
 from cosim.studies.metrics import Metric, metric_from_table
@@ -50,7 +51,7 @@ RESULT_COLUMNS = ("id", "index", "case", "seed_index", "stop_time", "status", "m
                   "wall_time_s", "started_unix", "worker")  # results.csv's own
 
 
-class StudyError(ValueError):
+class StudyError(CosimError, ValueError):
     """The study file is not usable: says every problem found, at once."""
 
 
@@ -265,6 +266,21 @@ def read_study(path: str | Path) -> Study:
     """Read and check a study file; every problem in one StudyError."""
     path = Path(path)
     table, text = read_table(path)
+    return study_from_table(table, path, text)
+
+
+def study_from_table(table: dict, path: Path, text: str | None = None) -> Study:
+    """A study from its file's tables (as tomllib reads them): `path` names the study
+    (its stem, the default name) and its folder is where scenarios are found from and
+    run IDs are made relative to; `text` is kept in the metadata (default the tables as
+    JSON). Every problem in one StudyError."""
+    path = Path(path)
+    if text is None:  # given as Python objects, not read from a file
+        if "extends" in table:
+            raise StudyError(f"{path.name}: 'extends' needs a study file (read_study)")
+        if shape := schema.problems(table):
+            raise StudyError(f"{path.name}: " + "; ".join(shape))
+        text = json.dumps(table, indent=1, default=str)
     problems: list[str] = []
     head = table.get("study", {})
     name = head.get("name", path.stem)
