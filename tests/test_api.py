@@ -120,7 +120,7 @@ def test_an_fmu_failing_mid_run_raises_fmu_error_with_what_was_recorded(crash_fo
 def test_a_packed_scenario_runs_as_its_ssd(pointing, tmp_path):
     archive = cosim.pack(POINTING, tmp_path / "pointing.ssp")
     packed = cosim.run(archive, stop_time=6.0, parameters=QUIET)
-    assert packed.names == pointing.names
+    assert packed.names == pointing.names and packed.metadata["scenario"] == str(archive)
     for name in pointing.names:  # the same FMUs, the same master: the same numbers
         np.testing.assert_array_equal(packed[name], pointing[name])
     with pytest.raises(cosim.PackError, match=r"nothing\.ssd"):

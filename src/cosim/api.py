@@ -287,8 +287,11 @@ def _extract_ssp(path: Path, folder: Path) -> Path:
 def stop_time_of(scenario: Scenario, stop_time: float | None) -> float:
     """The run's stop time: `stop_time`, else the scenario's; after its start."""
     stop = scenario.stop_time if stop_time is None else stop_time
-    if not (isinstance(stop, (int, float)) and math.isfinite(stop)
-            and stop > scenario.start_time):
+    try:
+        ok = math.isfinite(float(stop)) and float(stop) > scenario.start_time
+    except (TypeError, ValueError):  # not a number at all
+        ok = False
+    if not ok:
         raise ParameterError(f"--stop-time must be after the start time, got {stop}")
     return float(stop)
 
@@ -318,14 +321,18 @@ def run(scenario: str | Path | Scenario, stop_time: float | None = None,
     with open_scenario(scenario) as loaded:
         stop = stop_time_of(loaded, stop_time)
         loaded = (settings or RunSettings()).applied(loaded)
+        # an .ssp's scenario is read from a temporary folder: the metadata name the .ssp
+        where = {} if isinstance(scenario, Scenario) or Path(scenario).suffix.lower() != \
+            ".ssp" else {"scenario": str(scenario)}
         try:
             columns, metadata = runner.run(loaded, stop, overrides, None, progress)
         except RunFailedError as failure:
-            partial = Result.from_columns(failure.columns, failure.metadata, loaded.name)
+            partial = Result.from_columns(failure.columns, failure.metadata | where,
+                                          loaded.name)
             raise FmuError(f"run {failure}", partial) from None
         except FMICallException as error:  # an FMU refusing the set-up
             raise ScenarioError(str(error)) from None
-    return Result.from_columns(columns, metadata, loaded.name)
+    return Result.from_columns(columns, metadata | where, loaded.name)
 
 
 def pack(scenario: str | Path, output: str | Path | None = None, host: str = "any") -> Path:

@@ -577,7 +577,8 @@ def register_run(sub) -> None:
     run = sub.add_parser("run", help="run an SSP scenario (.ssd) with this master",
                          description="Run an SSP 1.0 scenario with this project's master; "
                                      "write SCENARIO.csv and its figures.")
-    run.add_argument("scenario", help="the .ssd file, e.g. orchestration/mission.ssd")
+    run.add_argument("scenario", help="the .ssd file, e.g. orchestration/mission.ssd, or "
+                                      "an .ssp archive `cosim pack` wrote")
     run.add_argument("--stop-time", type=float, default=None, metavar="S",
                      help="simulated time to stop at, s (default: the scenario's "
                           "DefaultExperiment stopTime)")

@@ -247,10 +247,13 @@ def pointing_figures(columns: dict[str, np.ndarray], out: Path, name: str,
     t = columns["time"]
     inserts = insertion_times(columns)
     tension = next((k for k in columns if k.endswith("tension")), None)
-    paths = [_pointing_figure(columns, errors, tension, units, t / 3600, slice(None),
-                              [ti / 3600 for ti in inserts],
+    hours = len(t) > 1 and t[-1] - t[0] > 7200.0  # a short run in s, not 0.001 h
+    scale, time_unit = (3600.0, "h") if hours else (1.0, "s")
+    paths = [_pointing_figure(columns, errors, tension, units, t / scale, slice(None),
+                              [ti / scale for ti in inserts],
                               f"{name}: pointing error over the deployment (red: particle "
-                              "insertions)", "time [h]", out / f"{name}_pointing_error.png")]
+                              "insertions)", f"time [{time_unit}]",
+                              out / f"{name}_pointing_error.png")]
     if len(inserts):
         t0 = inserts[0]
         window = (t > t0 - 20) & (t < t0 + 60)
