@@ -31,12 +31,12 @@ run: fmus
 	$(VENV)/bin/cosim run orchestration/mission.ssd --output results
 
 test: fmus
-	$(VENV)/bin/ruff check src fmus tests benchmarks
+	$(VENV)/bin/ruff check src fmus tests benchmarks examples
 	$(MAKE) docs
 	$(PY) -m pytest
 
 lint: $(INSTALLED)
-	$(VENV)/bin/ruff check src fmus tests benchmarks
+	$(VENV)/bin/ruff check src fmus tests benchmarks examples
 
 # The docs site (mkdocs.yml), into site/. Strict: a broken link or anchor, in docs/ or in
 # the README it includes, fails it, and `make test` with it.

@@ -31,6 +31,7 @@ plugins:
 nav:
   - Home: index.md
   - Using cosim: usage.md
+  - The Python API: api.md
   - The models:
       - The tether/spacecraft model: tether.md
       - "Tether: equations and decisions": tether-model.md
