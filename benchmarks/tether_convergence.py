@@ -38,7 +38,6 @@ from pathlib import Path
 import numpy as np
 
 from cosim.tether import Mode, TetherModel, TetherParameters
-from cosim.tether.model import SUBSTEP_PER_RADIAN
 from cosim.tether.modes import chain_frequencies, continuum_frequencies, spectral_peak
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,7 +79,7 @@ def _deployed_substep(params: TetherParameters) -> float:
     """The RK4 step once springs are out (what the kernel uses after the first insertion)."""
     omega_fast = max(params.kv, math.sqrt(params.kp),
                      2.0 * math.sqrt(params.spring_stiffness / params.segment_mass))
-    return min(params.max_substep, SUBSTEP_PER_RADIAN / omega_fast)
+    return min(params.max_substep, params.rk4_omega_h / omega_fast)
 
 
 class Recorder:

@@ -9,22 +9,27 @@
 3. A run of 20 s simulated time, fully deployed, for the same n: closed form against dense,
    with the RK4 step each n needs (the chain's highest mode sets it).
 4. The integrators (issue 18), side by side in this one run:
-   a. the note's 6 h case (n = 4, defaults), the core alone advanced in 200 s calls: RK4
-      against DOPRI5 and DOP853 at their default tolerances, wall time (median), steps,
-      rejections, evaluations; and from one run of each sampled every 0.5 s (as the FMU
-      is), the largest relative difference of any 200 s window mean of tension and
-      in-plane angle from RK4's;
-   b. n = 10, 30, 100 "fully deployed over 6 h": the note's deployment (alpha = 0.7, 21 600
-      s) with n_segments = n, so the run ends with all n particles out (the last insertion
-      at l = (n - 1) Ls + delta, before 16 000 s). Adaptive only (DOPRI5 unless
-      --deploy-with), one run each: wall time, steps, rejected. RK4 over the same 6 h is
-      estimated from item 3's 20 s fully deployed run;
-   c. the cost of a simulated second against n, with the fitted exponent.
+   a. which bound sets the adaptive step: DOPRI5 and DOP853 at rtol = atol = 1e-6, 1e-8,
+      1e-11, 20 s fully deployed at each n, springs ringing: the step's omega_max h and the
+      rejections (an error-bound step grows with the tolerance, a stability-bound one not);
+   b. the note's 6 h case (n = 4, defaults), the core alone in 200 s calls: today's RK4,
+      RK4 at larger step rules (rk4_omega_h = 0.05 ... 2), DOPRI5 and DOP853 over a sweep
+      of tolerances; wall time (median of round-robin repeats), steps, rejections,
+      evaluations; from one more run of each sampled every 0.5 s (as the FMU is), the
+      largest relative difference of any 200 s window mean of tension and in-plane angle
+      from today's RK4 and from RK4 at half its step; RK4's numerical damping (analytic);
+   c. n = 10, 30, 100 "fully deployed over 6 h": the note's deployment (alpha = 0.7, 21 600
+      s) with n_segments = n, so the run ends with all n particles out. The configurations
+      of DEPLOYMENTS (what the loaded machine affords), one run each sampled every 0.5 s:
+      wall time, steps, rejected, window means against the first of that n. Today's RK4
+      over the same 6 h is estimated from item 3's 20 s fully deployed run;
+   d. the cost of a simulated second against n, with the fitted exponent.
 
 Medians of repeated measurements; ratios are taken within this one run. Writes
 benchmarks/results/tether_cost.json and prints a Markdown table for the README.
 
-    python benchmarks/tether_cost.py [--quick] [--integrators-only] [--deploy-with dopri5 dop853]
+    python benchmarks/tether_cost.py [--quick] [--integrators-only] [--skip-note]
+        [--deploy-n 10 30 100]
 """
 
 from __future__ import annotations
@@ -97,23 +102,91 @@ def fmu_full_run(repeats: int) -> float:
                        repeats)
 
 
-def note_core(integrator: str, span: float, repeats: int) -> dict:
-    """The note's case, the core alone in 200 s calls: median wall time and the counts."""
-    def one() -> TetherModel:
-        model = TetherModel(TetherParameters(integrator=integrator))
-        for t in np.arange(WINDOW, span + 1e-9, WINDOW):
-            model.advance(float(t))
-        return model
-    models: list[TetherModel] = []
-    wall = median_time(lambda: models.append(one()), repeats)
-    accepted, rejected, evaluations = models[-1].step_counts[:3]
-    return {"wall_s": wall, "accepted": int(accepted), "rejected": int(rejected),
+# "free": max_substep lifted, so that the rule, not the cap, sets the step everywhere (the
+# default cap, 0.02 s, is today's rule on the Baumgarte poles, 0.1 / kv: with it the rule
+# acts only once springs are out, and at n = 4 only up to omega_max h = 0.33).
+FREE_CAP = 1.0  # s
+
+
+def rk4_rule(omega_h: float, free: bool = True) -> tuple[str, dict]:
+    if not free:
+        return f"rk4 wh={omega_h:g} cap 0.02", {"rk4_omega_h": omega_h}
+    return f"rk4 wh={omega_h:g} free", {"rk4_omega_h": omega_h, "max_substep": FREE_CAP}
+
+
+def pair(name: str, tol: float) -> tuple[str, dict]:
+    return f"{name} {tol:.0e}", {"integrator": name, "rtol": tol, "atol": tol}
+
+
+TODAY = ("rk4", {})  # today's fixed step (omega_max h = 0.1): the reference of the targets
+TIGHT = rk4_rule(0.05)  # half of today's step everywhere: the tight reference
+NOTE_CONFIGS = [TODAY, TIGHT, *(rk4_rule(x) for x in (0.2, 0.5, 1.0, 2.0)),
+                rk4_rule(2.0, free=False),
+                *(pair("dopri5", tol) for tol in (1e-11, 3e-12, 1e-12)),
+                *(pair("dop853", tol) for tol in (1e-10, 3e-11, 1e-11, 3e-12))]
+# The deployments with n_segments = n: what is affordable on a loaded 2-core machine (RK4
+# at today's step costs 808 s at n = 30 and 2615 s at n = 100; DOPRI5 at 1e-11 206 s and
+# more than 16 min). The first of each list is the one the others are compared with.
+DEPLOYMENTS = {
+    10: [TODAY, rk4_rule(2.0, free=False), pair("dopri5", 1e-11), pair("dop853", 1e-11)],
+    30: [rk4_rule(1.0, free=False), rk4_rule(2.0, free=False), pair("dopri5", 1e-8)],
+    100: [rk4_rule(2.0, free=False)],
+}
+BOUND_TOLERANCES = (1e-6, 1e-8, 1e-11)
+BOUND_SPAN = 20.0  # s
+# Where |R(i y)| of each pair leaves 1 on the imaginary axis (from the tableaux: DOPRI5
+# exceeds 1 by 1e-4 at y = 1.1 and by 1e-3 at 1.34; DOP853 stays <= 1 to 5.96; RK4 2.83)
+IMAGINARY_LIMIT = {"dopri5": 1.1, "dop853": 5.96, "rk4": 2 * np.sqrt(2)}
+ORDER = {"dopri5": 5, "dop853": 8}
+
+
+def omega_max(params: TetherParameters) -> float:
+    """The bound on the chain's highest mode that the RK4 step rule uses."""
+    return 2.0 * np.sqrt(params.spring_stiffness / params.segment_mass)
+
+
+def rk4_damping(omega_h: float) -> tuple[float, float]:
+    """RK4 on y' = i omega y at omega h: |R| per step, and the equivalent damping ratio
+    -ln|R| / (omega h) that the method adds to that mode."""
+    z = 1j * omega_h
+    gain = abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+    return gain, -np.log(gain) / omega_h
+
+
+def advance_in_calls(params: TetherParameters, span: float) -> TetherModel:
+    model = TetherModel(params)
+    for t in np.arange(WINDOW, span + 1e-9, WINDOW):
+        model.advance(float(t))
+    return model
+
+
+def counts(model: TetherModel) -> dict:
+    accepted, rejected, evaluations = model.step_counts[:3]
+    return {"accepted": int(accepted), "rejected": int(rejected),
             "evaluations": int(evaluations)}
 
 
-def window_means(integrator: str, span: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """200 s window means of tension and in-plane angle, outputs sampled every 0.5 s."""
-    model = TetherModel(TetherParameters(integrator=integrator))
+def core_walls(configs: list, span: float, repeats: int, n_segments: int = 4) -> dict:
+    """The core alone in 200 s calls: the median wall time of each configuration, the
+    repeats taken round-robin so that the machine's load falls on all alike."""
+    walls: dict = {label: [] for label, _ in configs}
+    rows: dict = {}
+    for _ in range(repeats):
+        for label, change in configs:
+            params = TetherParameters(n_segments=n_segments, **change)
+            start = time.perf_counter()
+            model = advance_in_calls(params, span)
+            walls[label].append(time.perf_counter() - start)
+            rows[label] = counts(model)
+    for label in rows:
+        rows[label]["wall_s"] = statistics.median(walls[label])
+    return rows
+
+
+def window_means(params: TetherParameters, span: float) -> dict:
+    """200 s window means of tension and in-plane angle, outputs sampled every 0.5 s (as
+    the FMU gives them), with the run's wall time and counts."""
+    model = TetherModel(params)
     times = np.arange(SAMPLE, span + 1e-9, SAMPLE)
     tension, angle = np.empty(times.size), np.empty(times.size)
     start = time.perf_counter()
@@ -123,71 +196,168 @@ def window_means(integrator: str, span: float) -> tuple[np.ndarray, np.ndarray, 
         tension[i], angle[i] = out.tension, out.in_plane_angle
     wall = time.perf_counter() - start
     per = round(WINDOW / SAMPLE)
-    return tension.reshape(-1, per).mean(axis=1), angle.reshape(-1, per).mean(axis=1), wall
+    return {"tension": tension.reshape(-1, per).mean(axis=1),
+            "angle": angle.reshape(-1, per).mean(axis=1), "sampled_wall_s": wall,
+            "particles_at_end": model.n, **counts(model)}
+
+
+def worst(a: dict, b: dict) -> tuple[float, float, int]:
+    """Largest relative difference of any window mean (tension, angle) and its window."""
+    dt, da = np.abs(a["tension"] / b["tension"] - 1), np.abs(a["angle"] / b["angle"] - 1)
+    return float(dt.max()), float(da.max()), int(dt.argmax())
 
 
 def note_case(span: float, repeats: int) -> dict:
-    rows = {name: note_core(name, span, repeats) for name in ("rk4", *ADAPTIVE)}
-    tension0, angle0, rows["rk4"]["sampled_wall_s"] = window_means("rk4", span)
-    for name in ADAPTIVE:
-        tension, angle, rows[name]["sampled_wall_s"] = window_means(name, span)
-        rows[name]["tension_window_rel"] = float(np.max(np.abs(tension / tension0 - 1)))
-        rows[name]["angle_window_rel"] = float(np.max(np.abs(angle / angle0 - 1)))
-        rows[name]["speed_up"] = rows["rk4"]["wall_s"] / rows[name]["wall_s"]
+    """Every configuration of NOTE_CONFIGS: core wall (median), counts, and its window
+    means against today's RK4 and against the tight reference."""
+    rows = core_walls(NOTE_CONFIGS, span, repeats)
+    means = {}
+    for label, change in NOTE_CONFIGS:
+        print(f"  sampled: {label}", flush=True)
+        means[label] = window_means(TetherParameters(**change), span)
+    today, tight = means[TODAY[0]], means[TIGHT[0]]
+    for label, row in rows.items():
+        row["speed_up"] = rows[TODAY[0]]["wall_s"] / row["wall_s"]
+        row["sampled_wall_s"] = means[label]["sampled_wall_s"]
+        row["tension_vs_today"], row["angle_vs_today"], row["window_vs_today"] = worst(
+            means[label], today)
+        row["tension_vs_tight"], row["angle_vs_tight"], _ = worst(means[label], tight)
     return rows
 
 
-def deployment_run(n_segments: int, integrator: str, span: float) -> dict:
-    """The note's deployment with n_segments = n over `span`, in 200 s calls."""
-    model = TetherModel(TetherParameters(n_segments=n_segments, integrator=integrator))
-    start = time.perf_counter()
-    for t in np.arange(WINDOW, span + 1e-9, WINDOW):
-        model.advance(float(t))
-    wall = time.perf_counter() - start
-    accepted, rejected, evaluations = model.step_counts[:3]
-    return {"n_segments": n_segments, "integrator": integrator, "wall_s": wall,
-            "accepted": int(accepted), "rejected": int(rejected),
-            "evaluations": int(evaluations), "particles_at_end": model.n,
-            "per_simulated_s_ms": 1e3 * wall / span}
+def deployments(span: float, which: list[int]) -> list[dict]:
+    """The note's deployment with n_segments = n, each configuration once, sampled every
+    0.5 s; the window means against the first configuration of that n."""
+    out = []
+    for n in which:
+        first = None
+        for label, change in DEPLOYMENTS[n]:
+            print(f"deployment, n_segments = {n}, {label} ...", flush=True)
+            params = TetherParameters(n_segments=n, **change)
+            run = window_means(params, span)
+            row = {"n_segments": n, "config": label, "wall_s": run["sampled_wall_s"],
+                   "per_simulated_s_ms": 1e3 * run["sampled_wall_s"] / span,
+                   "mean_step_ms": 1e3 * span / run["accepted"],
+                   "omega_max_h": omega_max(params) * span / run["accepted"],
+                   **{k: run[k] for k in ("accepted", "rejected", "evaluations",
+                                          "particles_at_end")}}
+            if first is None:
+                first = (label, run)
+            else:
+                row["versus"] = first[0]
+                row["tension_vs"], row["angle_vs"], row["window_vs"] = worst(run, first[1])
+            print(f"  {row}", flush=True)  # a long run: each row when done
+            out.append(row)
+    return out
+
+
+def step_bound(span: float = BOUND_SPAN) -> list[dict]:
+    """Which bound sets the adaptive step: fully deployed, springs ringing and going slack
+    (1 cm initial stretch, as after an insertion), `span` s at each n and tolerance. An
+    error-bound step grows by 1e5^(1/order) from rtol 1e-11 to 1e-6; a stability-bound one
+    stays at omega_max h near the pair's imaginary-axis limit, and is rejected often."""
+    out = []
+    for n in SEGMENTS:
+        for name in ADAPTIVE:
+            for tol in BOUND_TOLERANCES:
+                params = TetherParameters(mode=Mode.STATIONKEEPING, n_segments=n,
+                                          integrator=name, rtol=tol, atol=tol)
+                model = TetherModel(params, initial_stretch=0.01)
+                start = time.perf_counter()
+                model.advance(span)
+                row = {"n_segments": n, "integrator": name, "tol": tol,
+                       "wall_s": time.perf_counter() - start, **counts(model)}
+                row["omega_max_h"] = omega_max(params) * span / row["accepted"]
+                out.append(row)
+    return out
 
 
 def fitted_exponent(ns, costs) -> float:
     return float(np.polyfit(np.log(ns), np.log(costs), 1)[0])
 
 
-def print_integrators(note: dict, deployments: list[dict], rows: list[dict], span: float,
-                      deploy_span: float) -> None:
-    print(f"\n**Integrators, the note's case** (n = 4, {span:g} s simulated, the core alone "
-          "in 200 s calls; window means from a run sampled every 0.5 s)\n")
-    print("| integrator | wall [s] (median) | speed-up vs RK4 | steps | rejected | evaluations "
-          "| max rel. diff. 200 s tension mean | max rel. diff. 200 s angle mean | "
-          "sampled run [s] |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for name, r in note.items():
-        diff = ("(reference)", "(reference)") if name == "rk4" else (
-            f"{r['tension_window_rel']:.2e}", f"{r['angle_window_rel']:.2e}")
-        print(f"| {name} | {r['wall_s']:.2f} | {r.get('speed_up', 1.0):.2f} | "
-              f"{r['accepted']} | {r['rejected']} | {r['evaluations']} | {diff[0]} | "
-              f"{diff[1]} | {r['sampled_wall_s']:.2f} |")
-    rk4_per_second = {r["n_segments"]: r["run_closed_s"] / r["span_s"] for r in rows}
-    print(f"\n**The note's deployment with n_segments = n** ({deploy_span:g} s simulated, "
-          "ends fully deployed; RK4 estimated from the 20 s fully deployed run)\n")
-    print("| n | integrator | wall [s] | steps | rejected | evaluations | particles at end | "
-          "ms per simulated s | RK4 estimate [s] |")
-    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|")
-    for d in deployments:
-        estimate = rk4_per_second[d["n_segments"]] * deploy_span
-        print(f"| {d['n_segments']} | {d['integrator']} | {d['wall_s']:.1f} | {d['accepted']} | "
-              f"{d['rejected']} | {d['evaluations']} | {d['particles_at_end']} | "
-              f"{d['per_simulated_s_ms']:.3f} | {estimate:.0f} |")
-    for name in sorted({d["integrator"] for d in deployments}):
-        mine = [d for d in deployments if d["integrator"] == name]
-        ns = [d["n_segments"] for d in mine]
-        print(f"\ncost of a simulated second grows as n^"
-              f"{fitted_exponent(ns, [d['per_simulated_s_ms'] for d in mine]):.2f} with "
-              f"{name} (n = {', '.join(map(str, ns))}), and n^"
-              f"{fitted_exponent(ns, [rk4_per_second[n] for n in ns]):.2f} with RK4 "
-              "(20 s fully deployed)")
+def print_note(note: dict, span: float) -> None:
+    print(f"\n**The note's case** (n = 4, {span:g} s simulated). Wall: the core alone in 200 s "
+          "calls (median, round-robin); window means from a second run sampled every 0.5 s. "
+          "'rk4 wh=x': the step rule rk4_omega_h = x, 'free' with max_substep = "
+          f"{FREE_CAP:g} s, 'cap 0.02' with the default max_substep; "
+          f"tight: {TIGHT[0]}\n")
+    print("| configuration | wall [s] | speed-up vs rk4 | steps | rejected | evaluations | "
+          "us per evaluation | worst tension window vs rk4 (window) | worst angle window vs "
+          "rk4 | worst tension window vs tight | worst angle window vs tight |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for label, r in note.items():
+        print(f"| {label} | {r['wall_s']:.2f} | {r['speed_up']:.2f} | {r['accepted']} | "
+              f"{r['rejected']} | {r['evaluations']} | "
+              f"{1e6 * r['wall_s'] / r['evaluations']:.2f} | {r['tension_vs_today']:.2e} "
+              f"({r['window_vs_today']}) | {r['angle_vs_today']:.1e} | "
+              f"{r['tension_vs_tight']:.2e} | {r['angle_vs_tight']:.1e} |")
+
+
+def print_rk4_damping(ratio: float) -> None:
+    """`ratio`: the physical mode's omega over omega_max (n = 4: 1.36 Hz / 16.5 rad/s)."""
+    print("\n**RK4's numerical damping** (y' = i omega y): per step |R|, and the damping "
+          f"ratio it adds, at the top mode (omega_max h) and at {ratio:.3f} omega_max "
+          "(n = 4's 1.36 Hz mode)\n")
+    print("| omega_max h | top mode: 1 - abs(R) a step | top mode: zeta added | 1.36 Hz mode: "
+          "zeta added |")
+    print("|---:|---:|---:|---:|")
+    for omega_h in (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 2.5, 2.8):
+        gain, zeta = rk4_damping(omega_h)
+        print(f"| {omega_h:g} | {1 - gain:.2e} | {zeta:.2e} | "
+              f"{rk4_damping(ratio * omega_h)[1]:.2e} |")
+
+
+def print_deployments(rows: list[dict], rk4_rows: list[dict], span: float) -> None:
+    rk4_per_second = {r["n_segments"]: r["run_closed_s"] / r["span_s"] for r in rk4_rows}
+    print(f"\n**The note's deployment with n_segments = n** ({span:g} s simulated, ends fully "
+          "deployed; one run each, outputs sampled every 0.5 s; RK4 at today's step "
+          "estimated from the 20 s fully deployed run)\n")
+    print("| n | configuration | wall [s] | steps | rejected | evaluations | mean step [ms] "
+          "(omega_max h) | ms per simulated s | worst tension window vs (window) | worst "
+          "angle window | today's RK4 estimate [s] |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for d in rows:
+        versus = (f"{d['tension_vs']:.2e} vs {d['versus']} ({d['window_vs']}) | "
+                  f"{d['angle_vs']:.1e}" if "versus" in d else "(reference) | (reference)")
+        estimate = rk4_per_second.get(d["n_segments"], np.nan) * span
+        print(f"| {d['n_segments']} | {d['config']} | {d['wall_s']:.1f} | {d['accepted']} | "
+              f"{d['rejected']} | {d['evaluations']} | {d['mean_step_ms']:.2f} "
+              f"({d['omega_max_h']:.2f}) | {d['per_simulated_s_ms']:.3f} | {versus} | "
+              f"{estimate:.0f} |")
+    for label in dict.fromkeys(d["config"] for d in rows):
+        mine = [d for d in rows if d["config"] == label]
+        if len(mine) > 1:
+            ns = [d["n_segments"] for d in mine]
+            print(f"\ncost of a simulated second grows as n^"
+                  f"{fitted_exponent(ns, [d['per_simulated_s_ms'] for d in mine]):.2f} with "
+                  f"{label} (n = {', '.join(map(str, ns))})")
+    ns = sorted(rk4_per_second)
+    print(f"\nand as n^{fitted_exponent(ns, [rk4_per_second[n] for n in ns]):.2f} with today's "
+          f"RK4 (n = {', '.join(map(str, ns))}, 20 s fully deployed)")
+
+
+def rejected_share(row: dict) -> float:
+    return 100 * row["rejected"] / (row["accepted"] + row["rejected"])
+
+
+def print_step_bound(rows: list[dict]) -> None:
+    print(f"\n**Which bound sets the adaptive step** (fully deployed, {BOUND_SPAN:g} s, springs "
+          "ringing from 1 cm of stretch; the step's omega_max h at each tolerance; "
+          "error-bound: the step grows by 1e5^(1/order) from 1e-11 to 1e-6)\n")
+    tols = " | ".join(f"{tol:.0e}: omega_max h (rejected %)" for tol in BOUND_TOLERANCES)
+    print(f"| n | pair | {tols} | step 1e-6 / 1e-11 (error-bound) | imaginary-axis limit |")
+    print("|---:|---|" + "---:|" * (len(BOUND_TOLERANCES) + 2))
+    for n in SEGMENTS:
+        for name in ADAPTIVE:
+            mine = {r["tol"]: r for r in rows if r["n_segments"] == n and r["integrator"] == name}
+            cells = " | ".join(f"{r['omega_max_h']:.3f} ({rejected_share(r):.0f})"
+                               for r in (mine[tol] for tol in BOUND_TOLERANCES))
+            growth = mine[BOUND_TOLERANCES[0]]["omega_max_h"] / mine[BOUND_TOLERANCES[-1]][
+                "omega_max_h"]
+            expected = (BOUND_TOLERANCES[0] / BOUND_TOLERANCES[-1]) ** (1 / ORDER[name])
+            print(f"| {n} | {name} | {cells} | {growth:.2f} ({expected:.1f}) | "
+                  f"{IMAGINARY_LIMIT[name]:.2f} |")
 
 
 def main() -> None:
@@ -195,9 +365,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats, shorter runs")
     parser.add_argument("--integrators-only", action="store_true",
                         help="item 4 only (with item 3's closed-form runs for RK4's cost)")
-    parser.add_argument("--deploy-with", nargs="+", default=["dopri5"], choices=ADAPTIVE,
-                        help="the adaptive integrators of item 4b (default dopri5: at large n "
-                        "it steps at the stability limit; DOP853 pays for its accuracy there)")
+    parser.add_argument("--deploy-n", nargs="*", type=int, default=sorted(DEPLOYMENTS),
+                        choices=sorted(DEPLOYMENTS), help="the deployments of item 4b to run")
+    parser.add_argument("--skip-note", action="store_true", help="leave item 4a out")
     args = parser.parse_args()
     span = 5.0 if args.quick else 20.0
     results: dict = {"machine": platform.processor() or platform.machine(),
@@ -217,19 +387,27 @@ def main() -> None:
         rows.append(row)
     results["segments"] = rows
     note_span, deploy_span = (2000.0, 2000.0) if args.quick else (NOTE_SPAN, NOTE_SPAN)
-    print(f"the note's case, {note_span:g} s, rk4 / {' / '.join(ADAPTIVE)} ...", flush=True)
-    results["note_case"] = note_case(note_span, 1 if args.quick else 3)
-    deployments = []
-    for n in SEGMENTS[1:]:
-        for name in args.deploy_with:
-            print(f"deployment, n_segments = {n}, {name} ...", flush=True)
-            deployments.append(deployment_run(n, name, deploy_span))
-            print(f"  {deployments[-1]}", flush=True)  # a long run: each row when done
-    results["deployments"] = deployments
     out = ROOT / "benchmarks" / "results" / "tether_cost.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2))
-    print_integrators(results["note_case"], deployments, rows, note_span, deploy_span)
+
+    def save() -> None:  # after each part: a long run keeps what it measured
+        out.write_text(json.dumps(results, indent=2))
+
+    print("which bound sets the adaptive step ...", flush=True)
+    results["step_bound"] = step_bound(2.0 if args.quick else BOUND_SPAN)
+    save()
+    print_step_bound(results["step_bound"])
+    if not args.skip_note:
+        print(f"the note's case, {note_span:g} s, {len(NOTE_CONFIGS)} configurations ...",
+              flush=True)
+        results["note_case"] = note_case(note_span, 1 if args.quick else 3)
+        save()
+        print_note(results["note_case"], note_span)
+        p = TetherParameters()
+        print_rk4_damping(2 * np.pi * 1.3607 / omega_max(p))
+    results["deployments"] = deployments(deploy_span, args.deploy_n)
+    save()
+    print_deployments(results["deployments"], rows, deploy_span)
     if args.integrators_only:
         return
     print(f"\nFull alpha = 0.7 run (21 600 s simulated, all outputs every 0.5 s) through the "

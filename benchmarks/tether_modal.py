@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 
 from cosim.tether import dynamics
-from cosim.tether import model as model_module
 from cosim.tether.model import TetherModel
 from cosim.tether.parameters import Mode, TetherParameters
 
@@ -38,7 +37,7 @@ A = [[], [0.2], [3 / 40, 9 / 40], [44 / 45, -56 / 15, 32 / 9],
      [35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84]]
 E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
 BETA = 0.04
-REFERENCE_PER_RADIAN = model_module.SUBSTEP_PER_RADIAN
+REFERENCE_PER_RADIAN = TetherParameters().rk4_omega_h
 
 
 INSERTION = 0  # > 0: start right after this particle insertion of the note's deployment
@@ -182,17 +181,16 @@ def observe(model: TetherModel) -> tuple[float, float]:
 
 
 def run_reference(n: int, duration: float, damping: float, dt: float,
-                  per_radian: float = model_module.SUBSTEP_PER_RADIAN):
+                  per_radian: float = REFERENCE_PER_RADIAN):
     """Kernel RK4 at its fixed step (omega_max h = per_radian), outputs every dt."""
-    model_module.SUBSTEP_PER_RADIAN = per_radian
     model = start(n, damping)
+    model.params.rk4_omega_h = per_radian
     t0 = model.time
     samples = []
     for i in range(1, round(duration / dt) + 1):
         model.advance(t0 + i * dt)
         samples.append(observe(model))
     h = model.substep()
-    model_module.SUBSTEP_PER_RADIAN = REFERENCE_PER_RADIAN
     return np.array(samples), h
 
 

@@ -193,3 +193,50 @@ def test_adaptive_run_counts_its_steps_and_a_rollback_repeats_it():
     model.restore(saved)
     model.advance(20.0)
     assert np.array_equal(model.y, after)  # the carried step is part of the state
+
+
+def rk4_positions(omega_h: float, t_end: float = 20.0, every: float = 0.5):
+    """Stationkeeping at 1 km, n = 4, springs taut and ringing (stretched 0.2 mm against
+    the gravity gradient's 0.34-0.4 mm, so none goes slack: the motion is smooth), RK4 at
+    `omega_h`: the particles' positions every `every` s, the nominal and the actual step."""
+    params = TetherParameters(mode=Mode.STATIONKEEPING, rk4_omega_h=omega_h, max_substep=1.0)
+    model = TetherModel(params, initial_stretch=2e-4)
+    positions = []
+    for t in np.arange(every, t_end + 1e-9, every):
+        model.advance(float(t))
+        assert min(model.spring_tensions()) > 0  # smooth all along
+        positions.append(model.y[13:].copy())
+    nominal = model.substep()
+    return np.array(positions), nominal, every / math.ceil(every / nominal - 1e-9)
+
+
+def test_rk4_step_rule_sets_the_step_and_converges_at_fourth_order():
+    """rk4_omega_h is omega_max h: the step is rk4_omega_h / (2 sqrt(ks/ms)), and the
+    largest position error over 20 s (against omega h = 0.05) falls as h^4 from omega h =
+    0.8 to 0.4 to 0.2 (measured orders 4.0 and 4.1; from 1.6 to 0.8 it is 2.7: there the
+    top mode is outside RK4's asymptotic range, docs: Integrator)."""
+    reference = rk4_positions(0.05)[0]
+    p = TetherParameters()
+    omega_max = 2 * math.sqrt(p.spring_stiffness / p.segment_mass)
+    errors, steps = [], []
+    for omega_h in (0.8, 0.4, 0.2):
+        positions, nominal, actual = rk4_positions(omega_h)
+        assert nominal == pytest.approx(omega_h / omega_max, rel=1e-12)
+        errors.append(float(np.max(np.abs(positions - reference))))
+        steps.append(actual)
+    orders = np.log(np.array(errors[:-1]) / errors[1:]) / np.log(np.array(steps[:-1]) / steps[1:])
+    assert np.all((orders > 3.6) & (orders < 4.4)), (errors, orders)
+def test_rk4_step_rule_default_is_todays_step():
+    model = TetherModel(TetherParameters(mode=Mode.STATIONKEEPING))
+    p = model.params
+    assert p.rk4_omega_h == 0.1
+    assert model.substep() == 0.1 / (2 * math.sqrt(p.spring_stiffness / p.segment_mass))
+
+
+@pytest.mark.parametrize("value", [0.0, -0.1, 2.9, math.inf, math.nan])
+def test_rk4_step_rule_out_of_range_is_refused_in_one_line(value):
+    params = TetherParameters(rk4_omega_h=value)
+    with pytest.raises(ValueError, match=r"^rk4_omega_h = \S+ (must be in \(0, 2.8\]|is not "
+                                         r"finite)") as refused:
+        TetherModel(params)
+    assert "\n" not in str(refused.value)

@@ -20,7 +20,6 @@ from cosim.tether import deployment, dynamics, frames, kernel
 from cosim.tether.parameters import Integrator, Mode, TetherParameters
 from cosim.vector import cross, norm
 
-SUBSTEP_PER_RADIAN = 0.1  # omega h of the stiffest chain mode, for RK4 accuracy over hours
 # RK4 sub-steps one advance may take: about a minute of computing (the note's whole 6 h run
 # is 2.2 million). Past it the call is refused at once rather than hanging its host.
 MAX_SUBSTEPS_PER_ADVANCE = 100_000_000
@@ -97,14 +96,14 @@ class TetherModel:
             self._step, self._tolerances, self.step_counts))
 
     def substep(self) -> float:
-        """RK4 step for the dynamics present now: omega h <= 0.1 for the fastest of the
-        constraint's Baumgarte poles and, once springs are out, the chain's highest mode
-        (below 2 sqrt(ks/ms) for masses ms and springs ks)."""
+        """RK4 step for the dynamics present now: omega h <= rk4_omega_h (default 0.1) for
+        the fastest of the constraint's Baumgarte poles and, once springs are out, the
+        chain's highest mode (below 2 sqrt(ks/ms) for masses ms and springs ks)."""
         p = self.params
         omega_fast = max(p.kv, math.sqrt(p.kp))
         if self.n > 1:
             omega_fast = max(omega_fast, 2.0 * math.sqrt(p.spring_stiffness / p.segment_mass))
-        return min(p.max_substep, SUBSTEP_PER_RADIAN / omega_fast)
+        return min(p.max_substep, p.rk4_omega_h / omega_fast)
 
     def _lay_out(self, initial_stretch: float) -> None:
         """Circular orbit of C, B aligned with LVLH and turning with it, tether straight,

@@ -75,10 +75,15 @@ class TetherParameters:
     initial_out_of_plane_rate: float = 0.0  # rad/s, likewise
     # Integration
     max_substep: float = 0.02  # s, bound of the internal RK4 step (also set by the dynamics)
+    rk4_omega_h: float = 0.1  # omega_max h of RK4's step: its step rule (docs: Integrator)
     integrator: str = "rk4"  # or "dopri5", "dop853" (an Integrator name, or its number)
     rtol: float = 1e-11  # relative tolerance of the adaptive step (docs: Integrator, the norm)
     atol: float = 1e-11  # absolute tolerance, in each state component's SI unit (m, m/s, rad/s)
     max_step: float = 5.0  # s, bound of the adaptive step
+
+    # RK4 is stable on the imaginary axis up to omega h = 2 sqrt(2) = 2.83; 2.8 keeps a margin
+    # (omega_max bounds the chain's top mode from above).
+    RK4_OMEGA_H_MAX = 2.8
 
     # The note's stiffness is per segment for 4 segments; this keeps EA when n changes.
     REFERENCE_SEGMENTS = 4
@@ -135,6 +140,10 @@ class TetherParameters:
                 for name in positive if getattr(self, name) <= 0]
         if self.tether_mass < 0 or self.segment_damping < 0 or self.alpha < 0:
             out.append("tether_mass, segment_damping and alpha must be >= 0")
+        if not 0 < self.rk4_omega_h <= self.RK4_OMEGA_H_MAX:
+            out.append(f"rk4_omega_h = {self.rk4_omega_h} must be in (0, "
+                       f"{self.RK4_OMEGA_H_MAX}] (RK4 is unstable on the imaginary axis past "
+                       "omega h = 2 sqrt 2)")
         if 0 < self.rtol < 1e-13:
             out.append(f"rtol = {self.rtol} must be >= 1e-13 (below it the step is roundoff)")
         if int(self.n_segments) != self.n_segments or not 1 <= self.n_segments <= 1000:
