@@ -35,6 +35,7 @@ benchmarks/results/tether_cost.json and prints a Markdown table for the README.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -134,6 +135,9 @@ DEPLOYMENTS = {
 }
 BOUND_TOLERANCES = (1e-6, 1e-8, 1e-11)
 BOUND_SPAN = 20.0  # s
+# initial stretch per spring: 0.2 mm keeps every spring taut (gravity gradient: 0.35-0.4 mm),
+# 1 cm lets them ring through slack, as after an insertion
+BOUND_STRETCHES = (2e-4, 1e-2)  # m
 # Where |R(i y)| of each pair leaves 1 on the imaginary axis (from the tableaux: DOPRI5
 # exceeds 1 by 1e-4 at y = 1.1 and by 1e-3 at 1.34; DOP853 stays <= 1 to 5.96; RK4 2.83)
 IMAGINARY_LIMIT = {"dopri5": 1.1, "dop853": 5.96, "rk4": 2 * np.sqrt(2)}
@@ -252,23 +256,25 @@ def deployments(span: float, which: list[int]) -> list[dict]:
 
 
 def step_bound(span: float = BOUND_SPAN) -> list[dict]:
-    """Which bound sets the adaptive step: fully deployed, springs ringing and going slack
-    (1 cm initial stretch, as after an insertion), `span` s at each n and tolerance. An
-    error-bound step grows by 1e5^(1/order) from rtol 1e-11 to 1e-6; a stability-bound one
-    stays at omega_max h near the pair's imaginary-axis limit, and is rejected often."""
+    """Which bound sets the adaptive step: fully deployed, springs ringing (taut, or through
+    slack), `span` s at each n and tolerance. An error-bound step grows by 1e5^(1/order)
+    from rtol 1e-11 to 1e-6; a stability-bound one stays at omega_max h near the pair's
+    imaginary-axis limit, and is rejected often."""
     out = []
-    for n in SEGMENTS:
-        for name in ADAPTIVE:
-            for tol in BOUND_TOLERANCES:
-                params = TetherParameters(mode=Mode.STATIONKEEPING, n_segments=n,
-                                          integrator=name, rtol=tol, atol=tol)
-                model = TetherModel(params, initial_stretch=0.01)
-                start = time.perf_counter()
-                model.advance(span)
-                row = {"n_segments": n, "integrator": name, "tol": tol,
-                       "wall_s": time.perf_counter() - start, **counts(model)}
-                row["omega_max_h"] = omega_max(params) * span / row["accepted"]
-                out.append(row)
+    for stretch in BOUND_STRETCHES:
+        for n in SEGMENTS:
+            for name in ADAPTIVE:
+                for tol in BOUND_TOLERANCES:
+                    params = TetherParameters(mode=Mode.STATIONKEEPING, n_segments=n,
+                                              integrator=name, rtol=tol, atol=tol)
+                    model = TetherModel(params, initial_stretch=stretch)
+                    start = time.perf_counter()
+                    model.advance(span)
+                    row = {"stretch_m": stretch, "n_segments": n, "integrator": name,
+                           "tol": tol, "wall_s": time.perf_counter() - start, **counts(model),
+                           "slack_at_end": model.outputs().slack_segments}
+                    row["omega_max_h"] = omega_max(params) * span / row["accepted"]
+                    out.append(row)
     return out
 
 
@@ -343,21 +349,22 @@ def rejected_share(row: dict) -> float:
 
 def print_step_bound(rows: list[dict]) -> None:
     print(f"\n**Which bound sets the adaptive step** (fully deployed, {BOUND_SPAN:g} s, springs "
-          "ringing from 1 cm of stretch; the step's omega_max h at each tolerance; "
+          "ringing from an initial stretch; the step's omega_max h at each tolerance; "
           "error-bound: the step grows by 1e5^(1/order) from 1e-11 to 1e-6)\n")
     tols = " | ".join(f"{tol:.0e}: omega_max h (rejected %)" for tol in BOUND_TOLERANCES)
-    print(f"| n | pair | {tols} | step 1e-6 / 1e-11 (error-bound) | imaginary-axis limit |")
-    print("|---:|---|" + "---:|" * (len(BOUND_TOLERANCES) + 2))
-    for n in SEGMENTS:
-        for name in ADAPTIVE:
-            mine = {r["tol"]: r for r in rows if r["n_segments"] == n and r["integrator"] == name}
-            cells = " | ".join(f"{r['omega_max_h']:.3f} ({rejected_share(r):.0f})"
-                               for r in (mine[tol] for tol in BOUND_TOLERANCES))
-            growth = mine[BOUND_TOLERANCES[0]]["omega_max_h"] / mine[BOUND_TOLERANCES[-1]][
-                "omega_max_h"]
-            expected = (BOUND_TOLERANCES[0] / BOUND_TOLERANCES[-1]) ** (1 / ORDER[name])
-            print(f"| {n} | {name} | {cells} | {growth:.2f} ({expected:.1f}) | "
-                  f"{IMAGINARY_LIMIT[name]:.2f} |")
+    print(f"| stretch [mm] | n | pair | {tols} | step 1e-6 / 1e-11 (error-bound) | "
+          "imaginary-axis limit |")
+    print("|---:|---:|---|" + "---:|" * (len(BOUND_TOLERANCES) + 2))
+    for stretch, n, name in itertools.product(BOUND_STRETCHES, SEGMENTS, ADAPTIVE):
+        mine = {r["tol"]: r for r in rows if (r["stretch_m"], r["n_segments"],
+                                              r["integrator"]) == (stretch, n, name)}
+        cells = " | ".join(f"{r['omega_max_h']:.3f} ({rejected_share(r):.0f})"
+                           for r in (mine[tol] for tol in BOUND_TOLERANCES))
+        growth = mine[BOUND_TOLERANCES[0]]["omega_max_h"] / mine[BOUND_TOLERANCES[-1]][
+            "omega_max_h"]
+        expected = (BOUND_TOLERANCES[0] / BOUND_TOLERANCES[-1]) ** (1 / ORDER[name])
+        print(f"| {1e3 * stretch:g} | {n} | {name} | {cells} | {growth:.2f} ({expected:.1f}) | "
+              f"{IMAGINARY_LIMIT[name]:.2f} |")
 
 
 def main() -> None:
