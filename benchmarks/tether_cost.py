@@ -374,7 +374,9 @@ def main() -> None:
                         help="item 4 only (with item 3's closed-form runs for RK4's cost)")
     parser.add_argument("--deploy-n", nargs="*", type=int, default=sorted(DEPLOYMENTS),
                         choices=sorted(DEPLOYMENTS), help="the deployments of item 4b to run")
-    parser.add_argument("--skip-note", action="store_true", help="leave item 4a out")
+    parser.add_argument("--skip-note", action="store_true", help="leave item 4b out")
+    parser.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" /
+                        "tether_cost.json", help="where the results go")
     args = parser.parse_args()
     span = 5.0 if args.quick else 20.0
     results: dict = {"machine": platform.processor() or platform.machine(),
@@ -394,7 +396,7 @@ def main() -> None:
         rows.append(row)
     results["segments"] = rows
     note_span, deploy_span = (2000.0, 2000.0) if args.quick else (NOTE_SPAN, NOTE_SPAN)
-    out = ROOT / "benchmarks" / "results" / "tether_cost.json"
+    out = args.json.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def save() -> None:  # after each part: a long run keeps what it measured
@@ -432,7 +434,7 @@ def main() -> None:
     dense_growth = np.polyfit(np.log(SEGMENTS[1:]),
                               np.log([r["eval_dense_us"] for r in rows[1:]]), 1)[0]
     print(f"\nevaluation cost grows as n^{growth:.2f} (closed form) and n^{dense_growth:.2f} "
-          f"(dense solve, n >= 10); results in {out.relative_to(ROOT)}")
+          f"(dense solve, n >= 10); results in {out}")
 
 
 if __name__ == "__main__":
