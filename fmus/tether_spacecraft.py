@@ -48,6 +48,10 @@ PARAMETERS = [
     ("initial_out_of_plane_rate", "rad/s",
      "out-of-plane rate of the laid-out tether line relative to LVLH", finite),
     ("max_substep", "s", "upper bound of the internal RK4 step", positive),
+    ("rk4_omega_h", None, "RK4 step rule: omega h of the fastest mode (0.1; at most 2.8)",
+     lambda value: positive(value) or (
+         None if value <= TetherParameters.RK4_OMEGA_H_MAX else
+         f"must be <= {TetherParameters.RK4_OMEGA_H_MAX} (RK4 is unstable past 2 sqrt 2)")),
     ("rtol", None, "relative tolerance of the adaptive integrators (1 and 2)", positive),
     ("atol", None, "absolute tolerance of the adaptive integrators, in each state's SI unit",
      positive),

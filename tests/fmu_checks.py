@@ -15,9 +15,10 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-# rtol is a ratio; atol is in each state component's own unit (m, m/s, rad/s): no one unit
+# rtol is a ratio; atol is in each state component's own unit (m, m/s, rad/s): no one unit;
+# rk4_omega_h is omega h, rad/s times s
 DIMENSIONLESS_OK = {"alpha", "n_segments", "mode", "n_particles", "slack", "slack_segments",
-                    "integrator", "rtol", "atol"}
+                    "integrator", "rtol", "atol", "rk4_omega_h"}
 
 
 def assert_valid(path: Path) -> None:

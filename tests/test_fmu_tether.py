@@ -13,7 +13,7 @@ from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
 
 from cosim.master import FmuInstance
-from cosim.tether import TetherModel, TetherParameters
+from cosim.tether import Mode, TetherModel, TetherParameters
 
 NAME = "TetherSpacecraft"
 OUTPUTS = ["tension", "length", "in_plane_angle", "att_pitch", "rate_pitch", "omega_3",
@@ -54,6 +54,21 @@ def test_fmu_reproduces_the_core(fmu):
     out = model.outputs()
     assert fmu_rows[-1][0] == pytest.approx(out.tension, rel=1e-12)
     assert fmu_rows[-1][2] == pytest.approx(out.in_plane_angle, rel=1e-12)
+
+
+def test_fmu_takes_the_rk4_step_rule(fmu):
+    """rk4_omega_h reaches the core: stationkeeping, n = 4, 20 s at omega_max h = 1 (with
+    max_substep lifted) is the core's run with the same parameters bit for bit, and not
+    the default run (the steps differ 10-fold)."""
+    changed = {"mode": 1, "rk4_omega_h": 1.0, "max_substep": 1.0}
+    fmu_rows = run_instance(fmu, "rule", 40, **changed)
+    default_rows = run_instance(fmu, "default", 40, mode=1)
+    model = TetherModel(TetherParameters(mode=Mode.STATIONKEEPING, rk4_omega_h=1.0,
+                                         max_substep=1.0))
+    for k in range(40):
+        model.advance(0.5 * (k + 1))
+    assert fmu_rows[-1][0] == model.outputs().tension
+    assert fmu_rows[-1][0] != default_rows[-1][0]
 
 
 def test_fmpy_and_libcosim_agree(fmu):
@@ -98,6 +113,8 @@ def test_instances_in_one_process_are_independent(fmu):
     ("spacecraft_mass", 0.0, "must be > 0"),
     ("n_segments", 0, "n_segments = 0 must be > 0"),
     ("mode", 7, "mode = 7 must be one of (0, 1, 2)"),
+    ("rk4_omega_h", 2.9, "rk4_omega_h = 2.9 must be <= 2.8"),
+    ("rk4_omega_h", 0.0, "rk4_omega_h = 0.0 must be > 0"),
 ])
 def test_bad_parameter_is_an_fmi_error_with_a_message(fmu, name, value, says):
     with FmuInstance(fmu, "bad") as inst:
