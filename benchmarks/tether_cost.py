@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import os
 import platform
 import statistics
@@ -135,9 +136,11 @@ DEPLOYMENTS = {
 }
 BOUND_TOLERANCES = (1e-6, 1e-8, 1e-11)
 BOUND_SPAN = 20.0  # s
-# initial stretch per spring: 0.2 mm keeps every spring taut (gravity gradient: 0.35-0.4 mm),
-# 1 cm lets them ring through slack, as after an insertion
-BOUND_STRETCHES = (2e-4, 1e-2)  # m
+# initial stretch per spring: "taut" is 1.25 times what the gravity gradient's 0.13 N at
+# the payload stretches a spring at that n (ks grows as n), so the springs ring but stay
+# taut; 1 cm lets them ring through slack, as after an insertion
+BOUND_STRETCHES = ("taut", 1e-2)  # m
+GRADIENT_TENSION = 0.13  # N, at 1 km
 # Where |R(i y)| of each pair leaves 1 on the imaginary axis (from the tableaux: DOPRI5
 # exceeds 1 by 1e-4 at y = 1.1 and by 1e-3 at 1.34; DOP853 stays <= 1 to 5.96; RK4 2.83)
 IMAGINARY_LIMIT = {"dopri5": 1.1, "dop853": 5.96, "rk4": 2 * np.sqrt(2)}
@@ -267,12 +270,17 @@ def step_bound(span: float = BOUND_SPAN) -> list[dict]:
                 for tol in BOUND_TOLERANCES:
                     params = TetherParameters(mode=Mode.STATIONKEEPING, n_segments=n,
                                               integrator=name, rtol=tol, atol=tol)
-                    model = TetherModel(params, initial_stretch=stretch)
-                    start = time.perf_counter()
-                    model.advance(span)
-                    row = {"stretch_m": stretch, "n_segments": n, "integrator": name,
-                           "tol": tol, "wall_s": time.perf_counter() - start, **counts(model),
-                           "slack_at_end": model.outputs().slack_segments}
+                    initial = (1.25 * GRADIENT_TENSION / params.spring_stiffness
+                               if stretch == "taut" else stretch)
+                    model = TetherModel(params, initial_stretch=initial)
+                    start, least = time.perf_counter(), math.inf
+                    for t in np.arange(2.0, span + 1e-9, 2.0):  # seen every 2 s: few cuts
+                        model.advance(float(t))
+                        least = min(least, float(model.spring_tensions().min()))
+                    row = {"stretch_m": stretch, "initial_stretch_m": initial,
+                           "n_segments": n, "integrator": name, "tol": tol,
+                           "wall_s": time.perf_counter() - start, **counts(model),
+                           "least_spring_tension_n": least}
                     row["omega_max_h"] = omega_max(params) * span / row["accepted"]
                     out.append(row)
     return out
@@ -352,9 +360,9 @@ def print_step_bound(rows: list[dict]) -> None:
           "ringing from an initial stretch; the step's omega_max h at each tolerance; "
           "error-bound: the step grows by 1e5^(1/order) from 1e-11 to 1e-6)\n")
     tols = " | ".join(f"{tol:.0e}: omega_max h (rejected %)" for tol in BOUND_TOLERANCES)
-    print(f"| stretch [mm] | n | pair | {tols} | step 1e-6 / 1e-11 (error-bound) | "
-          "imaginary-axis limit |")
-    print("|---:|---:|---|" + "---:|" * (len(BOUND_TOLERANCES) + 2))
+    print(f"| stretch | n | pair | {tols} | step 1e-6 / 1e-11 (error-bound) | least spring "
+          "tension, every 2 s [N] | imaginary-axis limit |")
+    print("|---:|---:|---|" + "---:|" * (len(BOUND_TOLERANCES) + 3))
     for stretch, n, name in itertools.product(BOUND_STRETCHES, SEGMENTS, ADAPTIVE):
         mine = {r["tol"]: r for r in rows if (r["stretch_m"], r["n_segments"],
                                               r["integrator"]) == (stretch, n, name)}
@@ -363,7 +371,9 @@ def print_step_bound(rows: list[dict]) -> None:
         growth = mine[BOUND_TOLERANCES[0]]["omega_max_h"] / mine[BOUND_TOLERANCES[-1]][
             "omega_max_h"]
         expected = (BOUND_TOLERANCES[0] / BOUND_TOLERANCES[-1]) ** (1 / ORDER[name])
-        print(f"| {1e3 * stretch:g} | {n} | {name} | {cells} | {growth:.2f} ({expected:.1f}) | "
+        label = stretch if stretch == "taut" else f"{1e3 * stretch:g} mm"
+        least = min(r["least_spring_tension_n"] for r in mine.values())
+        print(f"| {label} | {n} | {name} | {cells} | {growth:.2f} ({expected:.1f}) | {least:.3g} | "
               f"{IMAGINARY_LIMIT[name]:.2f} |")
 
 
