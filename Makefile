@@ -41,7 +41,8 @@ lint: $(INSTALLED)
 # The docs site (mkdocs.yml), into site/. Strict: a broken link or anchor, in docs/ or in
 # the README it includes, fails it, and `make test` with it.
 docs: $(INSTALLED)
-	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
+# (not --quiet: with it MkDocs drops the warnings before strict counts them, and passes)
+	$(VENV)/bin/mkdocs build --strict --site-dir site
 
 bench: fmus
 	$(PY) benchmarks/tether_cost.py
