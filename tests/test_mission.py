@@ -87,9 +87,13 @@ def cosimulated():
     return columns
 
 
-def test_mission_pointing_error_matches_monolithic_integration(cosimulated):
+@pytest.fixture(scope="module")
+def reference(cosimulated):
+    return monolithic(cosimulated["time"])
+
+
+def test_mission_pointing_error_matches_monolithic_integration(cosimulated, reference):
     times = cosimulated["time"]
-    reference = monolithic(times)
     inserted = times[np.argmax(cosimulated["tether.n_particles"] > 1)]
     assert 5.0 < inserted < 8.0  # the window holds the first insertion
     assert times[np.argmax(reference["n"] > 1)] == pytest.approx(inserted, abs=0.21)
@@ -102,6 +106,62 @@ def test_mission_pointing_error_matches_monolithic_integration(cosimulated):
     # the scenario's linear extrapolation of the 0.1 s attitude into the 0.02 s loops:
     # measured 3.1 % of the peak (holding it instead: 27 %)
     assert np.max(np.abs(ours - theirs)) < 0.05 * scale
+
+
+# ---- the window under step control (docs/master.md) --------------------------------
+LOOPS = [f"{axis}_{part}" for axis in ("roll", "pitch")
+         for part in ("sensor", "ape", "apm", "boom")]
+SAMPLE = 0.02  # s: the loops' period (their StepSizeHint)
+
+
+def law_events_until(params: TetherParameters, stop: float) -> list[float]:
+    """The length law's joins and insertions in (0, stop), from the law's pieces and
+    TETHER.md's insertion rule (l = n Ls + delta), not from the master."""
+    model = TetherModel(params)
+    n, out = model.n, []
+    for piece in model.pieces:
+        while n < params.n_segments:
+            t = piece.time_of(n * params.segment_length + params.insertion_offset)
+            if not math.isfinite(t):
+                break
+            out.append(t)
+            n += 1
+        out.append(piece.t_end)
+    return sorted(t for t in out if 0.0 < t < stop)
+
+
+def test_mission_window_under_step_control(cosimulated, reference):
+    """The window with the tether and the ACS under the indicator (rtol 0.1 of each
+    signal's range), the eight loop instances at their 0.02 s samples, trailing (they feed
+    nothing back). Its coupling error is within the fixed-step run's bound above (5 % of
+    the peak; measured 4.0 %, fixed 3.1 %: the indicator's error stays at 3.9 to 4.7 % from
+    rtol 3e-3 to 0.1, the phase error of the slow attitude loop, which the local indicator
+    does not see) with fewer tether and ACS steps than the fixed run's 400 macro steps
+    (measured 214). The join and the insertion are communication points to 1e-12
+    relative, and each APE is called once per sample instant."""
+    from cosim.ssp import read_ssd
+
+    scenario = read_ssd(ROOT / "orchestration" / "mission.ssd")
+    scenario.step_control, scenario.rtol, scenario.atol = "indicator", 0.1, 1e-9
+    scenario.error_scale, scenario.sampled = "range", LOOPS
+    overrides = {"tether": {"initial_length": START_LENGTH},
+                 "roll_sensor": QUIET, "pitch_sensor": QUIET}
+    columns, meta = runner.run(scenario, WINDOW, overrides)
+    assert np.array_equal(columns["time"], cosimulated["time"])  # the same 0.2 s rows
+    theirs = reference["pitch"]
+    error = np.max(np.abs(columns["pitch_sensor.pointing_error"] - theirs))
+    assert error < 0.05 * np.max(np.abs(theirs))
+    control = meta["step_control"]
+    calls = {n: c["doStep"] for n, c in control["calls"].items()}
+    assert calls["tether"] == calls["acs"] == control["accepted_steps"] < WINDOW / 0.1
+    events = law_events_until(TetherParameters(alpha=0.7, initial_length=START_LENGTH),
+                              WINDOW)
+    assert len(events) == 2  # the join l1 and the first insertion
+    for e in events:
+        assert any(abs(t - e) <= 1e-12 * e for t in control["events_landed"]), e
+    for name in LOOPS:  # the APEs, and the loop's other instances, once per sample
+        assert calls[name] == round(WINDOW / SAMPLE), name
+        assert control["calls"][name]["getFMUstate"] == 0
 
 
 # ---- the full mission ------------------------------------------------------------------

@@ -356,3 +356,45 @@ def test_pointing_loop_under_the_range_scale_rejects_few_steps(tmp_path):
     control = meta["step_control"]
     assert control["rejected_steps"] <= 0.2 * control["accepted_steps"]
     assert np.max(np.abs(adaptive - reference)) < np.max(np.abs(fixed - reference))
+
+
+def test_a_fixed_period_consumer_trails_the_adaptive_part(clock_fmu):
+    """b (0.04 s) only reads a: its samples do not cut a's steps (a grows past 0.04 s),
+    it is still stepped once per sample (25 in 1 s, the stop time included) and never
+    rolled back, and a still lands on each of its own events (b's are its samples)."""
+    instances = {n: FmuInstance(clock_fmu, n) for n in ("a", "b")}
+    system = System(instances, [Connection("a", "y", "b", "u")])
+    system.initialize()
+    try:
+        master = Master(system, MasterSettings(0.01, step_control="richardson",
+                                               sample_periods={"b": 0.04}))
+        columns, meta = master.run(1.0, [("a", "hits"), ("a", "crossed"), ("b", "steps")],
+                                   None)
+    finally:
+        system.free()
+    control = meta["step_control"]
+    assert master.stepper.trailing
+    assert columns["b.steps"][-1] == 25 == control["calls"]["b"]["doStep"]
+    assert control["calls"]["b"]["getFMUstate"] == 0
+    assert control["largest_step"] > 0.04
+    assert columns["a.hits"][-1] == 10 and columns["a.crossed"][-1] == 0
+    assert all(0.05 + 0.1 * k in control["events_landed"] for k in range(10))
+
+
+def test_the_error_norm_over_all_outputs_sees_the_unconnected_velocities(mass_fmu):  # noqa: F811
+    """The oscillator's connected outputs are positions; its first-order global error
+    builds up in the velocities, which no connection carries. With error_outputs "all"
+    step doubling holds them to the tolerance too: more steps, a smaller global error."""
+    errors, steps = {}, {}
+    for outputs in ("connected", "all"):
+        columns, meta = oscillator_run(mass_fmu, macro_step=0.01, step_control="richardson",
+                                       rtol=1e-3, atol=1e-4, error_outputs=outputs)
+        errors[outputs] = float(np.max(np.abs(columns["m1.x"] - monolithic(columns["time"]))))
+        steps[outputs] = meta["step_control"]["accepted_steps"]
+    assert steps["all"] > 2 * steps["connected"]
+    assert errors["all"] < 0.5 * errors["connected"]
+
+
+def test_an_unknown_error_outputs_is_refused():
+    assert MasterSettings(0.1, error_outputs="some").problems([]) == [
+        "error outputs 'some' is not one of connected, all"]

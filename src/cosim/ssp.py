@@ -14,9 +14,9 @@ What this reads, and what libcosim reads from the same file:
 - this master's own settings in an annotation of type `org.cosim.run` (libcosim ignores
   it): algorithm, extrapolation, output interval and the variables to record; step
   control (docs/master.md): stepControl (none, richardson, indicator), atol, rtol,
-  errorScale (value, range), hmin, hmax, errorColumns (true/false), and sampled, the
-  components (separated by spaces or commas) that keep their step (hint or base step) as
-  a fixed sample period under step control.
+  errorScale (value, range), errorOutputs (connected, all), hmin, hmax, errorColumns
+  (true/false), and sampled, the components (separated by spaces or commas) that keep
+  their step (hint or base step) as a fixed sample period under step control.
 
 Reading checks, in this order, and stops at the first file that fails:
 1. the file is XML and valid against the SSP 1.0 schema FMPy ships (fmpy/ssp/schema);
@@ -119,6 +119,7 @@ class Scenario:
     atol: float | None = None
     rtol: float | None = None
     error_scale: str = "value"
+    error_outputs: str = "connected"
     hmin: float | None = None
     hmax: float | None = None
     error_columns: bool = False
@@ -331,6 +332,7 @@ def read_ssd(path: str | Path) -> Scenario:
                                                     f"{path.name}: {name} StepSizeHint")
         scenario.step_control = run.get("stepControl", scenario.step_control)
         scenario.error_scale = run.get("errorScale", scenario.error_scale)
+        scenario.error_outputs = run.get("errorOutputs", scenario.error_outputs)
         for attribute in ("atol", "rtol", "hmin", "hmax"):
             if run.get(attribute) is not None:
                 setattr(scenario, attribute, _float(run, attribute, where))

@@ -53,6 +53,7 @@ ALGORITHMS = ("jacobi", "gauss-seidel")
 EXTRAPOLATIONS = ("zoh", "linear")
 STEP_CONTROLS = ("none", "richardson", "indicator")
 ERROR_SCALES = ("value", "range")
+ERROR_OUTPUTS = ("connected", "all")
 
 
 @dataclass
@@ -75,6 +76,9 @@ class MasterSettings:
     # (also the range the source has produced so far: a signal through zero is not held
     # to atol there)
     error_scale: str = "value"
+    # which outputs of the adaptive part the error norm covers: "connected" (the coupled
+    # Real outputs) or "all" (every Real output: the oscillator's unconnected velocities)
+    error_outputs: str = "connected"
     hmin: float | None = None  # default macro_step / 1000
     hmax: float | None = None  # default the run's length
     # instances that keep a fixed sample period under step control (s), outside the
@@ -95,6 +99,9 @@ class MasterSettings:
         if self.error_scale not in ERROR_SCALES:
             out.append(f"error scale '{self.error_scale}' is not one of "
                        f"{', '.join(ERROR_SCALES)}")
+        if self.error_outputs not in ERROR_OUTPUTS:
+            out.append(f"error outputs '{self.error_outputs}' is not one of "
+                       f"{', '.join(ERROR_OUTPUTS)}")
         if self.atol == 0 and self.rtol == 0:
             out.append("atol and rtol are both 0: no error is within tolerance")
         if (self.hmin or 0) > (self.hmax if self.hmax is not None else math.inf):

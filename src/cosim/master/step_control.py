@@ -170,9 +170,16 @@ class Controlled:
         self.ticks = dict.fromkeys(self.fixed, 0)
         self.adaptive = [n for n in m.system.order if n not in self.fixed]
         self.adaptive_set = set(self.adaptive)
+        # A fixed-period part that feeds nothing into the adaptive part (the mission's
+        # pointing loops, fed by the attitude alone) trails it: its sample instants do not
+        # cut the adaptive steps; after each accepted step it takes the samples that step
+        # covered, its inputs interpolated along the adaptive outputs' last line.
+        self.trailing = bool(self.fixed) and bool(self.adaptive) and not any(
+            c.source in self.fixed and c.target in self.adaptive_set for c in m.connections)
         self.own = [i for i, c in enumerate(m.connections) if c.source in self.adaptive_set]
         self.real = np.array([i for i in self.own if m.system.instances[
             m.connections[i].source].variable(m.connections[i].output).type == "Real"], int)
+        self.extra = self._extra_outputs() if s.error_outputs == "all" else []
         self.p = 1 if s.extrapolation == "zoh" else 2  # the coupling's order
         # the order in h of what err measures (estimate.py)
         self.q = self.p + 1 if s.step_control == "richardson" else self.p
@@ -183,6 +190,10 @@ class Controlled:
         self.after_sample: float | None = None
         self.events = event_getters(m)
         self.next_events = {n: get() for n, get in self.events.items()}
+        self.x_value = self.x_slope = self.x_when = None
+        if self.extra:
+            self.x_low = self.x_high = self._read_extra()
+            self._commit_extra(self.x_low, start)
         self.accepted = self.rejected = self.at_hmin = 0
         self.smallest, self.largest = math.inf, 0.0
         self.landed: list[float] = []
@@ -190,6 +201,35 @@ class Controlled:
 
     def done(self, t: float) -> bool:
         return t >= self.stop
+
+    # ---- the unconnected outputs in the norm (error_outputs "all") -----------------------
+    def _extra_outputs(self) -> list:
+        """Getters of the adaptive part's Real outputs that no connection carries."""
+        m = self.m
+        connected = {(c.source, c.output) for c in m.connections}
+        out = []
+        for name in self.adaptive:
+            inst = m.system.instances[name]
+            refs = [v.valueReference for v in inst.variables.values()
+                    if v.causality == "output" and v.type == "Real" and v.name != NEXT_EVENT
+                    and (name, v.name) not in connected]
+            if refs:
+                out.append(inst.calls.getter("Real", refs))
+        return out
+
+    def _read_extra(self) -> np.ndarray:
+        return np.array([v for get in self.extra for v in get()], float)
+
+    def _commit_extra(self, values: np.ndarray, t: float) -> None:
+        """The unconnected outputs' own history (what the indicator keeps for the
+        connected ones): value, slope, time, range."""
+        if self.x_when is not None and t > self.x_when:
+            self.x_slope = (values - self.x_value) / (t - self.x_when)
+        else:
+            self.x_slope = np.zeros_like(values)
+        self.x_value, self.x_when = values, t
+        self.x_low, self.x_high = np.minimum(self.x_low, values), np.maximum(self.x_high,
+                                                                              values)
 
     # ---- where the step may end -----------------------------------------------------------
     def sample_time(self, name: str, k: int) -> float:
@@ -202,10 +242,13 @@ class Controlled:
         """The end of the next step, and what it lands on (None: the controller's h)."""
         h = min(max(self.h, self.hmin), self.hmax)
         marks = [(self.stop, "stop")]
-        marks += [(self.sample_time(n, k), "sample") for n, k in self.ticks.items()]
+        if not self.trailing:
+            marks += [(self.sample_time(n, k), "sample") for n, k in self.ticks.items()]
         if self.interval is not None:
             marks.append((self.output_time(self.outputs_done + 1), "output"))
-        marks += [(e, "event") for e in self.next_events.values()]
+        # a trailing instance's events are its samples (the APE's), taken as they come
+        marks += [(e, "event") for n, e in self.next_events.items()
+                  if not (self.trailing and n in self.fixed)]
         mark, kind = min((m, k) for m, k in marks if m > t and not same_time(m, t))
         if mark <= t + h + self.hmin:
             return mark, kind
@@ -213,7 +256,7 @@ class Controlled:
 
     # ---- one step ------------------------------------------------------------------------
     def advance(self, t: float) -> tuple[float, bool]:
-        sampled = self._fixed_due(t)
+        sampled = not self.trailing and self._fixed_due(t)
         if sampled and self.after_sample is not None:
             self.h = self.after_sample
         t_next, kind = self._landing(t)
@@ -224,9 +267,16 @@ class Controlled:
                 kind = None
         else:
             predicted = self._predicted(t_next)
-            new = self._step(t, t_next, commit=True)
-            err = self._err(np.asarray(new)[self.real], predicted)
+            new = np.asarray(self._step(t, t_next, commit=True))[self.real]
+            if self.extra:
+                order = 0.0 if self.s.extrapolation == "zoh" else 1.0
+                predicted = np.concatenate([predicted, self.x_value + order * self.x_slope * (
+                    t_next - self.x_when)])
+                new = np.concatenate([new, self._read_extra()])
+            err = self._err(new, predicted)
             self.trace.append((t, t_next - t, err, True))
+        if self.extra:
+            self._commit_extra(self._read_extra(), t_next)
         h = t_next - t
         self.accepted += 1
         self.smallest, self.largest = min(self.smallest, h), max(self.largest, h)
@@ -236,6 +286,8 @@ class Controlled:
         self.h = min(max(proposal, self.hmin), self.hmax)
         if sampled:
             self.after_sample = self.h
+        if self.trailing:
+            self._fixed_behind(t_next)
         self.next_events = {n: get() for n, get in self.events.items()}
         row = self.interval is None or same_time(t_next, self.stop)
         while self.interval is not None and (
@@ -251,30 +303,54 @@ class Controlled:
         return t_next, row
 
     def _err(self, a: np.ndarray, b: np.ndarray) -> float:
+        """The weighted RMS over the connected Real outputs, then (error_outputs "all")
+        the unconnected ones."""
         span = None
         if self.s.error_scale == "range":  # the sources' range so far (the indicator's)
             ind = self.m.indicator
             span = np.maximum(ind.high[self.real] - ind.low[self.real], 0.0)
+            if self.extra:
+                span = np.concatenate([span, np.maximum(self.x_high - self.x_low, 0.0)])
         return weighted_rms(a, b, self.s.atol, self.s.rtol, span)
+
+    def _with_extra(self, values: list) -> np.ndarray:
+        out = np.asarray(values)[self.real]
+        return np.concatenate([out, self._read_extra()]) if self.extra else out
 
     def _fixed_due(self, t: float) -> bool:
         """Step the fixed-period instances whose sample instant is t, once each; whether
-        any was."""
+        any was. Jacobi among them: all their outputs at t are read (made consistent along
+        their direct feedthrough, the other sources by the rule at t) before any steps, so
+        none sees another's output a sample late (the APM and the boom, a stiff pair,
+        diverged so)."""
         m = self.m
-        due = False
-        for name, period in self.fixed.items():
-            if not same_time(t, self.sample_time(name, self.ticks[name])):
-                continue
-            ports = m.ports[name]
-            for reader in ports.readers:
-                m._sample(reader.idx, reader.get(), t)
-            self._write_inputs(name, t + 0.5 * period, None, set())
-            m.do_step(name, m.system.instances[name].calls.do_step, t, period)
+        due = {n for n in self.fixed if same_time(t, self.sample_time(n, self.ticks[n]))}
+        if not due:
+            return False
+        at_t = [c + o * k * (t - w) for c, o, k, w in zip(
+            m._current, m._rule_order, m._slope, m._when, strict=True)]
+        at_t = m.propagate(at_t, due)
+        idx = [i for i, c in enumerate(m.connections) if c.source in due]
+        m._sample(idx, [at_t[i] for i in idx], t)
+        for name in (n for n in self.fixed if n in due):
+            self._write_inputs(name, t + 0.5 * self.fixed[name], None, set())
+            m.do_step(name, m.system.instances[name].calls.do_step, t, self.fixed[name])
             self.ticks[name] += 1
-            due = True
             if name in self.events:
                 self.next_events[name] = self.events[name]()
-        return due
+        return True
+
+    def _fixed_behind(self, t_end: float) -> None:
+        """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
+        time: every sample before it), in time order."""
+        last = same_time(t_end, self.stop)
+        while True:
+            s, name = min((self.sample_time(n, k), n) for n, k in self.ticks.items())
+            end = s + self.fixed[name]
+            if not (end < t_end or same_time(end, t_end)
+                    or (last and s < t_end and not same_time(s, t_end))):
+                return
+            self._fixed_due(s)
 
     def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
         """An instance's inputs for a step whose midpoint is t_mid, by the master's rules."""
@@ -331,11 +407,11 @@ class Controlled:
         scale = 2.0 ** self.p - 1.0
         try:
             while True:
-                full = np.asarray(self._step(t, t_next, commit=False))[self.real]
+                full = self._with_extra(self._step(t, t_next, commit=False))
                 self._restore(states, history)
                 middle = t + 0.5 * (t_next - t)
                 self._step(t, middle, commit=True)
-                half = np.asarray(self._step(middle, t_next, commit=True))[self.real]
+                half = self._with_extra(self._step(middle, t_next, commit=True))
                 err = self._err(full, half) / scale
                 h = t_next - t
                 self.trace.append((t, h, err, err <= 1.0 or h <= self.hmin * (1 + 1e-12)))

@@ -1,0 +1,251 @@
+"""Step control on the mission (orchestration/mission.ssd) and the deployment
+(orchestration/deployment.ssd), fixed steps against the controlled master, one run, side
+by side.
+
+**The window** (tests/test_mission.py's): 40 s from a tether of 249 m (a join at 5.88 s,
+the first insertion at 6.46 s), sensor noise off. The coupling error is the largest
+|pitch pointing error - the monolithic reference's| over the 0.2 s rows, relative to the
+reference's peak (today's fixed-step run: 3.06 %). Under step control the eight pointing
+loop instances keep their 0.02 s sample period (`sampled`): they feed nothing back into
+the tether and the ACS, so they trail the adaptive part (docs/master.md), each stepped
+once per sample. Per run: doSteps per FMU, wall (the run loop, the master's
+`wall_time_s`), whether every law event (joins, insertions) in the window is a
+communication point to 1e-12 relative, and the APEs' doSteps against their sample
+instants.
+
+**The full mission** (`--full SECONDS`, 21 600 s for all of it): the fixed run (C
+executor) and the chosen controlled setting, over that stretch, doSteps and wall.
+
+**The deployment** (`--deployment SECONDS`): the tether alone, zoh torque-free; fixed
+0.5 s (today's) and finer, against step control; the error of the tension and the
+in-plane angle against a converged fixed run (0.03125 s) on the 0.5 s rows.
+
+Writes benchmarks/results/mission_step_control.json.
+
+    python benchmarks/mission_step_control.py [--full 21600] [--deployment 3600]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+LOOPS = [f"{axis}_{part}" for axis in ("roll", "pitch")
+         for part in ("sensor", "ape", "apm", "boom")]
+APES = ("roll_ape", "pitch_ape")
+# rtol of each signal's range so far (error_scale "range"); atol 1e-9 (rad, rad/s, N m)
+WINDOW_SETTINGS = {
+    "fixed (today's)": {},
+    "fixed, Python loop": {"native": False},
+} | {f"{mode} rtol {rtol:g}": {"step_control": mode, "rtol": rtol, "error_scale": "range"}
+      for mode, rtols in (("indicator", (1e-1, 3e-2, 1e-2, 3e-3)), ("richardson", (1e-1, 1e-3)))
+      for rtol in rtols}
+CHOSEN = "indicator rtol 0.1"  # the window's nearest to fixed's 3.06 % (docs/master.md)
+
+
+def scenario_with(path: Path, **control):
+    from cosim.ssp import read_ssd
+
+    scenario = read_ssd(path)
+    if control.get("step_control"):
+        scenario.step_control = control["step_control"]
+        scenario.rtol, scenario.atol = control["rtol"], control.get("atol", 1e-9)
+        scenario.sampled = list(control.get("sampled", LOOPS))
+        scenario.error_scale = control.get("error_scale", "value")
+        scenario.error_outputs = control.get("error_outputs", "connected")
+    return scenario
+
+
+def run(scenario, stop: float, overrides: dict, native: bool = True) -> tuple[dict, dict]:
+    """runner.run, with the choice of the C executor (fixed steps)."""
+    from cosim.master import Master
+    from cosim.scenarios import runner
+
+    _, system, master, stop = runner.prepare(scenario, stop, overrides)
+    try:
+        if not native:
+            master = Master(system, replace(master.settings, native=False))
+        return master.run(stop, scenario.outputs, scenario.output_interval,
+                          scenario.start_time)
+    finally:
+        system.free()
+
+
+def do_steps(scenario, meta: dict, stop: float) -> dict[str, int]:
+    """Per FMU. Fixed steps (the C executor counts none): every instance takes its
+    substeps in every piece of every macro step, and a step split at k events has k + 1
+    pieces (step_control.FixedSteps)."""
+    control = meta.get("step_control")
+    if control is not None:
+        return {n: c["doStep"] for n, c in control["calls"].items()}
+    pieces = round(stop / scenario.macro_step) + len(meta.get("events_landed", []))
+    return {n: pieces * k for n, k in scenario.substeps().items()}
+
+
+def landings(meta: dict, events: list[float]) -> dict:
+    """Whether every law event is a communication point to 1e-12 relative."""
+    landed = (meta.get("step_control") or meta).get("events_landed", [])
+    missed = [e for e in events if not any(abs(t - e) <= 1e-12 * e for t in landed)]
+    return {"events": len(events), "landed": len(events) - len(missed), "missed": missed}
+
+
+def window_study(settings: dict[str, dict]) -> dict:
+    from test_mission import QUIET, START_LENGTH, WINDOW, law_events_until, monolithic
+
+    from cosim.tether import TetherParameters
+
+    path = ROOT / "orchestration" / "mission.ssd"
+    overrides = {"tether": {"initial_length": START_LENGTH}, "roll_sensor": QUIET,
+                 "pitch_sensor": QUIET}
+    events = law_events_until(TetherParameters(alpha=0.7, initial_length=START_LENGTH),
+                              WINDOW)
+    samples = round(WINDOW / 0.02)
+    out, reference = {}, None
+    for label, control in settings.items():
+        scenario = scenario_with(path, **control)
+        started = time.perf_counter()
+        columns, meta = run(scenario, WINDOW, overrides, control.get("native", True))
+        total = time.perf_counter() - started
+        if reference is None:
+            reference = (columns["time"], monolithic(columns["time"]))
+        assert np.array_equal(columns["time"], reference[0]), label  # the same 0.2 s rows
+        theirs = reference[1]["pitch"]
+        error = np.max(np.abs(columns["pitch_sensor.pointing_error"] - theirs))
+        calls = do_steps(scenario, meta, WINDOW)
+        control_meta = meta.get("step_control") or {}
+        out[label] = {
+            "coupling_error_of_peak": float(error / np.max(np.abs(theirs))),
+            "doStep": calls, "wall_loop_s": meta["wall_time_s"], "wall_total_s": total,
+            "accepted": control_meta.get("accepted_steps"),
+            "rejected": control_meta.get("rejected_steps"),
+            "smallest_step": control_meta.get("smallest_step"),
+            "largest_step": control_meta.get("largest_step"),
+            "law_events": landings(meta, events),
+            "ape_doSteps_over_samples": {a: calls[a] / samples for a in APES}}
+    return out
+
+
+def full_study(stop: float) -> dict:
+    from test_mission import law_events_until
+
+    from cosim.tether import TetherParameters
+
+    path = ROOT / "orchestration" / "mission.ssd"
+    events = law_events_until(TetherParameters(alpha=0.7), stop)
+    out = {}
+    for label in ("fixed (today's)", CHOSEN):
+        control = WINDOW_SETTINGS[label]
+        scenario = scenario_with(path, **control)
+        started = time.perf_counter()
+        columns, meta = run(scenario, stop, {})
+        calls = do_steps(scenario, meta, stop)
+        out[label] = {"doStep": calls, "wall_loop_s": meta["wall_time_s"],
+                      "wall_total_s": time.perf_counter() - started,
+                      "law_events": landings(meta, events),
+                      "ape_doSteps_over_samples": {a: calls[a] / round(stop / 0.02)
+                                                   for a in APES},
+                      "peak_pitch_deg": math.degrees(float(np.max(np.abs(
+                          columns["tether.att_pitch"]))))}
+        control_meta = meta.get("step_control")
+        if control_meta:
+            out[label] |= {k: control_meta[k] for k in (
+                "accepted_steps", "rejected_steps", "smallest_step", "largest_step")}
+    return out
+
+
+def deployment_study(stop: float) -> dict:
+    """The tether alone: the error of tension and in-plane angle on the 0.5 s rows against
+    a fixed run at 0.03125 s, relative to each one's range."""
+    path = ROOT / "orchestration" / "deployment.ssd"
+    cases = {"fixed 0.5 s (today's)": ("fixed", 0.5), "fixed 0.125 s": ("fixed", 0.125),
+             "fixed 0.03125 s (converged)": ("fixed", 0.03125),
+             "richardson rtol 1e-3": ("richardson", 1e-3),
+             "indicator rtol 1e-3": ("indicator", 1e-3)}
+    runs = {}
+    for label, (kind, value) in cases.items():
+        scenario = scenario_with(path)
+        if kind == "fixed":
+            scenario.base_step = value
+        else:
+            # the tether alone has no connection: the norm is over all its Real outputs
+            scenario.step_control, scenario.rtol, scenario.atol = kind, value, 1e-9
+            scenario.error_outputs, scenario.error_scale = "all", "range"
+        started = time.perf_counter()
+        columns, meta = run(scenario, stop, {})
+        runs[label] = (columns, meta, time.perf_counter() - started,
+                       do_steps(scenario, meta, stop)["tether"])
+    converged = runs["fixed 0.03125 s (converged)"][0]
+    out = {}
+    for label, (columns, meta, wall, calls) in runs.items():
+        assert np.allclose(columns["time"], converged["time"], rtol=0, atol=1e-9), label
+        errors = {}
+        for name in ("tether.tension", "tether.in_plane_angle"):
+            ref = converged[name]
+            errors[name] = float(np.max(np.abs(columns[name] - ref)) / np.ptp(ref))
+        control = meta.get("step_control") or {}
+        out[label] = {"doStep": calls, "wall_loop_s": meta["wall_time_s"],
+                      "wall_total_s": wall, "error_of_range": errors,
+                      "accepted": control.get("accepted_steps"),
+                      "rejected": control.get("rejected_steps")}
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", type=float, default=None,
+                        help="also the mission from t = 0 over this many seconds")
+    parser.add_argument("--deployment", type=float, default=None,
+                        help="also the deployment over this many seconds")
+    parser.add_argument("--skip-window", action="store_true")
+    args = parser.parse_args()
+    record: dict = {}
+    if not args.skip_window:
+        record["window"] = window_study(WINDOW_SETTINGS)
+        print("\n| window, 40 s | coupling error (of peak) | doSteps tether | acs | each loop "
+              "FMU | APE / samples | law events landed | wall loop (s) | wall total (s) |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for label, r in record["window"].items():
+            c = r["doStep"]
+            print(f"| {label} | {100 * r['coupling_error_of_peak']:.2f} % | {c['tether']} | "
+                  f"{c['acs']} | {c['pitch_apm']} | {c['pitch_ape']} / 2000 | "
+                  f"{r['law_events']['landed']} of {r['law_events']['events']} | "
+                  f"{r['wall_loop_s']:.2f} | {r['wall_total_s']:.2f} |")
+    if args.full:
+        record["full"] = full_study(args.full)
+        print(f"\n| mission, {args.full:g} s | doSteps tether | acs | each loop FMU | APE / "
+              "samples | law events landed | wall loop (s) |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+        for label, r in record["full"].items():
+            c = r["doStep"]
+            print(f"| {label} | {c['tether']} | {c['acs']} | {c['pitch_apm']} | "
+                  f"{r['ape_doSteps_over_samples']['pitch_ape']:.4f} | "
+                  f"{r['law_events']['landed']} of {r['law_events']['events']} | "
+                  f"{r['wall_loop_s']:.1f} |")
+    if args.deployment:
+        record["deployment"] = deployment_study(args.deployment)
+        print(f"\n| deployment, {args.deployment:g} s | doSteps | accepted / rejected | "
+              "tension error (of range) | in-plane angle error | wall loop (s) |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for label, r in record["deployment"].items():
+            e = r["error_of_range"]
+            ar = f"{r['accepted']} / {r['rejected']}" if r["accepted"] is not None else ""
+            print(f"| {label} | {r['doStep']} | {ar} | {e['tether.tension']:.3g} | "
+                  f"{e['tether.in_plane_angle']:.3g} | {r['wall_loop_s']:.2f} |")
+    results = ROOT / "benchmarks" / "results"
+    results.mkdir(parents=True, exist_ok=True)
+    (results / "mission_step_control.json").write_text(json.dumps(record, indent=2))
+    print(f"\nwrote {results / 'mission_step_control.json'}")
+
+
+if __name__ == "__main__":
+    main()
