@@ -1,14 +1,18 @@
 """Step control on the split two-mass oscillator (tests/test_master.py's system, 4 s):
 the true global error against the number of doStep calls, fixed steps against step
-doubling (`richardson`) at tolerances 1e-3 .. 1e-6 and the indicator (`indicator`) at
-1e-1 .. 1e-3; and the
+doubling (`richardson`) at tolerances 1e-3 .. 1e-8 with the error norm over the connected
+outputs (the positions), at 1e-3 .. 1e-5 with it over all Real outputs (`error_outputs
+"all"`: the velocities too), and the indicator (`indicator`) at 1e-1 .. 1e-3; and the
 indicator's own cost on benchmarks/master_overhead.py's setup.
 
 - Global error: the largest |x1 - exact| over every communication point (no output
   interval: a row per step), exact from the monolithic matrix exponential.
 - Cost: doStep calls of both FMUs (step doubling: three per accepted or rejected step).
 - Tolerances: rtol = tol, atol = 0.1 m x tol (the amplitude is 0.1 m). Jacobi, zoh.
-- Slopes: log error against log doStep calls, fitted per method.
+- Slopes: log error against log doStep calls, fitted per method, and between each pair of
+  neighbouring tolerances (the local slope: does it tend to -1?).
+- Matched error: the doStep calls fixed steps would need for each adaptive run's error,
+  from the fixed runs' error x calls (constant to 1 %: first order), and the ratio.
 - Indicator overhead: master_overhead's `ours` (the C executor, trivial FMU, 1 and 10
   instances) in this tree against the same in `--baseline-src` (a tree without the
   indicator), alternating subprocesses, medians.
@@ -35,7 +39,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 FIXED_STEPS = [0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125]
-TOLERANCES = {"richardson": [1e-3, 1e-4, 1e-5, 1e-6],
+METHODS = ("fixed", "richardson", "richardson, all outputs", "indicator")
+TOLERANCES = {"richardson": [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8],
+              # the velocities in the norm: their local error is O(h^2), so h ~ tol^(1/2)
+              "richardson, all outputs": [1e-3, 1e-4, 1e-5],
               # its err is O(h) for zoh: h grows as tol, 1e-4 already takes ~45 000 steps
               "indicator": [1e-1, 3e-2, 1e-2, 3e-3, 1e-3]}
 
@@ -64,10 +71,17 @@ def oscillator_study() -> dict:
         fmu = build("CoupledMass", Path(tmp), spec=FmuSpec("coupled_mass.py", (), (
             "numpy", "scipy")), script_dir=ROOT / "tests" / "fmus")
         out = {"fixed": [{"H": h} | oscillator_point(fmu, macro_step=h) for h in FIXED_STEPS]}
-        for control in ("richardson", "indicator"):
-            out[control] = [{"tol": tol} | oscillator_point(
-                fmu, macro_step=0.01, step_control=control, rtol=tol, atol=0.1 * tol)
-                for tol in TOLERANCES[control]]
+        for key in METHODS[1:]:
+            control, _, norm = key.partition(", ")
+            outputs = "all" if norm else "connected"
+            out[key] = [{"tol": tol} | oscillator_point(
+                fmu, macro_step=0.01, step_control=control, rtol=tol, atol=0.1 * tol,
+                error_outputs=outputs) for tol in TOLERANCES[key]]
+    fixed_cost = float(np.median([r["error"] * r["doStep"] for r in out["fixed"]]))
+    for key in METHODS[1:]:
+        for r in out[key]:
+            r["fixed_doStep_at_this_error"] = fixed_cost / r["error"]
+            r["cost_ratio"] = r["doStep"] / r["fixed_doStep_at_this_error"]
     return out
 
 
@@ -158,6 +172,10 @@ def slope(rows: list[dict]) -> float:
                             np.log([r["error"] for r in rows]), 1)[0])
 
 
+def local_slopes(rows: list[dict]) -> list[float]:
+    return [slope(rows[i:i + 2]) for i in range(len(rows) - 1)]
+
+
 def plot(study: dict, path: Path) -> None:
     import matplotlib
 
@@ -165,9 +183,11 @@ def plot(study: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for key, label, marker in (("fixed", "fixed step H = 0.04 .. 0.00125 s", "o"),
-                               ("richardson", "step doubling, tol 1e-3 .. 1e-6", "s"),
-                               ("indicator", "indicator, tol 1e-1 .. 1e-3", "^")):
+    for key, label, marker in (
+            ("fixed", "fixed step H = 0.04 .. 0.00125 s", "o"),
+            ("richardson", "step doubling, connected outputs, tol 1e-3 .. 1e-8", "s"),
+            ("richardson, all outputs", "step doubling, all outputs, tol 1e-3 .. 1e-5", "D"),
+            ("indicator", "indicator, tol 1e-1 .. 1e-3", "^")):
         rows = study[key]
         ax.loglog([r["doStep"] for r in rows], [r["error"] for r in rows], marker=marker,
                   label=f"{label} (slope {slope(rows):.2f})")
@@ -209,17 +229,21 @@ def main() -> None:
     results.mkdir(parents=True, exist_ok=True)
     plot(study, results / "step_control.png")
     print("\n| method | setting | doStep calls | accepted | rejected | global error (m) |"
-          " largest indicator (m) |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for key in ("fixed", "richardson", "indicator"):
+          " largest indicator (m) | calls / fixed's at that error |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for key in METHODS:
         for r in study[key]:
             setting = f"H = {r['H']:g} s" if key == "fixed" else f"tol {r['tol']:g}"
+            ratio = f"{r['cost_ratio']:.2f}" if "cost_ratio" in r else ""
             print(f"| {key} | {setting} | {r['doStep']} | {r['accepted']} | {r['rejected']} |"
-                  f" {r['error']:.3g} | {r['indicator_max']:.3g} |")
-    slopes = {key: slope(study[key]) for key in ("fixed", "richardson", "indicator")}
+                  f" {r['error']:.3g} | {r['indicator_max']:.3g} | {ratio} |")
+    slopes = {key: slope(study[key]) for key in METHODS}
+    local = {key: local_slopes(study[key]) for key in METHODS}
     print("\nslopes of log error / log doStep calls: "
           + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()))
-    record |= {"oscillator": study, "slopes": slopes}
+    for key, values in local.items():
+        print(f"  local, {key}: " + ", ".join(f"{v:.2f}" for v in values))
+    record |= {"oscillator": study, "slopes": slopes, "local_slopes": local}
     if args.baseline_src is not None:
         overhead = indicator_overhead(args.baseline_src, args.repeats)
         record["indicator_overhead"] = overhead

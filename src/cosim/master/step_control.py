@@ -10,8 +10,11 @@ stays t_k.
 **Step control** (`"richardson"`, `"indicator"`): the instances with a fixed sample period
 (`sample_periods`, a scenario's StepSizeHint) keep it: each is stepped once per sample,
 at t = start + k T (k an integer count, never an accumulated time), with its inputs at
-that instant; its outputs are read at its sample instants only. Every other instance is
-in the adaptive part, stepped together by one communication step h:
+that instant; its outputs are read at its sample instants only, all of those due at one
+instant before any of them steps. A fixed-period part that feeds nothing into the
+adaptive part trails it: its samples do not cut the adaptive steps, and after each
+accepted step it takes those the step covered. Every other instance is in the adaptive
+part, stepped together by one communication step h:
 - `richardson` (step doubling): from saved FMU states, one step of h, then (restored) two
   of h / 2; err = weighted RMS over the connected Real outputs of the adaptive part of
   (full - halves) / (2^p - 1) with atol, rtol (estimate.weighted_rms), p the coupling's
@@ -22,8 +25,10 @@ in the adaptive part, stepped together by one communication step h:
   the rule's prediction) gives err and the next h; nothing is retried.
 With iterative coupling each of those steps is an iterated step of the adaptive part.
 The weights' rtol is relative to the values, or (error_scale "range") also to the range
-each source has produced so far. At a fixed-period instance's sample instant (its outputs
-jump) the step restarts at the step proposed after the previous sample's first step.
+each source has produced so far. error_outputs "all" adds the adaptive part's unconnected
+Real outputs to the norm (each with its own history and range). At a fixed-period
+instance's sample instant (its outputs jump) the step restarts at the step proposed after
+the previous sample's first step.
 
 A communication step never passes, and lands exactly on (the step ends at the value
 itself, no accumulated float): the stop time, the output instants start + j interval, the
