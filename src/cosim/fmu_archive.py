@@ -7,8 +7,8 @@ Refused, each with one line saying why: an empty file, a file that is not a zip 
 (a text file named .fmu), a member whose name is absolute, has a backslash or a drive
 letter, or climbs out with `..` (FMI 2.0 names members with forward slashes, relative to
 the archive's root), a symlink member, no modelDescription.xml, a model description that
-is not an FMI 2.0 co-simulation one (a Model-Exchange-only FMU: this master runs
-co-simulation), no `binaries/` folder, and (where the FMU is to be run here) no binary of
+is not an FMI 2.0 or 3.0 co-simulation one (a Model-Exchange-only FMU: this master
+runs co-simulation), no `binaries/` folder, and (where the FMU is to be run here) no binary of
 its model identifier for this platform.
 """
 
@@ -45,11 +45,12 @@ def one_line(error: BaseException) -> str:
     return lines[0].rstrip(":") + (f" (and {more} more line{'s' * (more > 1)})" if more else "")
 
 
-def check_fmu(path: str | Path, *, here: bool = True, versions: tuple[str, ...] = ("2.0",)):
+def check_fmu(path: str | Path, *, here: bool = True,
+              versions: tuple[str, ...] = ("2.0", "3.0")):
     """The FMU's model description if `path` is a usable co-simulation archive of one of
-    the FMI `versions` (the master hosts 2.0; `cosim info` and `validate` read 3.0 too),
-    else ArchiveError. `here`: it must have a binary for this platform (to be run or
-    validated here; `cosim pack` packs for other tools and asks only for binaries/)."""
+    the FMI `versions` (the master hosts 2.0 and 3.0), else ArchiveError. `here`: it
+    must have a binary for this platform (to be run or validated here; `cosim pack`
+    packs for other tools and asks only for binaries/)."""
     path = Path(path)
     if not path.is_file():
         raise ArchiveError(f"FMU not found: {path}")
@@ -77,9 +78,9 @@ def check_fmu(path: str | Path, *, here: bool = True, versions: tuple[str, ...] 
     except Exception as error:  # broken XML, not FMI 2.0's schema, ...
         raise ArchiveError(f"{path}: not an FMU ({one_line(error)})") from None
     if description.fmiVersion not in versions:
-        raise ArchiveError(f"{path}: FMI {description.fmiVersion}, not 2.0 (this master "
-                           "hosts FMI 2.0 co-simulation FMUs; `cosim info` and `cosim "
-                           "validate` read FMI 3.0 too)")
+        raise ArchiveError(f"{path}: FMI {description.fmiVersion}, not "
+                           f"{' or '.join(versions)} (this master hosts FMI 2.0 and 3.0 "
+                           "co-simulation FMUs)")
     if description.coSimulation is None:
         raise ArchiveError(f"{path}: a Model Exchange FMU without Co-Simulation (this master "
                            "hosts co-simulation FMUs)")

@@ -1,7 +1,10 @@
 /* The master's macro step in C: the same algorithm as Master._micro_steps (master.py),
  * run from a program the Python side compiles once (executor.py). It calls the FMUs'
- * fmi2 functions directly: no Python between calls, so the master's own cost per FMU
- * call is a few tens of nanoseconds instead of microseconds.
+ * fmi2 or fmi3 functions directly: no Python between calls, so the master's own cost per
+ * FMU call is a few tens of nanoseconds instead of microseconds. An FMI 3 instance
+ * (`fmi3`) is called with FMI 3.0's signatures: nValues after the values, fmi3Boolean a
+ * C bool, fmi3DoStep with its four outputs (early return is not allowed to the instances
+ * run here: the Python loop takes those).
  *
  * Values travel as one double per connection: `current` (the source's last value),
  * `when` (the time it was read) and `slope` (from the value before, for linear
@@ -24,6 +27,7 @@
  * cosim_read_row reads a run's recorded outputs: batches whose `connections` are the
  * row's columns, one call for the whole row.
  */
+#include <stdbool.h>
 #include <stddef.h>
 
 typedef int (*do_step_fn)(void *, double, double, int);
@@ -31,8 +35,16 @@ typedef int (*get_real_fn)(void *, const unsigned *, size_t, double *);
 typedef int (*set_real_fn)(void *, const unsigned *, size_t, const double *);
 typedef int (*get_int_fn)(void *, const unsigned *, size_t, int *);
 typedef int (*set_int_fn)(void *, const unsigned *, size_t, const int *);
+/* FMI 3.0 */
+typedef int (*do_step3_fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
+typedef int (*get_real3_fn)(void *, const unsigned *, size_t, double *, size_t);
+typedef int (*set_real3_fn)(void *, const unsigned *, size_t, const double *, size_t);
+typedef int (*get_int3_fn)(void *, const unsigned *, size_t, int *, size_t);
+typedef int (*set_int3_fn)(void *, const unsigned *, size_t, const int *, size_t);
+typedef int (*get_bool3_fn)(void *, const unsigned *, size_t, bool *, size_t);
+typedef int (*set_bool3_fn)(void *, const unsigned *, size_t, const bool *, size_t);
 
-enum { REAL = 0 };  /* 1 Integer, 2 Boolean: both C int in FMI 2.0 */
+enum { REAL = 0, INTEGER = 1, BOOLEAN = 2 };  /* both C int in FMI 2.0 */
 enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT };
 enum { MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE,
        PROP_READ, END };
@@ -43,6 +55,7 @@ typedef struct {
     void *get[3];  /* Real, Integer, Boolean */
     void *set[3];
     double h;
+    int fmi3;  /* its functions are FMI 3.0's */
 } Instance;
 
 typedef struct {
@@ -89,13 +102,27 @@ static void observe(const Executor *x, int i, double v, double t) {
     x->when[i] = t;
 }
 
+/* fmi3Boolean values go through int_buffer's bytes (a bool is one byte) */
+#define BOOLS(x) ((bool *)(x)->int_buffer)
+
 static int get_values(const Executor *x, const Batch *b, double *out) {
     const Instance *in = &x->instances[b->instance];
+    const size_t n = (size_t)b->count;
     int status, k;
-    if (b->kind == REAL)
-        return ((get_real_fn)in->get[REAL])(in->component, b->refs, (size_t)b->count, out);
-    status = ((get_int_fn)in->get[b->kind])(in->component, b->refs, (size_t)b->count,
-                                            x->int_buffer);
+    if (in->fmi3) {
+        if (b->kind == REAL)
+            return ((get_real3_fn)in->get[REAL])(in->component, b->refs, n, out, n);
+        if (b->kind == BOOLEAN) {
+            status = ((get_bool3_fn)in->get[BOOLEAN])(in->component, b->refs, n, BOOLS(x), n);
+            for (k = 0; k < b->count; k++) out[k] = BOOLS(x)[k] ? 1.0 : 0.0;
+            return status;
+        }
+        status = ((get_int3_fn)in->get[INTEGER])(in->component, b->refs, n, x->int_buffer, n);
+    } else {
+        if (b->kind == REAL)
+            return ((get_real_fn)in->get[REAL])(in->component, b->refs, n, out);
+        status = ((get_int_fn)in->get[b->kind])(in->component, b->refs, n, x->int_buffer);
+    }
     for (k = 0; k < b->count; k++) out[k] = (double)x->int_buffer[k];
     return status;
 }
@@ -128,11 +155,21 @@ static int write_values(const Executor *x, Batch *b) {
     if (!changed) return 0;
     for (k = 0; k < b->count; k++) b->last[k] = v[k];
     *b->written = 1;
+    const size_t n = (size_t)b->count;
+    if (in->fmi3) {
+        if (b->kind == REAL)
+            return ((set_real3_fn)in->set[REAL])(in->component, b->refs, n, v, n);
+        if (b->kind == BOOLEAN) {
+            for (k = 0; k < b->count; k++) BOOLS(x)[k] = v[k] != 0.0;
+            return ((set_bool3_fn)in->set[BOOLEAN])(in->component, b->refs, n, BOOLS(x), n);
+        }
+        for (k = 0; k < b->count; k++) x->int_buffer[k] = (int)v[k];
+        return ((set_int3_fn)in->set[INTEGER])(in->component, b->refs, n, x->int_buffer, n);
+    }
     if (b->kind == REAL)
-        return ((set_real_fn)in->set[REAL])(in->component, b->refs, (size_t)b->count, v);
+        return ((set_real_fn)in->set[REAL])(in->component, b->refs, n, v);
     for (k = 0; k < b->count; k++) x->int_buffer[k] = (int)v[k];
-    return ((set_int_fn)in->set[b->kind])(in->component, b->refs, (size_t)b->count,
-                                          x->int_buffer);
+    return ((set_int_fn)in->set[b->kind])(in->component, b->refs, n, x->int_buffer);
 }
 
 static int write_by_rules(const Executor *x, Batch *b, double t_mid) {
@@ -177,8 +214,18 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
             case WRITE: status = write_by_rules(x, &x->batches[arg], t_mid); break;
             case STEP: {
                 const Instance *in = &x->instances[arg];
-                status = ((do_step_fn)in->do_step)(in->component, tj, in->h,
-                                                   x->no_set_prior);
+                if (in->fmi3) {
+                    /* eventHandlingNeeded, terminateSimulation (with a discarded step,
+                       which fails here), earlyReturn (not allowed), lastSuccessfulTime */
+                    bool event, terminate, early;
+                    double last;
+                    status = ((do_step3_fn)in->do_step)(in->component, tj, in->h,
+                                                        x->no_set_prior != 0, &event,
+                                                        &terminate, &early, &last);
+                } else {
+                    status = ((do_step_fn)in->do_step)(in->component, tj, in->h,
+                                                       x->no_set_prior);
+                }
                 break;
             }
             case READ_FRESH: status = read_into(x, &x->batches[arg], x->fresh); break;

@@ -2,11 +2,13 @@
 
 `NativeExecutor.create(master)` turns the micro-step plan of a Master (which instance
 steps when, each input's rule, the propagation order) into executor.c's program, and
-hands it the FMUs' fmi2 functions from FMPy's table. The Python loop
+hands it the FMUs' fmi2 or fmi3 functions from FMPy's table (each instance says which
+standard: their signatures differ). The Python loop
 (Master._micro_steps) stays the reference: both give the same numbers (a test checks).
 
-Without a C compiler, or for FMUs FMPy did not load through its function table, there is
-no executor and the master runs its Python loop.
+Without a C compiler, for FMUs FMPy did not load through its function table, or with an
+FMI 3 instance that may return early (the master then rolls back: Master.advance_fixed),
+there is no executor and the master runs its Python loop.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as execu
 
 class _Instance(ctypes.Structure):
     _fields_ = [("component", c_void_p), ("do_step", c_void_p), ("get", c_void_p * 3),
-                ("set", c_void_p * 3), ("h", c_double)]
+                ("set", c_void_p * 3), ("h", c_double), ("fmi3", c_int)]
 
 
 class _Batch(ctypes.Structure):
@@ -107,11 +109,12 @@ class NativeExecutor:
             calls = master.system.instances[name].calls
             entry = self.instances[k]
             entry.component = calls.slave.component
-            entry.do_step = calls.address("fmi2DoStep")
+            entry.do_step = calls.address(calls.do_step_name)
             for code, kind in enumerate(RawCalls.KINDS):
-                entry.get[code] = calls.address(f"fmi2Get{kind}")
-                entry.set[code] = calls.address(f"fmi2Set{kind}")
+                entry.get[code] = calls.address(calls.function("Get", kind))
+                entry.set[code] = calls.address(calls.function("Set", kind))
             entry.h = step_of[name]
+            entry.fmi3 = int(calls.version == 3)
 
         batches: list[_Batch] = []
         self._batch_kinds: list[str] = []
@@ -206,7 +209,8 @@ class NativeExecutor:
     def create(cls, master: Master) -> NativeExecutor | None:
         """The executor for this master, or None when its Python loop must run."""
         if master.settings.iterative or master.settings.step_control != "none" or not all(
-                inst.calls.raw for inst in master.system.instances.values()):
+                inst.calls.raw and not inst.calls.returns_early
+                for inst in master.system.instances.values()):
             return None
         lib = library()
         return None if lib is None else cls(master, lib)
@@ -225,8 +229,9 @@ class NativeExecutor:
         def read() -> list[float]:
             status = read_row(state, batches, count, row, at)
             if status:
-                self._calls[batches[failed.value].instance].failed(status)
-                raise FMICallException(function=f"fmi2Get{groups[failed.value][1]}",
+                calls = self._calls[batches[failed.value].instance]
+                calls.failed(status)
+                raise FMICallException(function=calls.function("Get", groups[failed.value][1]),
                                        status=status)
             return row[:size]
         return read
@@ -253,9 +258,9 @@ class NativeExecutor:
         if status:
             op, arg = self.program[self._failed.value]
             # the failing instance's state machine must know (what it may still be called)
-            self._calls[arg if op == STEP else self.batches[arg].instance].failed(status)
-            function = ("fmi2DoStep" if op == STEP else
-                        f"fmi2{'Set' if op in (WRITE, PROP_WRITE) else 'Get'}"
-                        f"{self._batch_kinds[arg]}")
+            calls = self._calls[arg if op == STEP else self.batches[arg].instance]
+            calls.failed(status)
+            function = (calls.do_step_name if op == STEP else calls.function(
+                "Set" if op in (WRITE, PROP_WRITE) else "Get", self._batch_kinds[arg]))
             raise FMICallException(function=function, status=status)
         return self.current[:self.state.connection_count].tolist()

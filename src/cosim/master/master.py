@@ -25,8 +25,14 @@ feedthrough order (`propagate`). An input batch whose values have not changed si
 was last written is not written again.
 
 The plan of a macro step (who steps when, each input's rule) is made once. The steps run
-in C (executor.py, executor.c), calling the FMUs' fmi2 functions directly; the Python loop
-here is the reference, and the fallback without a C compiler, and with iterative coupling.
+in C (executor.py, executor.c), calling the FMUs' fmi2 or fmi3 functions directly; the
+Python loop here is the reference, and the fallback without a C compiler, with iterative
+coupling, and with an FMI 3 instance that may return early.
+
+**Early return** (FMI 3.0, an instance instantiated with earlyReturnAllowed): a fixed step
+is taken from saved FMU states; when an instance returns early at e (lastSuccessfulTime),
+every instance is restored and the step is cut at e, as at an announced event (the same
+pieces: [t, e], then the rest), so e is a communication point of every instance.
 
 Every run keeps the coupling-error indicator (estimate.py): at each new source value, its
 distance to what the input's rule (hold, line) predicted. How a run advances, fixed macro
@@ -45,7 +51,7 @@ import numpy as np
 
 from cosim.master.estimate import Indicator
 from cosim.master.executor import NativeExecutor
-from cosim.master.instance import RawCalls, explained
+from cosim.master.instance import EarlyReturn, RawCalls, explained
 from cosim.master.step_control import Controlled, FixedSteps, refusals
 from cosim.master.system import System, feedthrough_inputs
 
@@ -270,13 +276,15 @@ class Master:
                 raise ValueError("iterative coupling needs fmi2Get/SetFMUstate, which "
                                  f"{', '.join(unable)} cannot do")
         self.connections = system.connections
-        refused = refusals(self)
+        refused = refusals(self) + self._early_return_refusals()
         if refused:
             raise ValueError("; ".join(refused))
-        # fmi2DoStep's noSetFMUStatePriorToCurrentPoint: true only if no state from before
+        # doStep's noSetFMUStatePriorToCurrentPoint: true only if no state from before
         # the current point is ever restored; iterative coupling restores the macro step's
-        # start after each pass, step doubling its step's
-        self.no_set_prior = not (settings.iterative or settings.step_control == "richardson")
+        # start after each pass, step doubling its step's, an early return its piece's
+        self.no_set_prior = not (settings.iterative or settings.step_control == "richardson"
+                                 or self.early)
+        self.early_returns: list[float] = []  # where a step ended early (FMI 3)
         self.rank = {name: i for i, name in enumerate(system.order)}
         self.discrete = np.array([system.instances[c.source].variable(c.output).variability
                                   in ("discrete", "fixed", "constant")
@@ -305,6 +313,29 @@ class Master:
         self.unconverged_steps = 0
         self.calls = {n: {"doStep": 0, "getFMUstate": 0, "setFMUstate": 0}
                       for n in system.instances}
+
+    @property
+    def early(self) -> list[str]:
+        """The instances that may return early from fmi3DoStep (earlyReturnAllowed)."""
+        return [n for n, i in self.system.instances.items() if i.calls.returns_early]
+
+    def _early_return_refusals(self) -> list[str]:
+        """An early return is taken by rolling every instance back to the piece's start
+        (advance_fixed): fixed steps only, and every instance must get and set its state."""
+        early = self.early
+        if not early:
+            return []
+        if self.settings.step_control != "none":
+            return [f"{', '.join(early)} may return early from fmi3DoStep, which step control "
+                    f"'{self.settings.step_control}' does not take (instantiate with "
+                    "early_return=False: the FMU then steps as without events)"]
+        unable = [n for n, i in self.system.instances.items()
+                  if not i.description.coSimulation.canGetAndSetFMUstate]
+        if unable:
+            return [f"{', '.join(early)} may return early from fmi3DoStep, and the master "
+                    f"then rolls every instance back, which {', '.join(unable)} cannot do "
+                    "(canGetAndSetFMUState false)"]
+        return []
 
     def _micro_step_plan(self, j: int) -> _MicroStep:
         s = self.settings
@@ -550,6 +581,7 @@ class Master:
             self.check_run(stop_time, record, None, start_time, grid=False)
             stepper = Controlled(self, start_time, stop_time, output_interval)
         self.stepper = stepper  # the last run's (its trace, its counts)
+        self.early_returns = []
         read = self._recorder(record)
         for ports in self.ports.values():
             ports.forget()
@@ -610,14 +642,52 @@ class Master:
                     "connections": names,
                     "order": self.system.order,
                     "coupling_error": self.indicator.summary(names)} | stepper.metadata()
+        if self.early:
+            metadata["early_returns"] = list(self.early_returns)
         if failure is not None:
             raise RunFailedError(failure, columns, metadata)
         return columns, metadata
 
     def advance_fixed(self, t: float, H: float) -> None:
-        """One macro step (or part of one, cut at an event) of a fixed-step run."""
+        """One macro step (or part of one, cut at an event) of a fixed-step run. With an
+        instance that may return early (FMI 3.0): the step from saved FMU states; if one
+        returns early at e (lastSuccessfulTime), every instance is restored and the step
+        is cut there, as at an announced event: [t, e] (itself cut again should another
+        return earlier still), then [e, t + H]."""
+        if not self.early:
+            self._advance(t, H)
+            return
+        end, h, whole = t + H, H, True
+        while True:
+            saved = ({n: self.get_state(n) for n in self.system.instances}, self.history(),
+                     self._at_t, self._before)
+            try:
+                self._advance(t, h)
+            except EarlyReturn as early:
+                self._roll_back(saved)
+                h, whole = early.time - t, False  # strictly inside: RawCalls checked
+                continue
+            finally:
+                unusable = self.system.unusable()
+                for n, state in saved[0].items():
+                    if n not in unusable:
+                        self.system.instances[n].slave.freeFMUstate(state)
+            if whole:
+                return
+            t += h
+            self.early_returns.append(t)
+            h, whole = end - t, True
+
+    def _advance(self, t: float, H: float) -> None:
         new = self.step(t, self._at_t, self._before, H)
         self._before, self._at_t = self._at_t, new
+
+    def _roll_back(self, saved) -> None:
+        """Every instance and the coupled values' history as they were (advance_fixed)."""
+        states, history, self._at_t, self._before = saved
+        for n, state in states.items():
+            self.set_state(n, state)
+        self.restore_history(history)
 
     def history(self):
         """The coupled values' history and the indicator, to restore after a rollback."""

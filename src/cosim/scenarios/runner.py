@@ -1,6 +1,6 @@
-"""Runs an SSP scenario with this project's master: loads the FMUs, checks every name,
-parameter and setting before anything runs, and returns the recorded columns and the
-run's settings.
+"""Runs an SSP scenario with this project's master: loads the FMUs (FMI 2.0 or 3.0
+co-simulation, mixed as the scenario's components are), checks every name, parameter and
+setting before anything runs, and returns the recorded columns and the run's settings.
 
 A run that an FMU fails after its first macro step raises `RunFailedError`, which carries
 what was recorded up to the failure (the metadata say `failed`, with the time, the
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
-from cosim.master.instance import FmuInstance, model_description
+from cosim.master.instance import FmuInstance, kind, model_description
 from cosim.master.master import Master, MasterSettings, RunFailedError
 from cosim.master.system import Connection, System
 from cosim.ssp import Scenario, ScenarioError, read_ssd, typed_value
@@ -66,15 +66,15 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
         values = {}
         for param, value in comp.parameters.items():
             v = _settable(variables, name, param, "")
-            given = comp.kinds.get(param, v.type)
-            if given != v.type:
-                raise ScenarioError(f"{name}.{param} is an {v.type} variable, given as "
+            given = comp.kinds.get(param, kind(v))  # SSP's type names: FMI 2.0's
+            if given != kind(v):
+                raise ScenarioError(f"{name}.{param} is an {kind(v)} variable, given as "
                                     f"{given} in its parameter set")
             values[param] = value
         for param, value in overrides.get(name, {}).items():
             where = source(f"{name}.{param}")
             v = _settable(variables, name, param, f"{where}: ")
-            values[param] = typed_value(v.type, value, f"{where} {name}.{param}")
+            values[param] = typed_value(kind(v), value, f"{where} {name}.{param}")
         start_values[name] = values
     for element, variable in scenario.outputs:
         if element not in scenario.components:
@@ -87,11 +87,15 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
 
 
 def build_system(scenario: Scenario, overrides: Overrides | None = None) -> System:
+    """The scenario's instances, FMI 2.0 or 3.0 each, connected. An FMI 3 FMU that may
+    return early is allowed to with fixed steps (the master cuts the step there), not
+    under step control (which lands on its announced events instead)."""
     check_scenario(scenario, overrides)
     instances: dict[str, FmuInstance] = {}
+    early_return = scenario.step_control == "none"
     try:
         for name, comp in scenario.components.items():
-            instances[name] = FmuInstance(comp.source, name)
+            instances[name] = FmuInstance(comp.source, name, early_return=early_return)
         connections = [Connection(*c) for c in scenario.connections]
         return System(instances, connections)
     except (KeyError, ValueError) as error:

@@ -1,0 +1,348 @@
+"""The master on FMI 3.0 instances (issue 19): the scenarios on the FMI 3 twins
+(build/fmus/fmi3/NAME.fmu), alone and mixed with FMI 2.0 ones, give today's FMI 2 runs bit
+for bit (every recorded column), in the C executor and in the Python loop; `cosim pack`,
+`info` and `validate` take them; an FMI 3 doStep error is handled as an FMI 2 one; and
+early return (fmi3DoStep's earlyReturn, lastSuccessfulTime) cuts the step for every
+instance, as an announced event does.
+
+The FMI 3 twins do not return early (they declare mightReturnEarlyFromDoStep false), so
+the early-return path is exercised two ways: a real twin instantiated with
+earlyReturnAllowed (its declaration patched: it is then run in the Python loop, rolled
+back each step, and must still give the FMI 2 numbers), and one whose fmi3DoStep is
+wrapped to return early at a chosen instant (a fake: it steps the real FMU to that
+instant and reports earlyReturn there)."""
+
+from __future__ import annotations
+
+import copy
+import ctypes
+import shutil
+import subprocess
+import sys
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import FMU_DIR, ROOT, fmu_path
+
+from cosim.master import instance as instance_module
+from cosim.master.instance import ERROR, FmuCallError, FmuInstance
+from cosim.master.master import Master, MasterSettings, RunFailedError
+from cosim.master.system import System
+from cosim.scenarios import runner
+
+FMI3 = "fmi3"
+
+
+@pytest.fixture(scope="module")
+def scenarios(tmp_path_factory) -> Path:
+    """orchestration/ copied, its ../build/fmus the FMUs in use, and the FMI 3 variants:
+    NAME3.ssd every component on its FMI 3 twin, mission_mixed.ssd the tether only."""
+    fmu_path("TetherSpacecraft")
+    if not (FMU_DIR / FMI3 / "TetherSpacecraft.fmu").is_file():
+        pytest.fail(f"{FMU_DIR / FMI3} is missing the FMI 3 twins: run `make fmus`")
+    root = tmp_path_factory.mktemp("fmi3-scenarios")
+    shutil.copytree(ROOT / "orchestration", root / "orchestration")
+    (root / "build").mkdir()
+    (root / "build" / "fmus").symlink_to(FMU_DIR.resolve())
+    where = root / "orchestration"
+    for name in ("pointing", "deployment", "mission"):
+        text = (where / f"{name}.ssd").read_text()
+        assert text.count('source="../build/fmus/') >= 1
+        (where / f"{name}3.ssd").write_text(
+            text.replace('source="../build/fmus/', f'source="../build/fmus/{FMI3}/'))
+    text = (where / "mission.ssd").read_text()
+    (where / "mission_mixed.ssd").write_text(text.replace(
+        'source="../build/fmus/TetherSpacecraft.fmu"',
+        f'source="../build/fmus/{FMI3}/TetherSpacecraft.fmu"'))
+    return where
+
+
+def same_bits(a: dict, b: dict) -> None:
+    assert list(a) == list(b)
+    for name in a:
+        assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes(), name
+
+
+def versions(ssd: Path) -> dict[str, str]:
+    scenario = runner.read_ssd(ssd)
+    return {name: instance_module.model_description(str(c.source)).fmiVersion
+            for name, c in scenario.components.items()}
+
+
+# ---- the scenarios on FMI 3 FMUs: bit-identical ------------------------------------------
+@pytest.mark.parametrize("name, stop, overrides", [
+    ("pointing", 20.0, {}),
+    # the first insertion (250.1 m) comes 6.5 s in
+    ("deployment", 60.0, {"tether": {"initial_length": 249.0}}),
+])
+def test_a_scenario_on_fmi3_fmus_gives_its_fmi2_run_bit_for_bit(scenarios, name, stop,
+                                                                 overrides):
+    assert set(versions(scenarios / f"{name}3.ssd").values()) == {"3.0"}
+    assert set(versions(scenarios / f"{name}.ssd").values()) == {"2.0"}
+    two, meta2 = runner.run(scenarios / f"{name}.ssd", stop, overrides)
+    three, meta3 = runner.run(scenarios / f"{name}3.ssd", stop, overrides)
+    assert meta3["executor"] == meta2["executor"] == "C"  # fmi3 functions called from C
+    assert len(two["time"]) > 10
+    same_bits(two, three)
+    assert meta3.get("events_landed") == meta2.get("events_landed")
+    if name == "deployment":
+        assert two["tether.n_particles"][-1] > two["tether.n_particles"][0]  # inserted
+
+
+def test_the_python_loop_and_the_c_executor_agree_on_fmi3_instances(scenarios):
+    """Master._micro_steps calls the fmi3 functions through ctypes, executor.c directly:
+    the same numbers."""
+    runs = {}
+    for native in (True, False):
+        scenario, system, master, stop = runner.prepare(scenarios / "pointing3.ssd", 4.0)
+        try:
+            master = Master(system, replace(master.settings, native=native))
+            assert (master.executor is not None) == native
+            runs[native], _ = master.run(stop, scenario.outputs, scenario.output_interval)
+        finally:
+            system.free()
+    same_bits(runs[True], runs[False])
+
+
+def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
+    """Over its first insertion (the tether starting at 249 m: the insertion 6.5 s in,
+    an announced event the master cuts the step at) and 4 s beyond."""
+    mixed = versions(scenarios / "mission_mixed.ssd")
+    assert mixed.pop("tether") == "3.0" and set(mixed.values()) == {"2.0"}
+    overrides = {"tether": {"initial_length": 249.0}}
+    two, meta2 = runner.run(scenarios / "mission.ssd", 10.0, overrides)
+    three, meta3 = runner.run(scenarios / "mission_mixed.ssd", 10.0, overrides)
+    assert meta3["executor"] == "C"
+    inserted = two["time"][np.argmax(two["tether.n_particles"] > 1)]
+    assert 5.0 < inserted < 8.0
+    off_grid = [t for t in meta2["events_landed"] if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
+    assert len(off_grid) >= 1  # the insertion is a communication point
+    assert meta3["events_landed"] == meta2["events_landed"]
+    same_bits(two, three)
+
+
+# ---- pack, info, validate -----------------------------------------------------------------
+def cosim(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_a_pack_of_fmi3_and_mixed_scenarios_runs_as_the_scenario(scenarios, tmp_path):
+    for name in ("pointing3", "mission_mixed"):
+        archive = tmp_path / f"{name}.ssp"
+        packed = cosim("pack", str(scenarios / f"{name}.ssd"), "--output", str(archive))
+        assert packed.returncode == 0, packed.stderr
+        unpacked = tmp_path / name
+        with zipfile.ZipFile(archive) as files:
+            files.extractall(unpacked)
+        ssd = unpacked / "SystemStructure.ssd"
+        expected = versions(scenarios / f"{name}.ssd")
+        assert versions(ssd) == expected
+        stop = 1.0 if name == "mission_mixed" else 2.0
+        same_bits(runner.run(scenarios / f"{name}.ssd", stop)[0], runner.run(ssd, stop)[0])
+    # the packed FMI 3 FMU, as `cosim info` and `validate` see it; the unpacked scenario
+    fmu = next((tmp_path / "pointing3" / "resources").glob("BoomMode*.fmu"))
+    info = cosim("info", str(fmu))
+    assert info.returncode == 0 and "(FMI 3.0," in info.stdout.splitlines()[0], info.stderr
+    valid = cosim("validate", str(fmu), str(tmp_path / "pointing3" / "SystemStructure.ssd"))
+    assert valid.returncode == 0, (valid.stdout, valid.stderr)
+    lines = valid.stdout.strip().splitlines()
+    assert lines[0].split() == [fmu.name, "valid"]
+    assert lines[1].startswith("SystemStructure.ssd") and " valid (SSP 1.0" in lines[1], lines
+
+
+# ---- errors as FMI 2's ---------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def crashers(crasher_fmu, tmp_path_factory) -> dict[int, Path]:
+    from cosim.fmi.build import build_fmi3
+
+    return {2: crasher_fmu, 3: build_fmi3(crasher_fmu, tmp_path_factory.mktemp("crasher3"))}
+
+
+def failing_run(fmu: Path, terminated: list[str]):
+    """The crasher with value = fail_value: its doStep fails from 0.5 s on."""
+    inst = FmuInstance(fmu, "crasher")
+    original = inst.slave.terminate
+    inst.slave.terminate = lambda: (terminated.append(inst.version), original())[1]
+    system = System({"crasher": inst}, [])
+    try:
+        master = Master(system, MasterSettings(macro_step=0.1))
+        system.initialize({"crasher": {"value": -2.0}}, 0.0, 1.0)
+        with pytest.raises(RunFailedError) as failed:
+            master.run(1.0, [("crasher", "y")])
+        return failed.value, inst.status, master.executor is not None
+    finally:
+        system.free()
+
+
+def test_an_fmi3_dostep_error_is_handled_as_an_fmi2_one(crashers):
+    out, terminated = {}, []
+    for version, fmu in crashers.items():
+        assert instance_module.model_description(str(fmu)).fmiVersion == f"{version}.0"
+        out[version] = failing_run(fmu, terminated)
+    (two, status2, c2), (three, status3, c3) = out[2], out[3]
+    assert c2 and c3  # both failed inside the C executor
+    assert status2 == status3 == ERROR
+    assert terminated == []  # no terminate after an Error status
+    assert isinstance(three.error, FmuCallError) and three.error.instance == "crasher"
+    assert three.error.function == "fmi3DoStep" and two.error.function == "fmi2DoStep"
+    assert str(three) == str(two) and "\n" not in str(three)  # the FMU's one line
+    assert three.metadata["failed"] == two.metadata["failed"]
+    assert three.metadata["failed"]["time"] == pytest.approx(0.5)
+    same_bits(two.columns, three.columns)
+
+
+def test_an_fmi3_instance_refuses_like_its_fmi2_twin():
+    for path in (fmu_path("BoomMode"), FMU_DIR / FMI3 / "BoomMode.fmu"):
+        with FmuInstance(path, "boom") as inst:
+            inst.initialize()
+            with pytest.raises(FmuCallError) as wrong_time:
+                inst.step(0.5, 0.01)
+            assert str(wrong_time.value) == ("boom: doStep at t = 0.5 s, but the current "
+                                             "communication point is 0.0 s")
+            assert inst.status == ERROR
+
+
+# ---- early return ---------------------------------------------------------------------------
+def test_the_fmi3_twins_are_not_asked_for_early_return():
+    inst = FmuInstance(FMU_DIR / FMI3 / "TetherSpacecraft.fmu", "tether")
+    try:
+        assert inst.version == 3 and not inst.description.coSimulation.mightReturnEarlyFromDoStep
+        assert not inst.returns_early and not inst.calls.returns_early
+    finally:
+        inst.free()
+
+
+def declaring_early_return(monkeypatch, path: Path) -> None:
+    """The FMU's model description as if it declared mightReturnEarlyFromDoStep."""
+    description = copy.deepcopy(instance_module.model_description(str(path)))
+    description.coSimulation.mightReturnEarlyFromDoStep = True
+    real = instance_module.model_description
+    monkeypatch.setattr(instance_module, "model_description",
+                        lambda p: description if Path(p) == path else real(p))
+
+
+def test_early_return_allowed_when_declared_and_steps_not_ending_early_unchanged(
+        scenarios, monkeypatch):
+    """The tether twin instantiated with earlyReturnAllowed (it accepts it, and never
+    returns early): the master takes each step from saved states in its Python loop, and
+    the deployment gives the FMI 2 numbers bit for bit, insertion included."""
+    path = (FMU_DIR / FMI3 / "TetherSpacecraft.fmu").resolve()
+    declaring_early_return(monkeypatch, path)
+    given = []
+    real_instantiate = instance_module.FMU3SlaveWithStatus.instantiate_with
+    monkeypatch.setattr(instance_module.FMU3SlaveWithStatus, "instantiate_with",
+                        lambda self, env, log, early: (given.append(early),
+                                                       real_instantiate(self, env, log, early))[1])
+    overrides = {"tether": {"initial_length": 249.0}}
+    two, _ = runner.run(scenarios / "deployment.ssd", 20.0, overrides)
+    three, meta = runner.run(scenarios / "deployment3.ssd", 20.0, overrides)
+    assert given == [True]
+    assert meta["executor"] == "Python" and meta["early_returns"] == []
+    same_bits(two, three)
+    # under step control the FMU is instantiated without it (the stepper cannot take it)
+    given.clear()
+    scenario = replace(runner.read_ssd(scenarios / "deployment3.ssd"), step_control="indicator")
+    system = runner.build_system(scenario)
+    try:
+        assert given == [False] and not system.instances["tether"].returns_early
+    finally:
+        system.free()
+
+
+def returning_early_at(inst: FmuInstance, instant: float) -> list[tuple[float, float]]:
+    """Wrap inst's fmi3DoStep: a step holding `instant` steps the FMU only to it and says
+    so (earlyReturn, lastSuccessfulTime), as an FMU with an event there would. Returns the
+    list of the steps it was asked for (t, h)."""
+    calls = inst.calls
+    real, asked = calls._do_step, []
+
+    def do_step(component, t, h, no_set_prior, event, terminate, early, last):
+        asked.append((t, h))
+        if t < instant < t + h:
+            status = real(component, t, instant - t, no_set_prior, event, terminate, early,
+                          last)
+            ctypes.cast(early, ctypes.POINTER(ctypes.c_bool)).contents.value = True
+            ctypes.cast(last, ctypes.POINTER(ctypes.c_double)).contents.value = instant
+            return status
+        return real(component, t, h, no_set_prior, event, terminate, early, last)
+
+    calls._do_step = do_step
+    calls.returns_early = True  # as if instantiated with earlyReturnAllowed
+    return asked
+
+
+def prepared(scenarios: Path, name: str, stop: float):
+    """The scenario's system, initialised, and its master's settings."""
+    scenario, system, master, stop = runner.prepare(scenarios / f"{name}.ssd", stop)
+    return scenario, system, master.settings, stop
+
+
+def test_an_early_return_cuts_the_step_for_every_instance_as_an_event_would(scenarios):
+    """The pointing loop on FMI 3 twins, the boom returning early at 1.234 s (inside the
+    step 1.22..1.24 s): every instance is rolled back and steps to 1.234 s, then on; the
+    run equals the FMI 2 run whose step is cut there by hand, bit for bit."""
+    instant, stop = 1.234, 2.0
+    scenario, system, settings, stop = prepared(scenarios, "pointing", stop)
+    try:  # the reference: FMI 2, the step holding the instant cut there
+        reference = Master(system, settings)
+        whole = reference.advance_fixed
+
+        def cut(t: float, H: float) -> None:
+            if t < instant < t + H:
+                end = t + H
+                whole(t, instant - t)
+                t += instant - t
+                whole(t, end - t)
+            else:
+                whole(t, H)
+        reference.advance_fixed = cut
+        expected, _ = reference.run(stop, scenario.outputs, scenario.output_interval)
+    finally:
+        system.free()
+    scenario, system, settings, stop = prepared(scenarios, "pointing3", stop)
+    try:
+        asked = returning_early_at(system.instances["boom"], instant)
+        with pytest.raises(ValueError, match="boom may return early from fmi3DoStep, which "
+                                             "step control 'indicator' does not take"):
+            Master(system, replace(settings, step_control="indicator", substeps={}))
+        master = Master(system, settings)
+        assert master.executor is None and not master.no_set_prior
+        columns, metadata = master.run(stop, scenario.outputs, scenario.output_interval)
+    finally:
+        system.free()
+    assert len(metadata["early_returns"]) == 1
+    assert metadata["early_returns"][0] == pytest.approx(instant, rel=1e-12, abs=0)
+    # every instance was rolled back once, from the step's start
+    assert {n: c["setFMUstate"] for n, c in master.calls.items()} == dict.fromkeys(
+        master.calls, 1)
+    early = asked.index(next(a for a in asked if a[0] < instant < a[0] + a[1]))
+    t = asked[early][0]
+    assert t == pytest.approx(1.22, abs=1e-12)
+    assert asked[early + 1] == (t, instant - t)  # from the step's start again, to the instant
+    assert asked[early + 2][0] == t + (instant - t)  # and the piece after starts there
+    same_bits(expected, columns)
+
+
+def test_an_early_return_without_progress_is_an_fmi_error_in_one_line(scenarios):
+    scenario, system, settings, stop = prepared(scenarios, "pointing3", 0.1)
+    try:
+        calls = system.instances["ape"].calls
+        real = calls._do_step
+
+        def no_progress(component, t, h, no_set_prior, event, terminate, early, last):
+            status = real(component, t, h, no_set_prior, event, terminate, early, last)
+            ctypes.cast(early, ctypes.POINTER(ctypes.c_bool)).contents.value = True
+            ctypes.cast(last, ctypes.POINTER(ctypes.c_double)).contents.value = t
+            return status
+        calls._do_step, calls.returns_early = no_progress, True
+        master = Master(system, settings)
+        with pytest.raises(Exception, match=r"fmi3DoStep \(returned early at 0.0 s, not "
+                                            r"after the step's start 0.0 s\)") as error:
+            master.run(stop, scenario.outputs, scenario.output_interval)
+        assert "\n" not in str(error.value)
+    finally:
+        system.free()
