@@ -423,7 +423,7 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
 
 
 # ---- the command line reads FMI 3 archives ----------------------------------------------
-def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_refuses_them(tmp_path):
+def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_hosts_them(tmp_path):
     import sys
 
     fmu = FMU_DIR / "fmi3" / "BoomMode.fmu"
@@ -438,7 +438,7 @@ def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_refuses_them(tmp_pa
                            timeout=120)
     assert valid.returncode == 0 and valid.stdout.split() == ["BoomMode.fmu", "valid"], \
         (valid.stdout, valid.stderr)
-    scenario = tmp_path / "boom.ssd"  # the master hosts FMI 2.0: one line says so
+    scenario = tmp_path / "boom.ssd"  # the master hosts FMI 3.0 too (test_master_fmi3.py)
     text = (Path(__file__).parents[1] / "orchestration" / "pointing.ssd").read_text()
     scenario.write_text(text.replace('source="../build/fmus/BoomMode.fmu"',
                                      f'source="{fmu}"')
@@ -447,6 +447,5 @@ def test_cosim_info_and_validate_read_the_fmi3_twins_and_run_refuses_them(tmp_pa
                         .replace('source="../build/fmus/', f'source="{FMU_DIR}/'))
     run = subprocess.run([*cosim, "run", str(scenario), "--output", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
-    assert run.returncode == 2, (run.stdout, run.stderr)
-    lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and "FMI 3.0, not 2.0" in lines[0], run.stderr
+    assert run.returncode == 0, (run.stdout, run.stderr)
+    assert (tmp_path / "pointing.csv").is_file()

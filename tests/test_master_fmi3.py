@@ -346,3 +346,18 @@ def test_an_early_return_without_progress_is_an_fmi_error_in_one_line(scenarios)
         assert "\n" not in str(error.value)
     finally:
         system.free()
+
+
+def test_an_fmi3_fmu_refusing_to_instantiate_says_why_in_one_line(monkeypatch):
+    """A wrong instantiationToken: fmi3InstantiateCoSimulation returns NULL and logs why
+    (through the instance environment, FMI 3's only way to say whose message it is)."""
+    path = (FMU_DIR / FMI3 / "BoomMode.fmu").resolve()
+    description = copy.deepcopy(instance_module.model_description(str(path)))
+    description.guid = "{00000000-0000-0000-0000-000000000000}"
+    monkeypatch.setattr(instance_module, "model_description", lambda p: description)
+    with pytest.raises(instance_module.InstantiationError) as refused:
+        FmuInstance(path, "boom")
+    text = str(refused.value)
+    assert text.startswith("boom: BoomMode.fmu refused to instantiate: ") and "\n" not in text
+    assert "token" in text.lower() or "guid" in text.lower(), text
+    assert "fmi3InstantiateCoSimulation returned NULL" not in text  # the FMU's reason

@@ -1,7 +1,9 @@
 """Scenarios as SSP 1.0 system structures (.ssd) with parameter sets (.ssv).
 
 What this reads, and what libcosim reads from the same file:
-- components: `ssd:Component name source` (FMU path relative to the .ssd), each with
+- components: `ssd:Component name source` (FMU path relative to the .ssd: an FMI 2.0 or
+  3.0 co-simulation FMU, in any mix; SSP's Real, Integer and Boolean are FMI 3's Float64,
+  Int32 and Boolean, and the Integer range below is both fmi2Integer's and Int32's), each with
   `ssd:ParameterBinding source="x.ssv"` (names relative to the component; several
   bindings apply in order, a later one overriding an earlier one, as SSP says);
 - connections: `ssd:Connection startElement startConnector endElement endConnector`;
