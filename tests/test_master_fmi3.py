@@ -107,6 +107,26 @@ def test_the_python_loop_and_the_c_executor_agree_on_fmi3_instances(scenarios):
     same_bits(runs[True], runs[False])
 
 
+@pytest.mark.parametrize("settings, stop", [
+    ({"step_control": "indicator", "substeps": {}}, 1.0),
+    ({"step_control": "richardson", "substeps": {}}, 0.1),  # FMI 3 states: rollback
+    ({"iterative": True}, 1.0),  # FMI 3 states: each pass from the step's start
+])
+def test_step_control_and_iterative_coupling_on_fmi3_give_the_fmi2_numbers(scenarios,
+                                                                           settings, stop):
+    runs = {}
+    for name in ("pointing", "pointing3"):
+        scenario, system, master, stop = runner.prepare(scenarios / f"{name}.ssd", stop)
+        try:
+            master = Master(system, replace(master.settings, **settings))
+            interval = None if "step_control" in settings else scenario.output_interval
+            runs[name], _ = master.run(stop, scenario.outputs, interval)
+        finally:
+            system.free()
+    assert len(runs["pointing"]["time"]) > 5
+    same_bits(runs["pointing"], runs["pointing3"])
+
+
 def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
     """Over its first insertion (the tether starting at 249 m: the insertion 6.5 s in,
     an announced event the master cuts the step at) and 4 s beyond."""

@@ -276,6 +276,8 @@ class Master:
                 raise ValueError("iterative coupling needs fmi2Get/SetFMUstate, which "
                                  f"{', '.join(unable)} cannot do")
         self.connections = system.connections
+        # the instances that may return early from fmi3DoStep (earlyReturnAllowed)
+        self.early = [n for n, i in system.instances.items() if i.calls.returns_early]
         refused = refusals(self) + self._early_return_refusals()
         if refused:
             raise ValueError("; ".join(refused))
@@ -313,11 +315,6 @@ class Master:
         self.unconverged_steps = 0
         self.calls = {n: {"doStep": 0, "getFMUstate": 0, "setFMUstate": 0}
                       for n in system.instances}
-
-    @property
-    def early(self) -> list[str]:
-        """The instances that may return early from fmi3DoStep (earlyReturnAllowed)."""
-        return [n for n, i in self.system.instances.items() if i.calls.returns_early]
 
     def _early_return_refusals(self) -> list[str]:
         """An early return is taken by rolling every instance back to the piece's start
