@@ -3,10 +3,11 @@
 The pointing scenario (5 instances, 0.02 s steps), run by runner.run for --stop seconds:
 - on the FMI 2 FMUs and on their FMI 3 twins, the macro steps in C (executor.c calls
   fmi2 or fmi3 functions) and in the Python loop;
-- on the FMI 3 twins with earlyReturnAllowed for the boom (its declaration patched: the
-  twins never return early), which makes the master take each step from saved FMU states
-  of every instance (Master.advance_fixed) in its Python loop: the price of being ready
-  for an early return.
+- on the FMI 3 twins with earlyReturnAllowed given to the APE (it declares
+  mightReturnEarlyFromDoStep; the runner's default with fixed steps), which makes the
+  master take each step from saved FMU states of every instance (Master.advance_fixed) in
+  its Python loop: the price of being ready for an early return (none happens: the APE's
+  samples are on its step grid).
 The runs alternate, each configuration's median of --repeats is reported. Every run's
 columns are checked equal to the FMI 2 run's, bit for bit. Prints a table and writes
 benchmarks/results/fmi3_master.json.
@@ -17,7 +18,6 @@ benchmarks/results/fmi3_master.json.
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import shutil
 import statistics
@@ -26,7 +26,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from cosim.master import instance as instance_module
 from cosim.master.master import Master
 from cosim.scenarios import runner
 
@@ -44,8 +43,8 @@ def scenario_folder(fmus: Path, where: Path) -> dict[str, Path]:
     return {"fmi2": two, "fmi3": three}
 
 
-def timed(ssd: Path, stop: float, native: bool) -> tuple[float, dict, str]:
-    scenario, system, master, stop = runner.prepare(ssd, stop)
+def timed(ssd: Path, stop: float, native: bool, early: bool) -> tuple[float, dict, str]:
+    scenario, system, master, stop = runner.prepare(ssd, stop, early_return=early)
     try:
         master = Master(system, replace(master.settings, native=native))
         start = time.perf_counter()
@@ -64,28 +63,19 @@ def main() -> None:
     where = Path(tempfile.mkdtemp())
     try:
         ssd = scenario_folder(args.fmu_dir, where)
-        boom3 = (args.fmu_dir / "fmi3" / "BoomMode.fmu").resolve()
-        declared = copy.deepcopy(instance_module.model_description(str(boom3)))
-        declared.coSimulation.mightReturnEarlyFromDoStep = True
-        real = instance_module.model_description
         configurations = {
             "FMI 2, C": (ssd["fmi2"], True, False),
             "FMI 3, C": (ssd["fmi3"], True, False),
             "FMI 2, Python": (ssd["fmi2"], False, False),
             "FMI 3, Python": (ssd["fmi3"], False, False),
-            "FMI 3, early return allowed (Python, rollback)": (ssd["fmi3"], True, True),
+            "FMI 3, early return allowed (the runner's default)": (ssd["fmi3"], True, True),
         }
         times: dict[str, list[float]] = {name: [] for name in configurations}
         executors: dict[str, str] = {}
         reference = None
         for _ in range(args.repeats):
             for name, (path, native, early) in configurations.items():
-                instance_module.model_description = (
-                    (lambda p: declared if Path(p) == boom3 else real(p)) if early else real)
-                try:
-                    seconds, columns, executors[name] = timed(path, args.stop, native)
-                finally:
-                    instance_module.model_description = real
+                seconds, columns, executors[name] = timed(path, args.stop, native, early)
                 if reference is None:
                     reference = columns
                 assert all(columns[k].tobytes() == reference[k].tobytes() for k in reference), \

@@ -5,12 +5,14 @@ for bit (every recorded column), in the C executor and in the Python loop; `cosi
 early return (fmi3DoStep's earlyReturn, lastSuccessfulTime) cuts the step for every
 instance, as an announced event does.
 
-The FMI 3 twins do not return early (they declare mightReturnEarlyFromDoStep false), so
-the early-return path is exercised two ways: a real twin instantiated with
-earlyReturnAllowed (its declaration patched: it is then run in the Python loop, rolled
-back each step, and must still give the FMI 2 numbers), and one whose fmi3DoStep is
-wrapped to return early at a chosen instant (a fake: it steps the real FMU to that
-instant and reports earlyReturn there)."""
+The tether and the APE declare mightReturnEarlyFromDoStep: instantiated with
+earlyReturnAllowed (the default with fixed steps) they make the master run its Python
+loop from saved states; it still lands on their announced events first, so none returns
+early, and the numbers are the FMI 2 run's. With the tether's announcement hidden from
+the master it does return early at its events, and the master cuts the steps there: the
+same communication points and numbers again. With early return not allowed the C
+executor runs the FMI 3 instances. A fake (the boom's fmi3DoStep wrapped to return early
+at a chosen instant) checks the cut for every instance against a step cut by hand."""
 
 from __future__ import annotations
 
@@ -84,10 +86,22 @@ def test_a_scenario_on_fmi3_fmus_gives_its_fmi2_run_bit_for_bit(scenarios, name,
     assert set(versions(scenarios / f"{name}.ssd").values()) == {"2.0"}
     two, meta2 = runner.run(scenarios / f"{name}.ssd", stop, overrides)
     three, meta3 = runner.run(scenarios / f"{name}3.ssd", stop, overrides)
-    assert meta3["executor"] == meta2["executor"] == "C"  # fmi3 functions called from C
+    # the tether or the APE may return early: the Python loop from saved states; the
+    # master lands on their announced events first, so none does
+    assert meta2["executor"] == "C" and meta3["executor"] == "Python"
+    assert meta3["early_returns"] == []
     assert len(two["time"]) > 10
     same_bits(two, three)
     assert meta3.get("events_landed") == meta2.get("events_landed")
+    # early return not allowed: the C executor calls the fmi3 functions
+    scenario, system, master, stop = runner.prepare(scenarios / f"{name}3.ssd", stop,
+                                                    overrides, early_return=False)
+    try:
+        assert master.executor is not None
+        c, _ = master.run(stop, scenario.outputs, scenario.output_interval)
+    finally:
+        system.free()
+    same_bits(two, c)
     if name == "deployment":
         assert two["tether.n_particles"][-1] > two["tether.n_particles"][0]  # inserted
 
@@ -97,7 +111,8 @@ def test_the_python_loop_and_the_c_executor_agree_on_fmi3_instances(scenarios):
     the same numbers."""
     runs = {}
     for native in (True, False):
-        scenario, system, master, stop = runner.prepare(scenarios / "pointing3.ssd", 4.0)
+        scenario, system, master, stop = runner.prepare(scenarios / "pointing3.ssd", 4.0,
+                                                        early_return=False)
         try:
             master = Master(system, replace(master.settings, native=native))
             assert (master.executor is not None) == native
@@ -116,7 +131,10 @@ def test_step_control_and_iterative_coupling_on_fmi3_give_the_fmi2_numbers(scena
                                                                            settings, stop):
     runs = {}
     for name in ("pointing", "pointing3"):
-        scenario, system, master, stop = runner.prepare(scenarios / f"{name}.ssd", stop)
+        scenario = runner.read_ssd(scenarios / f"{name}.ssd")
+        if "step_control" in settings:  # instantiated as runner does for it: no early return
+            scenario = replace(scenario, step_control=settings["step_control"])
+        scenario, system, master, stop = runner.prepare(scenario, stop)
         try:
             master = Master(system, replace(master.settings, **settings))
             interval = None if "step_control" in settings else scenario.output_interval
@@ -135,13 +153,24 @@ def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
     overrides = {"tether": {"initial_length": 249.0}}
     two, meta2 = runner.run(scenarios / "mission.ssd", 10.0, overrides)
     three, meta3 = runner.run(scenarios / "mission_mixed.ssd", 10.0, overrides)
-    assert meta3["executor"] == "C"
+    assert meta3["executor"] == "Python" and meta3["early_returns"] == []
     inserted = two["time"][np.argmax(two["tether.n_particles"] > 1)]
     assert 5.0 < inserted < 8.0
     off_grid = [t for t in meta2["events_landed"] if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
-    assert len(off_grid) >= 1  # the insertion is a communication point
+    assert len(off_grid) == 2  # the tether's two events in the window
     assert meta3["events_landed"] == meta2["events_landed"]
     same_bits(two, three)
+    # the tether's announcement hidden from the master: it returns early at its events
+    scenario, system, master, stop = runner.prepare(scenarios / "mission_mixed.ssd", 10.0,
+                                                    overrides)
+    try:
+        del system.instances["tether"].variables["next_event_time"]
+        early, meta = master.run(stop, scenario.outputs, scenario.output_interval)
+    finally:
+        system.free()
+    assert meta["events_landed"] == []  # nothing announced to the master
+    assert meta["early_returns"] == pytest.approx(off_grid, rel=1e-12, abs=0)
+    same_bits(two, early)
 
 
 # ---- pack, info, validate -----------------------------------------------------------------
@@ -227,50 +256,27 @@ def test_an_fmi3_instance_refuses_like_its_fmi2_twin():
 
 
 # ---- early return ---------------------------------------------------------------------------
-def test_the_fmi3_twins_are_not_asked_for_early_return():
-    inst = FmuInstance(FMU_DIR / FMI3 / "TetherSpacecraft.fmu", "tether")
-    try:
-        assert inst.version == 3 and not inst.description.coSimulation.mightReturnEarlyFromDoStep
-        assert not inst.returns_early and not inst.calls.returns_early
-    finally:
-        inst.free()
-
-
-def declaring_early_return(monkeypatch, path: Path) -> None:
-    """The FMU's model description as if it declared mightReturnEarlyFromDoStep."""
-    description = copy.deepcopy(instance_module.model_description(str(path)))
-    description.coSimulation.mightReturnEarlyFromDoStep = True
-    real = instance_module.model_description
-    monkeypatch.setattr(instance_module, "model_description",
-                        lambda p: description if Path(p) == path else real(p))
-
-
-def test_early_return_allowed_when_declared_and_steps_not_ending_early_unchanged(
+def test_earlyreturnallowed_is_given_to_the_fmus_that_declare_it_with_fixed_steps(
         scenarios, monkeypatch):
-    """The tether twin instantiated with earlyReturnAllowed (it accepts it, and never
-    returns early): the master takes each step from saved states in its Python loop, and
-    the deployment gives the FMI 2 numbers bit for bit, insertion included."""
-    path = (FMU_DIR / FMI3 / "TetherSpacecraft.fmu").resolve()
-    declaring_early_return(monkeypatch, path)
-    given = []
+    given: dict[str, bool] = {}
     real_instantiate = instance_module.FMU3SlaveWithStatus.instantiate_with
-    monkeypatch.setattr(instance_module.FMU3SlaveWithStatus, "instantiate_with",
-                        lambda self, env, log, early: (given.append(early),
-                                                       real_instantiate(self, env, log, early))[1])
-    overrides = {"tether": {"initial_length": 249.0}}
-    two, _ = runner.run(scenarios / "deployment.ssd", 20.0, overrides)
-    three, meta = runner.run(scenarios / "deployment3.ssd", 20.0, overrides)
-    assert given == [True]
-    assert meta["executor"] == "Python" and meta["early_returns"] == []
-    same_bits(two, three)
-    # under step control the FMU is instantiated without it (the stepper cannot take it)
-    given.clear()
-    scenario = replace(runner.read_ssd(scenarios / "deployment3.ssd"), step_control="indicator")
-    system = runner.build_system(scenario)
-    try:
-        assert given == [False] and not system.instances["tether"].returns_early
-    finally:
-        system.free()
+
+    def spy(self, environment, logging_on, early_return):
+        given[self.instanceName] = early_return
+        real_instantiate(self, environment, logging_on, early_return)
+    monkeypatch.setattr(instance_module.FMU3SlaveWithStatus, "instantiate_with", spy)
+    scenario = runner.read_ssd(scenarios / "pointing3.ssd")
+    for step_control, expected in (("none", {"ape": True}), ("indicator", {})):
+        given.clear()
+        system = runner.build_system(replace(scenario, step_control=step_control))
+        try:
+            declared = {n for n, i in system.instances.items()
+                        if i.description.coSimulation.mightReturnEarlyFromDoStep}
+            assert declared == {"ape"}  # the APE announces its samples
+            assert {n for n, flag in given.items() if flag} == set(expected)
+            assert {n for n, i in system.instances.items() if i.returns_early} == set(expected)
+        finally:
+            system.free()
 
 
 def returning_early_at(inst: FmuInstance, instant: float) -> list[tuple[float, float]]:

@@ -31,8 +31,9 @@ coupling, and with an FMI 3 instance that may return early.
 
 **Early return** (FMI 3.0, an instance instantiated with earlyReturnAllowed): a fixed step
 is taken from saved FMU states; when an instance returns early at e (lastSuccessfulTime),
-every instance is restored and the step is cut at e, as at an announced event (the same
-pieces: [t, e], then the rest), so e is a communication point of every instance.
+every instance is restored and the step is cut at e as at an announced event (at e and at
+every announced event inside the step: step_control.FixedSteps' pieces), so e is a
+communication point of every instance.
 
 Every run keeps the coupling-error indicator (estimate.py): at each new source value, its
 distance to what the input's rule (hold, line) predicted. How a run advances, fixed macro
@@ -649,31 +650,37 @@ class Master:
         """One macro step (or part of one, cut at an event) of a fixed-step run. With an
         instance that may return early (FMI 3.0): the step from saved FMU states; if one
         returns early at e (lastSuccessfulTime), every instance is restored and the step
-        is cut there, as at an announced event: [t, e] (itself cut again should another
-        return earlier still), then [e, t + H]."""
+        is cut as FixedSteps cuts a step holding an announced event: at e and at every
+        announced event inside the step (the APEs' samples, so that sub-stepped instances
+        keep landing on them), each piece itself cut again should one return early."""
         if not self.early:
             self._advance(t, H)
             return
-        end, h, whole = t + H, H, True
+        saved = ({n: self.get_state(n) for n in self.system.instances}, self.history(),
+                 self._at_t, self._before)
+        try:
+            self._advance(t, H)
+            return
+        except EarlyReturn as early:
+            self._roll_back(saved)
+            instant = early.time  # strictly inside the step: RawCalls checked
+        finally:
+            unusable = self.system.unusable()
+            for n, state in saved[0].items():
+                if n not in unusable:
+                    self.system.instances[n].slave.freeFMUstate(state)
+        end = t + H
+        events = getattr(self.stepper, "events", {})
         while True:
-            saved = ({n: self.get_state(n) for n in self.system.instances}, self.history(),
-                     self._at_t, self._before)
-            try:
-                self._advance(t, h)
-            except EarlyReturn as early:
-                self._roll_back(saved)
-                h, whole = early.time - t, False  # strictly inside: RawCalls checked
-                continue
-            finally:
-                unusable = self.system.unusable()
-                for n, state in saved[0].items():
-                    if n not in unusable:
-                        self.system.instances[n].slave.freeFMUstate(state)
-            if whole:
-                return
-            t += h
-            self.early_returns.append(t)
-            h, whole = end - t, True
+            ahead = [instant] if FixedSteps.inside(instant, t, end) else []
+            mark = min([get() for get in events.values()] + ahead, default=None)
+            if not FixedSteps.inside(mark, t, end):
+                break
+            self.advance_fixed(t, mark - t)
+            if mark == instant:
+                self.early_returns.append(mark)
+            t = mark
+        self.advance_fixed(t, end - t)
 
     def _advance(self, t: float, H: float) -> None:
         new = self.step(t, self._at_t, self._before, H)

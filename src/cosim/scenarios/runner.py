@@ -86,13 +86,16 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
     return start_values
 
 
-def build_system(scenario: Scenario, overrides: Overrides | None = None) -> System:
+def build_system(scenario: Scenario, overrides: Overrides | None = None,
+                 early_return: bool | None = None) -> System:
     """The scenario's instances, FMI 2.0 or 3.0 each, connected. An FMI 3 FMU that may
-    return early is allowed to with fixed steps (the master cuts the step there), not
-    under step control (which lands on its announced events instead)."""
+    return early is allowed to (early_return, by default) with fixed steps, where the
+    master cuts the step there; not under step control, which lands on its announced
+    events instead. Not allowed, it steps as its FMI 2 twin, and the C executor runs."""
     check_scenario(scenario, overrides)
     instances: dict[str, FmuInstance] = {}
-    early_return = scenario.step_control == "none"
+    if early_return is None:
+        early_return = scenario.step_control == "none"
     try:
         for name, comp in scenario.components.items():
             instances[name] = FmuInstance(comp.source, name, early_return=early_return)
@@ -117,16 +120,17 @@ def _scenario(source: str | Path | Scenario) -> Scenario:
 
 def prepare(source: str | Path | Scenario, stop_time: float | None = None,
             overrides: Overrides | None = None, algorithm: str | None = None,
-            ) -> tuple[Scenario, System, Master, float]:
+            early_return: bool | None = None) -> tuple[Scenario, System, Master, float]:
     """Everything a run needs, checked and initialised: the caller frees the system.
-    `cosim validate` calls this too, so it calls valid only what would run."""
+    `cosim validate` calls this too, so it calls valid only what would run. early_return:
+    build_system's."""
     scenario = _scenario(source)
     stop = scenario.stop_time if stop_time is None else stop_time
     problems = scenario.problems(stop)
     if problems:
         raise ScenarioError(f"{scenario.path.name}: " + "; ".join(problems))
     start_values = check_scenario(scenario, overrides)
-    system = build_system(scenario, overrides)
+    system = build_system(scenario, overrides, early_return)
     try:
         settings = MasterSettings(macro_step=scenario.macro_step,
                                   algorithm=algorithm or scenario.algorithm,
