@@ -4,7 +4,8 @@ The pointing scenario (5 instances, 0.02 s steps), run by runner.run for --stop 
 - on the FMI 2 FMUs and on their FMI 3 twins, the macro steps in C (executor.c calls
   fmi2 or fmi3 functions) and in the Python loop;
 - on the FMI 3 twins with earlyReturnAllowed given to the APE (it declares
-  mightReturnEarlyFromDoStep; the runner's default with fixed steps), which makes the
+  mightReturnEarlyFromDoStep; early_return=True: by default it is not asked, since it
+  announces its samples, which the master lands on), which makes the
   master take each step from saved FMU states of every instance (Master.advance_fixed) in
   its Python loop: the price of being ready for an early return (none happens: the APE's
   samples are on its step grid).
@@ -68,7 +69,7 @@ def main() -> None:
             "FMI 3, C": (ssd["fmi3"], True, False),
             "FMI 2, Python": (ssd["fmi2"], False, False),
             "FMI 3, Python": (ssd["fmi3"], False, False),
-            "FMI 3, early return allowed (the runner's default)": (ssd["fmi3"], True, True),
+            "FMI 3, early return allowed (early_return=True)": (ssd["fmi3"], True, True),
         }
         times: dict[str, list[float]] = {name: [] for name in configurations}
         executors: dict[str, str] = {}

@@ -5,14 +5,15 @@ for bit (every recorded column), in the C executor and in the Python loop; `cosi
 early return (fmi3DoStep's earlyReturn, lastSuccessfulTime) cuts the step for every
 instance, as an announced event does.
 
-The tether and the APE declare mightReturnEarlyFromDoStep: instantiated with
-earlyReturnAllowed (the default with fixed steps) they make the master run its Python
-loop from saved states; it still lands on their announced events first, so none returns
-early, and the numbers are the FMI 2 run's. With the tether's announcement hidden from
-the master it does return early at its events, and the master cuts the steps there: the
-same communication points and numbers again. With early return not allowed the C
-executor runs the FMI 3 instances. A fake (the boom's fmi3DoStep wrapped to return early
-at a chosen instant) checks the cut for every instance against a step cut by hand."""
+The tether and the APE declare mightReturnEarlyFromDoStep, and announce their events
+(next_event_time), which the master lands on: by default it does not ask them for early
+return, and the C executor runs them. Asked for (early_return=True), the master runs its
+Python loop from saved states; it still lands on the announced events first, so none
+returns early, and the numbers are the FMI 2 run's. With the tether's announcement hidden
+from the master it does return early at its events, and the master cuts the steps there:
+the same communication points and numbers again. A fake (the boom's fmi3DoStep wrapped
+to return early at a chosen instant) checks the cut for every instance against a step cut
+by hand."""
 
 from __future__ import annotations
 
@@ -86,22 +87,23 @@ def test_a_scenario_on_fmi3_fmus_gives_its_fmi2_run_bit_for_bit(scenarios, name,
     assert set(versions(scenarios / f"{name}.ssd").values()) == {"2.0"}
     two, meta2 = runner.run(scenarios / f"{name}.ssd", stop, overrides)
     three, meta3 = runner.run(scenarios / f"{name}3.ssd", stop, overrides)
-    # the tether or the APE may return early: the Python loop from saved states; the
-    # master lands on their announced events first, so none does
-    assert meta2["executor"] == "C" and meta3["executor"] == "Python"
-    assert meta3["early_returns"] == []
+    # the tether and the APE announce their events: the master lands on them, and does
+    # not ask for early return; the C executor calls the fmi3 functions
+    assert meta2["executor"] == meta3["executor"] == "C" and "early_returns" not in meta3
     assert len(two["time"]) > 10
     same_bits(two, three)
     assert meta3.get("events_landed") == meta2.get("events_landed")
-    # early return not allowed: the C executor calls the fmi3 functions
+    # early return allowed all the same: the Python loop from saved states; the master
+    # lands on the announced events first, so none returns early
     scenario, system, master, stop = runner.prepare(scenarios / f"{name}3.ssd", stop,
-                                                    overrides, early_return=False)
+                                                    overrides, early_return=True)
     try:
-        assert master.executor is not None
-        c, _ = master.run(stop, scenario.outputs, scenario.output_interval)
+        assert master.executor is None and master.early
+        ready, meta = master.run(stop, scenario.outputs, scenario.output_interval)
     finally:
         system.free()
-    same_bits(two, c)
+    assert meta["early_returns"] == []
+    same_bits(two, ready)
     if name == "deployment":
         assert two["tether.n_particles"][-1] > two["tether.n_particles"][0]  # inserted
 
@@ -111,8 +113,7 @@ def test_the_python_loop_and_the_c_executor_agree_on_fmi3_instances(scenarios):
     the same numbers."""
     runs = {}
     for native in (True, False):
-        scenario, system, master, stop = runner.prepare(scenarios / "pointing3.ssd", 4.0,
-                                                        early_return=False)
+        scenario, system, master, stop = runner.prepare(scenarios / "pointing3.ssd", 4.0)
         try:
             master = Master(system, replace(master.settings, native=native))
             assert (master.executor is not None) == native
@@ -153,16 +154,17 @@ def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
     overrides = {"tether": {"initial_length": 249.0}}
     two, meta2 = runner.run(scenarios / "mission.ssd", 10.0, overrides)
     three, meta3 = runner.run(scenarios / "mission_mixed.ssd", 10.0, overrides)
-    assert meta3["executor"] == "Python" and meta3["early_returns"] == []
+    assert meta3["executor"] == "C" and "early_returns" not in meta3
     inserted = two["time"][np.argmax(two["tether.n_particles"] > 1)]
     assert 5.0 < inserted < 8.0
     off_grid = [t for t in meta2["events_landed"] if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
     assert len(off_grid) == 2  # the tether's two events in the window
     assert meta3["events_landed"] == meta2["events_landed"]
     same_bits(two, three)
-    # the tether's announcement hidden from the master: it returns early at its events
+    # early return allowed, the tether's announcement hidden from the master: it returns
+    # early at its events
     scenario, system, master, stop = runner.prepare(scenarios / "mission_mixed.ssd", 10.0,
-                                                    overrides)
+                                                    overrides, early_return=True)
     try:
         del system.instances["tether"].variables["next_event_time"]
         early, meta = master.run(stop, scenario.outputs, scenario.output_interval)
@@ -256,7 +258,7 @@ def test_an_fmi3_instance_refuses_like_its_fmi2_twin():
 
 
 # ---- early return ---------------------------------------------------------------------------
-def test_earlyreturnallowed_is_given_to_the_fmus_that_declare_it_with_fixed_steps(
+def test_earlyreturnallowed_is_given_where_declared_and_needed(
         scenarios, monkeypatch):
     given: dict[str, bool] = {}
     real_instantiate = instance_module.FMU3SlaveWithStatus.instantiate_with
@@ -266,15 +268,20 @@ def test_earlyreturnallowed_is_given_to_the_fmus_that_declare_it_with_fixed_step
         real_instantiate(self, environment, logging_on, early_return)
     monkeypatch.setattr(instance_module.FMU3SlaveWithStatus, "instantiate_with", spy)
     scenario = runner.read_ssd(scenarios / "pointing3.ssd")
-    for step_control, expected in (("none", {"ape": True}), ("indicator", {})):
+    for step_control, early_return, expected in (
+            ("none", None, set()),  # the APE announces its samples: not needed
+            ("none", True, {"ape"}),
+            ("indicator", None, set()),  # step control cannot take it
+            ("indicator", True, {"ape"})):  # asked for: Master refuses the pair
         given.clear()
-        system = runner.build_system(replace(scenario, step_control=step_control))
+        system = runner.build_system(replace(scenario, step_control=step_control),
+                                     early_return=early_return)
         try:
             declared = {n for n, i in system.instances.items()
                         if i.description.coSimulation.mightReturnEarlyFromDoStep}
-            assert declared == {"ape"}  # the APE announces its samples
-            assert {n for n, flag in given.items() if flag} == set(expected)
-            assert {n for n, i in system.instances.items() if i.returns_early} == set(expected)
+            assert declared == {"ape"}
+            assert {n for n, flag in given.items() if flag} == expected
+            assert {n for n, i in system.instances.items() if i.returns_early} == expected
         finally:
             system.free()
 

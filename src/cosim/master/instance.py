@@ -52,6 +52,8 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 from cosim.ssp import typed_value
 
+NEXT_EVENT = "next_event_time"  # the announced-events convention (step_control.py)
+
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 ERROR, FATAL = 3, 4  # fmi2Error, fmi2Fatal (fmi3Error, fmi3Fatal alike)
 # per FMI major version: the C type of each kind's values, and the type in its functions'
@@ -374,15 +376,19 @@ class FmuInstance:
     description). `log` collects everything the FMU said. Given `unzipped` (the FMU
     extracted already, e.g. once for many instances), it uses that folder and leaves it;
     otherwise it extracts the FMU itself and deletes the copy when freed. `early_return`:
-    an FMI 3 FMU that declares mightReturnEarlyFromDoStep is instantiated with
-    earlyReturnAllowed (`returns_early`); False for a master that cannot take an early
-    return (step control), and the FMU then steps as its FMI 2 twin would."""
+    whether an FMI 3 FMU that declares mightReturnEarlyFromDoStep is instantiated with
+    earlyReturnAllowed (`returns_early`). True: it is; False (a master that cannot take
+    an early return: step control): it is not, and steps as its FMI 2 twin would; None
+    (the default): only if it does not announce its events (a `next_event_time` output,
+    which the master reads and lands on: its steps then end on the FMU's events already,
+    and being ready for an early return would cost a saved state of every instance per
+    step for nothing)."""
 
     path: Path
     name: str
     log: list[LogMessage] = field(default_factory=list)
     unzipped: Path | None = None
-    early_return: bool = True
+    early_return: bool | None = None
 
     def __post_init__(self):
         self.path = Path(self.path)
@@ -397,7 +403,10 @@ class FmuInstance:
         cs = self.description.coSimulation
         if cs is None:
             raise ValueError(f"{self.name}: {self.path.name} is not a co-simulation FMU")
-        self.returns_early = bool(self.version == 3 and self.early_return
+        announced = self.variables.get(NEXT_EVENT)
+        wanted = (self.early_return if self.early_return is not None else
+                  announced is None or announced.causality != "output")
+        self.returns_early = bool(self.version == 3 and wanted
                                   and cs.mightReturnEarlyFromDoStep)
         self._owns_unzipped = self.unzipped is None
         self._unzipped = (tempfile.mkdtemp() if self._owns_unzipped else str(self.unzipped))

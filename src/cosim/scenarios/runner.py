@@ -88,14 +88,15 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
 
 def build_system(scenario: Scenario, overrides: Overrides | None = None,
                  early_return: bool | None = None) -> System:
-    """The scenario's instances, FMI 2.0 or 3.0 each, connected. An FMI 3 FMU that may
-    return early is allowed to (early_return, by default) with fixed steps, where the
-    master cuts the step there; not under step control, which lands on its announced
-    events instead. Not allowed, it steps as its FMI 2 twin, and the C executor runs."""
+    """The scenario's instances, FMI 2.0 or 3.0 each, connected. early_return: whether an
+    FMI 3 FMU that may return early is allowed to (FmuInstance's; with fixed steps the
+    master cuts the step there). By default, with fixed steps: those that do not announce
+    their events; never under step control (which lands on announced events only). Not
+    allowed, it steps as its FMI 2 twin, and the C executor can run."""
     check_scenario(scenario, overrides)
     instances: dict[str, FmuInstance] = {}
-    if early_return is None:
-        early_return = scenario.step_control == "none"
+    if early_return is None and scenario.step_control != "none":
+        early_return = False
     try:
         for name, comp in scenario.components.items():
             instances[name] = FmuInstance(comp.source, name, early_return=early_return)
