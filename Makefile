@@ -31,17 +31,18 @@ run: fmus
 	$(VENV)/bin/cosim run orchestration/mission.ssd --output results
 
 test: fmus
-	$(VENV)/bin/ruff check src fmus tests benchmarks
+	$(VENV)/bin/ruff check src fmus tests benchmarks examples
 	$(MAKE) docs
 	$(PY) -m pytest
 
 lint: $(INSTALLED)
-	$(VENV)/bin/ruff check src fmus tests benchmarks
+	$(VENV)/bin/ruff check src fmus tests benchmarks examples
 
 # The docs site (mkdocs.yml), into site/. Strict: a broken link or anchor, in docs/ or in
 # the README it includes, fails it, and `make test` with it.
 docs: $(INSTALLED)
-	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
+# (not --quiet: with it MkDocs drops the warnings before strict counts them, and passes)
+	$(VENV)/bin/mkdocs build --strict --site-dir site
 
 bench: fmus
 	$(PY) benchmarks/tether_cost.py
