@@ -1,6 +1,6 @@
-"""Runs an SSP scenario with this project's master: loads the FMUs, checks every name,
-parameter and setting before anything runs, and returns the recorded columns and the
-run's settings.
+"""Runs an SSP scenario with this project's master: loads the FMUs (FMI 2.0 or 3.0
+co-simulation, mixed as the scenario's components are), checks every name, parameter and
+setting before anything runs, and returns the recorded columns and the run's settings.
 
 A run that an FMU fails after its first macro step raises `RunFailedError`, which carries
 what was recorded up to the failure (the metadata say `failed`, with the time, the
@@ -18,7 +18,7 @@ from pathlib import Path
 from fmpy.fmi1 import FMICallException
 
 from cosim.errors import ParameterError
-from cosim.master.instance import FmuInstance, model_description
+from cosim.master.instance import FmuInstance, kind, model_description
 from cosim.master.master import Master, MasterSettings, RunFailedError
 from cosim.master.system import Connection, System
 from cosim.ssp import Scenario, ScenarioError, read_ssd, typed_value
@@ -68,16 +68,16 @@ def check_scenario(scenario: Scenario, overrides: Overrides | None = None,
         values = {}
         for param, value in comp.parameters.items():
             v = _settable(variables, name, param, "")
-            given = comp.kinds.get(param, v.type)
-            if given != v.type:
-                raise ScenarioError(f"{name}.{param} is an {v.type} variable, given as "
+            given = comp.kinds.get(param, kind(v))  # SSP's type names: FMI 2.0's
+            if given != kind(v):
+                raise ScenarioError(f"{name}.{param} is an {kind(v)} variable, given as "
                                     f"{given} in its parameter set")
             values[param] = value
         for param, value in overrides.get(name, {}).items():
             where = source(f"{name}.{param}")
             v = _settable(variables, name, param, f"{where}: ", ParameterError)
             try:
-                values[param] = typed_value(v.type, value, f"{where} {name}.{param}")
+                values[param] = typed_value(kind(v), value, f"{where} {name}.{param}")
             except ScenarioError as error:  # the value given, not the scenario's
                 raise ParameterError(str(error)) from None
         start_values[name] = values
@@ -111,12 +111,20 @@ def column_units(scenario: Scenario) -> dict[str, dict]:
     return out
 
 
-def build_system(scenario: Scenario, overrides: Overrides | None = None) -> System:
+def build_system(scenario: Scenario, overrides: Overrides | None = None,
+                 early_return: bool | None = None) -> System:
+    """The scenario's instances, FMI 2.0 or 3.0 each, connected. early_return: whether an
+    FMI 3 FMU that may return early is allowed to (FmuInstance's; with fixed steps the
+    master cuts the step there). By default, with fixed steps: those that do not announce
+    their events; never under step control (which lands on announced events only). Not
+    allowed, it steps as its FMI 2 twin, and the C executor can run."""
     check_scenario(scenario, overrides)
     instances: dict[str, FmuInstance] = {}
+    if early_return is None and scenario.step_control != "none":
+        early_return = False
     try:
         for name, comp in scenario.components.items():
-            instances[name] = FmuInstance(comp.source, name)
+            instances[name] = FmuInstance(comp.source, name, early_return=early_return)
         connections = [Connection(*c) for c in scenario.connections]
         return System(instances, connections)
     except (KeyError, ValueError) as error:
@@ -138,16 +146,17 @@ def _scenario(source: str | Path | Scenario) -> Scenario:
 
 def prepare(source: str | Path | Scenario, stop_time: float | None = None,
             overrides: Overrides | None = None, algorithm: str | None = None,
-            ) -> tuple[Scenario, System, Master, float]:
+            early_return: bool | None = None) -> tuple[Scenario, System, Master, float]:
     """Everything a run needs, checked and initialised: the caller frees the system.
-    `cosim validate` calls this too, so it calls valid only what would run."""
+    `cosim validate` calls this too, so it calls valid only what would run. early_return:
+    build_system's."""
     scenario = _scenario(source)
     stop = scenario.stop_time if stop_time is None else stop_time
     problems = scenario.problems(stop)
     if problems:
         raise ScenarioError(f"{scenario.path.name}: " + "; ".join(problems))
     start_values = check_scenario(scenario, overrides)
-    system = build_system(scenario, overrides)
+    system = build_system(scenario, overrides, early_return)
     try:
         settings = MasterSettings(macro_step=scenario.macro_step,
                                   algorithm=algorithm or scenario.algorithm,
