@@ -19,19 +19,26 @@ UNIT = re.compile(r"\[[^\]]+\]")
 DEG = {"unit": "rad", "display_unit": "deg", "factor": 180 / math.pi, "offset": 0.0}
 
 
-@pytest.fixture
-def figures(monkeypatch) -> list:
-    """The figures cosim.plots saves, kept open for the test to read."""
+def keep_saved_figures(monkeypatch, module, name: str) -> list:
+    """Each figure `module.name(fig, path)` saves, its axes' labels read before it closes.
+    An axis counts as drawn if it holds lines, scatter points or bars."""
     drawn = []
-    save = plots._save
+    save = getattr(module, name)
 
     def keep(fig, path):
         drawn.append(SimpleNamespace(path=path, axes=[
-            SimpleNamespace(x=ax.get_xlabel(), y=ax.get_ylabel(), ax=ax, drawn=bool(ax.lines))
+            SimpleNamespace(x=ax.get_xlabel(), y=ax.get_ylabel(), ax=ax,
+                            drawn=bool(ax.lines or ax.collections or ax.patches))
             for ax in fig.axes]))
         return save(fig, path)
-    monkeypatch.setattr(plots, "_save", keep)
+    monkeypatch.setattr(module, name, keep)
     return drawn
+
+
+@pytest.fixture
+def figures(monkeypatch) -> list:
+    """The figures cosim.plots saves, kept open for the test to read."""
+    return keep_saved_figures(monkeypatch, plots, "_save")
 
 
 def assert_units(figure) -> None:
@@ -122,3 +129,37 @@ def test_a_run_draws_its_columns_in_the_fmus_units(figures, tmp_path):
     assert re.fullmatch(r"sensor\.pointing_error \[(m|µ)deg\]",
                         labels["sensor.pointing_error"])
     assert labels["apm.drive_torque"].endswith("N.m]")
+
+
+@pytest.fixture
+def study_figures(monkeypatch) -> list:
+    """The figures cosim.studies.plots saves, kept open for the test to read."""
+    from cosim.studies import plots as study_plots
+
+    return keep_saved_figures(monkeypatch, study_plots, "save")
+
+
+def test_every_study_figure_says_its_units(study_figures, tmp_path):
+    """The three study pictures (slack boundary, stability map, Monte Carlo histograms),
+    drawn from small made-up tables: every drawn axis carries a unit, [-] where the
+    quantity is a ratio."""
+    from cosim.studies import plots as study_plots
+
+    slack = [{"status": "ok", "tether.exit_offset_1": -1e-6, "tether.alpha": a,
+              "first_slack_time": 5000.0 if a > 0.75 else math.nan,
+              "peak_in_plane_angle": 40 + 10 * a, "slack_in_exponential_phase": a > 0.75}
+             for a in (0.7, 0.75, 0.8, 0.85)]
+    stability = [{"status": "ok", "case": case, "boom.damping": z, "ratio": r,
+                  "diverged": r > limit}
+                 for case, limit in (("subreflector", 0.49), ("main_reflector", 0.26))
+                 for z in (0.005, 0.1) for r in (0.2, 0.3, 0.5)]
+    monte = [{"status": "ok", "stop_time": 300.0, "roll_worst": 1e-4 * (1 + i / 10),
+              "pitch_worst": 1.2e-4 * (1 + i / 10)} for i in range(8)]
+    study_plots.draw("slack-boundary", slack, {}, {}, tmp_path)
+    study_plots.draw("stability-map", stability, {}, {}, tmp_path)
+    study_plots.draw("monte-carlo", monte, {"study": "short"},
+                     {"metrics": ["roll_worst", "pitch_worst"], "requirement": 0.001}, tmp_path)
+    assert [f.path.name for f in study_figures] == [
+        "slack-boundary.png", "stability-map.png", "monte-carlo.png"]
+    for figure in study_figures:
+        assert_units(figure)

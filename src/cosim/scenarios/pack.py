@@ -175,9 +175,11 @@ def pack(ssd: Path, output: Path, host: str = "any") -> Path:
 def run(args: argparse.Namespace) -> int:
     scenario = Path(args.scenario)
     output = Path(args.output) if args.output else Path(scenario.stem + ".ssp")
+    from cosim import api  # the command is a thin layer over the API
+
     try:
-        written = pack(scenario, output, args.host)
-    except PackError as error:
+        written = api.pack(scenario, output, args.host)
+    except CosimError as error:
         print(f"cosim pack: {error}", file=sys.stderr)
         return 2
     with zipfile.ZipFile(written) as archive:

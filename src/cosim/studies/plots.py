@@ -60,7 +60,7 @@ def slack_boundary(rows, info, settings, out: Path) -> list[Path]:
     top.set_title("Where the deployment goes slack (in the exponential phase)")
     bottom.axhline(45, color="k", lw=0.6, ls=":")
     bottom.set_ylabel("peak in-plane angle [deg]")
-    bottom.set_xlabel("alpha")
+    bottom.set_xlabel("deployment rate law gain alpha [-]")
     bottom.legend(fontsize=8)
     fig.tight_layout()
     return [save(fig, out / "slack-boundary.png")]
@@ -87,8 +87,8 @@ def stability_map(rows, info, settings, out: Path) -> list[Path]:
         axis.plot([boundaries.get((case, z), math.nan) for z in dampings],
                   range(len(dampings)), "C3--", lw=1, label="co-simulated boundary")
         axis.set_yticks(range(len(dampings)), [f"{z:g}" for z in dampings])
-        axis.set_xlabel("f_a / f_n")
-        axis.set_ylabel("boom damping ratio")
+        axis.set_xlabel("f_a / f_n [-]")
+        axis.set_ylabel("boom damping ratio [-]")
         axis.set_title(case.replace("_", " "))
         axis.set_ylim(-0.5, len(dampings) - 0.5 + 0.8)  # room for the legend
         axis.legend(fontsize=7, loc="upper left", ncol=2)
@@ -120,7 +120,7 @@ def monte_carlo(rows, info, settings, out: Path) -> list[Path]:
                   bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
         axis.set_xlim(0, top)
         axis.set_xlabel(f"{metric.replace('_', ' ')} [deg]")
-        axis.set_ylabel("runs")
+        axis.set_ylabel("runs [count]")
         axis.legend(fontsize=8, loc="center right")
     stop = rows[0].get("stop_time", math.nan)
     fig.suptitle(f"{info.get('study', 'Monte Carlo')}: {len(summaries.ok_rows(rows))} runs "
