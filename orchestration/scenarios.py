@@ -53,9 +53,11 @@ def write(element: ET.Element, path: Path) -> None:
 
 def scenario(name: str, description: str, components: dict, connections: list,
              stop_time: float, base_step: float, outputs: list[str],
-             output_interval: float, algorithm: str = "jacobi",
-             extrapolation: str = "zoh") -> None:
-    """components: name -> (fmu, parameters, step hint or None)."""
+             output_interval: float | None, algorithm: str = "jacobi",
+             extrapolation: str = "zoh", run_settings: dict[str, str] | None = None) -> None:
+    """components: name -> (fmu, parameters, step hint or None). output_interval None: a
+    row at every communication point. run_settings: more cosim:Run attributes (the step
+    control's, docs/master.md)."""
     from fmpy import read_model_description
 
     root = ET.Element(q("ssd", "SystemStructureDescription"), name=name, version="1.0")
@@ -95,9 +97,9 @@ def scenario(name: str, description: str, components: dict, connections: list,
     algo = ET.SubElement(osp, q("osp", "Algorithm"))
     ET.SubElement(algo, q("osp", "FixedStepAlgorithm"), baseStepSize=repr(base_step))
     run_note = ET.SubElement(notes, q("ssc", "Annotation"), type="org.cosim.run")
+    interval = {} if output_interval is None else {"outputInterval": repr(output_interval)}
     run = ET.SubElement(run_note, q("cosim", "Run"), algorithm=algorithm,
-                        extrapolation=extrapolation,
-                        outputInterval=repr(output_interval))
+                        extrapolation=extrapolation, **interval, **(run_settings or {}))
     for variable in outputs:
         ET.SubElement(run, q("cosim", "Output"), variable=variable)
     write(root, HERE / f"{name}.ssd")

@@ -132,7 +132,7 @@ def test_the_studies_scenario_files_are_what_their_generator_writes(tmp_path):
                    timeout=120)
     written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.ss?"))
     assert written == sorted(p.relative_to(STUDIES) for p in STUDIES.rglob("*.ss?"))
-    assert len(written) == 12
+    assert len(written) == 24  # two drives, fixed and adaptive: .ssd and 5 .ssv each
     for rel in written:
         assert (tmp_path / rel).read_bytes() == (STUDIES / rel).read_bytes(), rel
 
