@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
+from cosim.adcs.drives import DRIVES
 from cosim.fmi.build import FmuSpec, build
 from cosim.studies import execute, expressions, references, store, summaries
 from cosim.studies.dask_run import WORKER_DIED, StudySettings, run_study
@@ -371,6 +372,35 @@ def test_stability_map_matches_the_linear_analysis(tmp_path):
     # well inside the boundary the loop settles on Eq. (1)
     settled = [r["steady_peak_over_eq1"] for r in rows if r["ratio"] <= 0.2]
     assert np.allclose(settled, 1.0, atol=0.05), settled
+
+
+@pytest.mark.slow
+def test_stability_map_under_step_control_matches_the_linear_analysis(tmp_path):
+    """stability-map-adaptive.toml (richardson, no coupling step given, the APE at its
+    sample period), both drives at damping 0.005: one grid step below the analysis's
+    boundary on the study's grid the loop settles, one step above it diverges, so the
+    co-simulated boundary is within one step of the analysis's (the map is monotone in
+    f_a / f_n: docs/studies.md). 4 runs."""
+    step, damping = 0.025, 0.005
+    grid = np.round(np.linspace(0.025, 0.6, 24), 3)  # the shipped study's ratios
+    for case in ("main_reflector", "subreflector"):
+        linear = references.stability_boundary(case, damping, grid)
+        ratios = [round(linear - 2 * step, 3), round(linear + step, 3)]
+        scenario = STUDIES / f"pointing-{case.replace('_', '-')}-adaptive.ssd"
+        path = tmp_path / f"{case}.toml"
+        path.write_text(f'extends = "{STUDIES / "stability-map-adaptive.toml"}"\n'
+                        f'[study]\nname = "{case}"\n[[cases]]\nname = "{case}"\n'
+                        f'scenario = "{scenario}"\n'
+                        f'values = {{ f_n = {DRIVES[case].boom_frequency} }}\n'
+                        f'[design.parameters]\nratio = {{ values = {ratios} }}\n'
+                        f'"boom.damping" = {{ values = [{damping}] }}\n')
+        outcome = study_in(path, tmp_path / "out")
+        assert outcome.failed == 0
+        found = {r["ratio"]: r for r in table(outcome.folder)}
+        assert sorted(found) == ratios
+        below, above = found[ratios[0]], found[ratios[1]]
+        assert not below["diverged"], (case, below["ratio"], below["swing_growth"])
+        assert above["diverged"], (case, above["ratio"], above["swing_growth"])
 
 
 @pytest.mark.slow
