@@ -377,10 +377,10 @@ def test_stability_map_matches_the_linear_analysis(tmp_path):
 @pytest.mark.slow
 def test_stability_map_under_step_control_matches_the_linear_analysis(tmp_path):
     """stability-map-adaptive.toml (richardson, no coupling step given, the APE at its
-    sample period), both drives at damping 0.005: one grid step below the analysis's
-    boundary on the study's grid the loop settles, one step above it diverges, so the
-    co-simulated boundary is within one step of the analysis's (the map is monotone in
-    f_a / f_n: docs/studies.md). 4 runs."""
+    sample period), both drives at damping 0.005, b the analysis's boundary on the study's
+    grid: the loop settles at b - 0.05 and diverges at b + 0.025, so (the map is monotone
+    in f_a / f_n: docs/studies.md) the co-simulated boundary is b - 0.025, b or b + 0.025,
+    within one grid step. 4 runs. At rtol 1e-2 a boundary moves (docs/studies.md)."""
     step, damping = 0.025, 0.005
     grid = np.round(np.linspace(0.025, 0.6, 24), 3)  # the shipped study's ratios
     for case in ("main_reflector", "subreflector"):
