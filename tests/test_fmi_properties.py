@@ -1,15 +1,23 @@
 """Property-based tests of the FMI contract (hypothesis): random sequences of FMI calls with
-random values, non-finite and extreme ones included, on every project FMU, against a model
-of the FMI 2.0 co-simulation state machine, on the bridge that keeps it (the `fmu_bridge`
-fixture: cosim's; pythonfmu's binary turns the slaves' refusals into fmi2Fatal).
+random values, non-finite and extreme ones included, on every project FMU and its FMI 3
+twin, against a model of the standard's co-simulation state machine (FMI 2.0's, or FMI
+3.0's: Instantiated, Initialization Mode, Step Mode, Terminated; no setupExperiment, the
+experiment's times in fmi3EnterInitializationMode; fmi3GetFloat64/Int32/Boolean; setting
+the independent variable `time` refused), on the bridge that keeps it (the `fmu_bridge`
+fixture: cosim's; pythonfmu's binary turns the slaves' refusals into fmi2Fatal). The
+instances are made without eventModeUsed, so FMI 3's Event Mode and Configuration Mode
+calls (fmi3EnterEventMode, fmi3EnterStepMode, fmi3UpdateDiscreteStates,
+fmi3Enter/ExitConfigurationMode) are drawn as calls that are refused in every mode
+(test_fmi3.py runs Event Mode). FMI 3 runs as many examples as FMI 2 (`EXAMPLES`; each
+standard's 7 FMUs take about 25 s here).
 
 Two instances run side by side: the subject gets every call, the shadow only the calls the
 subject accepted. The properties:
-- no crash, no hang, no fmi2Fatal: every status is fmi2OK or fmi2Error;
+- no crash, no hang, no Fatal: every status is OK or Error (fmi2 or fmi3: the same numbers);
 - a call the standard does not allow in the current state (or at another communication
-  point, or with a non-finite value) is fmi2Error;
+  point, or with a non-finite value) is Error;
 - every read of the subject's outputs, Real, Integer and Boolean, gives the Python slave's
-  own answer: right after each fmi2Get* the slave object behind the subject (the one the
+  own answer: right after each fmi2Get* (fmi3Get*) the slave object behind the subject (the one the
   bridge created in this process) is asked the same get_real/get_integer/get_boolean
   directly, and the status (fmi2Error: it raised) and the values must be the same, to the
   bit. The bridge's output buffer (docs/fmi-bridge.md: outputs read after a step only if
@@ -17,7 +25,7 @@ subject accepted. The properties:
   filling outputs not asked for, Integer and Boolean outputs in the buffer too) is so
   checked against the slave in whatever order the host reads: after every call the machine
   reads a drawn plan of outputs (none, a few, some twice, of any type, in any order, in one
-  fmi2Get call or several) or the example's habit (one plan drawn at the start and
+  Get call or several) or the example's habit (one plan drawn at the start and
   repeated, as a master reads the same outputs at every step); sets are read around (a plan
   before the set, one after it) and steps in a run in between;
 - after any refused call the subject gives the same results as the shadow, which never
@@ -34,8 +42,7 @@ import random
 import weakref
 
 import pytest
-from conftest import fmu_path
-from fmi_contract import CASES, ERROR, NAMES, OK, Instance
+from fmi_contract import CASES, ERROR, KIND, NAMES, OK, STANDARDS, Instance, path_of
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from hypothesis import HealthCheck, settings
@@ -50,7 +57,7 @@ from hypothesis.stateful import (
 pytestmark = pytest.mark.usefixtures("fmu_bridge")  # every test on each contract bridge
 
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
-EXAMPLES = 50  # per FMU; each runs up to STEPS calls on two instances
+EXAMPLES = 50  # per FMU and standard; each runs up to STEPS calls on two instances
 STEPS = 30
 SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 1e-3, 100.0, 1e308, -1e308, 5e-324, math.nan,
            math.inf, -math.inf]
@@ -58,7 +65,7 @@ INTEGERS = [-2**31, -1, 0, 1, 2, 3, 4, 2**31 - 1]
 COUNTS: dict[str, dict[str, int]] = {}  # name -> outcome -> calls (reported at the end)
 _names = itertools.count()
 KINDS = ("Real", "Integer", "Boolean")
-READ = 6  # value references in one random fmi2Get call, at most (the tether has 21 outputs)
+READ = 6  # value references in one random Get call, at most (the tether has 21 outputs)
 RANDOM_PLANS = 40
 
 
@@ -122,7 +129,7 @@ def comparable(kind: str, answer: tuple[int, list | None]) -> tuple[int, list | 
 
 
 def read_plans(outputs: dict[str, list[int]], seed: str) -> list[tuple]:
-    """Ways to read the outputs after a call, each a tuple of fmi2Get calls (type, value
+    """Ways to read the outputs after a call, each a tuple of Get calls (type, value
     references): none; every output of a type, in order and reversed; each output alone;
     all of them, one call per type; and RANDOM_PLANS drawn here (seeded by the FMU's name):
     one to three calls, each of one type and of one to a few value references (repeats
@@ -145,11 +152,16 @@ def read_plans(outputs: dict[str, list[int]], seed: str) -> list[tuple]:
     return plans
 
 
-def machine_for(name: str) -> type[RuleBasedStateMachine]:
+def outputs_of(name: str, standard: str) -> dict[str, list[int]]:
+    md = read_model_description(str(path_of(name, standard)))
+    return {kind: [v.valueReference for v in md.modelVariables
+                   if v.causality == "output" and KIND[v.type] == kind] for kind in KINDS}
+
+
+def machine_for(name: str, standard: str) -> type[RuleBasedStateMachine]:
     case = CASES[name]
-    md = read_model_description(str(fmu_path(name)))
-    outputs = {kind: [v.valueReference for v in md.modelVariables
-                      if v.causality == "output" and v.type == kind] for kind in KINDS}
+    fmi3 = standard == "fmi3"
+    outputs = outputs_of(name, standard)
     plans = st.sampled_from(read_plans(outputs, name))
     everything = tuple((kind, vrs) for kind, vrs in outputs.items() if vrs)
     # a third each: the example's habit, every output (read before and after a set, that
@@ -160,13 +172,13 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         def __init__(self):
             super().__init__()
             k = next(_names)
-            self.subject = Instance(name, f"{name}-subject-{k}")
-            self.shadow = Instance(name, f"{name}-shadow-{k}")
-            md = self.subject.description
-            self.variables = [v for v in md.modelVariables]
+            self.subject = Instance(name, f"{name}-{standard}-subject-{k}", standard)
+            self.shadow = Instance(name, f"{name}-{standard}-shadow-{k}", standard)
+            # the master's view: an FMI 3 Float64 is a Real, an Int32 an Integer
+            self.variables = list(self.subject.variables.values())
             self.mode, self.time = INSTANTIATED, 0.0
             self.states: list[tuple] = []  # (subject's, shadow's, mode, time)
-            self.counts = COUNTS.setdefault(name, {})
+            self.counts = COUNTS.setdefault(f"{name} {standard}", {})
             self.habit: tuple = ()
 
         def teardown(self):
@@ -177,8 +189,8 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
 
         def free_all(self):
             for subject_state, shadow_state, *_ in self.states:
-                self.subject.slave.freeFMUstate(subject_state)
-                self.shadow.slave.freeFMUstate(shadow_state)
+                self.subject.do("free_state", subject_state)
+                self.shadow.do("free_state", shadow_state)
             self.subject.free()
             self.shadow.free()
 
@@ -199,7 +211,7 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
 
         # ---- reads on both -------------------------------------------------------------
         def read(self, plan) -> None:
-            """The fmi2Get calls of `plan` ("habit": the example's own) on both. Each of the
+            """The Get calls of `plan` ("habit": the example's own) on both. Each of the
             subject's gives the slave's own answer, asked right after it (so after the
             bridge stored any pending input a feedthrough output needs); the shadow gives
             the same."""
@@ -218,7 +230,7 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         @staticmethod
         def get(instance: Instance, kind: str, vrs: list[int]) -> tuple[int, list | None]:
             try:
-                return OK, list(getattr(instance.slave, f"get{kind}")(vrs))
+                return OK, list(instance.do(f"get_{kind.lower()}", vrs))
             except FMICallException as error:
                 return error.status, None
 
@@ -233,33 +245,51 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         @precondition(lambda self: self.mode == INSTANTIATED)
         @rule(after=reads)
         def initialize_in_order(self, after):
-            """setupExperiment, enter and exit, as a host does."""
-            if not self.both("setupExperiment", "setupExperiment", None, 0.0, None,
-                             must_fail=False):
+            """setupExperiment (FMI 2), enter and exit, as a host does."""
+            if fmi3:
+                entered = self.both("enter", "enterInitializationMode", None, 0.0, None,
+                                    must_fail=False)
+            else:
+                entered = self.both("setupExperiment", "setupExperiment", None, 0.0, None,
+                                    must_fail=False)
+                if entered:
+                    entered = self.both("enter", "enterInitializationMode", must_fail=False)
+            if not entered:
                 return
-            self.time = 0.0
-            self.both("enter", "enterInitializationMode", must_fail=False)
-            self.mode = INITIALIZATION
+            self.mode, self.time = INITIALIZATION, 0.0
             if self.both("exit", "exitInitializationMode", must_fail=False):
                 self.mode = STEP
             self.read(after)
 
-        @rule(start=st.sampled_from([0.0, 0.0, 3.0, math.nan, math.inf]),
-              stop=st.sampled_from([None, 1e3, -1.0]), after=reads)
-        def setup_experiment(self, start, stop, after):
-            bad = (self.mode != INSTANTIATED or not math.isfinite(start)
-                   or (stop is not None and stop < start))
-            if self.both("setupExperiment", "setupExperiment", None, start, stop,
-                         must_fail=bad):
-                self.time = start
-            self.read(after)
+        def bad_experiment(self, start, stop) -> bool:
+            return (self.mode != INSTANTIATED or not math.isfinite(start)
+                    or (stop is not None and stop < start))
 
-        @rule(after=reads)
-        def enter_initialization(self, after):
-            if self.both("enter", "enterInitializationMode",
-                         must_fail=self.mode != INSTANTIATED):
-                self.mode = INITIALIZATION
-            self.read(after)
+        starts = st.sampled_from([0.0, 0.0, 3.0, math.nan, math.inf])
+        stops = st.sampled_from([None, 1e3, -1.0])
+        if fmi3:  # FMI 3.0: no setupExperiment; enter takes tolerance, start and stop
+            @rule(tolerance=st.sampled_from([None, 1e-6]), start=starts, stop=stops,
+                  after=reads)
+            def enter_initialization(self, tolerance, start, stop, after):
+                if self.both(f"enter({tolerance}, {start}, {stop})",
+                             "enterInitializationMode", tolerance, start, stop,
+                             must_fail=self.bad_experiment(start, stop)):
+                    self.mode, self.time = INITIALIZATION, start
+                self.read(after)
+        else:
+            @rule(start=starts, stop=stops, after=reads)
+            def setup_experiment(self, start, stop, after):
+                if self.both("setupExperiment", "setupExperiment", None, start, stop,
+                             must_fail=self.bad_experiment(start, stop)):
+                    self.time = start
+                self.read(after)
+
+            @rule(after=reads)
+            def enter_initialization(self, after):
+                if self.both("enter", "enterInitializationMode",
+                             must_fail=self.mode != INSTANTIATED):
+                    self.mode = INITIALIZATION
+                self.read(after)
 
         @rule(after=reads)
         def exit_initialization(self, after):
@@ -277,11 +307,12 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             # mostly inputs (in play in every mode), sometimes anything
             v = data.draw(st.sampled_from(inputs or reals) if inputs and data.draw(
                 st.booleans()) else st.sampled_from(reals))
-            bad = (self.mode == TERMINATED or v.causality == "output"
+            # FMI 3's independent variable `time` is never set (FMI 3.0: fmi3Error)
+            bad = (self.mode == TERMINATED or v.causality in ("output", "independent")
                    or (v.causality == "parameter" and self.mode >= STEP)
                    or not math.isfinite(value))
             self.read(before)
-            self.both(f"setReal {v.name}={value}", "setReal", [v.valueReference], [value],
+            self.both(f"setReal {v.name}={value}", "set_real", [v.valueReference], [value],
                       must_fail=bad)
             self.read(after)
 
@@ -294,7 +325,7 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             bad = (self.mode == TERMINATED or v.causality == "output"
                    or (v.causality == "parameter" and self.mode >= STEP))
             self.read(before)
-            self.both(f"setInteger {v.name}={value}", "setInteger", [v.valueReference],
+            self.both(f"setInteger {v.name}={value}", "set_integer", [v.valueReference],
                       [value], must_fail=bad)
             self.read(after)
 
@@ -306,7 +337,7 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
             v = data.draw(st.sampled_from(bools))
             bad = self.mode == TERMINATED or v.causality == "output"
             self.read(before)
-            self.both(f"setBoolean {v.name}={value}", "setBoolean", [v.valueReference],
+            self.both(f"setBoolean {v.name}={value}", "set_boolean", [v.valueReference],
                       [value], must_fail=bad)
             self.read(after)
 
@@ -337,6 +368,15 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
                 self.time += h
                 self.read(between)
 
+        if fmi3:
+            @rule(call=st.sampled_from(["enterEventMode", "enterStepMode",
+                                        "updateDiscreteStates", "enterConfigurationMode",
+                                        "exitConfigurationMode"]), after=reads)
+            def outside_co_simulation_without_events(self, call, after):
+                """No eventModeUsed, no structural parameters: never allowed (fmi3Error)."""
+                self.both(call, call, must_fail=True)
+                self.read(after)
+
         @rule(after=reads)
         def terminate(self, after):
             if self.both("terminate", "terminate", must_fail=self.mode != STEP):
@@ -352,8 +392,8 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         @precondition(lambda self: len(self.states) < 4)
         @rule()
         def get_state(self):
-            subject_state = self.subject.slave.getFMUstate()
-            shadow_state = self.shadow.slave.getFMUstate()
+            subject_state = self.subject.do("get_state")
+            shadow_state = self.shadow.do("get_state")
             self.count("getFMUstate ok")
             self.states.append((subject_state, shadow_state, self.mode, self.time))
 
@@ -361,8 +401,8 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         @rule(data=st.data(), after=reads)
         def set_state(self, data, after):
             subject_state, shadow_state, mode, time = data.draw(st.sampled_from(self.states))
-            self.subject.slave.setFMUstate(subject_state)
-            self.shadow.slave.setFMUstate(shadow_state)
+            self.subject.do("set_state", subject_state)
+            self.shadow.do("set_state", shadow_state)
             self.count("setFMUstate ok")
             self.mode, self.time = mode, time
             self.read(after)
@@ -372,30 +412,32 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         def free_state(self, data):
             index = data.draw(st.integers(0, len(self.states) - 1))
             subject_state, shadow_state, *_ = self.states.pop(index)
-            self.subject.slave.freeFMUstate(subject_state)
-            self.shadow.slave.freeFMUstate(shadow_state)
+            self.subject.do("free_state", subject_state)
+            self.shadow.do("free_state", shadow_state)
             self.count("freeFMUstate ok")
 
-    FmiCalls.__name__ = f"FmiCalls{name}"
+    FmiCalls.__name__ = f"FmiCalls{name}{standard.upper()}"
     return FmiCalls
 
 
+@pytest.mark.parametrize("standard", STANDARDS)
 @pytest.mark.parametrize("name", NAMES)
-def test_random_fmi_call_sequences_keep_the_contract(name):
-    machine = machine_for(name)
+def test_random_fmi_call_sequences_keep_the_contract(name, standard):
+    machine = machine_for(name, standard)
     machine.TestCase.settings = settings(
         max_examples=EXAMPLES, stateful_step_count=STEPS, deadline=None, derandomize=True,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
     machine.TestCase().runTest()
-    counts = COUNTS[name]
+    counts = COUNTS[f"{name} {standard}"]
     total = sum(counts.values())
-    print(f"\n{name}: {total} FMI calls checked: "
+    print(f"\n{name} ({standard}): {total} FMI calls checked: "
           + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     # the machine explored the contract: steps taken and refused, sets refused
     assert counts.get("doStep ok", 0) > 0 and counts.get("doStep refused", 0) > 0
-    assert counts.get("setReal refused", 0) > 0
+    assert counts.get("set_real refused", 0) > 0
+    if standard == "fmi3":
+        assert counts.get("enterEventMode refused", 0) > 0
     # and read every type of output it has, in step mode too
-    for kind in KINDS:
-        if any(v.causality == "output" and v.type == kind
-               for v in read_model_description(str(fmu_path(name))).modelVariables):
+    for kind, vrs in outputs_of(name, standard).items():
+        if vrs:
             assert counts.get(f"get{kind} ok", 0) > 0, kind
