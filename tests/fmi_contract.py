@@ -118,6 +118,15 @@ class Instance(FmuInstance):
         assert self.enter(start) == OK
         assert self.call("exitInitializationMode") == OK
 
+    def step_on(self, t: float, h: float) -> None:
+        """A step it must take. fmi3DoStep also says how the step ended: no event to handle
+        (no eventModeUsed), no request to terminate, no early return (not allowed unless
+        asked for: FmuInstance's default), lastSuccessfulTime t + h."""
+        if self.standard == "fmi3":
+            assert self.do("doStep", t, h) == (False, False, False, t + h)
+        else:
+            assert self.call("doStep", t, h) == OK
+
     def real_outputs(self) -> tuple[int, list[float] | None]:
         try:
             return OK, self.do("get_real", self.reals)

@@ -37,7 +37,7 @@ def stepped(name: str, label: str, standard: str, steps: int = 4) -> Instance:
         inst.set(CASES[name].inputs)
     h = CASES[name].step
     for k in range(steps):
-        assert inst.call("doStep", k * h, h) == OK
+        inst.step_on(k * h, h)
     return inst
 
 
@@ -93,7 +93,7 @@ def test_reset_gives_a_fresh_instance(name, standard):
         for inst in (used, new):
             inst.setup()
             for k in range(3):
-                assert inst.call("doStep", k * h, h) == OK
+                inst.step_on(k * h, h)
         assert used.real_outputs() == new.real_outputs()
 
 
@@ -108,7 +108,7 @@ def test_do_step_only_at_the_current_communication_point(name, when, standard):
         assert inst.call("doStep", wrong, h) == ERROR
         assert any("communication point" in m for m in inst.errors()), inst.errors()
         assert inst.real_outputs() == before
-        assert inst.call("doStep", now, h) == OK
+        inst.step_on(now, h)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -163,8 +163,8 @@ def test_a_refused_step_changes_nothing(name, step, standard):
         assert subject.errors(), "nothing logged"
         assert subject.real_outputs() == shadow.real_outputs()
         for k in range(4, 8):
-            assert subject.call("doStep", k * h, h) == OK
-            assert shadow.call("doStep", k * h, h) == OK
+            subject.step_on(k * h, h)
+            shadow.step_on(k * h, h)
         assert subject.real_outputs() == shadow.real_outputs()
 
 
