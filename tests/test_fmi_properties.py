@@ -422,12 +422,15 @@ def machine_for(name: str, standard: str) -> type[RuleBasedStateMachine]:
 
 @pytest.mark.parametrize("standard", STANDARDS)
 @pytest.mark.parametrize("name", NAMES)
-def test_random_fmi_call_sequences_keep_the_contract(name, standard):
+def test_random_fmi_call_sequences_keep_the_contract(name, standard, capfd):
+    """...and nothing printed on the host's stdout or stderr by any of the calls."""
     machine = machine_for(name, standard)
     machine.TestCase.settings = settings(
         max_examples=EXAMPLES, stateful_step_count=STEPS, deadline=None, derandomize=True,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
     machine.TestCase().runTest()
+    printed = capfd.readouterr()
+    assert printed.out == "" and printed.err == "", printed
     counts = COUNTS[f"{name} {standard}"]
     total = sum(counts.values())
     print(f"\n{name} ({standard}): {total} FMI calls checked: "
