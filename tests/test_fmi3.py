@@ -62,7 +62,8 @@ def twin_runs(name: str, values: dict[str, float] | None = None
 @pytest.mark.parametrize("name", NAMES)
 def test_the_fmi3_twin_gives_the_fmi2_numbers_to_the_bit(name):
     fmi2, fmi3 = twin_runs(name)
-    assert fmi2.dtype.names == fmi3.dtype.names
+    # the FMI 3 twin's columns: the FMI 2 twin's, then its arrays' (test_fmi3_arrays.py)
+    assert fmi3.dtype.names[:len(fmi2.dtype.names)] == fmi2.dtype.names
     assert len(fmi3) == STEPS + 1
     for column in fmi2.dtype.names:
         assert same_bits(fmi2[column], fmi3[column]), column
@@ -93,7 +94,8 @@ def test_the_fmi3_twin_validates_and_describes_the_same_variables(name):
     def signature(v, kind):
         return (v.name, v.valueReference, kind, v.causality, v.variability, v.initial,
                 v.start, v.unit, v.displayUnit, v.description)
-    variables = [v for v in md3.modelVariables if v.causality != "independent"]
+    variables = [v for v in md3.modelVariables  # arrays: test_fmi3_arrays.py
+                 if v.causality != "independent" and not v.dimensions]
     assert [signature(v, v.type) for v in variables] == [
         signature(v, types[v.type]) for v in md2.modelVariables]
     (time,) = [v for v in md3.modelVariables if v.causality == "independent"]
@@ -103,7 +105,7 @@ def test_the_fmi3_twin_validates_and_describes_the_same_variables(name):
 
     def structure(unknowns):
         return [(u.variable.valueReference, sorted(d.valueReference for d in u.dependencies))
-                for u in unknowns]
+                for u in unknowns if not u.variable.dimensions]
     assert structure(md3.outputs) == structure(md2.outputs)
     assert structure(md3.initialUnknowns) == structure(md2.initialUnknowns)
 
@@ -154,7 +156,8 @@ class Instance3:
 
     def outputs(self) -> list[float]:
         return self.slave.getFloat64([u.variable.valueReference for u in self.md.outputs
-                                      if u.variable.type == "Float64"])
+                                      if u.variable.type == "Float64"
+                                      and not u.variable.dimensions])
 
     def steps(self, t: float, h: float, n: int) -> tuple[float, list[list[float]]]:
         rows = []
@@ -321,7 +324,9 @@ same = {}
 for name, two, three, step, inputs in json.loads(sys.argv[1]):
     kwargs = dict(stop_time=20 * step, output_interval=step, start_values=inputs)
     a, b = simulate_fmu(two, **kwargs), simulate_fmu(three, **kwargs)
-    same[name] = [len(b), a.dtype == b.dtype and a.tobytes() == b.tobytes()]
+    b2 = b[list(a.dtype.names)]  # the FMI 3 twin's arrays are extra columns
+    same[name] = [len(b), all(a[c].dtype == b2[c].dtype and a[c].tobytes() == b2[c].tobytes()
+                              for c in a.dtype.names)]
 print(json.dumps(same))
 """
 
@@ -764,7 +769,8 @@ def test_a_c_host_in_event_mode_returns_early_where_fmpy_does_to_the_bits(tmp_pa
         plans.append(hc.Plan(folder, h, n, instances=2,
                              sets={vr[k]: v for k, v in values.items()},
                              outputs=[u.variable.valueReference for u in md.outputs
-                                      if u.variable.type == "Float64"]))
+                                      if u.variable.type == "Float64"
+                                      and not u.variable.dimensions]))
         expected.append(event_run(name, h, n, values, eventModeUsed=True,
                                   earlyReturnAllowed=True))
     run = hc.run_host(host3, plans, options=("--event-mode", "--early-return"))

@@ -19,7 +19,13 @@ element:
   `mightReturnEarlyFromDoStep`) where the FMU announces its events by the `next_event_time`
   output (docs/fmi-contract.md), which the face reads for both. Never
   `canReturnEarlyAfterIntermediateUpdate`: that is an early return the importer asks for
-  from the intermediate-update callback, and there is none.
+  from the intermediate-update callback, and there is none;
+- a vector quantity (three Real outputs `NAME_1`, `NAME_2`, `NAME_3` of one unit, such as
+  the torque, the body rates, the payload's position in LVLH) is also a Float64 array
+  `NAME` with `<Dimension start="3"/>`, value references after time's, its dependencies
+  its components'; the face reads it as the three scalars (`arrays`). The scalars stay:
+  they are what the scenarios connect. Outputs only: an input array would be a second
+  writable handle on each of its scalars.
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ from xml.etree.ElementTree import Element, SubElement
 from cosim.fmi.units import unit_definitions
 
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+SIZE = 3  # an array's length: the vectors here are three-dimensional
+ARRAY_SAME = ("causality", "variability", "initial")  # its components' alike, and theirs
+ARRAY_TYPE_SAME = ("unit", "displayUnit", "quantity")
 ANNOUNCEMENT = "next_event_time"  # docs/fmi-contract.md, "Announced events"
 ROOT_KEPT = ("modelName", "description", "author", "version", "copyright", "license",
              "generationTool", "generationDateAndTime", "variableNamingConvention")
@@ -69,8 +78,10 @@ def model_description(fmi2: Element) -> Element:
     experiment = fmi2.find("DefaultExperiment")
     if experiment is not None:
         root.append(experiment)
-    reference_of = model_variables(fmi2, SubElement(root, "ModelVariables"))
-    model_structure(fmi2, SubElement(root, "ModelStructure"), reference_of)
+    variables = SubElement(root, "ModelVariables")
+    reference_of = model_variables(fmi2, variables)
+    vectors = array_variables(fmi2, variables)
+    model_structure(fmi2, SubElement(root, "ModelStructure"), reference_of, vectors)
     return root
 
 
@@ -118,16 +129,96 @@ def model_variables(fmi2: Element, node: Element) -> dict[int, str]:
     return reference_of
 
 
-def model_structure(fmi2: Element, node: Element, reference_of: dict[int, str]) -> None:
+def vector_groups(fmi2: Element) -> dict[str, list[Element]]:
+    """The vector quantities: name -> its three FMI 2 output ScalarVariables, in order."""
+    by_name = {v.get("name"): v for v in fmi2.find("ModelVariables")}
+    groups: dict[str, list[Element]] = {}
+    for name, variable in by_name.items():
+        if not name.endswith("_1") or variable.get("causality") != "output":
+            continue
+        base = name[:-2]
+        parts = [by_name.get(f"{base}_{k}") for k in range(1, SIZE + 1)]
+        if by_name.get(f"{base}_{SIZE + 1}") is not None or any(
+                p is None or p[0].tag != "Real"
+                or any(p.get(k) != variable.get(k) for k in ARRAY_SAME)
+                or any(p[0].get(k) != variable[0].get(k) for k in ARRAY_TYPE_SAME)
+                for p in parts):
+            continue
+        if base in by_name:
+            raise DescriptionError(f"{base}: the array of {name}... has the name of a "
+                                   "variable")
+        groups[base] = parts
+    return groups
+
+
+def array_variables(fmi2: Element, node: Element) -> dict[str, tuple[str, list[str]]]:
+    """The arrays, after the variables and time; returns name -> (its value reference, its
+    components' value references)."""
+    last = max(int(v.get("valueReference")) for v in node)
+    arrays: dict[str, tuple[str, list[str]]] = {}
+    for offset, (base, parts) in enumerate(vector_groups(fmi2).items(), start=1):
+        first = parts[0]
+        names = ", ".join(p.get("name") for p in parts)
+        element = SubElement(node, "Float64", name=base, valueReference=str(last + offset),
+                             description=f"{names} as one array, in that order ("
+                             f"{first.get('name')}: {first.get('description')})")
+        for key in ARRAY_SAME:
+            if first.get(key) is not None:
+                element.set(key, first.get(key))
+        for key in ARRAY_TYPE_SAME:
+            if first[0].get(key) is not None:
+                element.set(key, first[0].get(key))
+        SubElement(element, "Dimension", start=str(SIZE))
+        arrays[base] = (str(last + offset), [p.get("valueReference") for p in parts])
+    return arrays
+
+
+def arrays(description: Element) -> list[tuple[int, list[int]]]:
+    """An FMI 3 description's arrays: (value reference, its components' value references),
+    as the face maps them (components are NAME_1, NAME_2, ... by the rule above)."""
+    variables = list(description.find("ModelVariables"))
+    reference = {v.get("name"): int(v.get("valueReference")) for v in variables}
+    return [(int(v.get("valueReference")),
+             [reference[f"{v.get('name')}_{k}"]
+              for k in range(1, int(v.find("Dimension").get("start")) + 1)])
+            for v in variables if v.find("Dimension") is not None]
+
+
+def model_structure(fmi2: Element, node: Element, reference_of: dict[int, str],
+                    vectors: dict[str, tuple[str, list[str]]]) -> None:
     structure = fmi2.find("ModelStructure")
     for fmi2_list, fmi3_tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
         unknowns = structure.find(fmi2_list)
+        listed: dict[str, Element] = {}
         for unknown in (unknowns if unknowns is not None else []):
-            element = SubElement(node, fmi3_tag,
-                                 valueReference=reference_of[int(unknown.get("index"))])
+            reference = reference_of[int(unknown.get("index"))]
+            element = listed[reference] = SubElement(node, fmi3_tag, valueReference=reference)
             dependencies = unknown.get("dependencies")
             if dependencies is not None:  # absent: depends on all; empty: on none
                 element.set("dependencies", " ".join(reference_of[int(i)]
                                                      for i in dependencies.split()))
                 if unknown.get("dependenciesKind") is not None:
                     element.set("dependenciesKind", unknown.get("dependenciesKind"))
+        for reference, components in vectors.values():
+            if all(c in listed for c in components):
+                array_unknown(node, fmi3_tag, reference, [listed[c] for c in components])
+
+
+def array_unknown(node: Element, tag: str, reference: str, components: list[Element]) -> None:
+    """An array's Output or InitialUnknown: on what any of its components depends on (all,
+    if one depends on all); of the kind its components agree on, else `dependent`."""
+    element = SubElement(node, tag, valueReference=reference)
+    if any(c.get("dependencies") is None for c in components):
+        return
+    with_kinds = all(c.get("dependenciesKind") is not None for c in components)
+    kinds: dict[str, set[str]] = {}
+    for component in components:
+        on = component.get("dependencies").split()
+        of = component.get("dependenciesKind").split() if with_kinds else on
+        for dependency, kind in zip(on, of, strict=True):
+            kinds.setdefault(dependency, set()).add(kind)
+    order = sorted(kinds, key=int)
+    element.set("dependencies", " ".join(order))
+    if with_kinds:
+        element.set("dependenciesKind", " ".join(
+            next(iter(kinds[d])) if len(kinds[d]) == 1 else "dependent" for d in order))

@@ -30,7 +30,9 @@
  *   one after the slave's last), is read from the slave (its current communication point)
  *   and never set;
  * - Float64, Int32 and Boolean values are FMI 2's Real, Integer and Boolean (fmi3Boolean
- *   is a C bool, converted); every variable is a scalar, so nValues must equal nvr;
+ *   is a C bool, converted); Int32 and Boolean variables are scalars, so nValues must
+ *   equal nvr; Float64 arrays (the vector outputs, COSIM_ARRAYS from the build) are read
+ *   as their scalar components, nValues the sum of the sizes;
  * - what these FMUs do not have (other types, clocks, Configuration Mode, derivatives,
  *   intermediate variables, and Event Mode where nothing is announced) is fmi3Error with
  *   a message naming the call;
@@ -414,9 +416,73 @@ static fmi3Status get_with_time(const Face *face, const fmi3ValueReference vr[],
     return AS3(status);
 }
 
+/* ---- Float64 arrays: the vector outputs, read as their scalar components -------------
+ * COSIM_ARRAYS (from the build, fmi3_description.arrays): rows {array, component 1, 2, 3}
+ * of value references. An array is an output: getting it gets its components through the
+ * FMI 2 instance (so the values are the scalars', bit for bit); it is never set (each
+ * component is set, if at all, as itself). */
+#define ARRAY_SIZE 3
+#ifdef COSIM_ARRAYS
+static const fmi3ValueReference ARRAYS[][1 + ARRAY_SIZE] = {COSIM_ARRAYS};
+#define N_ARRAYS (sizeof ARRAYS / sizeof ARRAYS[0])
+#else
+static const fmi3ValueReference ARRAYS[1][1 + ARRAY_SIZE] = {{0}};
+#define N_ARRAYS 0u
+#endif
+
+/* The row of the array with value reference `reference`, or -1 for a scalar. */
+static long array_of(fmi3ValueReference reference) {
+    size_t k;
+    for (k = 0; k < N_ARRAYS; k++)
+        if (ARRAYS[k][0] == reference) return (long)k;
+    return -1;
+}
+
+static int asks_for_array(const fmi3ValueReference vr[], size_t nvr) {
+    size_t k;
+    if (N_ARRAYS == 0 || vr == NULL) return 0;
+    for (k = 0; k < nvr; k++)
+        if (array_of(vr[k]) >= 0) return 1;
+    return 0;
+}
+
+/* Scalars and arrays mixed: values in the order asked, each array's ARRAY_SIZE in a row;
+ * nValues must be that count. The scalar references are asked for in one call. */
+static fmi3Status get_arrays(const Face *face, const fmi3ValueReference vr[], size_t nvr,
+                             fmi3Float64 values[], size_t nValues) {
+    fmi3ValueReference *expanded;
+    size_t k, j, n = 0;
+    long row;
+    fmi3Status status;
+    for (k = 0; k < nvr; k++) n += array_of(vr[k]) >= 0 ? ARRAY_SIZE : 1;
+    if (nValues != n)
+        return refuse(face, "fmi3GetFloat64: %zu values for %zu value references holding %zu "
+                      "(an array has %d)", nValues, nvr, n, ARRAY_SIZE);
+    if (values == NULL) return refuse(face, "fmi3GetFloat64: no array of values");
+    if ((expanded = calloc(n, sizeof *expanded)) == NULL)
+        return refuse(face, "fmi3GetFloat64: out of memory");
+    for (k = 0, n = 0; k < nvr; k++)
+        if ((row = array_of(vr[k])) < 0) expanded[n++] = vr[k];
+        else
+            for (j = 1; j <= ARRAY_SIZE; j++) expanded[n++] = ARRAYS[row][j];
+    status = asks_for_time(expanded, n) ? get_with_time(face, expanded, n, values)
+                                        : AS3(fmi2GetReal(face->inner, expanded, n, values));
+    free(expanded);
+    return status;
+}
+
+static fmi3Status refuse_array_set(const Face *face, const fmi3ValueReference vr[],
+                                   size_t nvr) {
+    size_t k = 0;
+    while (k < nvr && array_of(vr[k]) < 0) k++;
+    return refuse(face, "fmi3SetFloat64: value reference %u is an output array (of %d "
+                  "outputs): it cannot be set", (unsigned)vr[k], ARRAY_SIZE);
+}
+
 EXPORT3 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
                                   size_t nvr, fmi3Float64 values[], size_t nValues) {
     if (instance == NULL) return fmi3Error;
+    if (asks_for_array(vr, nvr)) return get_arrays(FACE(instance), vr, nvr, values, nValues);
     if (!scalars(FACE(instance), "fmi3GetFloat64", vr, nvr, values, nValues)) return fmi3Error;
     if (asks_for_time(vr, nvr)) return get_with_time(FACE(instance), vr, nvr, values);
     return AS3(fmi2GetReal(FACE(instance)->inner, vr, nvr, values));
@@ -425,6 +491,7 @@ EXPORT3 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReferenc
 EXPORT3 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
                                   size_t nvr, const fmi3Float64 values[], size_t nValues) {
     if (instance == NULL) return fmi3Error;
+    if (asks_for_array(vr, nvr)) return refuse_array_set(FACE(instance), vr, nvr);
     if (!scalars(FACE(instance), "fmi3SetFloat64", vr, nvr, values, nValues)) return fmi3Error;
     if (asks_for_time(vr, nvr))
         return refuse(FACE(instance), "fmi3SetFloat64: time (value reference %u) is the "

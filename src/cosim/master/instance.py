@@ -396,8 +396,10 @@ class FmuInstance:
             raise FileNotFoundError(f"FMU not found: {self.path}")
         self.description = model_description(str(self.path))
         self.version = fmi_version(self.description)
+        # an FMI 3 array (the twins' vector outputs) repeats scalars the master has: the
+        # master connects, sets and records scalars only (docs/fmi3.md, "Arrays")
         self.variables: dict[str, ScalarVariable] = {
-            v.name: v for v in self.description.modelVariables}
+            v.name: v for v in self.description.modelVariables if not v.dimensions}
         if self.version == 3:  # Float64 and Int32 as the master names them (`kind`)
             self.variables = {name: _renamed_type(v) for name, v in self.variables.items()}
         cs = self.description.coSimulation
