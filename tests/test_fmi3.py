@@ -62,8 +62,8 @@ def twin_runs(name: str, values: dict[str, float] | None = None
 @pytest.mark.parametrize("name", NAMES)
 def test_the_fmi3_twin_gives_the_fmi2_numbers_to_the_bit(name):
     fmi2, fmi3 = twin_runs(name)
-    # the FMI 3 twin's columns: the FMI 2 twin's, then its arrays' (test_fmi3_arrays.py)
-    assert fmi3.dtype.names[:len(fmi2.dtype.names)] == fmi2.dtype.names
+    # the FMI 3 twin's columns: the FMI 2 twin's, and its arrays' (test_fmi3_arrays.py)
+    assert [c for c in fmi3.dtype.names if fmi3[c].ndim == 1] == list(fmi2.dtype.names)
     assert len(fmi3) == STEPS + 1
     for column in fmi2.dtype.names:
         assert same_bits(fmi2[column], fmi3[column]), column
@@ -409,7 +409,7 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
     (tmp_path / "3").mkdir()
     csv2, state2 = fmusim(fmu_path(name), case, values, tmp_path / "2")
     csv3, state3 = fmusim(fmu3_path(name), case, values, tmp_path / "3")
-    assert csv3 == csv2
+    assert scalar_csv(csv3, fmu3_path(name)) == csv2
     assert state3 == state2  # the whole state, bit for bit, in one format
     assert fmpy_final_state(name, values) == state3
     run = simulate_fmu(str(fmu3_path(name)), stop_time=20 * case.step,
@@ -417,14 +417,33 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
     assert_csv_is(csv3, run)
 
 
+def scalar_csv(csv: str, fmu: Path) -> str:
+    """fmusim's CSV of an FMI 3 twin without its arrays' columns, each of which must hold
+    its components' values (fmusim writes an array as its values separated by spaces)."""
+    arrays = [v.name for v in read_model_description(str(fmu)).modelVariables
+              if v.dimensions]
+    rows = [line.split(",") for line in csv.splitlines()]
+    header = [h.strip('"') for h in rows[0]]
+    for row in rows[1:]:
+        for array in arrays:
+            parts = [row[header.index(f"{array}_{k}")] for k in (1, 2, 3)]
+            assert row[header.index(array)] == " ".join(parts), array
+    kept = [k for k, h in enumerate(header) if h not in arrays]
+    return "".join(",".join(row[k] for k in kept) + "\n" for row in rows)
+
+
 def assert_csv_is(csv: str, run: np.ndarray) -> None:
-    """fmusim's CSV text is FMPy's result, at fmusim's %.16g (Booleans 1/0)."""
+    """fmusim's CSV text is FMPy's result, at fmusim's %.16g (Booleans 1/0; an array its
+    values separated by spaces)."""
+    def text(v) -> str:
+        if np.ndim(v):
+            return " ".join(map(text, np.asarray(v).tolist()))
+        return f"{v:.16g}" if isinstance(v, float) else str(int(v))
     lines = csv.splitlines()
     header = [h.strip('"') for h in lines[0].split(",")]
     assert header == list(run.dtype.names)
     for line, row in zip(lines[1:], run, strict=True):
-        assert line.split(",") == [f"{v:.16g}" if isinstance(v, float) else str(int(v))
-                                   for v in row.tolist()]
+        assert line.split(",") == [text(v) for v in row.tolist()]
 
 
 @pytest.mark.skipif(not FMUSIM, reason="COSIM_FMUSIM names no fmusim")

@@ -370,12 +370,12 @@ NOT_USED(fmi3EvaluateDiscreteStates, (fmi3Instance instance),
 
 /* ---- values ---------------------------------------------------------------------------- */
 
-/* Every variable is a scalar: one value per value reference. */
+/* Scalars only (Int32, Boolean; Float64 without an array asked): one value per reference. */
 static int scalars(const Face *face, const char *call, const fmi3ValueReference vr[],
                    size_t nvr, const void *values, size_t nValues) {
     if (nValues != nvr) {
-        refuse(face, "%s: %zu values for %zu value references (this FMU's variables are "
-               "scalars)", call, nValues, nvr);
+        refuse(face, "%s: %zu values for %zu value references (the variables asked "
+               "for are scalars)", call, nValues, nvr);
         return 0;
     }
     if (nvr > 0 && (vr == NULL || values == NULL)) {
@@ -432,9 +432,12 @@ static const fmi3ValueReference ARRAYS[1][1 + ARRAY_SIZE] = {{0}};
 
 /* The row of the array with value reference `reference`, or -1 for a scalar. */
 static long array_of(fmi3ValueReference reference) {
+#ifdef COSIM_ARRAYS
     size_t k;
     for (k = 0; k < N_ARRAYS; k++)
         if (ARRAYS[k][0] == reference) return (long)k;
+#endif
+    (void)reference;
     return -1;
 }
 
