@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import threading
@@ -238,3 +239,55 @@ def test_feedthrough_outputs_follow_inputs_set_after_an_eager_read(fmu_bridge):
             assert inst.slave.getReal([error])[0] == core.pointing_error(attitude, 0.0, 0.0,
                                                                          0.0)
             assert inst.slave.getBoolean([valid])[0] == core.valid(attitude)
+
+
+def test_instances_made_while_another_thread_imports(fmu_bridge, tmp_path):
+    """A Dask worker's own threads import modules while a task instantiates an FMU. The
+    bridge reads sys.modules at every instantiation (the slave's class, stale copies of
+    its modules): it must read snapshots, never iterate the live dict, which raised
+    "dictionary changed size during iteration" and refused the instance (a study's run
+    came back model-failed under load). Here a thread adds and drops modules without
+    pause, the switch interval is 10 us, and 40 instances are made and freed, each fresh
+    extraction once a copy (so the slave is imported again, its old copy dropped)."""
+    import types
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    source = fmu_path("AttitudeRamp")
+    description = read_model_description(source)
+    stop = threading.Event()
+
+    def churn() -> None:
+        k = 0
+        while not stop.is_set():
+            sys.modules[f"_cosim_churn_{k % 50}"] = types.ModuleType("churn")
+            sys.modules.pop(f"_cosim_churn_{(k + 25) % 50}", None)
+            k += 1
+
+    interval = sys.getswitchinterval()
+    thread = threading.Thread(target=churn, daemon=True)
+    refusals = []
+    sys.setswitchinterval(1e-5)
+    thread.start()
+    try:
+        for copy in range(4):
+            folder = extract(source, unzipdir=tmp_path / f"copy{copy}")
+            for k in range(10):
+                slave = FMU2Slave(guid=description.guid, unzipDirectory=folder,
+                                  modelIdentifier=description.coSimulation.modelIdentifier,
+                                  instanceName=f"churn{copy}-{k}")
+                try:
+                    slave.instantiate()
+                except Exception as error:  # FMPy raises when fmi2Instantiate gives NULL
+                    refusals.append(f"{copy}-{k}: {error}")
+                    continue
+                slave.freeInstance()
+            shutil.rmtree(folder)  # gone: the next copy's instantiation drops its modules
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+        sys.setswitchinterval(interval)
+        for k in range(50):
+            sys.modules.pop(f"_cosim_churn_{k}", None)
+    assert not refusals, refusals[:3]

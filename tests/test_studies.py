@@ -89,7 +89,14 @@ def table(folder: Path) -> list[dict]:
 def same_results(a: list[dict], b: list[dict]) -> bool:
     strip = lambda rows: [{k: v for k, v in r.items() if k not in VARYING}  # noqa: E731
                           for r in rows]
-    return json.dumps(strip(a)) == json.dumps(strip(b))  # NaN == NaN, floats by repr
+    if json.dumps(strip(a)) == json.dumps(strip(b)):  # NaN == NaN, floats by repr
+        return True
+    for x, y in zip(strip(a), strip(b), strict=False):  # say where, for the failure's report
+        if json.dumps(x) != json.dumps(y):
+            print("differs:", {k: (x.get(k), y.get(k)) for k in x.keys() | y.keys()
+                               if json.dumps(x.get(k)) != json.dumps(y.get(k))})
+    print("rows:", len(a), len(b))
+    return False
 
 
 def study_in(path: Path, out: Path, workers: int = 2):

@@ -90,33 +90,44 @@ static void ensure_python(void) {
  * version, or none) are set aside meanwhile and put back after, so the slave is built on
  * the bundled one and the host keeps its own. The class is the one in the module that
  * speaks the bridge's protocol (`_cosim_protocol`), the most derived. Run once per
- * instance, in Python for clarity (instantiation is not a hot path). */
+ * instance, in Python for clarity (instantiation is not a hot path). sys.modules is read
+ * from snapshots (list(...) copies it without letting another thread run: a Dask worker's
+ * threads import while a task instantiates, and iterating the live dict then raised
+ * "dictionary changed size during iteration"), and the setting-aside holds a process-wide
+ * lock, so two instances made at once in two threads do not take each other's modules
+ * for the host's. */
 static const char FIND_CLASS[] =
     "def find_class(resources):\n"
-    "    import importlib, os, sys\n"
+    "    import os, sys, threading\n"
     "    with open(os.path.join(resources, 'slavemodule.txt'), encoding='utf-8') as f:\n"
     "        name = f.readline().strip()\n"
-    "    module = sys.modules.get(name)\n"
-    "    if module is None:\n"
-    "        def theirs(key):\n"
-    "            return key == 'pythonfmu' or key.startswith('pythonfmu.')\n"
-    "        hosts = {key: sys.modules.pop(key) for key in [k for k in sys.modules if theirs(k)]}\n"
-    "        sys.path.insert(0, resources)\n"
-    "        try:\n"
-    "            module = importlib.import_module(name)\n"
-    "        finally:\n"
-    "            if resources in sys.path:\n"
-    "                sys.path.remove(resources)\n"
-    "            sys.path_importer_cache.pop(resources, None)\n"
-    "            for key in [k for k in sys.modules if theirs(k)]:\n"
-    "                del sys.modules[key]\n"
-    "            sys.modules.update(hosts)\n"
-    "    found = [c for c in vars(module).values() if isinstance(c, type)\n"
+    "    lock = sys.__dict__.setdefault('_cosim_find_class_lock', threading.RLock())\n"
+    "    with lock:\n"
+    "        module = sys.modules.get(name)\n"
+    "        if module is None:\n"
+    "            module = import_aside(name, resources)\n"
+    "    found = [c for c in list(vars(module).values()) if isinstance(c, type)\n"
     "             and '_cosim_protocol' in dir(c)]\n"
     "    if not found:\n"
     "        raise ImportError(f'{name} has no slave class that speaks the cosim bridge '\n"
     "                          'protocol (a cosim.fmi.slave.CosimSlave)')\n"
-    "    return max(found, key=lambda c: len(c.__mro__))\n";
+    "    return max(found, key=lambda c: len(c.__mro__))\n"
+    "\n"
+    "def import_aside(name, resources):\n"
+    "    import importlib, sys\n"
+    "    def theirs(key):\n"
+    "        return key == 'pythonfmu' or key.startswith('pythonfmu.')\n"
+    "    hosts = {key: sys.modules.pop(key) for key in list(sys.modules) if theirs(key)}\n"
+    "    sys.path.insert(0, resources)\n"
+    "    try:\n"
+    "        return importlib.import_module(name)\n"
+    "    finally:\n"
+    "        if resources in sys.path:\n"
+    "            sys.path.remove(resources)\n"
+    "        sys.path_importer_cache.pop(resources, None)\n"
+    "        for key in [k for k in list(sys.modules) if theirs(k)]:\n"
+    "            sys.modules.pop(key, None)\n"
+    "        sys.modules.update(hosts)\n";
 
 static PyObject *find_class(const char *resources) {
     PyObject *globals = PyDict_New(), *code, *function, *cls = NULL;

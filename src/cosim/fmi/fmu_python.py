@@ -99,13 +99,15 @@ def forget_foreign_modules(resources: str) -> None:
         bundles = [name for name in os.listdir(resources) if name.startswith(BUNDLE_PREFIX)]
     except OSError:
         return
-    owned = [name for name in sys.modules
+    # a snapshot: another thread (a Dask worker's) may import meanwhile
+    loaded = dict(sys.modules)
+    owned = [name for name in loaded
              if name == module or any(name == b or name.startswith(b + ".") for b in bundles)]
-    files = [getattr(sys.modules[name], "__file__", None) or "" for name in owned]
+    files = [getattr(loaded[name], "__file__", None) or "" for name in owned]
     if all(os.path.exists(file) for file in files):
         return
     for name in owned:  # one copy is gone: forget them all, or the two would mix
-        del sys.modules[name]
+        sys.modules.pop(name, None)
 
 
 def add_sites(text: str) -> None:
