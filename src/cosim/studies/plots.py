@@ -92,7 +92,9 @@ def stability_map(rows, info, settings, out: Path) -> list[Path]:
         axis.set_title(case.replace("_", " "))
         axis.set_ylim(-0.5, len(dampings) - 0.5 + 0.8)  # room for the legend
         axis.legend(fontsize=7, loc="upper left", ncol=2)
-    fig.suptitle("Pointing loop stability: co-simulated (T_s / 16) against the analysis")
+    # the study says how it was coupled (stability-map: T_s / 16; -adaptive: step control)
+    fig.suptitle(f"Pointing loop stability, {info.get('study', 'stability map')}: "
+                 "co-simulated against the linear analysis")
     fig.tight_layout()
     return [save(fig, out / "stability-map.png")]
 
