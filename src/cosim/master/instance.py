@@ -52,7 +52,7 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 from cosim.ssp import typed_value
 
-NEXT_EVENT = "next_event_time"  # the announced-events convention (step_control.py)
+NEXT_EVENT = "next_event_time"  # the announced-events output (docs/fmi-contract.md)
 
 STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 ERROR, FATAL = 3, 4  # fmi2Error, fmi2Fatal (fmi3Error, fmi3Fatal alike)

@@ -51,11 +51,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cosim.master.estimate import next_step, weighted_rms
+from cosim.master.instance import NEXT_EVENT
 
 if TYPE_CHECKING:
     from cosim.master.master import Master
 
-NEXT_EVENT = "next_event_time"
 NONE_AHEAD = 1e300
 SAME_TIME = 1e-12  # s (relative beyond 1 s): marks this close are one instant
 
