@@ -175,6 +175,19 @@ def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
     same_bits(two, early)
 
 
+
+def test_the_mission_on_fmi3_twins_only_is_bit_identical(scenarios):
+    """The third scenario with every component on its FMI 3 twin (all 11 instances, the
+    APEs' samples and the tether's insertion among them), over the same window."""
+    assert set(versions(scenarios / "mission3.ssd").values()) == {"3.0"}
+    overrides = {"tether": {"initial_length": 249.0}}
+    two, meta2 = runner.run(scenarios / "mission.ssd", 10.0, overrides)
+    three, meta3 = runner.run(scenarios / "mission3.ssd", 10.0, overrides)
+    assert meta2["executor"] == meta3["executor"] == "C" and "early_returns" not in meta3
+    assert two["tether.n_particles"][-1] > two["tether.n_particles"][0]  # inserted
+    assert meta3["events_landed"] == meta2["events_landed"]
+    same_bits(two, three)
+
 # ---- pack, info, validate -----------------------------------------------------------------
 def cosim(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True,
