@@ -373,14 +373,16 @@ FMUSIM = os.environ.get("COSIM_FMUSIM")
 
 def fmusim(fmu: Path, case, values: dict[str, float], folder: Path, steps: int = 20,
            options: tuple[str, ...] = ()) -> tuple[str, bytes]:
-    """fmusim's CSV and final serialized FMU state for `steps` steps of `fmu`."""
+    """fmusim's CSV and final serialized FMU state for `steps` steps of `fmu`, started as
+    from a clean shell (hc.CLEARED: no PYTHONPATH, no venv, no HOME)."""
     csv, state = folder / f"{fmu.stem}.csv", folder / f"{fmu.stem}.state"
     command = [FMUSIM, "--interface-type", "cs", "--stop-time", repr(steps * case.step),
                "--output-interval", repr(case.step), "--output-file", str(csv),
                "--final-fmu-state-file", str(state), *options]
     for name, value in values.items():
         command += ["--start-value", name, repr(value)]
-    run = subprocess.run([*command, str(fmu)], capture_output=True, text=True, timeout=300)
+    run = subprocess.run([*command, str(fmu)], capture_output=True, text=True, timeout=300,
+                         env=hc.CLEARED)
     assert run.returncode == 0, run.stdout + run.stderr
     return csv.read_text(), state.read_bytes()
 
