@@ -132,16 +132,20 @@ class TetherSpacecraft(CosimSlave):
         for axis, text in enumerate(("zenith", "along-track", "orbit normal")):
             self.output(f"payload_lvlh_{axis + 1}", lambda a=axis: out().payload_lvlh[a], "m",
                         f"payload position relative to C, LVLH {text}")
+        # mode 2: the insertion under the rate command as set now, held (docs/fmi-contract.md,
+        # "Announced events"): a function of that input, so declared as depending on it
         self.output("next_event_time", self._next_event_time, "s",
                     "time of the next particle insertion or join of the length law, strictly "
-                    "after now (mode 2: at the rate of the last step); 1e300 if none",
+                    "after now (mode 2: under length_rate_command as set now, held); 1e300 "
+                    "if none", depends_on=["length_rate_command"],
                     variability=Fmi2Variability.discrete, initial=Fmi2Initial.calculated)
 
     def _attitude(self) -> tuple[float, ...]:
         return ATTITUDE_OF(self.core.outputs())
 
     def _next_event_time(self) -> float:
-        event = self.core.next_event_time()  # model time, from the start time
+        # model time, from the start time; mode 2: the command the next step will hold
+        event = self.core.next_event_time(self.length_rate_command)
         return self.start_time + event if event < math.inf else NO_EVENT
 
     # ---- the core -----------------------------------------------------------------------

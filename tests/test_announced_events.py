@@ -105,21 +105,78 @@ def test_the_law_stopped_at_l_announces_its_last_join():
     assert model.length() == pytest.approx(params.tether_length, abs=1e-9)
 
 
-def test_external_rate_announces_the_insertion_of_the_held_rate():
+def insertion_under(params: TetherParameters, t: float, length: float, n: int,
+                    rate: float) -> float:
+    """Mode 2, written out independently of deployment.py: when l = n Ls + delta (the
+    next insertion) if l' = rate is held from length `length` at t; inf for none."""
+    target = n * params.tether_length / params.n_segments + params.insertion_offset
+    if n >= params.n_segments or rate <= 0.0:
+        return math.inf
+    return t + (target - length) / rate
+
+
+def changing_rate(k: int) -> float:
+    """The rate commanded over grid step k (m/s): it changes at every step, by up to 0.8
+    m/s, and is 0 every ninth step (no insertion ahead then)."""
+    return 0.0 if k % 9 == 4 else 1.0 + 0.6 * math.sin(0.7 * k)
+
+
+def held_insertions(params: TetherParameters, rates: list[float], h: float) -> list[float]:
+    """The insertion instants when rates[k] is held over [k h, (k + 1) h], from the
+    length history l((k + 1) h) = l(k h) + rates[k] h alone."""
+    out, length, n = [], params.initial_length, 1
+    for k, rate in enumerate(rates):
+        t_end = (k + 1) * h
+        while (event := insertion_under(params, k * h, length, n, rate)) <= t_end:
+            out.append(event)
+            n += 1
+        length += rate * h
+    return out
+
+
+MODE2_H, MODE2_STEPS = 10.0, 90  # 900 s: the three insertions at about 1 m/s
+
+
+def test_external_rate_announces_the_insertion_of_the_rate_it_is_given():
+    """The rate given (by default the command set last) held from now; none for 0 or a
+    retrieval; a step to it with that rate inserts at its end, to the bit."""
     params = TetherParameters(mode=Mode.EXTERNAL_RATE)
     model = TetherModel(params)
     log = InsertionLog(model)
-    assert model.next_event_time() == math.inf  # no rate held yet
+    assert model.next_event_time() == math.inf  # the command is 0 until set
+    assert model.next_event_time(2.0) == pytest.approx(
+        insertion_under(params, 0.0, params.initial_length, 1, 2.0), rel=1e-12)
     model.set_length_rate_command(2.0)
     model.advance(1.0)
     first = model.next_event_time()
-    expected = 1.0 + (params.segment_length + params.insertion_offset - model.length()) / 2.0
-    assert first == pytest.approx(expected, rel=1e-12)
+    assert first == pytest.approx(insertion_under(params, 1.0, model.length(), 1, 2.0),
+                                  rel=1e-12)
+    faster = model.next_event_time(4.0)
+    assert faster == pytest.approx(insertion_under(params, 1.0, model.length(), 1, 4.0),
+                                   rel=1e-12) and faster < first
+    assert model.next_event_time(0.0) == model.next_event_time(-0.01) == math.inf
     model.advance(first)  # the same rate held: inserted exactly there
     assert log.times == [first] and model.n == 2
     model.set_length_rate_command(-0.01)  # retrieving: no insertion ahead
     model.advance(first + 1.0)
     assert model.next_event_time() == math.inf
+
+
+def test_external_rate_inserts_where_the_held_rates_say_inside_any_step():
+    """A host that ignores the announcement and changes the rate at every step: the
+    insertions are made inside the steps at the instants the length history gives (the
+    closed form of the held rate, no search), so a landing missed is never an event
+    missed."""
+    params = TetherParameters(mode=Mode.EXTERNAL_RATE)
+    model = TetherModel(params)
+    log = InsertionLog(model)
+    rates = [changing_rate(k) for k in range(MODE2_STEPS)]
+    for k, rate in enumerate(rates):
+        model.set_length_rate_command(rate)
+        model.advance((k + 1) * MODE2_H)
+    expected = held_insertions(params, rates, MODE2_H)
+    assert len(expected) == 3 and all(t % MODE2_H != 0 for t in expected)
+    assert log.times == pytest.approx(expected, rel=1e-12, abs=0)
 
 
 def test_a_restored_state_announces_its_own_next_event():
@@ -186,23 +243,116 @@ def test_the_tether_fmu_lands_on_its_announced_events_from_a_late_start_time():
                         if what.startswith("insertion")]
 
 
-def test_the_tether_fmu_in_mode_2_announces_the_insertion_of_the_held_rate():
-    """None before the first step (no rate held yet); after it, where the rate held on
-    inserts; a step to there inserts at its end."""
+def test_the_tether_fmu_in_mode_2_announces_the_insertion_of_the_rate_set_now():
+    """Before the first step too (the rate set is the one the step will hold); after it,
+    where the rate held on inserts; a step to there inserts at its end."""
     params = TetherParameters()
     with FmuInstance(fmu_path("TetherSpacecraft"), "mode2") as fmu:
         fmu.initialize({"mode": 2})
+        assert fmu.get(["next_event_time"])[0] == NO_EVENT  # the command's start value, 0
         fmu.set({"length_rate_command": 2.0})
-        assert fmu.get(["next_event_time"])[0] == NO_EVENT
+        assert fmu.get(["next_event_time"])[0] == pytest.approx(
+            insertion_under(params, 0.0, params.initial_length, 1, 2.0), rel=1e-12)
         fmu.step(0.0, 1.0)
         event = fmu.get(["next_event_time"])[0]
         length = fmu.get(["length"])[0]
-        assert event == pytest.approx(
-            1.0 + (params.segment_length + params.insertion_offset - length) / 2.0, rel=1e-12)
+        assert event == pytest.approx(insertion_under(params, 1.0, length, 1, 2.0),
+                                      rel=1e-12)
         fmu.step(1.0, event - 1.0)
         assert fmu.get(["n_particles"])[0] == 2
         assert fmu.get(["length"])[0] == pytest.approx(
             params.segment_length + params.insertion_offset, rel=1e-12)
+
+
+def test_the_tether_fmu_in_mode_2_re_announces_when_the_rate_changes():
+    """A host that changes the rate at every grid step and lands on the announcements:
+    read right after a step, the announcement is the insertion under the rate just held
+    (held on); read after the new rate is set, the insertion under that one. A step to it
+    inserts at its end; a step short of it inserts nothing (no event stepped over); the
+    landings are the insertions the length history gives, and nothing else."""
+    params = TetherParameters()
+    rates = [changing_rate(k) for k in range(MODE2_STEPS)]
+    landed = []
+    with FmuInstance(fmu_path("TetherSpacecraft"), "mode2-changing") as fmu:
+        fmu.initialize({"mode": 2})
+        t, held = 0.0, 0.0
+        for k, rate in enumerate(rates):
+            grid = (k + 1) * MODE2_H
+            while t < grid:
+                length, n = fmu.get(["length", "n_particles"])
+                for value in (held, rate):
+                    if value != held:
+                        fmu.set({"length_rate_command": value})
+                    expected = insertion_under(params, t, length, int(n), value)
+                    announced = fmu.get(["next_event_time"])[0]
+                    if expected == math.inf:
+                        assert announced == NO_EVENT, (t, value)
+                    else:
+                        assert announced == pytest.approx(expected, rel=1e-12), (t, value)
+                held = rate
+                end = announced if announced < grid else grid
+                fmu.step(t, end - t)
+                t = end
+                inserted = fmu.get(["n_particles"])[0] - n
+                assert inserted == (1 if end == announced else 0), (t, announced)
+                if inserted:
+                    landed.append(t)
+    assert landed == pytest.approx(held_insertions(params, rates, MODE2_H), rel=1e-12)
+    assert len(landed) == 3
+
+
+def master_mode2_run(fmi3: bool) -> tuple[dict, dict, TetherParameters, dict]:
+    """The master (fixed 10 s steps, Jacobi, zoh) with the tether in mode 2 on the FMI 2
+    or FMI 3 twin, its rate command from AttitudeRamp's rate output, a signal source:
+    1 + 0.503 cos(2 pi 0.01 t) m/s, sampled at each communication point and held."""
+    from conftest import FMU_DIR
+
+    from cosim.fmi.build import FMI3_FOLDER
+    from cosim.master import Connection, Master, MasterSettings
+    from cosim.master.system import System
+
+    tether = (FMU_DIR / FMI3_FOLDER / "TetherSpacecraft.fmu" if fmi3
+              else fmu_path("TetherSpacecraft"))
+    ramp = {"rate": 1.0, "amplitude": 8.0, "frequency": 0.01}
+    system = System({"ramp": FmuInstance(fmu_path("AttitudeRamp"), "ramp"),
+                     "tether": FmuInstance(tether, "tether")},
+                    [Connection("ramp", "attitude_rate", "tether", "length_rate_command")])
+    try:
+        system.initialize({"ramp": ramp, "tether": {"mode": 2}})
+        columns, metadata = Master(system, MasterSettings(MODE2_H)).run(
+            MODE2_H * MODE2_STEPS, [("tether", "length"), ("tether", "n_particles")])
+    finally:
+        system.free()
+    return columns, metadata, TetherParameters(), ramp
+
+
+@pytest.mark.parametrize("fmi3", [False, True], ids=["fmi2", "fmi3"])
+def test_the_master_lands_on_every_insertion_under_a_changing_rate_command(fmi3):
+    """Mode 2, the rate input changing at every communication point: the insertion
+    instants, recomputed from the length history (the source's rate at each
+    communication point, held to the next), are all communication points (to 1e-12
+    relative), and the master landed nowhere else. The recomputed length is the
+    recorded one at every grid point."""
+    columns, metadata, params, ramp = master_mode2_run(fmi3)
+    landed = metadata["events_landed"]
+    grid = [k * MODE2_H for k in range(MODE2_STEPS + 1)]
+    points = sorted(grid + landed)
+    omega = 2 * math.pi * ramp["frequency"]
+    length, n, insertions, at_grid = params.initial_length, 1, [], {0.0: params.initial_length}
+    for a, b in itertools.pairwise(points):
+        rate = ramp["rate"] + ramp["amplitude"] * omega * math.cos(omega * a)
+        while (event := insertion_under(params, a, length, n, rate)) <= b * (
+                1 + 1e-12):
+            insertions.append(event)
+            n += 1
+        length += rate * (b - a)
+        at_grid[b] = length
+    assert len(insertions) == 3
+    assert len(landed) == len(insertions), (landed, insertions)
+    for t, e in zip(landed, insertions, strict=True):
+        assert abs(t - e) <= 1e-12 * e, (t, e)
+    assert columns["tether.length"] == pytest.approx([at_grid[t] for t in grid], rel=1e-9)
+    assert columns["tether.n_particles"][-1] == 4
 
 
 def ape_samples(start: float, sample_period: float, divisions: int, steps: int):

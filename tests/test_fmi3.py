@@ -684,6 +684,42 @@ def test_the_ape_returns_early_at_its_samples_and_its_output_changes_only_there(
                                           start=start)
 
 
+def test_the_tether_in_mode_2_returns_early_at_the_insertions_of_the_rates_it_holds():
+    """Mode 2, the host setting another length_rate_command before every grid step
+    (fmusim's and FMPy's loop: a step to the grid point, cut where the FMU returns
+    early): it returns early exactly at the insertions the held rates give (the length
+    history's, to 1e-12), n_particles steps up at each, and it returns early nowhere
+    else. Its step reads the announcement after the host set the rate
+    (docs/fmi-contract.md)."""
+    from test_announced_events import MODE2_H, MODE2_STEPS, changing_rate, held_insertions
+
+    from cosim.tether import TetherParameters
+
+    fmu = Instance3("TetherSpacecraft", earlyReturnAllowed=True)
+    assert fmu.call("setInt32", [fmu.vr["mode"]], [2]) == OK, fmu.errors()
+    fmu.initialize()
+    rates = [changing_rate(k) for k in range(MODE2_STEPS)]
+    particles = [1]
+    early, t = [], 0.0
+    for k, rate in enumerate(rates):
+        assert fmu.call("setFloat64", [fmu.vr["length_rate_command"]], [rate]) == OK
+        grid = (k + 1) * MODE2_H
+        while t < grid:
+            _, _, returned, last = fmu.slave.doStep(t, grid - t)
+            t = last if returned else grid
+            particles.append(fmu.slave.getInt32([fmu.vr["n_particles"]])[0])
+            if returned:
+                early.append(last)
+                assert particles[-1] == particles[-2] + 1, (t, particles)
+            else:
+                assert particles[-1] == particles[-2], (t, particles)
+    assert fmu.errors() == []
+    fmu.slave.freeInstance()
+    expected = held_insertions(TetherParameters(), rates, MODE2_H)
+    assert len(expected) == 3
+    assert early == pytest.approx(expected, rel=1e-12, abs=0)
+
+
 @pytest.mark.parametrize("name, h, n", [("TetherSpacecraft", TETHER_H, TETHER_STEPS),
                                         ("PointingElectronics", APE_T, 20)])
 def test_event_mode_without_early_return_gives_the_fmi2_numbers_to_the_bit(name, h, n):

@@ -30,7 +30,10 @@ def test_validate_is_clean(fmu):
 
 
 def test_model_structure_has_no_false_feedthrough(fmu):
-    fmu_checks.assert_model_structure(fmu, feedthrough={})  # every output is a state function
+    """Every output is a state function, but the announcement: in mode 2 it is the
+    insertion under the rate command as set now (docs/fmi-contract.md)."""
+    fmu_checks.assert_model_structure(
+        fmu, feedthrough={"next_event_time": {"length_rate_command"}})
 
 
 def test_units_are_declared(fmu):

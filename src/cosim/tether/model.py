@@ -310,15 +310,16 @@ class TetherModel:
             insertion = piece.time_of(self.n * p.segment_length + p.insertion_offset)
         return min(piece.t_end, insertion), insertion
 
-    def next_event_time(self) -> float:
+    def next_event_time(self, rate: float | None = None) -> float:
         """The model time of the next event strictly after now (math.inf if none is ahead),
         where `advance` will stop: a join of the length law or a particle insertion. In
-        EXTERNAL_RATE mode, the insertion that the rate held over the last step gives if it
-        is held on (a new command moves it)."""
+        EXTERNAL_RATE mode, the insertion under `rate` (default: the command set last)
+        held from now: the piece the next `advance` builds if that is its command, so the
+        same instant to the bit (none for a rate <= 0: no insertion while retrieving)."""
         piece = deployment.piece_at(self.pieces, self.time)
         if self.params.mode == Mode.EXTERNAL_RATE:
-            piece = deployment.held_rate(self.time, math.inf, self.length(),
-                                         self.length_rate_command)[0]
+            held = self.length_rate_command if rate is None else float(rate)
+            piece = deployment.held_rate(self.time, math.inf, self.length(), held)[0]
             return self._next_stop(piece)[0]
         # A function of the piece and n alone: kept while both stay (the FMU asks twice per
         # step, and the answer costs as much as 5 % of a step). The cache holds the piece
