@@ -402,8 +402,8 @@ def study_settings(study: Study, output: str | Path, workers: int | None = None,
     """Where and how a study runs (cosim.studies.dask_run.StudySettings), its folder
     OUTPUT/NAME checked as `cosim study` checks it: ParameterError for an output in the
     way, a name that leaves it, or a bad workers or scheduler argument."""
-    from cosim.studies.cli import output_problem
     from cosim.studies.dask_run import StudySettings
+    from cosim.studies.store import output_problem
 
     output = Path(output)
     if problem := output_problem(output):

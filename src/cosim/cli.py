@@ -255,9 +255,7 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
         for figure in draw_figures():
             print(f"figure:  {figure}")
     except OSError as error:
-        from cosim.studies.cli import os_problem  # light: no Dask at its import
-
-        print(f"cosim: figures not drawn ({os_problem(error)}); the results are in "
+        print(f"cosim: figures not drawn ({results.os_problem(error)}); the results are in "
               f"{csv_path} (`cosim plot` draws them)", file=sys.stderr)
         return EXIT_NOT_WRITTEN
     if failure is not None:
@@ -700,7 +698,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as error:
         if error.errno != errno.ENAMETOOLONG:
             raise
-        from cosim.studies.cli import os_problem  # light: no Dask at its import
+        from cosim.results import os_problem
 
         print(f"cosim: {os_problem(error)}", file=sys.stderr)  # a path given, or one made
         return EXIT_USAGE  # from it (an output's name, its temporary name)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import json
 import os
 import tempfile
@@ -61,6 +62,28 @@ def write_atomic(path: Path, data: str | bytes) -> Path:
     with atomic_path(path) as temporary:
         temporary.write_bytes(data.encode() if isinstance(data, str) else data)
     return path
+
+
+def os_problem(error: OSError) -> str:
+    """An OSError in one line: the file and what is wrong with it."""
+    if error.filename is None:
+        return str(error)
+    if error.errno == errno.ENAMETOOLONG:
+        return name_too_long(error.filename)
+    return f"{error.filename}: {error.strerror or error}"
+
+
+def name_too_long(path) -> str:
+    """ENAMETOOLONG said plainly: which name, how long, the limit."""
+    parts = Path(os.fsdecode(path)).parts
+    longest = max(parts, key=lambda part: len(os.fsencode(part)), default="")
+    size = len(os.fsencode(longest))
+    if size > 255:
+        made = " (the temporary name a file is written under, from the name given)" \
+            if longest.startswith(".") and longest.endswith(".part") else ""
+        return (f"name too long for the file system: {longest[:40]}... is {size} bytes"
+                f"{made}, at most 255 per file or folder name")
+    return f"path too long for the file system: {os.fsdecode(path)[:80]}..."
 
 
 def output_problems(folder: Path, file_names: list[str]) -> list[str]:

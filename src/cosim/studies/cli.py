@@ -13,9 +13,7 @@
 from __future__ import annotations
 
 import csv
-import errno
 import json
-import os
 import signal
 import sys
 from pathlib import Path
@@ -54,44 +52,10 @@ def fail(message: str) -> int:
     return 2
 
 
-def os_problem(error: OSError) -> str:
-    """An OSError in one line: the file and what is wrong with it."""
-    if error.filename is None:
-        return str(error)
-    if error.errno == errno.ENAMETOOLONG:
-        return name_too_long(error.filename)
-    return f"{error.filename}: {error.strerror or error}"
-
-
-def name_too_long(path) -> str:
-    """ENAMETOOLONG said plainly: which name, how long, the limit."""
-    parts = Path(os.fsdecode(path)).parts
-    longest = max(parts, key=lambda part: len(os.fsencode(part)), default="")
-    size = len(os.fsencode(longest))
-    if size > 255:
-        made = " (the temporary name a file is written under, from the name given)" \
-            if longest.startswith(".") and longest.endswith(".part") else ""
-        return (f"name too long for the file system: {longest[:40]}... is {size} bytes"
-                f"{made}, at most 255 per file or folder name")
-    return f"path too long for the file system: {os.fsdecode(path)[:80]}..."
-
-
-def output_problem(output: Path) -> str:
-    """Why --output cannot hold a study's folder ('' if it can): the nearest existing
-    folder on its path is a file, or the name is too long."""
-    try:
-        for folder in (output, *output.parents):
-            if folder.exists():
-                return "" if folder.is_dir() else \
-                    f"--output {output}: {folder} is not a folder (a file is in the way)"
-    except OSError as error:  # ENAMETOOLONG and the like
-        return f"--output: {os_problem(error)}"
-    return ""
-
-
 def run_study_command(args) -> int:
     from cosim.api import study_settings
     from cosim.errors import ParameterError
+    from cosim.results import os_problem
     from cosim.ssp import ScenarioError
     from cosim.studies.dask_run import dry_run, run_study
     from cosim.studies.study import StudyError, read_study
@@ -155,6 +119,7 @@ def draw_folder(folder: Path) -> None:
 
 
 def plot_command(args) -> int:
+    from cosim.results import os_problem
     from cosim.studies import store
 
     folder = Path(args.results)

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.results import write_atomic
+from cosim.results import os_problem, write_atomic
 from cosim.studies.bundle import Bundle
 from cosim.studies.study import Run, Study
 
@@ -39,6 +39,19 @@ from cosim.studies.study import Run, Study
 def write_atomically(path: Path, text: str | bytes) -> None:
     """The project's one atomic writer (cosim.results.write_atomic: mode 0644, fsync)."""
     write_atomic(path, text)
+
+
+def output_problem(output: Path) -> str:
+    """Why --output cannot hold a study's folder ('' if it can): the nearest existing
+    folder on its path is a file, or the name is too long."""
+    try:
+        for folder in (output, *output.parents):
+            if folder.exists():
+                return "" if folder.is_dir() else \
+                    f"--output {output}: {folder} is not a folder (a file is in the way)"
+    except OSError as error:  # ENAMETOOLONG and the like
+        return f"--output: {os_problem(error)}"
+    return ""
 
 
 def package_version() -> str:
