@@ -16,6 +16,7 @@ from fmpy import read_model_description
 from cosim.adcs.pointing_electronics import ApeParameters, PointingElectronics
 from cosim.master import FmuInstance
 from cosim.tether import Mode, TetherModel, TetherParameters
+from cosim.tether.parameters import Integrator
 
 NO_EVENT = 1e300  # the convention's "none ahead"
 
@@ -162,12 +163,13 @@ def test_external_rate_announces_the_insertion_of_the_rate_it_is_given():
     assert model.next_event_time() == math.inf
 
 
-def test_external_rate_inserts_where_the_held_rates_say_inside_any_step():
+@pytest.mark.parametrize("integrator", list(Integrator), ids=lambda i: i.name.lower())
+def test_external_rate_inserts_where_the_held_rates_say_inside_any_step(integrator):
     """A host that ignores the announcement and changes the rate at every step: the
     insertions are made inside the steps at the instants the length history gives (the
-    closed form of the held rate, no search), so a landing missed is never an event
-    missed."""
-    params = TetherParameters(mode=Mode.EXTERNAL_RATE)
+    closed form of the held rate, no search; measured: identical, with each integrator),
+    so a landing missed is never an event missed."""
+    params = TetherParameters(mode=Mode.EXTERNAL_RATE, integrator=integrator.value)
     model = TetherModel(params)
     log = InsertionLog(model)
     rates = [changing_rate(k) for k in range(MODE2_STEPS)]
