@@ -307,8 +307,8 @@ def test_a_state_of_another_model_is_refused(standard):
 @pytest.mark.parametrize(("fmu", "name", "value", "says"), [
     ("TetherSpacecraft", "mode", 1.99, "is not a whole number"),
     ("RfSensor", "seed", 1.5, "is not a whole number"),
-    ("RfSensor", "seed", 2**32 + 1, r"outside the 32-bit fmi2Integer range \[-2147483648, "),
-    ("RfSensor", "seed", 1e30, "outside the 32-bit fmi2Integer range"),
+    ("RfSensor", "seed", 2**32 + 1, r"outside the 32-bit INTEGER range \[-2147483648, "),
+    ("RfSensor", "seed", 1e30, "outside the 32-bit INTEGER range"),
     ("RfSensor", "seed", math.nan, "is not finite"),
     ("PointingElectronics", "valid", 0.5, "is not a Boolean"),
     ("PointingElectronics", "valid", 2, "is not a Boolean"),
@@ -318,7 +318,8 @@ def test_integer_and_boolean_values_are_exact_at_the_master(fmu, name, value, sa
     """Found: mode = 1.99 ran stationkeeping (truncated) while the CSV recorded 1.99; a seed
     of 1.5 became 1, 2^32 + 1 became 1 and 1e30 became 0. The master checks in its own
     (SSP's) types, Integer and Boolean, for both standards: fmi3Int32's range is
-    fmi2Integer's, and the message names the latter for either."""
+    fmi2Integer's, and the message names the instance's (test_fmi_messages.py)."""
+    says = says.replace("INTEGER", "fmi2Integer" if standard == "fmi2" else "fmi3Int32")
     with FmuInstance(path_of(fmu, standard), "exact") as inst, \
             pytest.raises(ValueError, match=says):
         inst.set({name: value})

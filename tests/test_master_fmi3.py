@@ -240,19 +240,22 @@ def test_an_fmi3_dostep_error_is_handled_as_an_fmi2_one(crashers):
     assert terminated == []  # no terminate after an Error status
     assert isinstance(three.error, FmuCallError) and three.error.instance == "crasher"
     assert three.error.function == "fmi3DoStep" and two.error.function == "fmi2DoStep"
-    assert str(three) == str(two) and "\n" not in str(three)  # the FMU's one line
-    assert three.metadata["failed"] == two.metadata["failed"]
+    # the FMU's one line, naming its standard's call (test_fmi_messages.py)
+    assert str(three) == str(two).replace("doStep", "fmi3DoStep") and "\n" not in str(three)
+    assert three.metadata["failed"] == two.metadata["failed"] | {
+        "message": two.metadata["failed"]["message"].replace("doStep", "fmi3DoStep")}
     assert three.metadata["failed"]["time"] == pytest.approx(0.5)
     same_bits(two.columns, three.columns)
 
 
 def test_an_fmi3_instance_refuses_like_its_fmi2_twin():
-    for path in (fmu_path("BoomMode"), FMU_DIR / FMI3 / "BoomMode.fmu"):
+    for path, call in ((fmu_path("BoomMode"), "doStep"),
+                       (FMU_DIR / FMI3 / "BoomMode.fmu", "fmi3DoStep")):
         with FmuInstance(path, "boom") as inst:
             inst.initialize()
             with pytest.raises(FmuCallError) as wrong_time:
                 inst.step(0.5, 0.01)
-            assert str(wrong_time.value) == ("boom: doStep at t = 0.5 s, but the current "
+            assert str(wrong_time.value) == (f"boom: {call} at t = 0.5 s, but the current "
                                              "communication point is 0.0 s")
             assert inst.status == ERROR
 

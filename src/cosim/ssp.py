@@ -56,10 +56,12 @@ XS_BOOLEAN = {"true": True, "1": True, "false": False, "0": False}
 MAX_STEPS = 2**52
 
 
-def typed_value(kind: str, value: str | float | int | bool, where: str) -> float | int | bool:
+def typed_value(kind: str, value: str | float | int | bool, where: str,
+                integer: str = "fmi2Integer") -> float | int | bool:
     """`value` (text, or a number) as an FMI value of type `kind` (Real, Integer,
     Boolean), exactly: a non-whole or out-of-range Integer, a Boolean other than
-    true/false/1/0, or a non-finite Real is refused, never rounded or guessed."""
+    true/false/1/0, or a non-finite Real is refused, never rounded or guessed. `integer`:
+    the 32-bit type the range's message names (fmi3Int32 for an FMI 3 variable)."""
     text = str(value).strip() if not isinstance(value, bool) else str(value).lower()
     if kind == "Boolean":
         if isinstance(value, (int, float)) and not isinstance(value, bool) and value in (0, 1):
@@ -86,7 +88,7 @@ def typed_value(kind: str, value: str | float | int | bool, where: str) -> float
         whole = int(number)
     low, high = FMI2_INTEGER_RANGE
     if not low <= whole <= high:
-        raise ScenarioError(f"{where}: {value} is outside the 32-bit fmi2Integer range "
+        raise ScenarioError(f"{where}: {value} is outside the 32-bit {integer} range "
                             f"[{low}, {high}]")
     return whole
 

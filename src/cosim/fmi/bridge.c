@@ -210,6 +210,11 @@ static int make_slave(Bridge *b) {
     for (m = 0; ok && m < N_METHODS; m++)
         ok = (methods[m] = PyObject_GetAttrString(slave, METHOD_NAMES[m])) != NULL;
     if (ok) ok = (queue = PyObject_CallMethod(slave, "_get_log_queue", NULL)) != NULL;
+    if (ok && b->standard != 2) {  /* its messages in that standard's words */
+        PyObject *told = PyObject_CallMethod(slave, "_use_fmi_standard", "i", b->standard);
+        ok = told != NULL;
+        Py_XDECREF(told);
+    }
     if (!ok) {
         for (m = 0; m < N_METHODS; m++) Py_XDECREF(methods[m]);
         Py_XDECREF(queue);
@@ -264,10 +269,13 @@ static void free_bridge(Bridge *b) {
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
-EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
-                                     fmi2String resources,
-                                     const fmi2CallbackFunctions *functions,
-                                     fmi2Boolean visible, fmi2Boolean loggingOn) {
+/* fmi2Instantiate, for an instance of FMI `standard` (2, or 3 behind the FMI 3 face, which
+ * calls this: the slave's and the bridge's messages then name FMI 3's calls and types). */
+EXPORT fmi2Component cosim_bridge_instantiate(fmi2String name, fmi2Type type,
+                                              fmi2String guid, fmi2String resources,
+                                              const fmi2CallbackFunctions *functions,
+                                              fmi2Boolean visible, fmi2Boolean loggingOn,
+                                              int standard) {
     Bridge *b;
     PyGILState_STATE gil;
     char why[PATH_MAX + 256] = "cannot read the resource location";
@@ -277,6 +285,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     b = calloc(1, sizeof *b);
     if (b == NULL) return NULL;
     b->functions = *functions;
+    b->standard = standard == 3 ? 3 : 2;
     b->instance_name = copy_string(name);
     b->resources = resource_folder(resources, why, sizeof why);
     b->visible = visible != 0;
@@ -316,6 +325,14 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     }
     send_outbox(b);
     return b;
+}
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
+                                     fmi2String resources,
+                                     const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn) {
+    return cosim_bridge_instantiate(name, type, guid, resources, functions, visible,
+                                    loggingOn, 2);
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) {
@@ -625,7 +642,9 @@ EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state
     if (state == NULL) return fmi2Error;
     gil = PyGILState_Ensure();
     bytes = state_bytes(b, state);
-    if (bytes == NULL) status = python_failed(b, "_fmu_state_to_bytes");
+    if (bytes == NULL)
+        status = python_failed(b, b->standard == 3 ? "fmi3SerializedFMUStateSize"
+                                                   : "_fmu_state_to_bytes");
     else *size = (size_t)PyBytes_GET_SIZE(bytes);
     Py_XDECREF(bytes);
     leave(b, gil);
@@ -642,10 +661,12 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi
     gil = PyGILState_Ensure();
     bytes = state_bytes(b, state);
     if (bytes == NULL) {
-        status = python_failed(b, "_fmu_state_to_bytes");
+        status = python_failed(b, b->standard == 3 ? "fmi3SerializeFMUState"
+                                                   : "_fmu_state_to_bytes");
     } else if ((size_t)PyBytes_GET_SIZE(bytes) > size) {
-        log_format(b, "%s: fmi2SerializeFMUstate: %zu bytes given, the state needs %zd",
-                   b->instance_name, size, PyBytes_GET_SIZE(bytes));
+        log_format(b, "%s: %s: %zu bytes given, the state needs %zd", b->instance_name,
+                   standard_word(b, "fmi2SerializeFMUstate"), size,
+                   PyBytes_GET_SIZE(bytes));
         status = fmi2Error;
     } else {
         memcpy(data, PyBytes_AS_STRING(bytes), (size_t)PyBytes_GET_SIZE(bytes));

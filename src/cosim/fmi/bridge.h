@@ -19,7 +19,7 @@
 
 #include "fmi2.h"
 
-#define COSIM_PROTOCOL 1  /* as cosim.fmi.slave.PROTOCOL */
+#define COSIM_PROTOCOL 2  /* as cosim.fmi.slave.PROTOCOL */
 
 enum { FRESH, STALE, BAD };  /* a buffered output's state */
 enum { REAL, INTEGER, BOOLEAN };  /* its type, as _bridge_ports numbers them */
@@ -36,6 +36,7 @@ typedef struct Bridge {
     /* the host's side */
     char *instance_name;
     char *resources;  /* a folder path, decoded from the URI */
+    int standard;     /* 2, or 3 behind the FMI 3 face: the words of the messages */
     int visible;
     fmi2CallbackFunctions functions;
     int logging_on;
@@ -95,6 +96,7 @@ void send_outbox(Bridge *b);
 void leave(Bridge *b, PyGILState_STATE gil);
 void clear_error(void);
 fmi2Status python_failed(Bridge *b, const char *what);
+const char *standard_word(const Bridge *b, const char *word);
 char *copy_string(const char *s);
 void free_ports(Bridge *b);
 void read_ports(Bridge *b);

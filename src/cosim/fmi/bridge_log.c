@@ -114,8 +114,40 @@ void clear_error(void) {
     PyErr_Clear();
 }
 
+/* The words of the messages behind the FMI 3 face: what a failure names (a slave's method,
+ * an FMI 2 call, what the bridge was doing) -> the FMI 3 call the host made (slave.py's
+ * FMI3_WORDS are the slave's own). An FMI 2 instance's messages keep the words on the
+ * left; a word not here is the same in both. */
+static const char *const FMI3_WORDS[][2] = {
+    {"setup_experiment", "fmi3EnterInitializationMode"},
+    {"enter_initialization_mode", "fmi3EnterInitializationMode"},
+    {"exit_initialization_mode", "fmi3ExitInitializationMode"},
+    {"do_step", "fmi3DoStep"}, {"terminate", "fmi3Terminate"},
+    {"get_real", "fmi3GetFloat64"}, {"get_integer", "fmi3GetInt32"},
+    {"get_boolean", "fmi3GetBoolean"}, {"get_string", "fmi3GetString"},
+    {"set_real", "fmi3SetFloat64"}, {"set_integer", "fmi3SetInt32"},
+    {"set_boolean", "fmi3SetBoolean"}, {"set_string", "fmi3SetString"},
+    {"_get_fmu_state", "fmi3GetFMUState"}, {"_set_fmu_state", "fmi3SetFMUState"},
+    {"get_real's result", "fmi3GetFloat64's result"},
+    {"M_GET_INTEGER", "fmi3GetInt32's result"}, {"M_GET_BOOLEAN", "fmi3GetBoolean's result"},
+    {"get_string's result", "fmi3GetString's result"},
+    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"}, {"fmi2Reset", "fmi3Reset"},
+    {"fmi2SerializeFMUstate", "fmi3SerializeFMUState"},
+    {"_fmu_state_from_bytes", "fmi3DeserializeFMUState"},
+    {"time", "fmi3GetFloat64 of time"}, {"mode", "fmi3SetFMUState's mode"},
+};
+
+const char *standard_word(const Bridge *b, const char *word) {
+    size_t k;
+    if (b->standard != 3) return word;
+    for (k = 0; k < sizeof FMI3_WORDS / sizeof FMI3_WORDS[0]; k++)
+        if (strcmp(word, FMI3_WORDS[k][0]) == 0) return FMI3_WORDS[k][1];
+    return word;
+}
+
 /* A Python exception escaped a method: the call is fmi2Error (GIL held). A refusal was
- * logged by the slave; anything else is logged here; an interrupt goes back to the host. */
+ * logged by the slave; anything else is logged here, naming `what` in the instance's
+ * standard's words; an interrupt goes back to the host. */
 fmi2Status python_failed(Bridge *b, const char *what) {
     PyObject *type, *value, *traceback, *text = NULL;
     int refused, interrupt;
@@ -129,7 +161,7 @@ fmi2Status python_failed(Bridge *b, const char *what) {
         if (text == NULL) PyErr_Clear();
         const char *said = text ? PyUnicode_AsUTF8(text) : NULL;
         if (said == NULL) PyErr_Clear();
-        log_format(b, "%s: %s: %s%s%s%s", b->instance_name, what,
+        log_format(b, "%s: %s: %s%s%s%s", b->instance_name, standard_word(b, what),
                    interrupt ? "cosim_interrupted (the instance is as before the call): " : "",
                    type ? ((PyTypeObject *)type)->tp_name : "error", said && *said ? ": " : "",
                    said ? said : "");

@@ -97,8 +97,33 @@ INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
 MODE_NAMES = ("instantiated", "initialization mode", "step mode", "terminated")
 TIME_TOLERANCE = 1e-9  # relative (floor 1 s): "doStep at the current communication point"
 # The bridge (bridge.c, COSIM_PROTOCOL) and this base agree on this: _bridge_ports' layout,
-# failures raised (FmiCallError already logged), states through state_codec
-PROTOCOL = 1
+# failures raised (FmiCallError already logged), states through state_codec, and
+# _use_fmi_standard(3) called on an FMI 3 instance's slave
+PROTOCOL = 2
+# What the messages of an FMI 3 instance call the calls, types and modes they name: the FMI
+# 3 host's words (docs/fmi3.md, "Messages"). An FMI 2 instance's messages keep theirs (the
+# words on the left: FMI 2 calls as FMPy names them, this base's methods, FMI 2's types).
+FMI3_WORDS = {
+    "setupExperiment": "fmi3EnterInitializationMode",  # FMI 3 has no setupExperiment
+    "enterInitializationMode": "fmi3EnterInitializationMode",
+    "exitInitializationMode": "fmi3ExitInitializationMode",
+    "terminate": "fmi3Terminate", "doStep": "fmi3DoStep", "setFMUstate": "fmi3SetFMUState",
+    "getReal": "fmi3GetFloat64", "getInteger": "fmi3GetInt32",
+    "getBoolean": "fmi3GetBoolean", "getString": "fmi3GetString",
+    "setReal": "fmi3SetFloat64", "setInteger": "fmi3SetInt32",
+    "setBoolean": "fmi3SetBoolean", "setString": "fmi3SetString",
+    "Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String",
+    # the methods (FMI_METHODS), as a failure in one names it
+    "setup_experiment": "fmi3EnterInitializationMode",
+    "enter_initialization_mode": "fmi3EnterInitializationMode",
+    "exit_initialization_mode": "fmi3ExitInitializationMode", "do_step": "fmi3DoStep",
+    "get_real": "fmi3GetFloat64", "get_integer": "fmi3GetInt32",
+    "get_boolean": "fmi3GetBoolean", "get_string": "fmi3GetString",
+    "set_real": "fmi3SetFloat64", "set_integer": "fmi3SetInt32",
+    "set_boolean": "fmi3SetBoolean", "set_string": "fmi3SetString",
+    "_get_fmu_state": "fmi3GetFMUState", "_set_fmu_state": "fmi3SetFMUState",
+}
+FMI3_MODE_NAMES = ("Instantiated", "Initialization Mode", "Step Mode", "Terminated")
 # The FMI methods of a slave: each is guarded (a failure is logged and raised in-band)
 FMI_METHODS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
                "do_step", "terminate", "get_real", "get_integer", "get_boolean",
@@ -191,6 +216,20 @@ class CosimSlave(Fmi2Slave):
         self.start_time = 0.0
         self.time = 0.0  # the current communication point
         self.core: Any = None
+        self._words: dict[str, str] = {}  # FMI 2's words: each its own
+        self._mode_names = MODE_NAMES
+
+    def _use_fmi_standard(self, version: int) -> None:
+        """The bridge of an FMI `version` instance says so: its messages name that
+        standard's calls and types (FMI 2's unless told)."""
+        if version not in (2, 3):
+            raise ValueError(f"FMI {version}: this slave speaks FMI 2 and FMI 3")
+        self._words = FMI3_WORDS if version == 3 else {}
+        self._mode_names = FMI3_MODE_NAMES if version == 3 else MODE_NAMES
+
+    def said(self, word: str) -> str:
+        """`word` (a call, a method, a type) as this instance's standard names it."""
+        return self._words.get(word, word)
 
     @property
     def initialized(self) -> bool:
@@ -201,15 +240,17 @@ class CosimSlave(Fmi2Slave):
         (a refusal's was logged already)."""
         if isinstance(error, FmiCallError):
             return error
-        refusal = self._refusal(f"{name}: {type(error).__name__}: {error}")
+        refusal = self._refusal(f"{self.said(name)}: {type(error).__name__}: {error}")
         refusal.__cause__ = error
         return refusal
 
     def require_mode(self, call: str, *allowed: int) -> None:
         """Refuse `call` unless the FMI state machine allows it now."""
         if self.mode not in allowed:
-            where = " or ".join(MODE_NAMES[m] for m in allowed)
-            self.reject(f"{call} is not allowed in {MODE_NAMES[self.mode]} (only in {where})")
+            names = self._mode_names
+            where = " or ".join(names[m] for m in allowed)
+            self.reject(f"{self.said(call)} is not allowed in {names[self.mode]} (only in "
+                        f"{where})")
 
     # ---- declaring ports ----------------------------------------------------------------
     def parameter(self, name: str, owner: Any, attribute: str, unit: str | None,
@@ -221,7 +262,7 @@ class CosimSlave(Fmi2Slave):
         def validate(value: Any) -> Any:
             if self.initialized:  # the core is built from it: FMI allows no change now
                 self.reject(f"{name} is a fixed parameter: set it before "
-                            "exitInitializationMode")
+                            f"{self.said('exitInitializationMode')}")
             return check_value(value)
 
         def store(value: Any) -> None:
@@ -361,10 +402,11 @@ class CosimSlave(Fmi2Slave):
                          tolerance: float | None = None) -> None:
         self.require_mode("setupExperiment", INSTANTIATED)
         if not math.isfinite(start_time):
-            self.reject(f"setupExperiment: start time {start_time} is not finite")
+            self.reject(f"{self.said('setupExperiment')}: start time {start_time} is not "
+                        "finite")
         if stop_time is not None and not (math.isfinite(stop_time) and stop_time >= start_time):
-            self.reject(f"setupExperiment: stop time {stop_time} must be finite and not "
-                        f"before the start time {start_time}")
+            self.reject(f"{self.said('setupExperiment')}: stop time {stop_time} must be "
+                        f"finite and not before the start time {start_time}")
         self.start_time = self.time = start_time  # the stop time is checked, not needed
 
     def enter_initialization_mode(self) -> None:
@@ -399,7 +441,7 @@ class CosimSlave(Fmi2Slave):
         raise the refusal. The bridge calls this too, when `advance` raised on its step
         path."""
         if isinstance(error, (ValueError, RuntimeError, ArithmeticError)):  # the model's
-            refusal = self._refusal(f"doStep at t = {current_time} s: {error}")
+            refusal = self._refusal(f"{self.said('doStep')} at t = {current_time} s: {error}")
             refusal.__cause__ = error
             raise refusal
         raise self._failure("do_step", error)
@@ -411,8 +453,8 @@ class CosimSlave(Fmi2Slave):
             self.reject(f"communication step {step_size} s must be > 0")
         if not math.isfinite(current_time) or abs(current_time - self.time) > (
                 TIME_TOLERANCE * max(1.0, abs(current_time))):
-            self.reject(f"doStep at t = {current_time} s, but the current communication "
-                        f"point is {self.time} s")
+            self.reject(f"{self.said('doStep')} at t = {current_time} s, but the current "
+                        f"communication point is {self.time} s")
 
     # ---- FMU states (fmi2Get/SetFMUstate, serialization) --------------------------------
     # A state holds everything a later call can see: the mode, the time, every settable
@@ -433,7 +475,7 @@ class CosimSlave(Fmi2Slave):
     def _set_fmu_state(self, state):
         problem = state_problem(state, self.modelName)
         if problem:
-            self.reject(f"setFMUstate: {problem}")
+            self.reject(f"{self.said('setFMUstate')}: {problem}")
         for (kind, vr), value in state["values"].items():
             self._setters[kind][vr][1](value)  # checked when first set
         self.mode, self.time = state["mode"], state["time"]
@@ -470,7 +512,8 @@ class CosimSlave(Fmi2Slave):
         if isinstance(error, KeyError) and missing:
             variable = self.vars.get(missing[0])
             if variable is None or type(variable).__name__ != kind:
-                error = self._refusal(f"no {kind} variable has value reference {missing[0]}")
+                error = self._refusal(f"no {self.said(kind)} variable has value reference "
+                                      f"{missing[0]}")
             else:
                 error = self._refusal(f"{variable.name} is an {variable.causality.name}: "
                                       "it cannot be set")
@@ -478,7 +521,8 @@ class CosimSlave(Fmi2Slave):
 
     def _check_readable(self, kind: str) -> None:
         if self.mode == INSTANTIATED:
-            self.reject(f"get{kind} is not allowed before enterInitializationMode")
+            self.reject(f"{self.said('get' + kind)} is not allowed before "
+                        f"{self.said('enterInitializationMode')}")
 
     @_hot
     def get_real(self, vrs):
@@ -523,7 +567,8 @@ class CosimSlave(Fmi2Slave):
     def _set(self, kind: str, vrs, values) -> None:
         try:
             if self.mode == TERMINATED:
-                self.reject(f"set{kind} is not allowed after terminate")
+                self.reject(f"{self.said('set' + kind)} is not allowed after "
+                            f"{self.said('terminate')}")
             setters = self._setters[kind]
             checked = []
             for vr, value in zip(vrs, values, strict=True):

@@ -302,8 +302,14 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                                      fmi2String location,
                                      const fmi2CallbackFunctions *functions,
                                      fmi2Boolean visible, fmi2Boolean loggingOn) {
+#ifdef COSIM_FMI3
+    /* cosim's bridge told that the instance is FMI 3's: its messages name FMI 3's calls */
+    fmi2Component (*target)(fmi2String, fmi2Type, fmi2String, fmi2String,
+                            const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean, int);
+#else
     fmi2Component (*target)(fmi2String, fmi2Type, fmi2String, fmi2String,
                             const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
+#endif
     char why[PATH_MAX * 3 + 256], *resources = NULL, *given = NULL, *refusal = NULL;
     char *record = NULL;
     int loaded;
@@ -334,9 +340,15 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     loaded = load_inner(resources, why, sizeof why) != NULL;
     pthread_mutex_unlock(&cosim_python_lock);
     if (!loaded) goto refused;
+#ifdef COSIM_FMI3
+    target = (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String,
+                               const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean, int))
+        inner_symbol("cosim_bridge_instantiate");
+#else
     target = (fmi2Component(*)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean))
         inner_symbol("fmi2Instantiate");
+#endif
     /* cosim's bridge takes the folder as it is; pythonfmu's decodes "%20" in it */
     given = inner_is_pythonfmu ? cosim_path_for_pythonfmu(resources, &self->folder)
                                : strdup(resources);
@@ -345,7 +357,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
                  resources);
         goto refused;
     }
+#ifdef COSIM_FMI3
+    self->inner = target(name, type, guid, given, &self->forwarded, visible, fmi2True, 3);
+#else
     self->inner = target(name, type, guid, given, &self->forwarded, visible, fmi2True);
+#endif
     if (self->inner == NULL) goto failed; /* the bridge logged why */
     free(resources);
     free(given);

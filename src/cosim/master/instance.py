@@ -475,7 +475,8 @@ class FmuInstance:
             # Integers and Booleans exactly, or ValueError: ctypes would truncate 1.99 and
             # wrap 2^32 + 1. A Real goes as it is: the FMU refuses a non-finite one itself.
             vals.append(float(value) if v.type == "Real"
-                        else typed_value(v.type, value, f"{self.name}.{name}"))
+                        else typed_value(v.type, value, f"{self.name}.{name}",
+                                         function_name(self.version, "", "Integer")))
         for kind_name, (refs, vals) in by_type.items():
             self._method("set", kind_name)(refs, vals)
 
