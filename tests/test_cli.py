@@ -59,3 +59,27 @@ def test_info_lists_variables():
     run = cosim("info", str(fmu_path("TetherSpacecraft")))
     assert run.returncode == 0
     assert "tension" in run.stdout and "N" in run.stdout and "torque_1" in run.stdout
+
+
+def test_info_lists_fmi3_arrays_with_their_dimensions():
+    """An FMI 3 twin's arrays (docs/fmi3.md, "Arrays") show their dimensions in the type
+    column; their scalars, and every variable of the FMI 2 twin, have none."""
+    from conftest import FMU_DIR
+
+    from cosim.fmi.build import FMI3_FOLDER
+
+    fmu_path("TetherSpacecraft")
+    run = cosim("info", str(FMU_DIR / FMI3_FOLDER / "TetherSpacecraft.fmu"))
+    assert run.returncode == 0, run.stderr
+    rows = {line.split()[0]: line.split() for line in run.stdout.splitlines()[3:]}
+    arrays = {name: row[1:3] for name, row in rows.items() if "[" in row[2]}
+    assert arrays == {"omega": ["output", "Float64[3]"],
+                      "payload_lvlh": ["output", "Float64[3]"],
+                      "inertia": ["parameter", "Float64[3]"],
+                      "exit_offset": ["parameter", "Float64[3]"],
+                      "torque": ["input", "Float64[3]"]}
+    assert rows["torque_1"][1:4] == ["input", "Float64", "N.m"]
+    assert rows["torque"][3:7] == ["N.m", "0", "0", "0"]  # its start: one value per element
+    two = cosim("info", str(fmu_path("TetherSpacecraft")))
+    assert two.returncode == 0 and "[" not in "".join(
+        line.split()[2] for line in two.stdout.splitlines()[3:])

@@ -104,7 +104,8 @@ def test_the_fmi3_twin_validates_and_describes_the_same_variables(name):
         {u.name for u in md2.unitDefinitions} | {"s"})
 
     def structure(unknowns):
-        return [(u.variable.valueReference, sorted(d.valueReference for d in u.dependencies))
+        return [(u.variable.valueReference,  # the arrays' dependencies: test_fmi3_arrays.py
+                 sorted(d.valueReference for d in u.dependencies if not d.dimensions))
                 for u in unknowns if not u.variable.dimensions]
     assert structure(md3.outputs) == structure(md2.outputs)
     assert structure(md3.initialUnknowns) == structure(md2.initialUnknowns)

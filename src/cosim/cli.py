@@ -429,11 +429,25 @@ def show_info(args) -> int:
     print(f"{md.modelName}  (FMI {md.fmiVersion}, {md.generationTool})")
     if md.description:
         print(md.description)
-    print(f"{'name':28} {'causality':11} {'type':8} {'unit':10} {'start':>12}  description")
-    for v in md.modelVariables:
-        print(f"{v.name:28} {v.causality:11} {v.type:8} {v.unit or '':10} "
+    types = [variable_type(v) for v in md.modelVariables]
+    width = max([8, *map(len, types)])  # an FMI 3 array's type is wider: Float64[3]
+    print(f"{'name':28} {'causality':11} {'type':{width}} {'unit':10} {'start':>12}  "
+          "description")
+    for v, kind in zip(md.modelVariables, types, strict=True):
+        print(f"{v.name:28} {v.causality:11} {kind:{width}} {v.unit or '':10} "
               f"{v.start if v.start is not None else '':>12}  {v.description or ''}")
     return EXIT_OK
+
+
+def variable_type(variable) -> str:
+    """The variable's type, with an FMI 3 array's dimensions: Float64[3] (a dimension set
+    by a structural parameter shows its value reference: Float64[vr 5])."""
+    dimensions = getattr(variable, "dimensions", None) or []
+    if not dimensions:
+        return variable.type
+    sizes = [str(d.start) if d.start is not None else f"vr {d.valueReference}"
+             for d in dimensions]
+    return f"{variable.type}[{', '.join(sizes)}]"
 
 
 def run_pointing_study(args) -> int:
@@ -655,7 +669,8 @@ def register_validate(sub) -> None:
 
 def register_info(sub) -> None:
     info = sub.add_parser("info", help="list an FMU's variables",
-                          description="List an FMU's variables: causality, type, unit, start "
+                          description="List an FMU's variables: causality, type (an FMI 3 "
+                                      "array's with its dimensions: Float64[3]), unit, start "
                                       "value and description.")
     info.add_argument("fmu", help="the .fmu file")
     info.set_defaults(func=show_info)

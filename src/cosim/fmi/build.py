@@ -154,21 +154,23 @@ def stage(spec: FmuSpec, where: Path, script: Path) -> tuple[Path, list[Path]]:
 
 def compile_shim(output: Path, time_reference: int | None = None,
                  event_reference: int | None = None,
-                 arrays: list[tuple[int, list[int]]] = ()) -> Path:
+                 arrays: list[tuple[int, list[int], bool]] = ()) -> Path:
     """The shim, against this Python's headers (for PyConfig's layout: the FMU needs this
     Python's major.minor); it calls libpython only through dlsym, so it loads anywhere.
     With `time_reference` (the value reference of time), the FMI 3 entry library (only its
     fmi3 functions exported); with `event_reference` too (that of `next_event_time`), one
     with Event Mode and early return at the announced events; with `arrays` (value
-    reference, its components'), the Float64 arrays it reads as their components."""
+    reference, its components', settable), the Float64 arrays it reads (and, settable,
+    writes) as their components."""
     include = sysconfig.get_paths()["include"]
     fmi3 = time_reference is not None
     face = ("-DCOSIM_FMI3", "-DEXPORT=", f"-DCOSIM_TIME_VR={time_reference}u") if fmi3 else ()
     if fmi3 and event_reference is not None:
         face += (f"-DCOSIM_NEXT_EVENT_VR={event_reference}u",)
-    if fmi3 and arrays:  # rows {array, components...} of status_shim3.c's ARRAYS
+    if fmi3 and arrays:  # rows {array, components..., settable} of status_shim3.c's ARRAYS
         face += ("-DCOSIM_ARRAYS=" + ",".join(
-            "{" + ",".join(f"{r}u" for r in (array, *parts)) + "}" for array, parts in arrays),)
+            "{" + ",".join(f"{r}u" for r in (array, *parts, int(settable))) + "}"
+            for array, parts, settable in arrays),)
     return native.compile_library(SHIM3_SOURCES if fmi3 else SHIM_SOURCES, output,
                                   flags=("-fvisibility=hidden", *face, f"-I{include}"),
                                   libraries=("-ldl", "-lpthread"))

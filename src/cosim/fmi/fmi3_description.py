@@ -20,12 +20,15 @@ element:
   output (docs/fmi-contract.md), which the face reads for both. Never
   `canReturnEarlyAfterIntermediateUpdate`: that is an early return the importer asks for
   from the intermediate-update callback, and there is none;
-- a vector quantity (three Real outputs `NAME_1`, `NAME_2`, `NAME_3` of one unit, such as
-  the torque, the body rates, the payload's position in LVLH) is also a Float64 array
-  `NAME` with `<Dimension start="3"/>`, value references after time's, its dependencies
-  its components'; the face reads it as the three scalars (`arrays`). The scalars stay:
-  they are what the scenarios connect. Outputs only: an input array would be a second
-  writable handle on each of its scalars.
+- a vector quantity (three Real variables `NAME_1`, `NAME_2`, `NAME_3` of one causality,
+  variability, initial and unit, such as the torque, the body rates, the payload's
+  position in LVLH, B's inertia) is also a Float64 array `NAME` with
+  `<Dimension start="3"/>`, value references after time's; the face reads and writes it as
+  the three scalars (`arrays`): one storage under two names, so a get of either gives the
+  same bits and a set of either sets both. An output array's dependencies are its
+  components'; an input or parameter array has its components' start values, and every
+  unknown that depends on a component depends on the array too. The scalars stay: they
+  are what the scenarios connect.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from cosim.fmi.units import unit_definitions
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 SIZE = 3  # an array's length: the vectors here are three-dimensional
 ARRAY_SAME = ("causality", "variability", "initial")  # its components' alike, and theirs
+SETTABLE = ("input", "parameter")  # an array of these is set as its components
 ARRAY_TYPE_SAME = ("unit", "displayUnit", "quantity")
 ANNOUNCEMENT = "next_event_time"  # docs/fmi-contract.md, "Announced events"
 ROOT_KEPT = ("modelName", "description", "author", "version", "copyright", "license",
@@ -130,11 +134,12 @@ def model_variables(fmi2: Element, node: Element) -> dict[int, str]:
 
 
 def vector_groups(fmi2: Element) -> dict[str, list[Element]]:
-    """The vector quantities: name -> its three FMI 2 output ScalarVariables, in order."""
+    """The vector quantities: name -> its three FMI 2 ScalarVariables (outputs, inputs or
+    parameters), in order."""
     by_name = {v.get("name"): v for v in fmi2.find("ModelVariables")}
     groups: dict[str, list[Element]] = {}
     for name, variable in by_name.items():
-        if not name.endswith("_1") or variable.get("causality") != "output":
+        if not name.endswith("_1") or variable.get("causality") not in ("output", *SETTABLE):
             continue
         base = name[:-2]
         parts = [by_name.get(f"{base}_{k}") for k in range(1, SIZE + 1)]
@@ -151,42 +156,60 @@ def vector_groups(fmi2: Element) -> dict[str, list[Element]]:
     return groups
 
 
-def array_variables(fmi2: Element, node: Element) -> dict[str, tuple[str, list[str]]]:
+def array_variables(fmi2: Element, node: Element) -> dict[str, tuple[str, list[str], bool]]:
     """The arrays, after the variables and time; returns name -> (its value reference, its
-    components' value references)."""
+    components' value references, settable: an input or a parameter). The output arrays
+    come first (they were the only ones: their value references stay), each kind in the
+    FMI 2 order."""
     last = max(int(v.get("valueReference")) for v in node)
-    arrays: dict[str, tuple[str, list[str]]] = {}
-    for offset, (base, parts) in enumerate(vector_groups(fmi2).items(), start=1):
+    arrays: dict[str, tuple[str, list[str], bool]] = {}
+    groups = sorted(vector_groups(fmi2).items(),
+                    key=lambda group: group[1][0].get("causality") in SETTABLE)
+    for offset, (base, parts) in enumerate(groups, start=1):
         first = parts[0]
+        settable = first.get("causality") in SETTABLE
         names = ", ".join(p.get("name") for p in parts)
+        storage = " (one storage with them: setting either name sets both)" if settable else ""
         element = SubElement(node, "Float64", name=base, valueReference=str(last + offset),
-                             description=f"{names} as one array, in that order ("
+                             description=f"{names} as one array, in that order{storage} ("
                              f"{first.get('name')}: {first.get('description')})")
         for key in ARRAY_SAME:
             if first.get(key) is not None:
                 element.set(key, first.get(key))
+        starts = [p[0].get("start") for p in parts]
+        if all(start is not None for start in starts):  # FMI 3: one start per element
+            element.set("start", " ".join(starts))
+        elif settable:
+            raise DescriptionError(f"{base}: an input or parameter array needs its "
+                                   "components' start values")
         for key in ARRAY_TYPE_SAME:
             if first[0].get(key) is not None:
                 element.set(key, first[0].get(key))
         SubElement(element, "Dimension", start=str(SIZE))
-        arrays[base] = (str(last + offset), [p.get("valueReference") for p in parts])
+        arrays[base] = (str(last + offset), [p.get("valueReference") for p in parts],
+                        settable)
     return arrays
 
 
-def arrays(description: Element) -> list[tuple[int, list[int]]]:
-    """An FMI 3 description's arrays: (value reference, its components' value references),
-    as the face maps them (components are NAME_1, NAME_2, ... by the rule above)."""
+def arrays(description: Element) -> list[tuple[int, list[int], bool]]:
+    """An FMI 3 description's arrays: (value reference, its components' value references,
+    settable), as the face maps them (components are NAME_1, NAME_2, ... by the rule
+    above; settable: an input or a parameter)."""
     variables = list(description.find("ModelVariables"))
     reference = {v.get("name"): int(v.get("valueReference")) for v in variables}
     return [(int(v.get("valueReference")),
              [reference[f"{v.get('name')}_{k}"]
-              for k in range(1, int(v.find("Dimension").get("start")) + 1)])
+              for k in range(1, int(v.find("Dimension").get("start")) + 1)],
+             v.get("causality") in SETTABLE)
             for v in variables if v.find("Dimension") is not None]
 
 
 def model_structure(fmi2: Element, node: Element, reference_of: dict[int, str],
-                    vectors: dict[str, tuple[str, list[str]]]) -> None:
+                    vectors: dict[str, tuple[str, list[str], bool]]) -> None:
     structure = fmi2.find("ModelStructure")
+    # an input or parameter array: what depends on one of its components depends on it
+    settable = {component: reference for reference, components, is_settable
+                in vectors.values() if is_settable for component in components}
     for fmi2_list, fmi3_tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
         unknowns = structure.find(fmi2_list)
         listed: dict[str, Element] = {}
@@ -199,9 +222,30 @@ def model_structure(fmi2: Element, node: Element, reference_of: dict[int, str],
                                                      for i in dependencies.split()))
                 if unknown.get("dependenciesKind") is not None:
                     element.set("dependenciesKind", unknown.get("dependenciesKind"))
-        for reference, components in vectors.values():
+                with_arrays(element, settable)
+        for reference, components, _ in vectors.values():
             if all(c in listed for c in components):
                 array_unknown(node, fmi3_tag, reference, [listed[c] for c in components])
+
+
+def with_arrays(element: Element, settable: dict[str, str]) -> None:
+    """An unknown's dependencies with the input and parameter arrays whose components are
+    among them: of the kind their components there agree on, else `dependent`."""
+    on = element.get("dependencies").split()
+    kinds = element.get("dependenciesKind")
+    of = kinds.split() if kinds is not None else [None] * len(on)
+    added: dict[str, set] = {}
+    for dependency, kind in zip(on, of, strict=True):
+        if dependency in settable:
+            added.setdefault(settable[dependency], set()).add(kind)
+    if not added:
+        return
+    pairs = sorted([*zip(on, of, strict=True),
+                    *((array, next(iter(k)) if len(k) == 1 else "dependent")
+                      for array, k in added.items())], key=lambda pair: int(pair[0]))
+    element.set("dependencies", " ".join(d for d, _ in pairs))
+    if kinds is not None:
+        element.set("dependenciesKind", " ".join(k for _, k in pairs))
 
 
 def array_unknown(node: Element, tag: str, reference: str, components: list[Element]) -> None:

@@ -31,8 +31,9 @@
  *   and never set;
  * - Float64, Int32 and Boolean values are FMI 2's Real, Integer and Boolean (fmi3Boolean
  *   is a C bool, converted); Int32 and Boolean variables are scalars, so nValues must
- *   equal nvr; Float64 arrays (the vector outputs, COSIM_ARRAYS from the build) are read
- *   as their scalar components, nValues the sum of the sizes;
+ *   equal nvr; Float64 arrays (the vector quantities, COSIM_ARRAYS from the build) are
+ *   read, and the input and parameter arrays set, as their scalar components, nValues the
+ *   sum of the sizes;
  * - what these FMUs do not have (other types, clocks, Configuration Mode, derivatives,
  *   intermediate variables, and Event Mode where nothing is announced) is fmi3Error with
  *   a message naming the call;
@@ -416,17 +417,19 @@ static fmi3Status get_with_time(const Face *face, const fmi3ValueReference vr[],
     return AS3(status);
 }
 
-/* ---- Float64 arrays: the vector outputs, read as their scalar components -------------
- * COSIM_ARRAYS (from the build, fmi3_description.arrays): rows {array, component 1, 2, 3}
- * of value references. An array is an output: getting it gets its components through the
- * FMI 2 instance (so the values are the scalars', bit for bit); it is never set (each
- * component is set, if at all, as itself). */
+/* ---- Float64 arrays: the vector quantities, as their scalar components -----------------
+ * COSIM_ARRAYS (from the build, fmi3_description.arrays): rows {array, component 1, 2, 3,
+ * settable} of value references (settable: an input or parameter array). An array is a
+ * second name for its components, one storage: getting it gets them through the FMI 2
+ * instance, setting a settable one sets them (so the values are the scalars', bit for bit,
+ * and a set of either is seen by a get of both); an output array is never set. */
 #define ARRAY_SIZE 3
+#define SETTABLE (1 + ARRAY_SIZE)
 #ifdef COSIM_ARRAYS
-static const fmi3ValueReference ARRAYS[][1 + ARRAY_SIZE] = {COSIM_ARRAYS};
+static const fmi3ValueReference ARRAYS[][2 + ARRAY_SIZE] = {COSIM_ARRAYS};
 #define N_ARRAYS (sizeof ARRAYS / sizeof ARRAYS[0])
 #else
-static const fmi3ValueReference ARRAYS[1][1 + ARRAY_SIZE] = {{0}};
+static const fmi3ValueReference ARRAYS[1][2 + ARRAY_SIZE] = {{0}};
 #define N_ARRAYS 0u
 #endif
 
@@ -449,37 +452,68 @@ static int asks_for_array(const fmi3ValueReference vr[], size_t nvr) {
     return 0;
 }
 
-/* Scalars and arrays mixed: values in the order asked, each array's ARRAY_SIZE in a row;
- * nValues must be that count. The scalar references are asked for in one call. */
+/* Scalars and arrays mixed: the value references of the values, in the order asked, each
+ * array's ARRAY_SIZE components in a row (*expanded, malloc'd, *n of them); nValues must
+ * be that count, or fmi3Error with one message and nothing allocated. */
+static fmi3Status expand(const Face *face, const char *call, const fmi3ValueReference vr[],
+                         size_t nvr, const void *values, size_t nValues,
+                         fmi3ValueReference **expanded, size_t *n) {
+    size_t k, j, count = 0;
+    long row;
+    for (k = 0; k < nvr; k++) count += array_of(vr[k]) >= 0 ? ARRAY_SIZE : 1;
+    if (nValues != count)
+        return refuse(face, "%s: %zu values for %zu value references holding %zu (an array "
+                      "has %d)", call, nValues, nvr, count, ARRAY_SIZE);
+    if (values == NULL) return refuse(face, "%s: no array of values", call);
+    if ((*expanded = calloc(count, sizeof **expanded)) == NULL)
+        return refuse(face, "%s: out of memory", call);
+    for (k = 0, count = 0; k < nvr; k++)
+        if ((row = array_of(vr[k])) < 0) (*expanded)[count++] = vr[k];
+        else
+            for (j = 1; j <= ARRAY_SIZE; j++) (*expanded)[count++] = ARRAYS[row][j];
+    *n = count;
+    return fmi3OK;
+}
+
 static fmi3Status get_arrays(const Face *face, const fmi3ValueReference vr[], size_t nvr,
                              fmi3Float64 values[], size_t nValues) {
-    fmi3ValueReference *expanded;
-    size_t k, j, n = 0;
-    long row;
-    fmi3Status status;
-    for (k = 0; k < nvr; k++) n += array_of(vr[k]) >= 0 ? ARRAY_SIZE : 1;
-    if (nValues != n)
-        return refuse(face, "fmi3GetFloat64: %zu values for %zu value references holding %zu "
-                      "(an array has %d)", nValues, nvr, n, ARRAY_SIZE);
-    if (values == NULL) return refuse(face, "fmi3GetFloat64: no array of values");
-    if ((expanded = calloc(n, sizeof *expanded)) == NULL)
-        return refuse(face, "fmi3GetFloat64: out of memory");
-    for (k = 0, n = 0; k < nvr; k++)
-        if ((row = array_of(vr[k])) < 0) expanded[n++] = vr[k];
-        else
-            for (j = 1; j <= ARRAY_SIZE; j++) expanded[n++] = ARRAYS[row][j];
+    fmi3ValueReference *expanded = NULL;
+    size_t n = 0;
+    fmi3Status status = expand(face, "fmi3GetFloat64", vr, nvr, values, nValues, &expanded,
+                               &n);
+    if (status != fmi3OK) return status;
     status = asks_for_time(expanded, n) ? get_with_time(face, expanded, n, values)
                                         : AS3(fmi2GetReal(face->inner, expanded, n, values));
     free(expanded);
     return status;
 }
 
-static fmi3Status refuse_array_set(const Face *face, const fmi3ValueReference vr[],
-                                   size_t nvr) {
-    size_t k = 0;
-    while (k < nvr && array_of(vr[k]) < 0) k++;
-    return refuse(face, "fmi3SetFloat64: value reference %u is an output array (of %d "
-                  "outputs): it cannot be set", (unsigned)vr[k], ARRAY_SIZE);
+static fmi3Status refuse_time_set(const Face *face) {
+    return refuse(face, "fmi3SetFloat64: time (value reference %u) is the independent "
+                  "variable: fmi3EnterInitializationMode and fmi3DoStep set it",
+                  (unsigned)COSIM_TIME_VR);
+}
+
+/* A set with arrays: each settable array's values go to its components (one fmi2SetReal
+ * for the whole call: the slave checks every value before it stores any, so a refused set
+ * changes nothing); an output array in it refuses the call. */
+static fmi3Status set_arrays(const Face *face, const fmi3ValueReference vr[], size_t nvr,
+                             const fmi3Float64 values[], size_t nValues) {
+    fmi3ValueReference *expanded = NULL;
+    size_t k, n = 0;
+    long row;
+    fmi3Status status;
+    for (k = 0; k < nvr; k++)
+        if ((row = array_of(vr[k])) >= 0 && !ARRAYS[row][SETTABLE])
+            return refuse(face, "fmi3SetFloat64: value reference %u is an output array (of "
+                          "%d outputs): it cannot be set", (unsigned)vr[k], ARRAY_SIZE);
+    if ((status = expand(face, "fmi3SetFloat64", vr, nvr, values, nValues, &expanded, &n))
+        != fmi3OK)
+        return status;
+    status = asks_for_time(expanded, n) ? refuse_time_set(face)
+                                        : AS3(fmi2SetReal(face->inner, expanded, n, values));
+    free(expanded);
+    return status;
 }
 
 EXPORT3 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
@@ -494,12 +528,9 @@ EXPORT3 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReferenc
 EXPORT3 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[],
                                   size_t nvr, const fmi3Float64 values[], size_t nValues) {
     if (instance == NULL) return fmi3Error;
-    if (asks_for_array(vr, nvr)) return refuse_array_set(FACE(instance), vr, nvr);
+    if (asks_for_array(vr, nvr)) return set_arrays(FACE(instance), vr, nvr, values, nValues);
     if (!scalars(FACE(instance), "fmi3SetFloat64", vr, nvr, values, nValues)) return fmi3Error;
-    if (asks_for_time(vr, nvr))
-        return refuse(FACE(instance), "fmi3SetFloat64: time (value reference %u) is the "
-                      "independent variable: fmi3EnterInitializationMode and fmi3DoStep set "
-                      "it", (unsigned)COSIM_TIME_VR);
+    if (asks_for_time(vr, nvr)) return refuse_time_set(FACE(instance));
     return AS3(fmi2SetReal(FACE(instance)->inner, vr, nvr, values));
 }
 
