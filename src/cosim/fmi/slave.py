@@ -30,10 +30,13 @@ package's own classes without calling them. Bytes that do not check out are refu
 Failures travel in-band, as exceptions, to the cosim bridge (bridge.c), which returns
 fmi2Error from the very call the host made: a refusal is logged here and raised as
 FmiCallError (the bridge logs nothing more), any other Exception is logged by the bridge.
-A BaseException that is not an Exception (KeyboardInterrupt, SystemExit) is never caught
-here: the cores leave their state as it was, and the bridge hands the interrupt back to a
-Python host. The bridge checks `_cosim_protocol` at instantiate: a slave and a bridge that
-do not speak the same protocol refuse to start, never fall back to a slower path.
+A refusal's message names the call in the words of the instance's standard: FMI 2's by
+default, FMI 3's (`FMI3_WORDS`) once the bridge of an FMI 3 instance says so
+(`_use_fmi_standard`). A BaseException that is not an Exception (KeyboardInterrupt,
+SystemExit) is never caught here: the cores leave their state as it was, and the bridge
+hands the interrupt back to a Python host. The bridge checks `_cosim_protocol` at
+instantiate: a slave and a bridge that do not speak the same protocol refuse to start,
+never fall back to a slower path.
 """
 
 from __future__ import annotations
