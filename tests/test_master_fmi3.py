@@ -13,7 +13,15 @@ returns early, and the numbers are the FMI 2 run's. With the tether's announceme
 from the master it does return early at its events, and the master cuts the steps there:
 the same communication points and numbers again. A fake (the boom's fmi3DoStep wrapped
 to return early at a chosen instant) checks the cut for every instance against a step cut
-by hand."""
+by hand.
+
+Event Mode (eventModeUsed) is on by default for the FMUs declaring hasEventMode (the tether,
+the APE): the master settles each event a step reports (fmi3EnterEventMode,
+fmi3UpdateDiscreteStates, fmi3EnterStepMode), once per event, and the numbers stay the FMI
+2 run's to the bit; with eventMode off too. Early return forced on (`always`) with Event
+Mode: the tether's joins and insertions, from the length law, are communication points,
+each settled in Event Mode, and the run is the FMI 2 run's. An FMU asking to terminate in
+Event Mode ends the run cleanly, in C and in Python alike."""
 
 from __future__ import annotations
 
@@ -29,14 +37,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import FMU_DIR, ROOT, fmu_path
+from test_mission import law_events_until
 
 from cosim.master import instance as instance_module
 from cosim.master.instance import ERROR, FmuCallError, FmuInstance
 from cosim.master.master import Master, MasterSettings, RunFailedError
 from cosim.master.system import System
 from cosim.scenarios import runner
+from cosim.tether import TetherParameters
 
 FMI3 = "fmi3"
+FROM_249_M = {"tether": {"initial_length": 249.0}}
+# the mission's and the deployment's tether (their tether.ssv: alpha 0.7), from 249 m
+LAW = TetherParameters(alpha=0.7, initial_length=249.0)
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +106,16 @@ def test_a_scenario_on_fmi3_fmus_gives_its_fmi2_run_bit_for_bit(scenarios, name,
     assert len(two["time"]) > 10
     same_bits(two, three)
     assert meta3.get("events_landed") == meta2.get("events_landed")
+    # Event Mode, by default, once per event: each APE step ends on its next sample; the
+    # tether's events are the length law's
+    scenario = runner.read_ssd(scenarios / f"{name}3.ssd")
+    expected = ({"ape": round(stop / scenario.step_of("ape"))} if name == "pointing" else
+                {"tether": len(law_events_until(LAW, stop))})
+    assert min(expected.values()) > 0
+    assert meta3["event_mode_entered"] == expected and "event_mode_entered" not in meta2
+    off, meta_off = runner.run(replace(scenario, event_mode="off"), stop, overrides)
+    assert "event_mode_entered" not in meta_off and meta_off["event_mode"] == "off"
+    same_bits(two, off)
     # early return allowed all the same: the Python loop from saved states; the master
     # lands on the announced events first, so none returns early
     scenario, system, master, stop = runner.prepare(scenarios / f"{name}3.ssd", stop,
@@ -151,10 +174,11 @@ def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
     an announced event the master cuts the step at) and 4 s beyond."""
     mixed = versions(scenarios / "mission_mixed.ssd")
     assert mixed.pop("tether") == "3.0" and set(mixed.values()) == {"2.0"}
-    overrides = {"tether": {"initial_length": 249.0}}
+    overrides = FROM_249_M
     two, meta2 = runner.run(scenarios / "mission.ssd", 10.0, overrides)
     three, meta3 = runner.run(scenarios / "mission_mixed.ssd", 10.0, overrides)
     assert meta3["executor"] == "C" and "early_returns" not in meta3
+    assert meta3["event_mode_entered"] == {"tether": 2}
     inserted = two["time"][np.argmax(two["tether.n_particles"] > 1)]
     assert 5.0 < inserted < 8.0
     off_grid = [t for t in meta2["events_landed"] if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
@@ -173,6 +197,58 @@ def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
     assert meta["events_landed"] == []  # nothing announced to the master
     assert meta["early_returns"] == pytest.approx(off_grid, rel=1e-12, abs=0)
     same_bits(two, early)
+
+
+@pytest.mark.parametrize("announced", [True, False])
+def test_the_mixed_mission_with_early_return_always_and_event_mode(scenarios, announced):
+    """`earlyReturn="always"` (as `cosim run --early-return always` sets it) and Event
+    Mode, the tether FMI 3: its length law's events in the window (the join at 5.878 s,
+    the insertion at 6.465 s, computed from the law, not from the master) are
+    communication points to 1e-12 relative, Event Mode is entered once at each (and
+    fmi3UpdateDiscreteStates names the law's next event), and every column is the FMI 2
+    run's, byte for byte. announced: the master sees the tether's next_event_time and
+    lands on it (no early return); hidden, the tether returns early there."""
+    events = law_events_until(LAW, 10.0)
+    assert len(events) == 2 and 5.8 < events[0] < events[1] < 6.5
+    later = law_events_until(LAW, 1e5)[2]  # the event after the window's (the next join)
+    two, _ = runner.run(scenarios / "mission.ssd", 10.0, FROM_249_M)
+    scenario = replace(runner.read_ssd(scenarios / "mission_mixed.ssd"),
+                       early_return="always")
+    scenario, system, master, stop = runner.prepare(scenario, 10.0, FROM_249_M)
+    tether = system.instances["tether"]
+    steps, settled = [], []
+    try:
+        assert tether.returns_early and tether.uses_event_mode and master.executor is None
+        if not announced:
+            del tether.variables["next_event_time"]
+            master = Master(system, master.settings)  # its event getters without it
+        calls, real_step, real_event = tether.calls, tether.calls._do_step, None
+        real_event = calls.handle_event
+
+        def do_step(component, t, h, *rest):
+            steps.append((t, h))
+            return real_step(component, t, h, *rest)
+
+        def handle_event(time):
+            real_event(time)
+            settled.append((time, calls.next_event))
+        calls._do_step, calls.handle_event = do_step, handle_event
+        columns, meta = master.run(stop, scenario.outputs, scenario.output_interval)
+    finally:
+        system.free()
+    assert meta["event_mode_entered"] == {"tether": 2}
+    assert [time for time, _ in settled] == pytest.approx(events, rel=1e-12, abs=0)
+    assert [after for _, after in settled] == pytest.approx([events[1], later], rel=1e-12)
+    starts = np.array([t for t, _ in steps])
+    ends = np.array([t + h for t, h in steps])
+    for e in events:  # a step ends there and the next starts there
+        assert np.min(np.abs(ends - e)) <= 1e-12 * e and np.min(np.abs(starts - e)) <= 1e-12 * e
+    if announced:
+        assert meta["early_returns"] == [] and len(meta["events_landed"]) > 2
+    else:
+        assert meta["early_returns"] == pytest.approx(events, rel=1e-12, abs=0)
+        assert meta["events_landed"] == []
+    same_bits(two, columns)
 
 
 # ---- pack, info, validate -----------------------------------------------------------------
@@ -261,11 +337,13 @@ def test_an_fmi3_instance_refuses_like_its_fmi2_twin():
 def test_earlyreturnallowed_is_given_where_declared_and_needed(
         scenarios, monkeypatch):
     given: dict[str, bool] = {}
+    event_mode: dict[str, bool] = {}
     real_instantiate = instance_module.FMU3SlaveWithStatus.instantiate_with
 
-    def spy(self, environment, logging_on, early_return):
+    def spy(self, environment, logging_on, early_return, event_mode_used):
         given[self.instanceName] = early_return
-        real_instantiate(self, environment, logging_on, early_return)
+        event_mode[self.instanceName] = event_mode_used
+        real_instantiate(self, environment, logging_on, early_return, event_mode_used)
     monkeypatch.setattr(instance_module.FMU3SlaveWithStatus, "instantiate_with", spy)
     scenario = runner.read_ssd(scenarios / "pointing3.ssd")
     for step_control, early_return, expected in (
@@ -282,6 +360,8 @@ def test_earlyreturnallowed_is_given_where_declared_and_needed(
             assert declared == {"ape"}
             assert {n for n, flag in given.items() if flag} == expected
             assert {n for n, i in system.instances.items() if i.returns_early} == expected
+            # eventModeUsed: to those declaring hasEventMode, whatever the early return
+            assert {n for n, flag in event_mode.items() if flag} == {"ape"}
         finally:
             system.free()
 

@@ -70,15 +70,21 @@ class RunSettings:
     hmax: float | None = None
     output_interval: float | None = None  # s, a whole number of macro steps
     error_columns: bool | None = None  # the indicator per connection as columns
+    # FMI 3.0 (docs/fmi3.md): earlyReturnAllowed to the FMUs declaring it: "auto" (those
+    # not announcing their events, none under step control), "always" or "never"
+    early_return: str | None = None
+    event_mode: str | None = None  # eventModeUsed to the FMUs with Event Mode: "on", "off"
 
     def problems(self) -> list[str]:
         """Every complaint about these settings, at once (empty if none)."""
         from cosim.master.master import ALGORITHMS, ERROR_SCALES, EXTRAPOLATIONS, STEP_CONTROLS
+        from cosim.ssp import EARLY_RETURNS, EVENT_MODES
 
         out = []
         for name, allowed in (("algorithm", ALGORITHMS), ("extrapolation", EXTRAPOLATIONS),
                               ("step_control", STEP_CONTROLS),
-                              ("error_scale", ERROR_SCALES)):
+                              ("error_scale", ERROR_SCALES), ("early_return", EARLY_RETURNS),
+                              ("event_mode", EVENT_MODES)):
             value = getattr(self, name)
             if value is not None and value not in allowed:
                 out.append(f"{name} '{value}' is not one of {', '.join(allowed)}")

@@ -3,7 +3,7 @@ disturbs (FMI 2.0 FMUs, SSP scenarios, this project's master).
 
     cosim run orchestration/SCENARIO.ssd [--stop-time S] [--set instance.param=value ...]
               [--algorithm jacobi|gauss-seidel] [--step-control none|richardson|indicator]
-              [--output DIR]
+              [--early-return auto|always|never] [--event-mode on|off] [--output DIR]
         Runs an SSP scenario with this project's master; CSV and plots.
     cosim deployment [--alpha A] [--stop-time S] [--step H] [--set name=value ...] [--output DIR]
         Runs the note's deployment from the TetherSpacecraft FMU, writes the CSV and the
@@ -247,6 +247,8 @@ def _finish(columns: dict, metadata: dict, failure: str | None, csv_path: Path,
             print(f"cosim: {failure}", file=sys.stderr)
         print(f"simulated {columns['time'][-1]:.1f} s in {metadata['wall_time_s']:.1f} s"
               + (" - interrupted, partial results kept" if metadata["interrupted"] else "")
+              + (f" - ended: {metadata['terminated']['message']}"
+                 if metadata.get("terminated") else "")
               + (" - failed, results up to the failure kept" if failure else ""))
         if lost is not None:
             return _keep_elsewhere(csv_path, columns, metadata, lost)
@@ -307,7 +309,9 @@ def run_scenario(args) -> int:
         stop = api.stop_time_of(scenario, args.stop_time)
         out = _check_output(args.output, [f"{scenario.name}{suffix}" for suffix in (
             ".csv", ".png", "_pointing_error.png", "_first_insertion.png")])
-        settings = api.RunSettings(algorithm=args.algorithm, step_control=args.step_control)
+        settings = api.RunSettings(algorithm=args.algorithm, step_control=args.step_control,
+                                   early_return=args.early_return,
+                                   event_mode=args.event_mode)
         columns, metadata, failure = _execute(scenario, stop, parameters, settings,
                                               scenario.name)
     _coupling_summary(metadata)
@@ -595,6 +599,15 @@ def register_run(sub) -> None:
                           "richardson (step doubling, needs FMUs that roll back) or indicator"
                           " (no rollback); docs/master.md (default: the scenario's, from its "
                           "org.cosim.run annotation, else none: its fixed step)")
+    run.add_argument("--early-return", choices=["auto", "always", "never"], default=None,
+                     help="FMI 3.0: allow the FMUs declaring mightReturnEarlyFromDoStep to "
+                          "return early from a step at their events: auto (those that do "
+                          "not announce them, none under step control), always or never; "
+                          "docs/fmi3.md (default: the scenario's earlyReturn, else auto)")
+    run.add_argument("--event-mode", choices=["on", "off"], default=None,
+                     help="FMI 3.0: use Event Mode on the FMUs declaring hasEventMode (on) "
+                          "or not (off); docs/fmi3.md (default: the scenario's eventMode, "
+                          "else on)")
     run.add_argument("--output", default="results", metavar="DIR", help=OUTPUT_HELP)
     run.set_defaults(func=run_scenario)
 

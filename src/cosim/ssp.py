@@ -18,7 +18,8 @@ What this reads, and what libcosim reads from the same file:
   control (docs/master.md): stepControl (none, richardson, indicator), atol, rtol,
   errorScale (value, range), errorOutputs (connected, all), hmin, hmax, errorColumns
   (true/false), and sampled, the components (separated by spaces or commas) that keep
-  their step (hint or base step) as a fixed sample period under step control.
+  their step (hint or base step) as a fixed sample period under step control; FMI 3.0's
+  events (docs/fmi3.md): earlyReturn (auto, always, never), eventMode (on, off).
 
 Reading checks, in this order, and stops at the first file that fails:
 1. the file is XML and valid against the SSP 1.0 schema FMPy ships (fmpy/ssp/schema);
@@ -54,6 +55,11 @@ FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)
 XS_BOOLEAN = {"true": True, "1": True, "false": False, "0": False}
 # A time grid t = k H stays exact in double precision only while k < 2^52
 MAX_STEPS = 2**52
+# FMI 3.0 (docs/fmi3.md, "In this master"): which FMUs declaring mightReturnEarlyFromDoStep
+# get earlyReturnAllowed (auto: those that do not announce their events, and none under
+# step control), and whether those declaring hasEventMode get eventModeUsed
+EARLY_RETURNS = ("auto", "always", "never")
+EVENT_MODES = ("on", "off")
 
 
 def typed_value(kind: str, value: str | float | int | bool, where: str) -> float | int | bool:
@@ -124,6 +130,8 @@ class Scenario:
     hmax: float | None = None
     error_columns: bool = False
     sampled: list[str] = field(default_factory=list)
+    early_return: str = "auto"  # EARLY_RETURNS
+    event_mode: str = "on"  # EVENT_MODES
 
     def step_of(self, name: str) -> float:
         step = self.components[name].step
@@ -166,6 +174,10 @@ class Scenario:
             out.append(f"outputInterval {self.output_interval} s must be > 0")
         out += [f"sampled component '{name}' is not a component" for name in self.sampled
                 if name not in self.components]
+        for name, value, allowed in (("earlyReturn", self.early_return, EARLY_RETURNS),
+                                     ("eventMode", self.event_mode, EVENT_MODES)):
+            if value not in allowed:
+                out.append(f"{name} '{value}' is not one of {', '.join(allowed)}")
         if not self.outputs:
             out.append("no variable to record (cosim:Output in the org.cosim.run annotation)")
         seen_outputs = set()
@@ -333,6 +345,8 @@ def read_ssd(path: str | Path) -> Scenario:
         scenario.step_control = run.get("stepControl", scenario.step_control)
         scenario.error_scale = run.get("errorScale", scenario.error_scale)
         scenario.error_outputs = run.get("errorOutputs", scenario.error_outputs)
+        scenario.early_return = run.get("earlyReturn", scenario.early_return)
+        scenario.event_mode = run.get("eventMode", scenario.event_mode)
         for attribute in ("atol", "rtol", "hmin", "hmax"):
             if run.get(attribute) is not None:
                 setattr(scenario, attribute, _float(run, attribute, where))

@@ -4,7 +4,11 @@
  * FMU call is a few tens of nanoseconds instead of microseconds. An FMI 3 instance
  * (`fmi3`) is called with FMI 3.0's signatures: nValues after the values, fmi3Boolean a
  * C bool, fmi3DoStep with its four outputs (early return is not allowed to the instances
- * run here: the Python loop takes those).
+ * run here: the Python loop takes those). An instance using Event Mode (`enter_event` set)
+ * whose step reports eventHandlingNeeded is settled right after it, as RawCalls.do_step
+ * does: fmi3EnterEventMode, fmi3UpdateDiscreteStates until discreteStatesNeedUpdate is
+ * false (at most MAX_EVENT_ITERATIONS calls), fmi3EnterStepMode. A terminateSimulation
+ * there ends the macro step with -1 (the Python side raises TerminateSimulation).
  *
  * Values travel as one double per connection: `current` (the source's last value),
  * `when` (the time it was read) and `slope` (from the value before, for linear
@@ -43,6 +47,12 @@ typedef int (*get_int3_fn)(void *, const unsigned *, size_t, int *, size_t);
 typedef int (*set_int3_fn)(void *, const unsigned *, size_t, const int *, size_t);
 typedef int (*get_bool3_fn)(void *, const unsigned *, size_t, bool *, size_t);
 typedef int (*set_bool3_fn)(void *, const unsigned *, size_t, const bool *, size_t);
+typedef int (*mode3_fn)(void *);  /* fmi3EnterEventMode, fmi3EnterStepMode */
+typedef int (*update3_fn)(void *, bool *, bool *, bool *, bool *, bool *, double *);
+
+#define MAX_EVENT_ITERATIONS 100  /* as instance.py's */
+/* Instance.event_call: the call that failed or asked to terminate */
+enum { DO_STEP_CALL, ENTER_EVENT_CALL, UPDATE_CALL, ENTER_STEP_CALL, UNSETTLED };
 
 enum { REAL = 0, INTEGER = 1, BOOLEAN = 2 };  /* both C int in FMI 2.0 */
 enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT };
@@ -56,6 +66,14 @@ typedef struct {
     void *set[3];
     double h;
     int fmi3;  /* its functions are FMI 3.0's */
+    /* Event Mode (NULL: not used): fmi3EnterEventMode, fmi3UpdateDiscreteStates,
+       fmi3EnterStepMode */
+    void *enter_event, *update, *enter_step;
+    int entered;  /* fmi3EnterEventMode calls */
+    int event_call;  /* after a failure or a terminate: which call (the enum above) */
+    double event_time;  /* the last step's lastSuccessfulTime with eventHandlingNeeded */
+    double next_event;  /* the last fmi3UpdateDiscreteStates' nextEventTime */
+    int next_event_defined;
 } Instance;
 
 typedef struct {
@@ -73,7 +91,7 @@ typedef struct {
     int connection_count, micro_count;
     double macro_step;
     double *current, *when, *slope, *fresh, *values;
-    const Instance *instances;
+    Instance *instances;
     Batch *batches;
     const int *program;
     int program_length;  /* in pairs */
@@ -196,6 +214,34 @@ static int write_from(const Executor *x, Batch *b, const double *source) {
     return write_values(x, b);
 }
 
+/* Event Mode after a step of `in` that ended on its event (RawCalls.handle_event):
+ * 0, an FMI status >= fmi3Discard, or -1 for a terminate asked; in->event_call says which
+ * call. */
+static int handle_event(Instance *in, double time) {
+    bool again = true, terminate = false, nominals, values, defined;
+    double next = 0.0;
+    int k, status;
+    in->event_time = time;
+    in->entered++;
+    in->event_call = ENTER_EVENT_CALL;
+    if ((status = ((mode3_fn)in->enter_event)(in->component)) > 1) return status;
+    in->event_call = UPDATE_CALL;
+    for (k = 0; k < MAX_EVENT_ITERATIONS && again; k++) {
+        status = ((update3_fn)in->update)(in->component, &again, &terminate, &nominals,
+                                          &values, &defined, &next);
+        if (status > 1) return status;
+        in->next_event_defined = defined;
+        in->next_event = next;
+        if (terminate) return -1;
+    }
+    if (again) {
+        in->event_call = UNSETTLED;
+        return 3;  /* fmi3Error */
+    }
+    in->event_call = ENTER_STEP_CALL;
+    return ((mode3_fn)in->enter_step)(in->component);
+}
+
 /* One macro step from t. Returns 0, or the FMI status (>= fmi2Discard) of the call that
  * failed, with *failed_at the index of its pair in the program. */
 int cosim_macro_step(Executor *x, double t, int *failed_at) {
@@ -213,15 +259,22 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
             case TURN: t_mid = tj + 0.5 * x->instances[arg].h; break;
             case WRITE: status = write_by_rules(x, &x->batches[arg], t_mid); break;
             case STEP: {
-                const Instance *in = &x->instances[arg];
+                Instance *in = &x->instances[arg];
                 if (in->fmi3) {
                     /* eventHandlingNeeded, terminateSimulation (with a discarded step,
                        which fails here), earlyReturn (not allowed), lastSuccessfulTime */
                     bool event, terminate, early;
                     double last;
+                    in->event_call = DO_STEP_CALL;
                     status = ((do_step3_fn)in->do_step)(in->component, tj, in->h,
                                                         x->no_set_prior != 0, &event,
                                                         &terminate, &early, &last);
+                    if (status <= 1 && terminate) {
+                        in->event_time = last;
+                        status = -1;
+                    } else if (status <= 1 && event && in->enter_event) {
+                        status = handle_event(in, last);
+                    }
                 } else {
                     status = ((do_step_fn)in->do_step)(in->component, tj, in->h,
                                                        x->no_set_prior);

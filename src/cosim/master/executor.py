@@ -8,7 +8,8 @@ standard: their signatures differ). The Python loop
 
 Without a C compiler, for FMUs FMPy did not load through its function table, or with an
 FMI 3 instance that may return early (the master then rolls back: Master.advance_fixed),
-there is no executor and the master runs its Python loop.
+there is no executor and the master runs its Python loop. Event Mode is handled in C
+(executor.c's handle_event, the calls RawCalls.handle_event makes).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 
 from cosim import native
-from cosim.master.instance import RawCalls
+from cosim.master.instance import RawCalls, TerminateSimulation
 
 if TYPE_CHECKING:
     from cosim.master.master import Master, _Reader, _Writer
@@ -37,7 +38,17 @@ KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as execu
 
 class _Instance(ctypes.Structure):
     _fields_ = [("component", c_void_p), ("do_step", c_void_p), ("get", c_void_p * 3),
-                ("set", c_void_p * 3), ("h", c_double), ("fmi3", c_int)]
+                ("set", c_void_p * 3), ("h", c_double), ("fmi3", c_int),
+                ("enter_event", c_void_p), ("update", c_void_p), ("enter_step", c_void_p),
+                ("entered", c_int), ("event_call", c_int), ("event_time", c_double),
+                ("next_event", c_double), ("next_event_defined", c_int)]
+
+
+# executor.c's Instance.event_call: the FMI 3 call a failure or a terminate came from
+EVENT_CALLS = ("fmi3DoStep", "fmi3EnterEventMode", "fmi3UpdateDiscreteStates",
+               "fmi3EnterStepMode", "fmi3UpdateDiscreteStates (discrete states still "
+               "changing after 100 calls)")
+TERMINATE = -1  # cosim_macro_step's status for a terminate asked
 
 
 class _Batch(ctypes.Structure):
@@ -115,6 +126,10 @@ class NativeExecutor:
                 entry.set[code] = calls.address(calls.function("Set", kind))
             entry.h = step_of[name]
             entry.fmi3 = int(calls.version == 3)
+            if calls.event_mode:
+                entry.enter_event = calls.address("fmi3EnterEventMode")
+                entry.update = calls.address("fmi3UpdateDiscreteStates")
+                entry.enter_step = calls.address("fmi3EnterStepMode")
 
         batches: list[_Batch] = []
         self._batch_kinds: list[str] = []
@@ -241,7 +256,13 @@ class NativeExecutor:
         for flag in self._written.values():
             flag[0] = 0
 
+    def entered(self, name: str) -> int:
+        """The fmi3EnterEventMode calls made in C for instance `name` (since `start`)."""
+        return self.instances[self._number[name]].entered
+
     def start(self, values: list, t: float) -> None:
+        for entry in self.instances:
+            entry.entered = 0
         self.current[:len(values)] = values
         self.when[:] = t
         self.slope[:] = 0.0
@@ -257,10 +278,17 @@ class NativeExecutor:
                                             ctypes.byref(self._failed))
         if status:
             op, arg = self.program[self._failed.value]
+            if status == TERMINATE:  # a STEP's
+                entry = self.instances[arg]
+                raise TerminateSimulation(self._calls[arg].name, entry.event_time,
+                                          EVENT_CALLS[entry.event_call])
             # the failing instance's state machine must know (what it may still be called)
             calls = self._calls[arg if op == STEP else self.batches[arg].instance]
             calls.failed(status)
-            function = (calls.do_step_name if op == STEP else calls.function(
-                "Set" if op in (WRITE, PROP_WRITE) else "Get", self._batch_kinds[arg]))
+            if op == STEP and calls.version == 3:
+                function = EVENT_CALLS[self.instances[arg].event_call]
+            else:
+                function = (calls.do_step_name if op == STEP else calls.function(
+                    "Set" if op in (WRITE, PROP_WRITE) else "Get", self._batch_kinds[arg]))
             raise FMICallException(function=function, status=status)
         return self.current[:self.state.connection_count].tolist()

@@ -11,6 +11,14 @@ FMI 3.0's early return (fmi3DoStep's earlyReturn, lastSuccessfulTime) is asked f
 instantiation when the FMU declares mightReturnEarlyFromDoStep and the caller allows it
 (`early_return`); a step that returns early raises EarlyReturn, which the master turns
 into a communication point for every instance (Master.advance_fixed).
+
+FMI 3.0's Event Mode is used (eventModeUsed) on an FMI 3 FMU that declares hasEventMode
+unless the caller says not to (`event_mode`): after a step that reports
+eventHandlingNeeded (and after initialisation, which then ends in Event Mode) the
+instance is settled before anything else is asked of it: fmi3EnterEventMode,
+fmi3UpdateDiscreteStates until discreteStatesNeedUpdate is false, fmi3EnterStepMode
+(RawCalls.handle_event; executor.c the same). An FMU asking there to terminate the
+simulation raises TerminateSimulation, which ends the run cleanly (Master.run).
 """
 
 from __future__ import annotations
@@ -141,22 +149,36 @@ class EarlyReturn(Exception):  # noqa: N818 (not an error: a step that ended ear
         self.instance, self.time = instance, time
 
 
+class TerminateSimulation(Exception):  # noqa: N818 (not an error: the FMU's request)
+    """An FMI 3 instance asked to end the simulation (terminateSimulation from
+    fmi3UpdateDiscreteStates, or from a doStep it took) at `time`."""
+
+    def __init__(self, instance: str, time: float, function: str):
+        super().__init__(f"{instance} asked to terminate the simulation at t = {time!r} s "
+                         f"({function} returned terminateSimulation)")
+        self.instance, self.time, self.function = instance, time, function
+
+
+# fmi3UpdateDiscreteStates calls at one event before the master gives up on the FMU
+MAX_EVENT_ITERATIONS = 100
+
+
 class FMU3SlaveWithStatus(_StatusMemory, FMU3Slave):
     """FMU3Slave with its worst status, its log filed under the instance's name (through
     the instance environment: FMI 3.0's logMessage gets no instance name), and the FMI 2
     spelling of the FMU-state calls the master makes of any instance (getFMUstate,
     setFMUstate, freeFMUstate). (FMU3: FMPy's prefix for fmi3 functions.)"""
 
-    def instantiate_with(self, environment: int, logging_on: bool,
-                         early_return: bool) -> None:
-        """fmi3InstantiateCoSimulation without event mode, with the shared logger; the
-        instance's messages carry `environment` (a key of _ENVIRONMENTS)."""
+    def instantiate_with(self, environment: int, logging_on: bool, early_return: bool,
+                         event_mode: bool = False) -> None:
+        """fmi3InstantiateCoSimulation (eventModeUsed: `event_mode`), with the shared
+        logger; the instance's messages carry `environment` (a key of _ENVIRONMENTS)."""
         self.logMessage = _shared_fmi3_logger()
         self.intermediateUpdate = fmi3IntermediateUpdateCallback()  # none: NULL
         resources = str(Path(self.unzipDirectory) / "resources") + "/"
         self.component = self.fmi3InstantiateCoSimulation(
             self.instanceName.encode(), self.guid.encode(), resources.encode(),
-            fmi3Boolean(False), fmi3Boolean(logging_on), fmi3Boolean(False),
+            fmi3Boolean(False), fmi3Boolean(logging_on), fmi3Boolean(event_mode),
             fmi3Boolean(early_return), (fmi3ValueReference * 0)(), 0,
             fmi3InstanceEnvironment(environment), self.logMessage, self.intermediateUpdate)
         if not self.component:
@@ -178,14 +200,19 @@ class RawCalls:
     per-call wrapper costs microseconds in Python; this uses its function table
     (`_functions`, pinned version), and the public methods where that table is missing.
     `version`: the FMI major version (2 or 3), whose functions these are. `name`: the
-    instance's, for EarlyReturn; `returns_early`: earlyReturnAllowed was given (FMI 3)."""
+    instance's, for EarlyReturn; `returns_early`: earlyReturnAllowed was given (FMI 3);
+    `event_mode`: eventModeUsed was (FMI 3): a step reporting eventHandlingNeeded is
+    followed by Event Mode (handle_event). `entered`: the fmi3EnterEventMode calls made
+    here; `next_event`: the last fmi3UpdateDiscreteStates' nextEventTime (None: not
+    defined)."""
 
     KINDS = ("Real", "Integer", "Boolean")
 
     def __init__(self, slave, version: int = 2, name: str = "",
-                 returns_early: bool = False):
+                 returns_early: bool = False, event_mode: bool = False):
         self.slave, self.version, self.name = slave, version, name
-        self.returns_early = returns_early
+        self.returns_early, self.event_mode = returns_early, event_mode
+        self.entered, self.next_event = 0, None
         self.c_types = C_TYPES[version]
         table = getattr(slave, "_functions", None)
         self.do_step_name = f"fmi{version}DoStep"
@@ -232,17 +259,48 @@ class RawCalls:
         if self.raw:
             self._check("fmi3DoStep", self._do_step(self.slave.component, t, h,
                                                     bool(no_set_prior), *self._output_refs))
-            early, last = self._outputs[2].value, self._outputs[3].value
+            event, terminate, early, last = (x.value for x in self._outputs)
         else:
-            _, _, early, last = self.slave.doStep(t, h, noSetFMUStatePriorToCurrentPoint=
-                                                  no_set_prior)
+            event, terminate, early, last = self.slave.doStep(
+                t, h, noSetFMUStatePriorToCurrentPoint=no_set_prior)
         # earlyReturn with lastSuccessfulTime at the step's end is a whole step
         if early and self.returns_early and last < t + h:
             if not last > t:
                 raise FMICallException(function="fmi3DoStep (returned early at "
                                        f"{last!r} s, not after the step's start {t!r} s)",
                                        status=ERROR)
+            # no Event Mode here: the master restores every instance to the step's start
+            # and steps to `last` again, which step ends on the event and settles it
             raise EarlyReturn(self.name, last)
+        if terminate:
+            raise TerminateSimulation(self.name, last, "fmi3DoStep")
+        if event and self.event_mode:
+            self.handle_event(last)
+
+    def handle_event(self, time: float) -> None:
+        """Event Mode at `time` (a step ended there with eventHandlingNeeded):
+        fmi3EnterEventMode, then the discrete states settled, then fmi3EnterStepMode."""
+        self.entered += 1
+        self.slave.enterEventMode()
+        self.settle(time)
+
+    def settle(self, time: float) -> None:
+        """In Event Mode (after fmi3EnterEventMode, or fmi3ExitInitializationMode with
+        eventModeUsed): fmi3UpdateDiscreteStates until discreteStatesNeedUpdate is false,
+        then fmi3EnterStepMode. TerminateSimulation if the FMU asks for it (the instance
+        stays in Event Mode, where fmi3Terminate is allowed)."""
+        for _ in range(MAX_EVENT_ITERATIONS):
+            again, terminate, _, _, defined, next_time = self.slave.updateDiscreteStates()
+            self.next_event = next_time if defined else None
+            if terminate:
+                raise TerminateSimulation(self.name, time, "fmi3UpdateDiscreteStates")
+            if not again:
+                break
+        else:
+            raise FMICallException(function=f"fmi3UpdateDiscreteStates (discrete states "
+                                   f"still changing after {MAX_EVENT_ITERATIONS} calls at "
+                                   f"t = {time!r} s)", status=ERROR)
+        self.slave.enterStepMode()
 
     def getter(self, kind_name: str, refs: list[int]):
         """A function returning the current values of `refs` (of type `kind_name`) as a
@@ -375,7 +433,10 @@ class FmuInstance:
     """An instantiated FMU, FMI 2.0 or 3.0 co-simulation (`version`, from its model
     description). `log` collects everything the FMU said. Given `unzipped` (the FMU
     extracted already, e.g. once for many instances), it uses that folder and leaves it;
-    otherwise it extracts the FMU itself and deletes the copy when freed. `early_return`:
+    otherwise it extracts the FMU itself and deletes the copy when freed. `event_mode`:
+    whether an FMI 3 FMU that declares hasEventMode is instantiated with eventModeUsed
+    (`uses_event_mode`; default yes, as FMI 3.0 co-simulation intends: the face's Event
+    Mode changes no number). `early_return`:
     whether an FMI 3 FMU that declares mightReturnEarlyFromDoStep is instantiated with
     earlyReturnAllowed (`returns_early`). True: it is; False (a master that cannot take
     an early return: step control): it is not, and steps as its FMI 2 twin would; None
@@ -389,6 +450,7 @@ class FmuInstance:
     log: list[LogMessage] = field(default_factory=list)
     unzipped: Path | None = None
     early_return: bool | None = None
+    event_mode: bool = True
 
     def __post_init__(self):
         self.path = Path(self.path)
@@ -410,6 +472,8 @@ class FmuInstance:
                   announced is None or announced.causality != "output")
         self.returns_early = bool(self.version == 3 and wanted
                                   and cs.mightReturnEarlyFromDoStep)
+        self.uses_event_mode = bool(self.version == 3 and self.event_mode
+                                    and cs.hasEventMode)
         self._owns_unzipped = self.unzipped is None
         self._unzipped = (tempfile.mkdtemp() if self._owns_unzipped else str(self.unzipped))
         self.slave = None
@@ -426,7 +490,8 @@ class FmuInstance:
                 if self.version == 3:
                     environment = next(_NEXT_ENVIRONMENT)
                     _ENVIRONMENTS[environment] = self.name
-                    self.slave.instantiate_with(environment, True, self.returns_early)
+                    self.slave.instantiate_with(environment, True, self.returns_early,
+                                                self.uses_event_mode)
                 else:
                     self._callbacks = _shared_callbacks()
                     self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
@@ -437,7 +502,8 @@ class FmuInstance:
         except BaseException:
             self._abandon()
             raise
-        self.calls = RawCalls(self.slave, self.version, self.name, self.returns_early)
+        self.calls = RawCalls(self.slave, self.version, self.name, self.returns_early,
+                              self.uses_event_mode)
         self._initialized = False  # FMI allows terminate only in step mode
         self._freed = False
         self._log_seen = 0
@@ -496,7 +562,7 @@ class FmuInstance:
         """Initialise alone: its inputs keep their start values (a connected system sets
         them in initialisation mode: System.initialize)."""
         self.enter_initialization(parameters, start_time, stop_time)
-        self.exit_initialization()
+        self.exit_initialization(start_time)
 
     def enter_initialization(self, parameters: dict[str, float] | None = None,
                              start_time: float = 0.0, stop_time: float | None = None) -> None:
@@ -514,10 +580,14 @@ class FmuInstance:
         except Exception as error:
             raise explained(error, [self]) from None
 
-    def exit_initialization(self) -> None:
+    def exit_initialization(self, start_time: float = 0.0) -> None:
+        """With Event Mode used, the instance leaves initialisation in Event Mode (FMI 3.0),
+        which is settled here (RawCalls.settle at `start_time`): it is in Step Mode after."""
         try:
             self.slave.exitInitializationMode()
             self._initialized = True
+            if self.uses_event_mode:
+                self.calls.settle(start_time)
         except Exception as error:
             raise explained(error, [self]) from None
 

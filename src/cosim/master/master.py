@@ -52,7 +52,7 @@ import numpy as np
 
 from cosim.master.estimate import Indicator
 from cosim.master.executor import NativeExecutor
-from cosim.master.instance import EarlyReturn, RawCalls, explained
+from cosim.master.instance import EarlyReturn, RawCalls, TerminateSimulation, explained
 from cosim.master.step_control import Controlled, FixedSteps, refusals
 from cosim.master.system import System, feedthrough_inputs
 
@@ -587,6 +587,8 @@ class Master:
             stepper = Controlled(self, start_time, stop_time, output_interval)
         self.stepper = stepper  # the last run's (its trace, its counts)
         self.early_returns = []
+        for inst in self.system.instances.values():
+            inst.calls.entered = 0
         read = self._recorder(record)
         for ports in self.ports.values():
             ports.forget()
@@ -600,6 +602,7 @@ class Master:
         times, rows, windows = [], [], []
         started = clock.perf_counter()
         interrupted = False
+        terminated: dict | bool = False
         failure: Exception | None = None
         failed: dict | bool = False
         t, row_due, first = start_time, True, True
@@ -619,6 +622,10 @@ class Master:
                     break
                 t, row_due = stepper.advance(t)
                 first = False
+            except TerminateSimulation as request:  # the FMU's wish: the run ends here
+                terminated = {"time": request.time, "instance": request.instance,
+                              "message": str(request)}
+                break
             except Exception as error:
                 error = explained(error, self.system.instances.values())
                 if first:  # nothing computed yet: the FMU refused the set-up
@@ -627,7 +634,7 @@ class Master:
                 failed = {"time": reached, "instance": getattr(error, "instance", None),
                           "message": str(error)}
                 break
-        if progress is not None and not interrupted and failure is None:
+        if progress is not None and not interrupted and failure is None and not terminated:
             progress(t)
         data = np.array(rows, float).reshape(len(rows), len(record))
         columns = {"time": np.array(times)}
@@ -649,9 +656,19 @@ class Master:
                     "coupling_error": self.indicator.summary(names)} | stepper.metadata()
         if self.early:
             metadata["early_returns"] = list(self.early_returns)
+        events = self.event_mode_entries()
+        if events:
+            metadata["event_mode_entered"] = events
+        if terminated:
+            metadata["terminated"] = terminated
         if failure is not None:
             raise RunFailedError(failure, columns, metadata)
         return columns, metadata
+
+    def event_mode_entries(self) -> dict[str, int]:
+        """Per instance using Event Mode: its fmi3EnterEventMode calls in the last run."""
+        return {n: i.calls.entered + (self.executor.entered(n) if self.executor else 0)
+                for n, i in self.system.instances.items() if i.calls.event_mode}
 
     def advance_fixed(self, t: float, H: float) -> None:
         """One macro step (or part of one, cut at an event) of a fixed-step run. With an

@@ -120,7 +120,7 @@ class System:
             inst.enter_initialization(parameters.get(name, {}), start_time, stop_time)
         self._initial_exchange()
         for inst in self.instances.values():
-            inst.exit_initialization()
+            inst.exit_initialization(start_time)
 
     def _initial_exchange(self) -> None:
         """In initialisation mode: set each instance's connected inputs from its sources'

@@ -18,7 +18,7 @@ from pathlib import Path
 from fmpy.fmi1 import FMICallException
 
 from cosim.errors import ParameterError
-from cosim.master.instance import FmuInstance, kind, model_description
+from cosim.master.instance import FmuInstance, TerminateSimulation, kind, model_description
 from cosim.master.master import Master, MasterSettings, RunFailedError
 from cosim.master.system import Connection, System
 from cosim.ssp import Scenario, ScenarioError, read_ssd, typed_value
@@ -111,20 +111,33 @@ def column_units(scenario: Scenario) -> dict[str, dict]:
     return out
 
 
+# the scenario's earlyReturn as FmuInstance's early_return
+EARLY_RETURN_FLAGS = {"auto": None, "always": True, "never": False}
+
+
 def build_system(scenario: Scenario, overrides: Overrides | None = None,
                  early_return: bool | None = None) -> System:
     """The scenario's instances, FMI 2.0 or 3.0 each, connected. early_return: whether an
     FMI 3 FMU that may return early is allowed to (FmuInstance's; with fixed steps the
-    master cuts the step there). By default, with fixed steps: those that do not announce
-    their events; never under step control (which lands on announced events only). Not
-    allowed, it steps as its FMI 2 twin, and the C executor can run."""
+    master cuts the step there); None: the scenario's earlyReturn says (auto: with fixed
+    steps, those that do not announce their events; never under step control, which lands
+    on announced events only; always: every one, and step control then refuses). Not
+    allowed, it steps as its FMI 2 twin, and the C executor can run. The scenario's
+    eventMode (on, off) says whether FMUs with Event Mode use it (FmuInstance's
+    event_mode)."""
     check_scenario(scenario, overrides)
     instances: dict[str, FmuInstance] = {}
+    if scenario.early_return not in EARLY_RETURN_FLAGS:  # read_ssd checked a file's
+        raise ScenarioError(f"earlyReturn '{scenario.early_return}' is not one of "
+                            f"{', '.join(EARLY_RETURN_FLAGS)}")
+    if early_return is None:
+        early_return = EARLY_RETURN_FLAGS[scenario.early_return]
     if early_return is None and scenario.step_control != "none":
         early_return = False
     try:
         for name, comp in scenario.components.items():
-            instances[name] = FmuInstance(comp.source, name, early_return=early_return)
+            instances[name] = FmuInstance(comp.source, name, early_return=early_return,
+                                          event_mode=scenario.event_mode != "off")
         connections = [Connection(*c) for c in scenario.connections]
         return System(instances, connections)
     except (KeyError, ValueError) as error:
@@ -177,7 +190,8 @@ def prepare(source: str | Path | Scenario, stop_time: float | None = None,
         master.check_run(stop, scenario.outputs, scenario.output_interval, scenario.start_time)
         # connected inputs set in initialisation mode: consistent initial unknowns
         system.initialize(start_values, scenario.start_time, stop)
-    except (ValueError, KeyError, FMICallException) as error:
+    # an FMU asking to terminate as it leaves initialisation: there is nothing to run
+    except (ValueError, KeyError, FMICallException, TerminateSimulation) as error:
         system.free()
         raise ScenarioError(str(error).strip("'\"")) from None
     except BaseException:
@@ -195,7 +209,8 @@ def run(path: str | Path | Scenario, stop_time: float | None = None,
     overrides = overrides or {}
     scenario, system, master, stop = prepare(path, stop_time, overrides, algorithm)
     extra = {"scenario": str(scenario.path), "overrides": overrides,
-             "units": column_units(scenario)}
+             "units": column_units(scenario), "early_return": scenario.early_return,
+             "event_mode": scenario.event_mode}
     try:
         on_step = progress(scenario, stop) if progress is not None else None
         columns, metadata = master.run(stop, scenario.outputs, scenario.output_interval,
