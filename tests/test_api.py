@@ -75,6 +75,16 @@ def test_settings_reach_the_master():
     assert run.metadata["settings"]["extrapolation"] == "linear"
     with pytest.raises(cosim.ParameterError, match="algorithm 'newton' is not one of"):
         cosim.run(POINTING, stop_time=0.2, settings=cosim.RunSettings(algorithm="newton"))
+    # FMI 3's early return and Event Mode (the FMI 2 FMUs here take neither)
+    assert (run.metadata["early_return"], run.metadata["event_mode"]) == ("auto", "on")
+    told = cosim.run(POINTING, stop_time=0.2, parameters=QUIET,
+                     settings=cosim.RunSettings(early_return="never", event_mode="off"))
+    assert (told.metadata["early_return"], told.metadata["event_mode"]) == ("never", "off")
+    with pytest.raises(cosim.ParameterError) as bad:
+        cosim.run(POINTING, stop_time=0.2, settings=cosim.RunSettings(
+            early_return="sometimes", event_mode="maybe"))
+    assert str(bad.value) == ("settings: early_return 'sometimes' is not one of auto, "
+                              "always, never; event_mode 'maybe' is not one of on, off")
 
 
 @pytest.mark.parametrize(("name", "value", "says"), [

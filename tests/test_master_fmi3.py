@@ -281,6 +281,57 @@ def test_a_pack_of_fmi3_and_mixed_scenarios_runs_as_the_scenario(scenarios, tmp_
     assert lines[1].startswith("SystemStructure.ssd") and " valid (SSP 1.0" in lines[1], lines
 
 
+def with_run_attributes(scenarios: Path, name: str, attributes: str, label: str) -> Path:
+    """NAME.ssd with `attributes` added to its cosim:Run, as NAME_LABEL.ssd."""
+    text = (scenarios / f"{name}.ssd").read_text()
+    assert text.count('<cosim:Run algorithm="jacobi"') == 1
+    out = scenarios / f"{name}_{label}.ssd"
+    out.write_text(text.replace('<cosim:Run algorithm="jacobi"',
+                                f'<cosim:Run {attributes} algorithm="jacobi"'))
+    return out
+
+
+def test_early_return_and_event_mode_from_the_scenario_and_the_command_line(scenarios,
+                                                                            tmp_path):
+    """earlyReturn and eventMode in the scenario's cosim:Run, `cosim run --early-return`
+    and `--event-mode` over them: they reach the instances (the APE returns early when
+    allowed, or is settled in Event Mode), the CSV's metadata says which, and the
+    numbers do not change; a bad value, or early return always under step control, is
+    one line and exit status 2."""
+    from cosim import results
+
+    ssd = with_run_attributes(scenarios, "pointing3", 'earlyReturn="always"', "always")
+    out = {}
+    for label, extra in (("scenario", []),
+                         ("overridden", ["--early-return", "never", "--event-mode", "off"])):
+        run = cosim("run", str(ssd), "--stop-time", "0.5", "--output",
+                    str(tmp_path / label), *extra)
+        assert run.returncode == 0, run.stderr
+        csv = next(line for line in run.stdout.splitlines() if line.startswith("results: "))
+        out[label] = results.read_csv(Path(csv.removeprefix("results: ")))
+    (asked, meta_asked), (plain, meta_plain) = out["scenario"], out["overridden"]
+    assert (meta_asked["early_return"], meta_asked["event_mode"]) == ("always", "on")
+    assert meta_asked["executor"] == "Python" and meta_asked["early_returns"] == []
+    assert meta_asked["event_mode_entered"] == {"ape": 25}  # 0.5 s of 0.02 s samples
+    assert (meta_plain["early_return"], meta_plain["event_mode"]) == ("never", "off")
+    assert meta_plain["executor"] == "C" and "early_returns" not in meta_plain
+    assert "event_mode_entered" not in meta_plain
+    assert list(asked) == list(plain) and len(plain["time"]) == 26
+    for name in plain:
+        assert np.array_equal(asked[name], plain[name]), name
+    bad = with_run_attributes(scenarios, "pointing3", 'earlyReturn="sometimes"', "bad")
+    for args, says in (
+            ([str(bad)], f"cosim: {bad.name}: earlyReturn 'sometimes' is not one of auto, "
+                         "always, never"),
+            ([str(ssd), "--event-mode", "maybe"], "invalid choice: 'maybe'"),
+            ([str(ssd), "--step-control", "indicator"],
+             "ape may return early from fmi3DoStep, which step control 'indicator' does "
+             "not take")):
+        run = cosim("run", *args, "--stop-time", "0.1", "--output", str(tmp_path / "bad"))
+        assert run.returncode == 2 and says in run.stderr, run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1, run.stderr
+
+
 # ---- errors as FMI 2's ---------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def crashers(crasher_fmu, tmp_path_factory) -> dict[int, Path]:
@@ -474,3 +525,63 @@ def test_an_fmi3_fmu_refusing_to_instantiate_says_why_in_one_line(monkeypatch):
     assert text.startswith("boom: BoomMode.fmu refused to instantiate: ") and "\n" not in text
     assert "token" in text.lower() or "guid" in text.lower(), text
     assert "fmi3InstantiateCoSimulation returned NULL" not in text  # the FMU's reason
+
+
+# ---- Event Mode: a terminate asked --------------------------------------------------------
+UPDATE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, *[ctypes.POINTER(ctypes.c_bool)] * 5,
+                          ctypes.POINTER(ctypes.c_double))
+
+
+def terminating_at(inst: FmuInstance, nth: int):
+    """Wrap inst's fmi3UpdateDiscreteStates (in FMPy's function table, which the Python
+    loop calls through and the C executor takes its address from): its nth call from now
+    says terminateSimulation, as an FMU ending the simulation at an event would. Returns
+    the wrapper (keep it alive)."""
+    table = inst.slave._functions
+    real, count = table["fmi3UpdateDiscreteStates"], [0]
+
+    def update(component, again, terminate, nominals, values, defined, next_time):
+        status = real(component, again, terminate, nominals, values, defined, next_time)
+        count[0] += 1
+        if count[0] == nth:
+            terminate[0] = True
+        return status
+    table["fmi3UpdateDiscreteStates"] = wrapper = UPDATE(update)
+    return wrapper
+
+
+def test_an_fmu_asking_to_terminate_in_event_mode_ends_the_run_cleanly(scenarios):
+    """The pointing loop on FMI 3 twins, the APE's 10th event (its sample at 10 T_s = 0.2
+    s) answering terminateSimulation: the run ends there, in C and in Python alike, with
+    what was recorded before it (the uninterrupted run's rows, byte for byte) and one
+    line saying who asked, when and in which call; the APE is terminated from Event Mode
+    without an error."""
+    stop, runs = 1.0, {}
+    for native in (None, True, False):  # None: the run without a terminate
+        scenario, system, settings, stop = prepared(scenarios, "pointing3", stop)
+        try:
+            ape = system.instances["ape"]
+            keep = terminating_at(ape, 10) if native is not None else None
+            master = Master(system, replace(settings, native=native is not False))
+            assert (master.executor is not None) == (native is not False)
+            runs[native] = master.run(stop, scenario.outputs, scenario.output_interval)
+        finally:
+            system.free()
+        assert ape.status < ERROR and not ape.errors(), ape.errors()
+        del keep
+    full, meta_full = runs[None]
+    assert "terminated" not in meta_full and meta_full["event_mode_entered"]["ape"] == 50
+    T = scenario.step_of("ape")
+    for native in (True, False):
+        columns, meta = runs[native]
+        assert meta["terminated"] == {
+            "time": pytest.approx(10 * T, rel=1e-12, abs=0), "instance": "ape",
+            "message": f"ape asked to terminate the simulation at t = "
+                       f"{meta['terminated']['time']!r} s (fmi3UpdateDiscreteStates "
+                       "returned terminateSimulation)"}
+        assert meta["event_mode_entered"]["ape"] == 10
+        n = len(columns["time"])
+        assert 1 < n < len(full["time"]) and columns["time"][-1] < 10 * T
+        same_bits(columns, {k: v[:n] for k, v in full.items()})
+    assert runs[True][1]["terminated"] == runs[False][1]["terminated"]
+    same_bits(runs[True][0], runs[False][0])

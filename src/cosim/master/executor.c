@@ -295,7 +295,7 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
                 break;
             default: status = 4;
         }
-        if (status > 1) {
+        if (status > 1 || status < 0) {  /* < 0: a terminate asked */
             *failed_at = p;
             return status;
         }

@@ -332,8 +332,9 @@ class Master:
             return []
         if self.settings.step_control != "none":
             return [f"{', '.join(early)} may return early from fmi3DoStep, which step control "
-                    f"'{self.settings.step_control}' does not take (instantiate with "
-                    "early_return=False: the FMU then steps as without events)"]
+                    f"'{self.settings.step_control}' does not take (earlyReturn auto or "
+                    "never, FmuInstance's early_return None or False: the FMU then steps as "
+                    "without events)"]
         unable = [n for n, i in self.system.instances.items()
                   if not i.description.coSimulation.canGetAndSetFMUstate]
         if unable:
