@@ -2,7 +2,9 @@
 
 The pointing scenario (5 instances, 0.02 s steps), run by runner.run for --stop seconds:
 - on the FMI 2 FMUs and on their FMI 3 twins, the macro steps in C (executor.c calls
-  fmi2 or fmi3 functions) and in the Python loop;
+  fmi2 or fmi3 functions) and in the Python loop; the FMI 3 APE with Event Mode (the
+  default: every APE step ends on its sample, and the master settles each in Event Mode)
+  and without (eventMode off);
 - on the FMI 3 twins with earlyReturnAllowed given to the APE (it declares
   mightReturnEarlyFromDoStep; early_return=True: by default it is not asked, since it
   announces its samples, which the master lands on), which makes the
@@ -44,8 +46,10 @@ def scenario_folder(fmus: Path, where: Path) -> dict[str, Path]:
     return {"fmi2": two, "fmi3": three}
 
 
-def timed(ssd: Path, stop: float, native: bool, early: bool) -> tuple[float, dict, str]:
-    scenario, system, master, stop = runner.prepare(ssd, stop, early_return=early)
+def timed(ssd: Path, stop: float, native: bool, early: bool,
+          event_mode: str) -> tuple[float, dict, str]:
+    scenario = replace(runner.read_ssd(ssd), event_mode=event_mode)
+    scenario, system, master, stop = runner.prepare(scenario, stop, early_return=early)
     try:
         master = Master(system, replace(master.settings, native=native))
         start = time.perf_counter()
@@ -65,18 +69,22 @@ def main() -> None:
     try:
         ssd = scenario_folder(args.fmu_dir, where)
         configurations = {
-            "FMI 2, C": (ssd["fmi2"], True, False),
-            "FMI 3, C": (ssd["fmi3"], True, False),
-            "FMI 2, Python": (ssd["fmi2"], False, False),
-            "FMI 3, Python": (ssd["fmi3"], False, False),
-            "FMI 3, early return allowed (early_return=True)": (ssd["fmi3"], True, True),
+            "FMI 2, C": (ssd["fmi2"], True, False, "on"),
+            "FMI 3, C": (ssd["fmi3"], True, False, "on"),
+            "FMI 3, C, Event Mode off": (ssd["fmi3"], True, False, "off"),
+            "FMI 2, Python": (ssd["fmi2"], False, False, "on"),
+            "FMI 3, Python": (ssd["fmi3"], False, False, "on"),
+            "FMI 3, Python, Event Mode off": (ssd["fmi3"], False, False, "off"),
+            "FMI 3, early return allowed (early_return=True)": (ssd["fmi3"], True, True,
+                                                                "on"),
         }
         times: dict[str, list[float]] = {name: [] for name in configurations}
         executors: dict[str, str] = {}
         reference = None
         for _ in range(args.repeats):
-            for name, (path, native, early) in configurations.items():
-                seconds, columns, executors[name] = timed(path, args.stop, native, early)
+            for name, (path, native, early, event_mode) in configurations.items():
+                seconds, columns, executors[name] = timed(path, args.stop, native, early,
+                                                          event_mode)
                 if reference is None:
                     reference = columns
                 assert all(columns[k].tobytes() == reference[k].tobytes() for k in reference), \

@@ -585,3 +585,21 @@ def test_an_fmu_asking_to_terminate_in_event_mode_ends_the_run_cleanly(scenarios
         same_bits(columns, {k: v[:n] for k, v in full.items()})
     assert runs[True][1]["terminated"] == runs[False][1]["terminated"]
     same_bits(runs[True][0], runs[False][0])
+
+
+def test_a_terminate_asked_as_initialisation_ends_is_a_set_up_error(scenarios, monkeypatch):
+    """With eventModeUsed, fmi3ExitInitializationMode ends in Event Mode, which the master
+    settles: an FMU asking to terminate there leaves nothing to run, one line."""
+    from cosim.errors import ScenarioError
+
+    build, kept = runner.build_system, []
+
+    def building(*args, **kwargs):
+        system = build(*args, **kwargs)
+        kept.append(terminating_at(system.instances["ape"], 1))
+        return system
+    monkeypatch.setattr(runner, "build_system", building)
+    with pytest.raises(ScenarioError) as refused:
+        runner.prepare(scenarios / "pointing3.ssd", 0.1)
+    assert str(refused.value) == ("ape asked to terminate the simulation at t = 0.0 s "
+                                  "(fmi3UpdateDiscreteStates returned terminateSimulation)")
