@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import FMU_DIR, ROOT, fmu_path
+from fmpy.fmi1 import FMICallException
 from test_mission import law_events_until
 
 from cosim.master import instance as instance_module
@@ -532,11 +533,12 @@ UPDATE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, *[ctypes.POINTER(ctypes
                           ctypes.POINTER(ctypes.c_double))
 
 
-def terminating_at(inst: FmuInstance, nth: int):
+def terminating_at(inst: FmuInstance, nth: int, never_settled: bool = False):
     """Wrap inst's fmi3UpdateDiscreteStates (in FMPy's function table, which the Python
     loop calls through and the C executor takes its address from): its nth call from now
-    says terminateSimulation, as an FMU ending the simulation at an event would. Returns
-    the wrapper (keep it alive)."""
+    says terminateSimulation, as an FMU ending the simulation at an event would (or,
+    never_settled, every call says discreteStatesNeedUpdate). Returns the wrapper (keep
+    it alive)."""
     table = inst.slave._functions
     real, count = table["fmi3UpdateDiscreteStates"], [0]
 
@@ -545,6 +547,8 @@ def terminating_at(inst: FmuInstance, nth: int):
         count[0] += 1
         if count[0] == nth:
             terminate[0] = True
+        if never_settled:
+            again[0] = True
         return status
     table["fmi3UpdateDiscreteStates"] = wrapper = UPDATE(update)
     return wrapper
@@ -603,3 +607,25 @@ def test_a_terminate_asked_as_initialisation_ends_is_a_set_up_error(scenarios, m
         runner.prepare(scenarios / "pointing3.ssd", 0.1)
     assert str(refused.value) == ("ape asked to terminate the simulation at t = 0.0 s "
                                   "(fmi3UpdateDiscreteStates returned terminateSimulation)")
+
+
+def test_discrete_states_that_never_settle_are_an_fmi_error_in_one_line(scenarios):
+    """fmi3UpdateDiscreteStates saying discreteStatesNeedUpdate at every call: after 100
+    calls the master stops with fmi3Error, in C and in Python alike, the APE's state
+    machine knowing it (no terminate after it)."""
+    said = {}
+    for native in (True, False):
+        scenario, system, settings, stop = prepared(scenarios, "pointing3", 0.1)
+        try:
+            keep = terminating_at(system.instances["ape"], 0, never_settled=True)
+            master = Master(system, replace(settings, native=native))
+            with pytest.raises(FMICallException) as error:
+                master.run(stop, scenario.outputs, scenario.output_interval)
+            said[native] = str(error.value)
+            assert system.instances["ape"].status == ERROR
+        finally:
+            system.free()
+        del keep
+    assert said[True] == said[False] and "\n" not in said[True]
+    assert said[True].startswith("fmi3UpdateDiscreteStates (discrete states still changing "
+                                 "after 100 calls)"), said

@@ -24,7 +24,7 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 
 from cosim import native
-from cosim.master.instance import RawCalls, TerminateSimulation
+from cosim.master.instance import UNSETTLED, RawCalls, TerminateSimulation
 
 if TYPE_CHECKING:
     from cosim.master.master import Master, _Reader, _Writer
@@ -46,8 +46,7 @@ class _Instance(ctypes.Structure):
 
 # executor.c's Instance.event_call: the FMI 3 call a failure or a terminate came from
 EVENT_CALLS = ("fmi3DoStep", "fmi3EnterEventMode", "fmi3UpdateDiscreteStates",
-               "fmi3EnterStepMode", "fmi3UpdateDiscreteStates (discrete states still "
-               "changing after 100 calls)")
+               "fmi3EnterStepMode", UNSETTLED)
 TERMINATE = -1  # cosim_macro_step's status for a terminate asked
 
 

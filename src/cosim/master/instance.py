@@ -161,6 +161,8 @@ class TerminateSimulation(Exception):  # noqa: N818 (not an error: the FMU's req
 
 # fmi3UpdateDiscreteStates calls at one event before the master gives up on the FMU
 MAX_EVENT_ITERATIONS = 100
+UNSETTLED = (f"fmi3UpdateDiscreteStates (discrete states still changing after "
+             f"{MAX_EVENT_ITERATIONS} calls)")
 
 
 class FMU3SlaveWithStatus(_StatusMemory, FMU3Slave):
@@ -296,10 +298,9 @@ class RawCalls:
                 raise TerminateSimulation(self.name, time, "fmi3UpdateDiscreteStates")
             if not again:
                 break
-        else:
-            raise FMICallException(function=f"fmi3UpdateDiscreteStates (discrete states "
-                                   f"still changing after {MAX_EVENT_ITERATIONS} calls at "
-                                   f"t = {time!r} s)", status=ERROR)
+        else:  # the master gives up on the instance as on an fmi3Error (executor.c too)
+            self.failed(ERROR)
+            raise FMICallException(function=UNSETTLED, status=ERROR)
         self.slave.enterStepMode()
 
     def getter(self, kind_name: str, refs: list[int]):
