@@ -163,11 +163,22 @@ def test_step_control_and_iterative_coupling_on_fmi3_give_the_fmi2_numbers(scena
         try:
             master = Master(system, replace(master.settings, **settings))
             interval = None if "step_control" in settings else scenario.output_interval
-            runs[name], _ = master.run(stop, scenario.outputs, interval)
+            runs[name], meta = master.run(stop, scenario.outputs, interval)
         finally:
             system.free()
     assert len(runs["pointing"]["time"]) > 5
     same_bits(runs["pointing"], runs["pointing3"])
+    # the APE in Event Mode at its samples, each pass that reaches one counted: once per
+    # sample (the indicator), once per pass (iteration: each pass steps it again from the
+    # macro step's start), at least once per sample and at most once per doStep (step
+    # doubling: the full step and the halves that reach a sample, the rejected ones too)
+    samples, entered = round(stop / scenario.step_of("ape")), meta["event_mode_entered"]["ape"]
+    if settings.get("iterative"):
+        assert entered == meta["iterations"] > samples
+    elif settings["step_control"] == "indicator":
+        assert entered == samples
+    else:
+        assert samples < entered <= master.calls["ape"]["doStep"]
 
 
 def test_the_mission_mixed_tether_fmi3_rest_fmi2_is_bit_identical(scenarios):
