@@ -47,6 +47,11 @@ def test_interrupt_keeps_the_results_so_far(tmp_path):
     (["deployment", "--step", "0"], "--step must be"),
     (["deployment", "--fmu-dir", "/nonexistent"], "FMU not found"),
     (["info", "missing.fmu"], "FMU not found"),
+    (["run", "orchestration/pointing.ssd", "--early-return", "sometimes"],
+     "argument --early-return: invalid choice: 'sometimes' (choose from 'auto', 'always', "
+     "'never')"),
+    (["run", "orchestration/pointing.ssd", "--event-mode", "maybe"],
+     "argument --event-mode: invalid choice: 'maybe'"),
 ])
 def test_bad_input_is_one_line_and_status_2(args, says):
     run = cosim(*args)

@@ -640,3 +640,32 @@ def test_discrete_states_that_never_settle_are_an_fmi_error_in_one_line(scenario
     assert said[True] == said[False] and "\n" not in said[True]
     assert said[True].startswith("fmi3UpdateDiscreteStates (discrete states still changing "
                                  "after 100 calls)"), said
+
+
+def test_cosim_run_says_an_fmu_ended_the_run_and_keeps_its_results(scenarios, tmp_path,
+                                                                   monkeypatch, capsys):
+    """`cosim run` (in process, the APE's 10th event answering terminateSimulation: the
+    11th fmi3UpdateDiscreteStates, the first settling initialisation): exit status 0,
+    the line after "simulated" names who ended it, the CSV holds the rows before it and
+    the metadata's `terminated`."""
+    from cosim import cli, results
+
+    build, kept = runner.build_system, []
+
+    def building(*args, **kwargs):
+        system = build(*args, **kwargs)
+        kept.append(terminating_at(system.instances["ape"], 11))
+        return system
+    monkeypatch.setattr(runner, "build_system", building)
+    status = cli.main(["run", str(scenarios / "pointing3.ssd"), "--stop-time", "1",
+                       "--output", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert status == 0, out
+    csv = next(x for x in out.splitlines() if x.startswith("results: "))
+    columns, metadata = results.read_csv(Path(csv.removeprefix("results: ")))
+    when = metadata["terminated"]["time"]  # 0.18 + 0.02, lastSuccessfulTime
+    assert when == pytest.approx(0.2, rel=1e-12) and metadata["terminated"]["instance"] == "ape"
+    line = next(x for x in out.splitlines() if x.startswith("simulated "))
+    assert line.endswith(f" - ended: ape asked to terminate the simulation at t = {when!r} s "
+                         "(fmi3UpdateDiscreteStates returned terminateSimulation)"), line
+    assert np.allclose(columns["time"], 0.02 * np.arange(10), rtol=0, atol=1e-12)
