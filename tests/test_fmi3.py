@@ -423,10 +423,12 @@ def test_fmusim_runs_both_twins_to_the_same_bits_as_fmpy(name, tmp_path):
 def scalar_csv(csv: str, fmu: Path) -> str:
     """fmusim's CSV of an FMI 3 twin without its arrays' columns, each of which must hold
     its components' values (fmusim writes an array as its values separated by spaces)."""
-    arrays = [v.name for v in read_model_description(str(fmu)).modelVariables
-              if v.dimensions]
     rows = [line.split(",") for line in csv.splitlines()]
     header = [h.strip('"') for h in rows[0]]
+    # the arrays fmusim records: every output array (not the parameter arrays)
+    variables = read_model_description(str(fmu)).modelVariables
+    arrays = [v.name for v in variables if v.dimensions and v.name in header]
+    assert {v.name for v in variables if v.dimensions and v.causality == "output"} <= set(arrays)
     for row in rows[1:]:
         for array in arrays:
             parts = [row[header.index(f"{array}_{k}")] for k in (1, 2, 3)]
