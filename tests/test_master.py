@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import fmu_path
 from scipy.linalg import expm
 
 from cosim.fmi.build import FmuSpec, build
@@ -227,12 +228,34 @@ def test_algebraic_loop_is_reported_by_name():
             self.through = through
 
     loop = [Connection("a", "y", "b", "u"), Connection("b", "y", "a", "u")]
-    import cosim.master.system as system_module
-    original = system_module.feedthrough_inputs
-    system_module.feedthrough_inputs = lambda inst: inst.through
+    through = lambda inst: inst.through  # noqa: E731
+    with pytest.raises(AlgebraicLoopError, match="a -> b -> a"):
+        feedthrough_order({"a": Fake({"u"}), "b": Fake({"u"})}, loop, through)
+    assert feedthrough_order({"a": Fake({"u"}), "b": Fake(set())}, loop, through) == ["b", "a"]
+
+
+def test_an_unconnected_output_that_depends_on_an_input_makes_no_loop():
+    """The tether's next_event_time depends on its rate command (mode 2: the announced
+    insertion follows the command). A controller with direct feedthrough from the length
+    to that command is no algebraic loop: nothing reads next_event_time through a
+    connection. (RfSensor stands in for the controller: all its outputs depend on all its
+    inputs.) Connected, the same dependency is a loop, reported by name."""
+    from cosim.master.system import feedthrough_order
+
+    tether = FmuInstance(fmu_path("TetherSpacecraft"), "tether")
+    sensor = FmuInstance(fmu_path("RfSensor"), "controller")
+    instances = {"tether": tether, "controller": sensor}
     try:
-        with pytest.raises(AlgebraicLoopError, match="a -> b -> a"):
-            feedthrough_order({"a": Fake({"u"}), "b": Fake({"u"})}, loop)
-        assert feedthrough_order({"a": Fake({"u"}), "b": Fake(set())}, loop) == ["b", "a"]
+        announced = next(u for u in tether.description.outputs
+                         if u.variable.name == "next_event_time")
+        assert "length_rate_command" in {d.name for d in announced.dependencies}
+        loop = [Connection("tether", "length", "controller", "attitude"),
+                Connection("controller", "pointing_error", "tether", "length_rate_command")]
+        assert feedthrough_order(instances, loop) == ["tether", "controller"]
+        closed = [Connection("tether", "next_event_time", "controller", "attitude"),
+                  loop[1]]
+        with pytest.raises(AlgebraicLoopError, match="tether -> controller -> tether"):
+            feedthrough_order(instances, closed)
     finally:
-        system_module.feedthrough_inputs = original
+        for inst in instances.values():
+            inst.free()

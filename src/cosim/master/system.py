@@ -53,6 +53,11 @@ def feedthrough_inputs(instance: FmuInstance) -> set[str]:
     return _depended_on(instance, instance.description.outputs, outputs)
 
 
+def connected_feedthrough_inputs(instance: FmuInstance, outputs: set[str]) -> set[str]:
+    """The inputs some of these (connected) outputs depend on directly in step mode."""
+    return _depended_on(instance, instance.description.outputs, outputs) if outputs else set()
+
+
 def initial_inputs(instance: FmuInstance) -> set[str]:
     """The inputs some output of this instance depends on in initialisation mode (FMI
     ModelStructure/InitialUnknowns). An output of initial="exact" is not an unknown there:
@@ -66,9 +71,16 @@ def feedthrough_order(instances: dict[str, FmuInstance], connections: Iterable[C
                       dependencies: Callable[[FmuInstance], set[str]] | None = None,
                       ) -> list[str]:
     """Instances sorted so that every direct-feedthrough connection runs forwards (the
-    inputs outputs depend on: `dependencies`, by default feedthrough_inputs)."""
-    depends = dependencies or feedthrough_inputs
-    through = {name: depends(inst) for name, inst in instances.items()}
+    inputs outputs depend on: `dependencies`; by default those its *connected* outputs
+    depend on in step mode, so an output nothing reads, such as the tether's
+    `next_event_time` on its rate command, makes no loop)."""
+    connections = list(connections)
+    if dependencies is None:
+        through = {name: connected_feedthrough_inputs(inst, {
+            c.output for c in connections if c.source == name})
+            for name, inst in instances.items()}
+    else:
+        through = {name: dependencies(inst) for name, inst in instances.items()}
     edges = {name: set() for name in instances}
     for c in connections:
         if c.input in through[c.target] and c.source != c.target:
