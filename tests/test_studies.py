@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import FMU_DIR, ROOT, fmu_path
 
 from cosim.adcs.drives import DRIVES
 from cosim.fmi.build import FmuSpec, build
@@ -506,3 +506,26 @@ def test_errors_in_the_fixed_section_name_the_section(tmp_path):
         assert result.returncode == 2 and says in result.stderr, result.stderr
         assert "--set" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
         assert not (tmp_path / "slack-boundary").exists()
+
+
+def test_a_bundle_keeps_the_layout_the_scenario_names_through_a_linked_build_folder(tmp_path):
+    """build/fmus a symbolic link elsewhere (a build on another disk): the bundle holds the
+    FMUs where the .ssd's relative names put them, so the scenario it extracts on a worker
+    finds every FMU. (Resolving the link put them outside that layout: every run failed
+    with "FMU not found".)"""
+    from cosim.ssp import read_ssd
+    from cosim.studies.bundle import Bundle
+
+    fmu_path("RfSensor")
+    project = tmp_path / "project"
+    shutil.copytree(ROOT / "orchestration", project / "orchestration")
+    (project / "build").mkdir()
+    (project / "build" / "fmus").symlink_to(FMU_DIR.resolve(), target_is_directory=True)
+    ssd = project / "orchestration" / "pointing.ssd"
+    bundle = Bundle.from_scenarios([ssd])
+    extracted = bundle.extract(tmp_path / "worker")
+    scenario = read_ssd(extracted / bundle.relative(ssd))
+    assert len(scenario.components) == 5
+    for component in scenario.components.values():
+        assert component.source.is_file(), component.source
+        assert extracted in component.source.parents  # inside the bundle, not the link

@@ -35,9 +35,9 @@ class Bundle:
         paths: dict[Path, tuple[list[Path], list[Path]]] = {}
         for ssd in scenarios:
             ssd = Path(ssd).resolve()
-            scenario = read_ssd(ssd)
+            read_ssd(ssd)  # a scenario the runs can read, or its one-line refusal
             texts = [ssd, *parameter_sets(ssd)]
-            fmus = sorted({c.source for c in scenario.components.values()})
+            fmus = component_sources(ssd)
             for fmu in fmus:
                 if not fmu.is_file():
                     raise ScenarioError(f"FMU not found: {fmu} (`make fmus` builds the "
@@ -100,9 +100,25 @@ class Bundle:
         return target
 
 
-def parameter_sets(ssd: Path) -> list[Path]:
+def as_named(ssd: Path, source: str) -> Path:
+    """A file an .ssd names, where its relative name puts it: `..` taken lexically and
+    symbolic links not followed, so the bundle keeps the layout the .ssd names (with
+    build/fmus a link elsewhere, resolving it put the FMUs outside that layout, and every
+    run on a worker failed with "FMU not found")."""
+    return Path(os.path.normpath(ssd.parent / source))
+
+
+def _sources(ssd: Path, element: str) -> list[Path]:
     import xml.etree.ElementTree as ET
 
     root = ET.parse(ssd).getroot()
-    return sorted({(ssd.parent / b.get("source")).resolve()
-                   for b in root.iterfind(".//ssd:ParameterBinding", NS)})
+    return sorted({as_named(ssd, node.get("source"))
+                   for node in root.iterfind(f".//ssd:{element}", NS)})
+
+
+def parameter_sets(ssd: Path) -> list[Path]:
+    return _sources(ssd, "ParameterBinding")
+
+
+def component_sources(ssd: Path) -> list[Path]:
+    return _sources(ssd, "Component")
