@@ -91,8 +91,11 @@ class Instance(FmuInstance):
     fatal): fmi2OK ... fmi2Fatal or fmi3OK ... fmi3Fatal, the same numbers."""
 
     def __init__(self, name: str, instance_name: str, standard: str = "fmi2"):
+        # the contract without Event Mode (eventModeUsed false): what a plain importer
+        # asks for; the Event Mode calls are tests/test_fmi3.py's
         super().__init__(path_of(name, standard), instance_name,
-                         unzipped=unzipped(name, current_bridge(), standard))
+                         unzipped=unzipped(name, current_bridge(), standard),
+                         event_mode=False)
         self.model, self.standard = name, standard
         assert self.version == int(standard[-1]), f"{self.path} is FMI {self.version}"
         self.outputs = [v for v in self.variables.values() if v.causality == "output"]
