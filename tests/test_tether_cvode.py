@@ -1,0 +1,79 @@
+"""The CVODE prototype of benchmarks/tether_cvode.py (issue 18; docs/tether-model.md, "CVODE
+tried"): it skips cleanly without libsundials, and where libsundials is installed it
+integrates the kernel's equations (its change of variables and Jacobian are right)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARK = ROOT / "benchmarks" / "tether_cvode.py"
+
+
+def _benchmark():
+    spec = importlib.util.spec_from_file_location("tether_cvode", BENCHMARK)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_benchmark_skips_with_a_message_without_libsundials(tmp_path):
+    env = {**os.environ, "SUNDIALS_INCLUDE": str(tmp_path / "none"),
+           "PYTHONPATH": str(ROOT / "src")}
+    done = subprocess.run([sys.executable, str(BENCHMARK), "--n", "4"], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("skipped:") and "cvode.h not found" in done.stdout
+
+
+@pytest.fixture(scope="module")
+def bench():
+    module = _benchmark()
+    why = module.missing()
+    if why:
+        pytest.skip(why)
+    return module
+
+
+def test_cvode_follows_rk4_in_stationkeeping(bench):
+    """n = 10 from natural length, 20 s: BDF (order <= 2, rtol 1e-8, the kernel's norm)
+    against today's RK4: the run's mean tension (measured 6.4e-5 apart; the ringing BDF
+    damps moves it) and in-plane angle (a few 1e-8 rad here, no libration; measured
+    5e-14 rad apart)."""
+    lib = bench.load()
+    start = bench.stationkeeping(10)
+    rk4 = bench.run(start, {"kind": "rk4", "omega_h": 0.1}, lib, 20.0, 0.05, 20.0)
+    row = {"kind": "cvode", "rtol": 1e-8, "atol": 1e-8, "maxord": 2}
+    cvode = bench.run(start, row, lib, 20.0, 0.05, 20.0)
+    assert cvode["steps"] < rk4["steps"]
+    assert abs(cvode["tension_mean"] / rk4["tension_mean"] - 1) < 5e-4
+    assert abs(cvode["angle_mean"] - rk4["angle_mean"]) < 1e-11
+    assert cvode["jacobians"] > 0 and cvode["restarts"] == 1
+
+
+def test_cvode_stops_at_every_insertion(bench):
+    """A deployment of n = 4 over its first insertion: CVODE is started afresh there, the
+    particle inserted at the length law's instant, and the state then matches RK4's."""
+    lib = bench.load()
+    start = bench.TetherModel(bench.TetherParameters(n_segments=4))
+    first = start.next_event_time()
+    models = {}
+    for name, row in {"rk4": {"kind": "rk4", "omega_h": 0.1, "cap": 0.02},
+                      "cvode": {"kind": "cvode", "rtol": 1e-10, "atol": 1e-10}}.items():
+        model = bench.configure(start, row, lib)
+        model.advance(first)
+        assert model.n == 2 and model.time == first
+        model.advance(first + 50.0)
+        models[name] = model
+    a, b = models["rk4"], models["cvode"]
+    assert b.restarts == 2
+    q_rk4, q_cv = a.y[13 + 3:13 + 6], b.y[13 + 3:13 + 6]  # P1, the new particle
+    assert np.linalg.norm(q_cv - q_rk4) < 1e-6 * np.linalg.norm(q_rk4)
+    assert abs(b.outputs().in_plane_angle - a.outputs().in_plane_angle) < 1e-9
