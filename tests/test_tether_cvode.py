@@ -59,21 +59,27 @@ def test_cvode_follows_rk4_in_stationkeeping(bench):
 
 
 def test_cvode_stops_at_every_insertion(bench):
-    """A deployment of n = 4 over its first insertion: CVODE is started afresh there, the
-    particle inserted at the length law's instant, and the state then matches RK4's."""
+    """A deployment of n = 4 over the rate law's first join (8098 s) and its first
+    insertion just after: CVODE is started afresh at each, the particle inserted at the
+    length law's instant, and the state 50 s later matches RK4's."""
     lib = bench.load()
     start = bench.TetherModel(bench.TetherParameters(n_segments=4))
-    first = start.next_event_time()
     models = {}
     for name, row in {"rk4": {"kind": "rk4", "omega_h": 0.1, "cap": 0.02},
-                      "cvode": {"kind": "cvode", "rtol": 1e-10, "atol": 1e-10}}.items():
+                      "cvode": {"kind": "cvode", "rtol": 1e-12, "atol": 1e-12}}.items():
         model = bench.configure(start, row, lib)
-        model.advance(first)
-        assert model.n == 2 and model.time == first
-        model.advance(first + 50.0)
+        join = model.next_event_time()
+        model.advance(join)
+        insertion = model.next_event_time()
+        assert model.n == 1 and insertion == model.pieces[1].time_of(250.0 + 0.1)
+        model.advance(insertion)
+        assert model.n == 2 and model.time == insertion
+        model.advance(insertion + 50.0)
         models[name] = model
     a, b = models["rk4"], models["cvode"]
-    assert b.restarts == 2
-    q_rk4, q_cv = a.y[13 + 3:13 + 6], b.y[13 + 3:13 + 6]  # P1, the new particle
-    assert np.linalg.norm(q_cv - q_rk4) < 1e-6 * np.linalg.norm(q_rk4)
-    assert abs(b.outputs().in_plane_angle - a.outputs().in_plane_angle) < 1e-9
+    assert b.restarts == 3
+    # the payload (and the libration) after 8148 s: CVODE's global error is that of a
+    # local tolerance (at 1e-10 it was 2 mm, 3e-8 rad; RK4 at half its step 2e-7 m)
+    q_rk4, q_cv = a.y[-3:], b.y[-3:]
+    assert np.linalg.norm(q_cv - q_rk4) < 1e-6 * np.linalg.norm(q_rk4)  # measured 6e-8
+    assert abs(b.outputs().in_plane_angle - a.outputs().in_plane_angle) < 1e-8  # 1e-9
