@@ -92,9 +92,13 @@ class CvodeModel(TetherModel):
 
     def __init__(self, params: TetherParameters, lib: ctypes.CDLL, rtol: float,
                  atol: float, maxord: int = 5, jac: int = 0, relative: bool = True,
-                 stability_detection: bool = False, hmax: float = 0.0):
+                 stability_detection: bool = False, hmax: float = 0.0,
+                 maxord_single: int | None = None):
+        """maxord_single: the order limit while the chain is one particle (no springs,
+        nothing stiff); maxord otherwise."""
         super().__init__(params)
         self.cv = lib
+        self.maxord, self.maxord_single = maxord, maxord_single or maxord
         self.options = np.array([rtol, atol, maxord, math.inf, jac, float(relative),
                                  MAX_STEPS_PER_CALL, float(stability_detection), hmax])
         self._handle: int | None = None
@@ -118,6 +122,7 @@ class CvodeModel(TetherModel):
             self.close()
             self._load_kernel_arrays(piece)
             self.options[3] = self._next_stop(piece)[0]  # never step past the event
+            self.options[2] = self.maxord_single if self.n == 1 else self.maxord
             y, masses, constants, piece_p, _, _ = self._pointers()
             handle = self.cv.cv_open(t0, y, self.n, masses, constants, piece_p,
                                      kernel.pointer(self.options))
@@ -155,7 +160,7 @@ def configure(start: TetherModel, row: dict, lib: ctypes.CDLL | None) -> TetherM
     else:
         model = CvodeModel(params, lib, row["rtol"], row["atol"], row.get("maxord", 5),
                            row.get("jac", 0), row.get("relative", True),
-                           row.get("stab", False))
+                           row.get("stab", False), maxord_single=row.get("maxord1"))
     snap = start.snapshot()
     snap["step"] = np.zeros(1)
     model.restore(snap)
@@ -207,6 +212,7 @@ def label(row: dict) -> str:
     extra = "" if row.get("relative", True) else " plain norm"
     extra += " dq-jac" if row.get("jac", 0) else ""
     extra += f" q<={row['maxord']}" if row.get("maxord", 5) != 5 else ""
+    extra += f" (q<={row['maxord1']} with one particle)" if row.get("maxord1") else ""
     extra += " stabdet" if row.get("stab") else ""
     return f"cvode {row['rtol']:g}{extra}"
 
@@ -275,10 +281,15 @@ def main() -> None:
                         help="CVODE rows (atol = rtol unless --atol)")
     parser.add_argument("--atol", type=float, default=None)
     parser.add_argument("--maxord", type=int, nargs="*", default=[5])
+    parser.add_argument("--maxord1", type=int, default=None,
+                        help="CVODE's order limit while the chain is one particle")
     parser.add_argument("--plain", action="store_true", help="also the plain norm")
     parser.add_argument("--dq", action="store_true", help="also CVODE's DQ band Jacobian")
     parser.add_argument("--stab", action="store_true", help="also stability limit detection")
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--reference-from", type=Path, default=None,
+                        help="take the reference row (the first) from this results file of "
+                             "the same case and n instead of running it")
     parser.add_argument("--table", type=Path, default=None,
                         help="print the table of a results file again (no runs)")
     args = parser.parse_args()
@@ -297,7 +308,8 @@ def main() -> None:
     rows = [{"kind": "rk4", "omega_h": w, **cap} for w in args.rk4]
     for rtol in args.rtol:
         tol = {"kind": "cvode", "rtol": rtol, "atol": args.atol or rtol}
-        rows += [{**tol, "maxord": q} for q in args.maxord]
+        rows += [{**tol, "maxord": q, **({"maxord1": args.maxord1} if args.maxord1 else {})}
+                 for q in args.maxord]
         if args.plain:
             rows.append({**tol, "relative": False})
         if args.dq:
@@ -318,24 +330,35 @@ def main() -> None:
         start, span, dt, window = (TetherModel(TetherParameters(n_segments=args.n)),
                                    21600.0, 0.5, 200.0)
     results = []
+    if args.reference_from:
+        results.append(json.loads(args.reference_from.read_text())["rows"][0])
+        rows = [{k: v for k, v in results[0].items() if k in ("kind", "omega_h", "cap")}
+                | {"reused": True}, *rows]
+    out = args.json or ROOT / "benchmarks" / "results" / f"tether_cvode_{args.case}_{args.n}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    title = (f"{args.case}, n = {args.n}, {span:g} s from t = {start.time:g} s, outputs every "
+             f"{dt:g} s; reference {label(rows[0])}")
+
+    def save() -> None:  # after each row: a long run keeps what it measured
+        out.write_text(json.dumps({"argv": sys.argv[1:], "title": title, "t0": start.time,
+                                   "window": window, "rows": results}, indent=1))
+
     for row in rows:
+        if row.get("reused"):
+            continue
         print(f"{args.case} n = {args.n}: {label(row)} ...", flush=True)
         try:
             results.append(run(start, row, lib, span, dt, window))
         except SimulationError as error:
             print(f"  failed: {error}", flush=True)
             continue
+        save()
         r = results[-1]
         print(f"  {r['wall_s']:.2f} s, {r['steps']:,} steps, mean T {r['tension_mean']:.6g} N,"
               f" mean angle {r['angle_mean']:.9g} rad", flush=True)
     compare(results, start.time, window)
-    title = (f"{args.case}, n = {args.n}, {span:g} s from t = {start.time:g} s, outputs every "
-             f"{dt:g} s; reference {label(results[0])}")
     print_table(results, title)
-    out = args.json or ROOT / "benchmarks" / "results" / f"tether_cvode_{args.case}_{args.n}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"argv": sys.argv[1:], "title": title, "t0": start.time,
-                               "window": window, "rows": results}, indent=1))
+    save()
     print(f"\nresults in {out}")
 
 
