@@ -27,13 +27,17 @@ class RfSensor(CosimSlave):
                        "kappa, equivalent drive angle per reflector displacement")
         self.parameter("bandwidth", p, "bandwidth", "Hz", "lag bandwidth f_rf; 0: no lag",
                        non_negative)
-        self.parameter("noise_std", p, "noise_std", "rad", "white noise sigma per step",
+        self.parameter("noise_std", p, "noise_std", "rad", "white noise sigma per sample",
                        non_negative)
+        self.parameter("noise_period", p, "noise_period", "s",
+                       "T_n: a new noise sample at every k T_n (a function of time, not "
+                       "of the steps)", positive)
         self.parameter("bias", p, "bias", "rad", "measurement bias", finite)
         self.parameter("linear_range", p, "linear_range", "rad",
                        "+- range where the beacon is tracked", positive)
         self.parameter("reference", p, "reference", "rad", "theta_ref", finite)
-        self.parameter("seed", p, "seed", None, "noise generator seed", finite, integer=True)
+        self.parameter("seed", p, "seed", None, "noise generator seed", non_negative,
+                       integer=True)
         for name, unit, text in INPUTS:
             self.input(name, *self.item(self.values, name), unit, text)
         inputs = [name for name, _, _ in INPUTS]
@@ -49,11 +53,11 @@ class RfSensor(CosimSlave):
         """The three outputs, from one true error (they all follow from it)."""
         core = self.core
         error = core.pointing_error(*self.values.values())
-        return error, core.measured(error), core.valid(error)
+        return error, core.measured(error, self.time), core.valid(error)
 
     def build_core(self) -> Core:
         return Core(self.params)
 
     def advance(self, current_time: float, step_size: float) -> None:
         core = self.core
-        core.step(step_size, core.pointing_error(*self.values.values()))
+        core.step(current_time, step_size, core.pointing_error(*self.values.values()))

@@ -197,8 +197,8 @@ def test_linear_analysis_rigid_limit_is_the_sampled_integrators():
 
 # docs/pointing-loop.md's table: drive -> (Eq. (1), steady peak, steady RMS [deg],
 # margin to 0.001 deg)
-CONCLUSION = {"subreflector": (1.6e-4, 2.5e-4, 1.6e-4, 4.1),
-              "main reflector": (8.0e-4, 8.7e-4, 8.0e-4, 1.16)}
+CONCLUSION = {"subreflector": (1.6e-4, 2.4e-4, 1.6e-4, 4.2),
+              "main reflector": (8.0e-4, 9.2e-4, 8.0e-4, 1.09)}
 
 
 @pytest.mark.parametrize("drive", [SUBREFLECTOR, MAIN_REFLECTOR], ids=lambda d: d.name)
@@ -206,8 +206,9 @@ def test_fragment_conclusion_each_drive_holds_0_001_deg(drive):
     """Flexible boom, the real sensor (lag, 1e-4 deg noise), each drive at its own
     f_a = f_n / 10, coupled at T_s / 4, under 0.001 deg/s: the steady true pointing error
     (second half of the run) stays below 0.001 deg. Each figure of docs/pointing-loop.md's table,
-    to the digits it gives (measured: subreflector peak 2.47e-4, RMS 1.58e-4, margin
-    4.06; main reflector peak 8.65e-4, RMS 7.95e-4, margin 1.156)."""
+    to the digits it gives (measured: subreflector peak 2.385e-4, RMS 1.565e-4, margin
+    4.19; main reflector peak 9.175e-4, RMS 8.02e-4, margin 1.090; the noise a function
+    of time, a new sample every T_s)."""
     eq1, peak, rms, margin = CONCLUSION[drive.name]
     result = pointing_study.conclusion(drive)
     assert result["peak_deg"] < TARGET_DEG  # holds 0.001 deg
@@ -278,6 +279,10 @@ def test_roll_and_pitch_loops_in_one_process_are_independent():
                    for axis, system in loops.items()}
         values = {axis: m.propagate(m.propagate(np.zeros(len(m.connections))))
                   for axis, m in masters.items()}
+        for axis, m in masters.items():  # the coupled values at the start, as run() keeps
+            m._start_history(values[axis], 0.0)  # them (the sensor's noise makes its
+            if m.executor is not None:  # output at t = 0 nonzero)
+                m.executor.start(values[axis], 0.0)
         together = {axis: [] for axis in rates}
         for k in range(steps + 1):
             for axis, master in masters.items():  # interleaved, step by step

@@ -28,7 +28,7 @@ from cosim.tether import TetherModel, TetherParameters
 
 START_LENGTH = 249.0  # m: the first insertion (250.1 m) comes 6.5 s into the run
 WINDOW = 40.0  # s
-QUIET = {"noise_std": 0.0}  # noise sequences differ with the step: compare without
+QUIET = {"noise_std": 0.0}  # the reference and the run compared without the noise
 
 
 class Loop:
@@ -46,13 +46,13 @@ class Loop:
 
     def step(self, t: float, h: float, attitude: float) -> None:
         error = self.true_error(attitude)
-        measured, valid = self.sensor.measured(error), self.sensor.valid(error)
+        measured, valid = self.sensor.measured(error, t), self.sensor.valid(error)
         command = self.ape.command
         torque = self.apm.torque(command)
         self.ape.step(t, h, measured, valid)
         self.apm.step(h, command, self.boom.tip_angular_acceleration(torque, 0.0))
         self.boom.step(h, torque, 0.0)
-        self.sensor.step(h, error)
+        self.sensor.step(t, h, error)
 
 
 def monolithic(times: np.ndarray, h: float = 0.001) -> dict[str, np.ndarray]:
@@ -241,24 +241,24 @@ def test_full_mission_attitude(mission):
 @pytest.mark.slow
 def test_full_mission_pointing_error_at_the_insertions(mission):
     """Three insertions (t = 8098, 9565, 11031 s). In the minute after each, the pitch
-    pointing error peaks at 1.5e-4, 1.9e-4 and 0.9e-4 deg (measured 1.46e-4, 1.95e-4,
-    0.91e-4); roll, which sees only its own sensor's noise (seed 2), at 0.9 to 1.1e-4 deg
-    (measured 0.93e-4, 1.13e-4, 0.95e-4). The worst error of the run on either axis is the
-    second pitch peak: a margin of 5.1 on the 0.001 deg target. (Before the master landed
-    on the insertions: 1.80e-4, 1.64e-4, 1.13e-4 and a margin of 5.6. The peaks are mostly
-    the sensor's noise, one draw per step, and the steps split at each insertion change
-    the draws after it; the coupling error in the window around the first insertion is
-    the same, 3.1 %.)"""
+    pointing error peaks at 1.46e-4, 1.71e-4 and 0.91e-4 deg; roll, which sees only its
+    own sensor's noise (seed 2), at 1.16e-4, 0.88e-4 and 0.82e-4 deg. The worst error of
+    the run on either axis is the second pitch peak: a margin of 5.8 on the 0.001 deg
+    target. The noise is a function of time (docs/adcs-model.md), so these are the seeds'
+    realisation whatever the master's steps. (With one draw per step they moved with the
+    step pattern: 1.80e-4, 1.64e-4, 1.13e-4 before the master landed on the insertions,
+    1.46e-4, 1.95e-4, 0.91e-4 after, margins 5.6 and 5.1.)"""
     assert len(insertions(mission)) == 3
     pitch = np.degrees(mission["pitch_sensor.pointing_error"])
     roll = np.degrees(mission["roll_sensor.pointing_error"])
     windows = after_insertions(mission)
     pitch_peaks = [peak(pitch[w]) for w in windows]
-    assert pitch_peaks == pytest.approx([1.46e-4, 1.95e-4, 0.91e-4], abs=0.05e-4)
-    assert all(0.85e-4 <= peak(roll[w]) < 1.15e-4 for w in windows)
+    assert pitch_peaks == pytest.approx([1.46e-4, 1.71e-4, 0.91e-4], abs=0.05e-4)
+    assert [peak(roll[w]) for w in windows] == pytest.approx([1.16e-4, 0.88e-4, 0.82e-4],
+                                                             abs=0.05e-4)
     worst = max(peak(pitch), peak(roll))
     assert worst == pitch_peaks[1]
-    assert TARGET_DEG / worst == pytest.approx(5.1, abs=0.05)
+    assert TARGET_DEG / worst == pytest.approx(5.8, abs=0.05)
 
 
 @pytest.mark.slow

@@ -54,7 +54,8 @@ class Drive:
     def sensor(self, **changes) -> RfSensorParameters:
         return replace(RfSensorParameters(drive_ratio=self.drive_ratio,
                                           drive_angle_factor=self.drive_angle_factor,
-                                          bandwidth=20.0, noise_std=math.radians(1e-4)),
+                                          bandwidth=20.0, noise_std=math.radians(1e-4),
+                                          noise_period=self.sample_period),
                        **changes)
 
 
