@@ -619,18 +619,25 @@ def test_an_fmu_asking_to_terminate_in_event_mode_ends_the_run_cleanly(scenarios
     same_bits(runs[True][0], runs[False][0])
 
 
+def ape_terminating_at(monkeypatch, call: int) -> list:
+    """Every system the runner builds gets its APE answering terminateSimulation at its
+    `call`-th fmi3UpdateDiscreteStates (the patched builder keeps the wrappers alive)."""
+    build, kept = runner.build_system, []
+
+    def building(*args, **kwargs):
+        system = build(*args, **kwargs)
+        kept.append(terminating_at(system.instances["ape"], call))
+        return system
+    monkeypatch.setattr(runner, "build_system", building)
+    return kept
+
+
 def test_a_terminate_asked_as_initialisation_ends_is_a_set_up_error(scenarios, monkeypatch):
     """With eventModeUsed, fmi3ExitInitializationMode ends in Event Mode, which the master
     settles: an FMU asking to terminate there leaves nothing to run, one line."""
     from cosim.errors import ScenarioError
 
-    build, kept = runner.build_system, []
-
-    def building(*args, **kwargs):
-        system = build(*args, **kwargs)
-        kept.append(terminating_at(system.instances["ape"], 1))
-        return system
-    monkeypatch.setattr(runner, "build_system", building)
+    ape_terminating_at(monkeypatch, 1)
     with pytest.raises(ScenarioError) as refused:
         runner.prepare(scenarios / "pointing3.ssd", 0.1)
     assert str(refused.value) == ("ape asked to terminate the simulation at t = 0.0 s "
@@ -667,13 +674,7 @@ def test_cosim_run_says_an_fmu_ended_the_run_and_keeps_its_results(scenarios, tm
     the metadata's `terminated`."""
     from cosim import cli, results
 
-    build, kept = runner.build_system, []
-
-    def building(*args, **kwargs):
-        system = build(*args, **kwargs)
-        kept.append(terminating_at(system.instances["ape"], 11))
-        return system
-    monkeypatch.setattr(runner, "build_system", building)
+    ape_terminating_at(monkeypatch, 11)
     status = cli.main(["run", str(scenarios / "pointing3.ssd"), "--stop-time", "1",
                        "--output", str(tmp_path)])
     out = capsys.readouterr().out
