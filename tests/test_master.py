@@ -182,18 +182,22 @@ def test_c_executor_gives_the_python_loops_numbers(mass_fmu, settings):
     assert np.ptp(c_columns["m1.x"]) > 0.1 * abs(X1_0)  # it moved
 
 
+@pytest.mark.parametrize("control", ["none", "indicator"])
 @pytest.mark.parametrize("native", [True, False], ids=["C", "Python"])
-def test_an_fmu_failing_mid_run_is_named_with_its_message(native, crasher_fmu):
+def test_an_fmu_failing_mid_run_is_named_with_its_message(native, control, crasher_fmu):
     """The Crasher with value = fail_value fails its doStep from t = 0.5 s on (the APE,
     which this test stepped before, now takes every step this master gives it: the
-    master lands on its announced samples)."""
+    master lands on its announced samples). Under step control (its steps held at 0.1 s
+    and landing on the 0.1 s rows) too."""
     instances = {"x": FmuInstance(crasher_fmu, "x")}
     system = System(instances, [])
     try:
         system.initialize({"x": {"value": -2.0, "fail_value": -2.0}})
-        master = Master(system, MasterSettings(0.1, native=native))
+        master = Master(system, MasterSettings(0.1, native=native, step_control=control,
+                                               hmax=0.1))
         with pytest.raises(RunFailedError, match=r"x: doStep at t = 0\.5 s: diverged") as info:
-            master.run(1.0, [("x", "y")])
+            master.run(1.0, [("x", "y")], 0.1)
+        assert master.executor is not None if native else master.executor is None
         assert isinstance(info.value.error, FmuCallError)
         assert info.value.columns["time"][-1] == pytest.approx(0.5)  # what ran is kept
     finally:

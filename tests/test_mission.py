@@ -130,6 +130,26 @@ def law_events_until(params: TetherParameters, stop: float) -> list[float]:
     return sorted(t for t in out if 0.0 < t < stop)
 
 
+def window_under_indicator(native: bool) -> tuple[dict, dict]:
+    """The window under the indicator (below), in C or in the Python loop."""
+    from cosim.master import Master
+    from cosim.ssp import read_ssd
+
+    scenario = read_ssd(ROOT / "orchestration" / "mission.ssd")
+    scenario.step_control, scenario.rtol, scenario.atol = "indicator", 0.1, 1e-9
+    scenario.error_scale, scenario.sampled = "range", LOOPS
+    overrides = {"tether": {"initial_length": START_LENGTH},
+                 "roll_sensor": QUIET, "pitch_sensor": QUIET}
+    _, system, master, stop = runner.prepare(scenario, WINDOW, overrides)
+    try:
+        if not native:
+            master = Master(system, replace(master.settings, native=False))
+        return master.run(stop, scenario.outputs, scenario.output_interval,
+                          scenario.start_time)
+    finally:
+        system.free()
+
+
 def test_mission_window_under_step_control(cosimulated, reference):
     """The window with the tether and the ACS under the indicator (rtol 0.1 of each
     signal's range), the eight loop instances at their 0.02 s samples, trailing (they feed
@@ -138,15 +158,15 @@ def test_mission_window_under_step_control(cosimulated, reference):
     rtol 3e-3 to 0.1, the phase error of the slow attitude loop, which the local indicator
     does not see) with fewer tether and ACS steps than the fixed run's 400 macro steps
     (measured 214). The join and the insertion are communication points to 1e-12
-    relative, and each APE is called once per sample instant."""
-    from cosim.ssp import read_ssd
-
-    scenario = read_ssd(ROOT / "orchestration" / "mission.ssd")
-    scenario.step_control, scenario.rtol, scenario.atol = "indicator", 0.1, 1e-9
-    scenario.error_scale, scenario.sampled = "range", LOOPS
-    overrides = {"tether": {"initial_length": START_LENGTH},
-                 "roll_sensor": QUIET, "pitch_sensor": QUIET}
-    columns, meta = runner.run(scenario, WINDOW, overrides)
+    relative, and each APE is called once per sample instant. The FMU calls run in C
+    (NativeParts) and give the Python loop's numbers to the bit."""
+    columns, meta = window_under_indicator(native=True)
+    py_columns, py_meta = window_under_indicator(native=False)
+    assert (meta["executor"], py_meta["executor"]) == ("C", "Python")
+    for name, values in py_columns.items():
+        assert np.array_equal(columns[name], values), name
+    assert meta["coupling_error"] == py_meta["coupling_error"]
+    assert meta["step_control"] == py_meta["step_control"]
     assert np.array_equal(columns["time"], cosimulated["time"])  # the same 0.2 s rows
     theirs = reference["pitch"]
     error = np.max(np.abs(columns["pitch_sensor.pointing_error"] - theirs))

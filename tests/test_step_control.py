@@ -398,3 +398,65 @@ def test_the_error_norm_over_all_outputs_sees_the_unconnected_velocities(mass_fm
 def test_an_unknown_error_outputs_is_refused():
     assert MasterSettings(0.1, error_outputs="some").problems([]) == [
         "error outputs 'some' is not one of connected, all"]
+
+
+def _same_run(c: tuple[dict, dict], py: tuple[dict, dict]) -> None:
+    """Two runs with identical columns (to the bit), coupling error and step-control
+    metadata (every step, rejection and call count), one in C and one in Python."""
+    (c_columns, c_meta), (py_columns, py_meta) = c, py
+    assert (c_meta["executor"], py_meta["executor"]) == ("C", "Python")
+    assert c_columns.keys() == py_columns.keys()
+    for name, values in py_columns.items():
+        assert np.array_equal(c_columns[name], values), name
+    assert c_meta["coupling_error"] == py_meta["coupling_error"]
+    assert c_meta["step_control"] == py_meta["step_control"]
+
+
+@pytest.mark.parametrize("settings", [
+    {"step_control": "indicator", "rtol": 1e-3, "atol": 1e-4},  # zoh: h ~ tol
+    {"step_control": "indicator", "rtol": 1e-4, "atol": 1e-5, "algorithm": "gauss-seidel",
+     "extrapolation": "linear", "error_scale": "range"},
+    {"step_control": "richardson", "rtol": 1e-4, "atol": 1e-5},
+    {"step_control": "richardson", "rtol": 1e-4, "atol": 1e-5, "algorithm": "gauss-seidel",
+     "extrapolation": "linear", "error_outputs": "all"},
+], ids=["indicator-zoh", "indicator-seidel-linear-range", "richardson-zoh",
+        "richardson-seidel-linear-all"])
+def test_controlled_steps_in_c_give_the_python_loops_numbers(mass_fmu, settings):  # noqa: F811
+    """Under step control the FMU calls run in C (NativeParts), the step rule in Python;
+    the Python loop is the reference, and the arithmetic is in the same order: the same
+    bits, the same steps, rejections and calls."""
+    record = (("m1", "x"), ("m2", "x"), ("m2", "v"))
+    c = oscillator_run(mass_fmu, 1.0, record, macro_step=0.01, native=True,
+                       error_columns=True, **settings)
+    _same_run(c, oscillator_run(mass_fmu, 1.0, record, macro_step=0.01, native=False,
+                                error_columns=True, **settings))
+    assert c[1]["step_control"]["accepted_steps"] > 10
+    if settings["step_control"] == "richardson":
+        assert c[1]["step_control"]["rejected_steps"] > 0  # the rollback was exercised
+
+
+@pytest.mark.parametrize("control", ["indicator", "richardson"])
+@pytest.mark.parametrize("trailing", [False, True], ids=["feeding-back", "trailing"])
+def test_fixed_period_samples_in_c_give_the_python_loops_numbers(clock_fmu, control,
+                                                                 trailing):
+    """b at a fixed 0.04 s period beside an adaptive a, with events: b feeding a back
+    (its samples cut a's steps) or trailing (a batch of samples per call into C)."""
+    runs = []
+    for native in (True, False):
+        instances = {n: FmuInstance(clock_fmu, n) for n in ("a", "b")}
+        connections = [Connection("a", "y", "b", "u")]
+        if not trailing:
+            connections.append(Connection("b", "y", "a", "u"))
+        system = System(instances, connections)
+        system.initialize()
+        try:
+            master = Master(system, MasterSettings(
+                0.01, step_control=control, sample_periods={"b": 0.04}, native=native,
+                extrapolation="linear", rtol=1e-3, atol=1e-3))
+            runs.append(master.run(1.0, [("a", "hits"), ("a", "y"), ("b", "y"),
+                                         ("b", "steps")], 0.1))
+            assert master.stepper.trailing == trailing
+        finally:
+            system.free()
+    _same_run(*runs)
+    assert runs[0][0]["b.steps"][-1] == 25

@@ -22,6 +22,14 @@
  *   PROP_WRITE b   write batch b from values
  *   PROP_READ b    read batch b into values
  *   END            every connection's value is new at t + H
+ * and, for the parts of a step-controlled run (step_control.Controlled: the adaptive
+ * part's step from t to t_end, a fixed-period part's sample at t), programs that end in
+ *   RETURN         the program is done
+ * and use
+ *   WHOLE i        instance i steps the whole span: h_i = t_end - t
+ *   PREDICT        values = each connection's rule (hold, line) at tj
+ *   COMMIT b       the connections of batch b have values new at tj
+ *   END_SOME b     the connections of batch b have values new at t_end
  * A batch not changed since it was last written is not written again.
  *
  * cosim_read_row reads a run's recorded outputs: batches whose `connections` are the
@@ -47,7 +55,7 @@ typedef int (*set_bool3_fn)(void *, const unsigned *, size_t, const bool *, size
 enum { REAL = 0, INTEGER = 1, BOOLEAN = 2 };  /* both C int in FMI 2.0 */
 enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT };
 enum { MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE,
-       PROP_READ, END };
+       PROP_READ, END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN };
 
 typedef struct {
     void *component;
@@ -73,7 +81,7 @@ typedef struct {
     int connection_count, micro_count;
     double macro_step;
     double *current, *when, *slope, *fresh, *values;
-    const Instance *instances;
+    Instance *instances;
     Batch *batches;
     const int *program;
     int program_length;  /* in pairs */
@@ -100,6 +108,16 @@ static void observe(const Executor *x, int i, double v, double t) {
     if (v > x->high[i]) x->high[i] = v;
     x->slope[i] = (v - x->current[i]) / (t - x->when[i]);
     x->when[i] = t;
+}
+
+/* the connections of batch b have the values new at t (as Master._sample) */
+static void commit(const Executor *x, const Batch *b, double t) {
+    int k;
+    for (k = 0; k < b->count; k++) {
+        int i = b->connections[k];
+        if (t > x->when[i]) observe(x, i, x->values[i], t);
+        x->current[i] = x->values[i];
+    }
 }
 
 /* fmi3Boolean values go through int_buffer's bytes (a bool is one byte) */
@@ -196,16 +214,26 @@ static int write_from(const Executor *x, Batch *b, const double *source) {
     return write_values(x, b);
 }
 
-/* One macro step from t. Returns 0, or the FMI status (>= fmi2Discard) of the call that
- * failed, with *failed_at the index of its pair in the program. */
-int cosim_macro_step(Executor *x, double t, int *failed_at) {
-    const double micro = x->macro_step / x->micro_count, t_end = t + x->macro_step;
+/* Run `program` (at most `length` pairs, or to RETURN) from t: micro steps of `micro`,
+ * the span ending at t_end. Returns 0, or the FMI status (>= fmi2Discard) of the call
+ * that failed, with *failed_at the index of its pair in the program. */
+static int run(Executor *x, const int *program, int length, double t, double micro,
+               double t_end, int *failed_at) {
     double tj = t, t_mid = t;
     int p, k, status = 0;
-    for (p = 0; p < x->program_length; p++) {
-        int op = x->program[2 * p], arg = x->program[2 * p + 1];
+    for (p = 0; p < length; p++) {
+        int op = program[2 * p], arg = program[2 * p + 1];
         switch (op) {
             case MICRO: tj = t + arg * micro; break;
+            case WHOLE: x->instances[arg].h = t_end - t; break;
+            case PREDICT:
+                for (k = 0; k < x->connection_count; k++)
+                    x->values[k] = x->current[k]
+                        + x->rule_order[k] * x->slope[k] * (tj - x->when[k]);
+                break;
+            case COMMIT: commit(x, &x->batches[arg], tj); break;
+            case END_SOME: commit(x, &x->batches[arg], t_end); break;
+            case RETURN: return 0;
             case SAMPLE: status = sample(x, &x->batches[arg], tj); break;
             case FRESH_COPY:
                 for (k = 0; k < x->connection_count; k++) x->fresh[k] = x->current[k];
@@ -244,6 +272,29 @@ int cosim_macro_step(Executor *x, double t, int *failed_at) {
         }
         if (status > 1) {
             *failed_at = p;
+            return status;
+        }
+    }
+    return 0;
+}
+
+/* One macro step from t (the fixed-step master's program). */
+int cosim_macro_step(Executor *x, double t, int *failed_at) {
+    return run(x, x->program, x->program_length, t, x->macro_step / x->micro_count,
+               t + x->macro_step, failed_at);
+}
+
+/* n parts of a step-controlled run, in order: item q runs the program at pair
+ * entries[q] of `code` (length pairs long in all) over times[2 q] .. times[2 q + 1].
+ * Returns 0, or the failing call's FMI status, with *failed_at its pair in `code`. */
+int cosim_run_parts(Executor *x, const int *code, int length, const int *entries,
+                    const double *times, int n, int *failed_at) {
+    int q, status;
+    for (q = 0; q < n; q++) {
+        status = run(x, code + 2 * entries[q], length - entries[q], times[2 * q], 0.0,
+                     times[2 * q + 1], failed_at);
+        if (status) {
+            *failed_at += entries[q];
             return status;
         }
     }

@@ -6,9 +6,15 @@ hands it the FMUs' fmi2 or fmi3 functions from FMPy's table (each instance says 
 standard: their signatures differ). The Python loop
 (Master._micro_steps) stays the reference: both give the same numbers (a test checks).
 
-Without a C compiler, for FMUs FMPy did not load through its function table, or with an
-FMI 3 instance that may return early (the master then rolls back: Master.advance_fixed),
-there is no executor and the master runs its Python loop.
+Under step control (`NativeParts`), the FMU calls run in C the same way: the adaptive
+part's communication step of any length, and the fixed-period part's samples (a batch of
+them per call), each a program compiled once per master; the step rule, the landings and
+the rejections stay in Python (step_control.Controlled), once per communication step. The
+history lives in this executor's arrays (`history`, `restore_history` for step doubling).
+
+Without a C compiler, for FMUs FMPy did not load through its function table, with
+iterative coupling, or with an FMI 3 instance that may return early (the master then rolls
+back: Master.advance_fixed), there is no executor and the master runs its Python loop.
 """
 
 from __future__ import annotations
@@ -32,7 +38,9 @@ SOURCE = Path(__file__).with_name("executor.c")
 LIBRARY = Path(__file__).with_name("_executor.so")
 KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as executor.c
 (MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE, PROP_READ,
- END) = range(11)
+ END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN) = range(16)
+# how a step computes one input (master.py's numbers)
+HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
 
 
 class _Instance(ctypes.Structure):
@@ -75,6 +83,10 @@ def library() -> ctypes.CDLL | None:
         if _library is not None:
             _library.cosim_macro_step.restype = c_int
             _library.cosim_macro_step.argtypes = [POINTER(_Executor), c_double, POINTER(c_int)]
+            _library.cosim_run_parts.restype = c_int
+            _library.cosim_run_parts.argtypes = [POINTER(_Executor), POINTER(c_int), c_int,
+                                                 POINTER(c_int), POINTER(c_double), c_int,
+                                                 POINTER(c_int)]
             _library.cosim_read_row.restype = c_int
             _library.cosim_read_row.argtypes = [POINTER(_Executor), POINTER(_Batch), c_int,
                                                 POINTER(c_double), POINTER(c_int)]
@@ -116,76 +128,141 @@ class NativeExecutor:
             entry.h = step_of[name]
             entry.fmi3 = int(calls.version == 3)
 
-        batches: list[_Batch] = []
+        self._master = master
+        self._batches: list[_Batch] = []
         self._batch_kinds: list[str] = []
         # per writer (by id): whether it was written, and what
         self._written: dict[int, np.ndarray] = {}
         self._last: dict[int, np.ndarray] = {}
-
-        def batch(io: _Reader | _Writer, rules: list[int] | None = None,
-                  fractions: list[float] | None = None) -> int:
-            b = self._new_batch(io.instance, io.kind, io.refs, io.idx)
-            if rules is not None:
-                rule_array = _ints(rules)
-                fraction_array = (c_double * len(fractions))(*fractions)
-                b.rules, b.fractions = rule_array, fraction_array
-                self._keep += [rule_array, fraction_array]  # the C side points into them
-            if hasattr(io, "put"):  # a writer: its batches share what was last written
-                if id(io) not in self._written:
-                    self._written[id(io)] = np.zeros(1, np.int32)
-                    self._last[id(io)] = np.zeros(len(io.idx))
-                b.last = self._last[id(io)].ctypes.data_as(POINTER(c_double))
-                b.written = self._written[id(io)].ctypes.data_as(POINTER(c_int))
-            batches.append(b)
-            self._batch_kinds.append(io.kind)
-            return len(batches) - 1
+        self._plain: dict[int, int] = {}  # a reader's or writer's batch without rules
 
         program: list[tuple[int, int]] = []
         seidel = master.settings.algorithm == "gauss-seidel"
         for j, plan in enumerate(master._plan):
             program.append((MICRO, j))
             for ports in plan.reads:
-                program += [(SAMPLE, batch(reader)) for reader in ports.readers]
-            if seidel:
-                program.append((FRESH_COPY, 0))
-            for turn in plan.turns:
-                program.append((TURN, self._number[turn.name]))
-                program += [(WRITE, batch(b.writer, b.rules, b.fractions)) for b in turn.batches]
-                program.append((STEP, self._number[turn.name]))
-                if seidel:
-                    program += [(READ_FRESH, batch(r)) for r in turn.ports.readers]
-        program.append((PROPAGATE, 0))
-        writer_batch: dict[int, int] = {}
-
-        def propagation_write(writer: _Writer) -> tuple[int, int]:
-            if id(writer) not in writer_batch:
-                writer_batch[id(writer)] = batch(writer)
-            return PROP_WRITE, writer_batch[id(writer)]
-        for ports in master._order_ports:
-            program += [propagation_write(w) for w in ports.through_writers]
-            program += [(PROP_READ, batch(r)) for r in ports.readers]
-        for ports in master._backward_ports:
-            program += [propagation_write(w) for w in ports.through_writers]
-        program.append((END, 0))
+                program += [(SAMPLE, self._batch(reader)) for reader in ports.readers]
+            program += self._turns([(turn.name, turn.batches) for turn in plan.turns],
+                                   seidel)
+        program += [*self._propagation(), (END, 0)]
         self.program = program
-
-        self.batches = (_Batch * max(1, len(batches)))(*batches)
+        self.code: list[tuple[int, int]] = []  # the parts' programs (NativeParts)
+        self._parts: dict[tuple, NativeParts] = {}
         flat = _ints([x for pair in program for x in pair])
         self._keep += [flat]
         self.state = _Executor(
             connection_count=n, micro_count=master._micro_count,
             macro_step=master.settings.macro_step, current=_pointer(self.current),
             when=_pointer(self.when), slope=_pointer(self.slope), fresh=_pointer(self.fresh),
-            values=_pointer(self.values), instances=self.instances, batches=self.batches,
+            values=_pointer(self.values), instances=self.instances,
             program=flat, program_length=len(program), no_set_prior=int(master.no_set_prior))
+        self._real_buffer = np.zeros(0)
+        self._install()
         self.rule_order = np.array(master._rule_order or [0.0])
         self.indicator = master.indicator  # its arrays: the C side updates them
         self.state.rule_order = _pointer(self.rule_order)
         for name in self.indicator.FIELDS:
             setattr(self.state, name, _pointer(getattr(self.indicator, name)))
-        self._real_buffer = np.zeros(0)
-        self._fit_buffers(max([b.count for b in batches], default=1))
         self._failed = c_int(-1)
+
+    # ---- compiling programs --------------------------------------------------------------
+    def _batch(self, io: _Reader | _Writer, rules: list[int] | None = None,
+               fractions: list[float] | None = None) -> int:
+        """A batch for a reader, or a writer (by `rules`, or from `values` without)."""
+        if rules is None and id(io) in self._plain:
+            return self._plain[id(io)]
+        b = self._new_batch(io.instance, io.kind, io.refs, io.idx)
+        if rules is not None:
+            rule_array = _ints(rules)
+            fraction_array = (c_double * len(fractions))(*fractions)
+            b.rules, b.fractions = rule_array, fraction_array
+            self._keep += [rule_array, fraction_array]  # the C side points into them
+        if hasattr(io, "put"):  # a writer: its batches share what was last written
+            if id(io) not in self._written:
+                self._written[id(io)] = np.zeros(1, np.int32)
+                self._last[id(io)] = np.zeros(len(io.idx))
+            b.last = self._last[id(io)].ctypes.data_as(POINTER(c_double))
+            b.written = self._written[id(io)].ctypes.data_as(POINTER(c_int))
+        self._batches.append(b)
+        self._batch_kinds.append(io.kind)
+        if rules is None:
+            self._plain[id(io)] = len(self._batches) - 1
+        return len(self._batches) - 1
+
+    def _connections(self, idx: list[int]) -> int:
+        """A batch that only names connections (COMMIT, END_SOME)."""
+        b = _Batch(instance=0, kind=0, count=len(idx))
+        array = _ints(idx)
+        b.connections = array
+        self._keep.append(array)
+        self._batches.append(b)
+        self._batch_kinds.append("Real")
+        return len(self._batches) - 1
+
+    def _turns(self, turns: list[tuple[str, list]], seidel: bool,
+               whole: bool = False) -> list[tuple[int, int]]:
+        """Instances stepping one after the other: (name, its input batches (master's
+        _Batch: a writer and each value's rule)); whole: over the span t .. t_end."""
+        program = [(FRESH_COPY, 0)] if seidel else []
+        ports = self._master.ports
+        for name, batches in turns:
+            i = self._number[name]
+            program += [(WHOLE, i)] if whole else []
+            program.append((TURN, i))
+            program += [(WRITE, self._batch(b.writer, b.rules, b.fractions)) for b in batches]
+            program.append((STEP, i))
+            if seidel:
+                program += [(READ_FRESH, self._batch(r)) for r in ports[name].readers]
+        return program
+
+    def _propagation(self, names: set[str] | None = None) -> list[tuple[int, int]]:
+        """Master.propagate's writes and reads into `values` (of `names`, or all)."""
+        m, program = self._master, []
+        for ports in m._order_ports:
+            if names is None or ports.name in names:
+                program += [(PROP_WRITE, self._batch(w)) for w in ports.through_writers]
+                program += [(PROP_READ, self._batch(r)) for r in ports.readers]
+        for ports in m._backward_ports:
+            if names is None or ports.name in names:
+                program += [(PROP_WRITE, self._batch(w)) for w in ports.through_writers]
+        return program
+
+    def parts(self, adaptive: list[str], own: list[int],
+              periods: dict[str, float]) -> NativeParts:
+        """The programs of a step-controlled run (compiled once per master): the adaptive
+        part `adaptive` (its sources' connections `own`), and the instances of a fixed
+        sample period (s) `periods`."""
+        key = (tuple(adaptive), tuple(own))
+        if key not in self._parts:
+            self._parts[key] = NativeParts(self, adaptive, own)
+        for name, period in periods.items():
+            self.instances[self._number[name]].h = period
+        return self._parts[key]
+
+    def add_program(self, program: list[tuple[int, int]]) -> int:
+        """A part's program (NativeParts) into `code`, ending in RETURN; its entry."""
+        entry = len(self.code)
+        self.code += [*program, (RETURN, 0)]
+        self._install()
+        return entry
+
+    def _install(self) -> None:
+        """The batches and the parts' code where the C side looks for them."""
+        self.batches = (_Batch * max(1, len(self._batches)))(*self._batches)
+        self.state.batches = self.batches
+        self.code_array = _ints([x for pair in self.code for x in pair])
+        self._fit_buffers(max([b.count for b in self._batches], default=1))
+
+    def fail(self, program: list[tuple[int, int]], at: int, status: int) -> None:
+        """Raise the FMI error of the call at pair `at` of `program`, as the Python loop's
+        calls do; the failing instance's state machine must know (what it may still be
+        called)."""
+        op, arg = program[at]
+        calls = self._calls[arg if op == STEP else self._batches[arg].instance]
+        calls.failed(status)
+        function = (calls.do_step_name if op == STEP else calls.function(
+            "Set" if op in (WRITE, PROP_WRITE) else "Get", self._batch_kinds[arg]))
+        raise FMICallException(function=function, status=status)
 
     def _new_batch(self, instance: str, kind: str, refs: list[int],
                    connections: list[int]) -> _Batch:
@@ -208,7 +285,7 @@ class NativeExecutor:
     @classmethod
     def create(cls, master: Master) -> NativeExecutor | None:
         """The executor for this master, or None when its Python loop must run."""
-        if master.settings.iterative or master.settings.step_control != "none" or not all(
+        if master.settings.iterative or not all(
                 inst.calls.raw and not inst.calls.returns_early
                 for inst in master.system.instances.values()):
             return None
@@ -256,11 +333,101 @@ class NativeExecutor:
         status = self._lib.cosim_macro_step(ctypes.byref(self.state), t,
                                             ctypes.byref(self._failed))
         if status:
-            op, arg = self.program[self._failed.value]
-            # the failing instance's state machine must know (what it may still be called)
-            calls = self._calls[arg if op == STEP else self.batches[arg].instance]
-            calls.failed(status)
-            function = (calls.do_step_name if op == STEP else calls.function(
-                "Set" if op in (WRITE, PROP_WRITE) else "Get", self._batch_kinds[arg]))
-            raise FMICallException(function=function, status=status)
+            self.fail(self.program, self._failed.value, status)
         return self.current[:self.state.connection_count].tolist()
+
+    def history(self):
+        """The coupled values' history and the indicator (Master.history's, in C's arrays)."""
+        return (self.current.copy(), self.when.copy(), self.slope.copy(),
+                self.indicator.snapshot())
+
+    def restore_history(self, saved) -> None:
+        current, when, slope, indicator = saved
+        self.current[:], self.when[:], self.slope[:] = current, when, slope
+        self.indicator.restore(indicator)
+
+
+class NativeParts:
+    """A step-controlled run's FMU calls in C (step_control.Controlled): the adaptive
+    part's communication step from t to any t_end, and the fixed-period part's samples,
+    each a program of executor.c; a batch of samples is one call. The step rule, the
+    landings and the rejections stay in Python, once per communication step. The history
+    (current, when, slope) is the executor's arrays; the order of the arithmetic is the
+    Python loop's (Controlled._step, _fixed_due), so both give the same bits."""
+
+    def __init__(self, executor: NativeExecutor, adaptive: list[str], own: list[int]):
+        self.x = x = executor
+        m = x._master
+        seidel = m.settings.algorithm == "gauss-seidel"
+        linear = m.settings.extrapolation == "linear"
+        turns, stepped = [], set()
+        for name in adaptive:  # Controlled._write_inputs's rules, fresh with Gauss-Seidel
+            batches = []
+            for writer in m.ports[name].writers:
+                rules = [HOLD if m.discrete[i] else
+                         (FRESH_MIDPOINT if linear else FRESH)
+                         if seidel and m.connections[i].source in stepped
+                         else EXTRAPOLATE if linear else HOLD for i in writer.idx]
+                batches.append(_Rules(writer, rules))
+            turns.append((name, batches))
+            stepped.add(name)
+        body = [*x._turns(turns, seidel, whole=True), (PROPAGATE, 0),
+                *x._propagation(set(adaptive))]
+        # committed: its sources' values new at t_end; or not (step doubling's full step)
+        self._step = {True: x.add_program([*body, (END_SOME, x._connections(own))]),
+                      False: x.add_program(body)}
+        self._samples: dict[tuple[str, ...], int] = {}
+        self._fit(1)
+        self._failed = c_int(-1)
+
+    def _fit(self, n: int) -> None:
+        """The arrays of a call's items, for n items."""
+        self._entries, self._times = np.zeros(n, np.int32), np.zeros(2 * n)
+        self._pointers = (_pointer(self._entries, c_int), _pointer(self._times))
+
+    def _sample_program(self, due: tuple[str, ...]) -> int:
+        """Controlled._fixed_due at t: every connection's rule at t, propagated through
+        the due instances, their sources' values new at t; then each due instance steps
+        its period, its inputs by the rules at its step's midpoint (no fresh values)."""
+        x = self.x
+        m = x._master
+        if due not in self._samples:
+            sources = [i for i, c in enumerate(m.connections) if c.source in due]
+            turns = [(name, [_Rules(w, [EXTRAPOLATE if m._rule_order[i] else HOLD
+                                        for i in w.idx]) for w in m.ports[name].writers])
+                     for name in due]
+            program = [(PREDICT, 0), *x._propagation(set(due)),
+                       (COMMIT, x._connections(sources)), *x._turns(turns, False)]
+            self._samples[due] = x.add_program(program)
+        return self._samples[due]
+
+    def step(self, t: float, t_end: float, commit: bool) -> np.ndarray:
+        """The adaptive part's step from t to t_end; the coupled values at t_end (the
+        fixed-period instances' as they were)."""
+        self._run([self._step[commit]], [t, t_end])
+        return self.x.values[:self.x.state.connection_count].copy()
+
+    def samples(self, items: list[tuple[float, tuple[str, ...]]]) -> None:
+        """The fixed-period instances' samples (instant, the instances due), in order."""
+        self._run([self._sample_program(due) for _, due in items],
+                  [v for s, _ in items for v in (s, s)])
+
+    def _run(self, entries: list[int], times: list[float]) -> None:
+        n = len(entries)
+        if n > len(self._entries):
+            self._fit(2 * n)
+        self._entries[:n] = entries
+        self._times[:2 * n] = times
+        x = self.x
+        status = x._lib.cosim_run_parts(ctypes.byref(x.state), x.code_array, len(x.code),
+                                        *self._pointers, n, ctypes.byref(self._failed))
+        if status:
+            x.fail(x.code, self._failed.value, status)
+
+
+class _Rules:
+    """An input batch for a part's program: a writer and each value's rule."""
+
+    def __init__(self, writer: _Writer, rules: list[int]):
+        self.writer, self.rules = writer, rules
+        self.fractions = [0.5] * len(rules)  # FRESH_MIDPOINT: both step the same span

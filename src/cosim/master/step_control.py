@@ -30,6 +30,11 @@ Real outputs to the norm (each with its own history and range). At a fixed-perio
 instance's sample instant (its outputs jump) the step restarts at the step proposed after
 the previous sample's first step.
 
+The FMU calls of the steps and samples run in C where the master has its executor
+(executor.NativeParts: one call per adaptive step, one per batch of trailing samples),
+in the Python loop otherwise; the two give the same bits (tests). The step rule, the
+landings and the rejections are here either way.
+
 A communication step never passes, and lands exactly on (the step ends at the value
 itself, no accumulated float): the stop time, the output instants start + j interval, the
 fixed-period instances' sample instants, and the announced events. A landing closer than
@@ -46,6 +51,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections import Counter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -54,6 +60,7 @@ from cosim.master.estimate import next_step, weighted_rms
 from cosim.master.instance import NEXT_EVENT
 
 if TYPE_CHECKING:
+    from cosim.master.executor import NativeParts
     from cosim.master.master import Master
 
 NONE_AHEAD = 1e300
@@ -172,7 +179,11 @@ class Controlled:
         self.hmin = s.hmin if s.hmin is not None else s.macro_step / 1000
         self.hmax = s.hmax if s.hmax is not None else stop - start
         self.fixed = {n: s.sample_periods[n] for n in m.system.order if n in s.sample_periods}
-        self.ticks = dict.fromkeys(self.fixed, 0)
+        # instances of one period are due together: one sample count per period
+        self.groups: dict[float, tuple[str, ...]] = {}
+        for n, period in self.fixed.items():
+            self.groups[period] = (*self.groups.get(period, ()), n)
+        self.ticks = dict.fromkeys(self.groups, 0)
         self.adaptive = [n for n in m.system.order if n not in self.fixed]
         self.adaptive_set = set(self.adaptive)
         # A fixed-period part that feeds nothing into the adaptive part (the mission's
@@ -203,6 +214,11 @@ class Controlled:
         self.smallest, self.largest = math.inf, 0.0
         self.landed: list[float] = []
         self.trace: list[tuple[float, float, float, bool]] = []  # (t, h, err, accepted)
+        # the FMU calls in C (executor.py) where the master has its executor; the step
+        # rule, landings and rejections here either way
+        self.native: NativeParts | None = None if m.executor is None else m.executor.parts(
+            self.adaptive, self.own, self.fixed)
+        self.keeper = m if m.executor is None else m.executor  # the history's
 
     def done(self, t: float) -> bool:
         return t >= self.stop
@@ -237,8 +253,8 @@ class Controlled:
                                                                               values)
 
     # ---- where the step may end -----------------------------------------------------------
-    def sample_time(self, name: str, k: int) -> float:
-        return self.start + k * self.fixed[name]
+    def sample_time(self, period: float, k: int) -> float:
+        return self.start + k * period
 
     def output_time(self, j: int) -> float:
         return self.start + j * self.interval
@@ -248,7 +264,7 @@ class Controlled:
         h = min(max(self.h, self.hmin), self.hmax)
         marks = [(self.stop, "stop")]
         if not self.trailing:
-            marks += [(self.sample_time(n, k), "sample") for n, k in self.ticks.items()]
+            marks += [(self.sample_time(T, k), "sample") for T, k in self.ticks.items()]
         if self.interval is not None:
             marks.append((self.output_time(self.outputs_done + 1), "output"))
         # a trailing instance's events are its samples (the APE's), taken as they come
@@ -324,38 +340,66 @@ class Controlled:
 
     def _fixed_due(self, t: float) -> bool:
         """Step the fixed-period instances whose sample instant is t, once each; whether
-        any was. Jacobi among them: all their outputs at t are read (made consistent along
-        their direct feedthrough, the other sources by the rule at t) before any steps, so
-        none sees another's output a sample late (the APM and the boom, a stiff pair,
-        diverged so)."""
-        m = self.m
-        due = {n for n in self.fixed if same_time(t, self.sample_time(n, self.ticks[n]))}
-        if not due:
-            return False
-        at_t = [c + o * k * (t - w) for c, o, k, w in zip(
-            m._current, m._rule_order, m._slope, m._when, strict=True)]
-        at_t = m.propagate(at_t, due)
-        idx = [i for i, c in enumerate(m.connections) if c.source in due]
-        m._sample(idx, [at_t[i] for i in idx], t)
-        for name in (n for n in self.fixed if n in due):
-            self._write_inputs(name, t + 0.5 * self.fixed[name], None, set())
-            m.do_step(name, m.system.instances[name].calls.do_step, t, self.fixed[name])
-            self.ticks[name] += 1
-            if name in self.events:
-                self.next_events[name] = self.events[name]()
-        return True
+        any was."""
+        due = self._due(t)
+        if due:
+            self._take([(t, due)])
+        return bool(due)
+
+    def _due(self, t: float, period: float | None = None) -> tuple[str, ...]:
+        """The fixed-period instances whose sample instant is t (in the system's order),
+        their sample counted. period: one whose sample instant t is."""
+        if period is not None and len(self.ticks) == 1:
+            periods = [period]
+        else:
+            periods = [T for T, k in self.ticks.items()
+                       if same_time(t, self.sample_time(T, k))]
+        for T in periods:
+            self.ticks[T] += 1
+        if len(periods) == 1:
+            return self.groups[periods[0]]
+        return tuple(n for n in self.fixed if self.fixed[n] in periods)
 
     def _fixed_behind(self, t_end: float) -> None:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
         time: every sample before it), in time order."""
         last = same_time(t_end, self.stop)
+        items = []
         while True:
-            s, name = min((self.sample_time(n, k), n) for n, k in self.ticks.items())
-            end = s + self.fixed[name]
+            s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
+            end = s + T
             if not (end < t_end or same_time(end, t_end)
                     or (last and s < t_end and not same_time(s, t_end))):
-                return
-            self._fixed_due(s)
+                break
+            items.append((s, self._due(s, T)))
+        if items:
+            self._take(items)
+
+    def _take(self, items: list[tuple[float, tuple[str, ...]]]) -> None:
+        """The samples (instant, the instances due), in order. At each, Jacobi among the
+        due instances: all their outputs at t are read (made consistent along their
+        direct feedthrough, the other sources by the rule at t) before any steps, so none
+        sees another's output a sample late (the APM and the boom, a stiff pair, diverged
+        so). In C, the whole batch in one call."""
+        m = self.m
+        if self.native is not None:
+            self.native.samples(items)
+            for due, count in Counter(due for _, due in items).items():
+                for name in due:
+                    m.calls[name]["doStep"] += count
+        else:
+            for t, due in items:
+                at_t = [c + o * k * (t - w) for c, o, k, w in zip(
+                    m._current, m._rule_order, m._slope, m._when, strict=True)]
+                at_t = m.propagate(at_t, due)
+                idx = [i for i, c in enumerate(m.connections) if c.source in due]
+                m._sample(idx, [at_t[i] for i in idx], t)
+                for name in due:
+                    self._write_inputs(name, t + 0.5 * self.fixed[name], None, set())
+                    m.do_step(name, m.system.instances[name].calls.do_step, t,
+                              self.fixed[name])
+        for name in {n for due in {due for _, due in items} for n in due} & self.events.keys():
+            self.next_events[name] = self.events[name]()
 
     def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
         """An instance's inputs for a step whose midpoint is t_mid, by the master's rules."""
@@ -375,7 +419,10 @@ class Controlled:
 
     def _predicted(self, t: float) -> np.ndarray:
         """What the rules predict for the adaptive part's Real outputs at t."""
-        m = self.m
+        m, x = self.m, self.m.executor
+        if self.native is not None:  # the same arithmetic on the executor's arrays
+            r = self.real
+            return x.current[r] + x.rule_order[r] * x.slope[r] * (t - x.when[r])
         return np.array([m._current[i] + m._rule_order[i] * m._slope[i] * (t - m._when[i])
                          for i in self.real])
 
@@ -384,6 +431,10 @@ class Controlled:
         at t_end (the fixed-period instances' as they were). commit: into the history."""
         m = self.m
         h = t_end - t
+        if self.native is not None:
+            for name in self.adaptive:
+                m.calls[name]["doStep"] += 1
+            return self.native.step(t, t_end, commit)
         if self.s.iterative:
             at_t = np.array(m._current, float)
             before = at_t - np.array(m._slope) * h
@@ -407,7 +458,7 @@ class Controlled:
     def _doubling(self, t: float, t_next: float) -> tuple[float, float]:
         """Step doubling from t towards t_next; the accepted end and its err."""
         m = self.m
-        history = m.history()
+        history = self.keeper.history()
         states = {n: m.get_state(n) for n in self.adaptive}
         scale = 2.0 ** self.p - 1.0
         try:
@@ -441,7 +492,9 @@ class Controlled:
     def _restore(self, states: dict, history) -> None:
         for n, state in states.items():
             self.m.set_state(n, state)
-        self.m.restore_history(history)
+        self.keeper.restore_history(history)
+        if self.native is not None:
+            self.m.executor.forget()  # the FMUs' inputs are the saved ones
 
     def metadata(self) -> dict:
         return {"step_control": {
