@@ -13,8 +13,15 @@ once per sample. Per run: doSteps per FMU, wall (the run loop, the master's
 communication point to 1e-12 relative, and the APEs' doSteps against their sample
 instants.
 
+Each setting runs twice, its FMU calls in C (the executor: executor.c's macro step, or
+under step control NativeParts' programs, the step rule in Python) and in the master's
+Python loop; the two must give the same columns to the bit (checked). `--repeat N` runs
+the whole window table N times, interleaved; the walls are medians, and each ratio is the
+median of that setting's wall over the fixed run's (C) in the same repetition.
+
 **The full mission** (`--full SECONDS`, 21 600 s for all of it): the fixed run (C
-executor) and the chosen controlled setting, over that stretch, doSteps and wall.
+executor) and the chosen controlled setting in C (`--full-python`: also in the Python
+loop), over that stretch, doSteps and wall; `--full-repeat N` times, interleaved.
 
 **The deployment** (`--deployment SECONDS`): the tether alone, zoh torque-free; fixed
 0.5 s (today's) and finer, against step control; the error of the tension and the
@@ -22,7 +29,8 @@ in-plane angle against a converged fixed run (0.03125 s) on the 0.5 s rows.
 
 Writes benchmarks/results/mission_step_control.json.
 
-    python benchmarks/mission_step_control.py [--full 21600] [--deployment 3600]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/mission_step_control.py [--repeat 3]
+        [--full 21600] [--full-repeat 1] [--full-python] [--deployment 3600]
 """
 
 from __future__ import annotations
@@ -44,9 +52,9 @@ LOOPS = [f"{axis}_{part}" for axis in ("roll", "pitch")
          for part in ("sensor", "ape", "apm", "boom")]
 APES = ("roll_ape", "pitch_ape")
 # rtol of each signal's range so far (error_scale "range"); atol 1e-9 (rad, rad/s, N m)
+FIXED = "fixed (today's)"
 WINDOW_SETTINGS = {
-    "fixed (today's)": {},
-    "fixed, Python loop": {"native": False},
+    FIXED: {},
 } | {f"{mode} rtol {rtol:g}": {"step_control": mode, "rtol": rtol, "error_scale": "range"}
       for mode, rtols in (("indicator", (1e-1, 3e-2, 1e-2, 3e-3)), ("richardson", (1e-1, 1e-3)))
       for rtol in rtols}
@@ -99,7 +107,37 @@ def landings(meta: dict, events: list[float]) -> dict:
     return {"events": len(events), "landed": len(events) - len(missed), "missed": missed}
 
 
-def window_study(settings: dict[str, dict]) -> dict:
+def same_columns(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def medians(runs: list[dict], wall, fixed) -> dict:
+    """Per label of the last run: every repetition's wall (`wall(run's entry)`), the
+    median, and the median ratio to the fixed run's (C) wall (`fixed(run)`) in the same
+    repetition."""
+    out = {}
+    for label in runs[-1]:
+        walls = [wall(run[label]) for run in runs]
+        ratios = [wall(run[label]) / fixed(run) for run in runs]
+        out[label] = {"walls_loop_s": walls, "median_wall_loop_s": float(np.median(walls)),
+                      "ratios_to_fixed_c": ratios,
+                      "median_ratio_to_fixed_c": float(np.median(ratios))}
+    return out
+
+
+def window_study(settings: dict[str, dict], repeat: int = 1) -> dict:
+    """Each setting in C and in the Python loop, `repeat` times interleaved: the last
+    repetition's numbers, and per path the walls of every repetition and their median."""
+    runs = [window_once(settings) for _ in range(repeat)]
+    out = runs[-1]
+    for p in ("C", "Python"):
+        for label, stats in medians(runs, lambda r, p=p: r[p]["wall_loop_s"],
+                                    lambda run: run[FIXED]["C"]["wall_loop_s"]).items():
+            out[label][p] |= stats
+    return out
+
+
+def window_once(settings: dict[str, dict]) -> dict:
     from test_mission import QUIET, START_LENGTH, WINDOW, law_events_until, monolithic
 
     from cosim.tether import TetherParameters
@@ -113,9 +151,17 @@ def window_study(settings: dict[str, dict]) -> dict:
     out, reference = {}, None
     for label, control in settings.items():
         scenario = scenario_with(path, **control)
-        started = time.perf_counter()
-        columns, meta = run(scenario, WINDOW, overrides, control.get("native", True))
-        total = time.perf_counter() - started
+        walls = {}
+        for path_name, native in (("C", True), ("Python", False)):
+            started = time.perf_counter()
+            columns, meta = run(scenario, WINDOW, overrides, native)
+            walls[path_name] = {"executor": meta["executor"],
+                                "wall_loop_s": meta["wall_time_s"],
+                                "wall_total_s": time.perf_counter() - started}
+            if native:
+                c_columns, c_meta = columns, meta
+        assert same_columns(c_columns, columns), f"{label}: C and Python differ"
+        assert c_meta.get("step_control") == meta.get("step_control"), label
         if reference is None:
             reference = (columns["time"], monolithic(columns["time"]))
         assert np.array_equal(columns["time"], reference[0]), label  # the same 0.2 s rows
@@ -125,7 +171,7 @@ def window_study(settings: dict[str, dict]) -> dict:
         control_meta = meta.get("step_control") or {}
         out[label] = {
             "coupling_error_of_peak": float(error / np.max(np.abs(theirs))),
-            "doStep": calls, "wall_loop_s": meta["wall_time_s"], "wall_total_s": total,
+            "doStep": calls, "C": walls["C"], "Python": walls["Python"],
             "accepted": control_meta.get("accepted_steps"),
             "rejected": control_meta.get("rejected_steps"),
             "smallest_step": control_meta.get("smallest_step"),
@@ -135,7 +181,20 @@ def window_study(settings: dict[str, dict]) -> dict:
     return out
 
 
-def full_study(stop: float) -> dict:
+def full_study(stop: float, repeat: int = 1, python: bool = False) -> dict:
+    """The fixed run and the chosen setting (in C, and with `python` in the Python loop),
+    `repeat` times interleaved: the last repetition's numbers, the walls of all, and
+    each one's median ratio to the fixed run's wall in the same repetition."""
+    cases = [(FIXED, True), (CHOSEN, True)] + ([(CHOSEN, False)] if python else [])
+    runs = [full_once(stop, cases) for _ in range(repeat)]
+    out = runs[-1]
+    for label, stats in medians(runs, lambda r: r["wall_loop_s"],
+                                lambda run: run[FIXED]["wall_loop_s"]).items():
+        out[label] |= stats
+    return out
+
+
+def full_once(stop: float, cases: list[tuple[str, bool]]) -> dict:
     from test_mission import law_events_until
 
     from cosim.tether import TetherParameters
@@ -143,13 +202,15 @@ def full_study(stop: float) -> dict:
     path = ROOT / "orchestration" / "mission.ssd"
     events = law_events_until(TetherParameters(alpha=0.7), stop)
     out = {}
-    for label in ("fixed (today's)", CHOSEN):
-        control = WINDOW_SETTINGS[label]
+    for name, native in cases:
+        label = name if native else f"{name}, Python loop"
+        control = WINDOW_SETTINGS[name]
         scenario = scenario_with(path, **control)
         started = time.perf_counter()
-        columns, meta = run(scenario, stop, {})
+        columns, meta = run(scenario, stop, {}, native)
         calls = do_steps(scenario, meta, stop)
-        out[label] = {"doStep": calls, "wall_loop_s": meta["wall_time_s"],
+        out[label] = {"doStep": calls, "executor": meta["executor"],
+                      "wall_loop_s": meta["wall_time_s"],
                       "wall_total_s": time.perf_counter() - started,
                       "law_events": landings(meta, events),
                       "ape_doSteps_over_samples": {a: calls[a] / round(stop / 0.02)
@@ -206,31 +267,41 @@ def main() -> None:
                         help="also the mission from t = 0 over this many seconds")
     parser.add_argument("--deployment", type=float, default=None,
                         help="also the deployment over this many seconds")
+    parser.add_argument("--full-repeat", type=int, default=1,
+                        help="run the full-mission cases this many times, interleaved")
+    parser.add_argument("--full-python", action="store_true",
+                        help="the full mission's controlled run in the Python loop too")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run the window table this many times, interleaved")
     parser.add_argument("--skip-window", action="store_true")
     args = parser.parse_args()
     record: dict = {}
     if not args.skip_window:
-        record["window"] = window_study(WINDOW_SETTINGS)
+        record["window"] = window_study(WINDOW_SETTINGS, args.repeat)
         print("\n| window, 40 s | coupling error (of peak) | doSteps tether | acs | each loop "
-              "FMU | APE / samples | law events landed | wall loop (s) | wall total (s) |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "FMU | APE / samples | law events landed | wall loop, C (s) | / fixed C | "
+              f"wall loop, Python (s) | / fixed C |   (medians of {args.repeat})")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for label, r in record["window"].items():
             c = r["doStep"]
+            walls = " | ".join(f"{r[p]['median_wall_loop_s']:.3f} | "
+                               f"{r[p]['median_ratio_to_fixed_c']:.2f}" for p in ("C", "Python"))
             print(f"| {label} | {100 * r['coupling_error_of_peak']:.2f} % | {c['tether']} | "
                   f"{c['acs']} | {c['pitch_apm']} | {c['pitch_ape']} / 2000 | "
-                  f"{r['law_events']['landed']} of {r['law_events']['events']} | "
-                  f"{r['wall_loop_s']:.2f} | {r['wall_total_s']:.2f} |")
+                  f"{r['law_events']['landed']} of {r['law_events']['events']} | {walls} |")
     if args.full:
-        record["full"] = full_study(args.full)
-        print(f"\n| mission, {args.full:g} s | doSteps tether | acs | each loop FMU | APE / "
-              "samples | law events landed | wall loop (s) |")
-        print("|---|---:|---:|---:|---:|---:|---:|")
+        record["full"] = full_study(args.full, args.full_repeat, args.full_python)
+        print(f"\n| mission, {args.full:g} s | executor | doSteps tether | acs | each loop FMU | "
+              "APE / samples | law events landed | peak pitch (deg) | wall loop (s) | "
+              f"/ fixed C |   (medians of {args.full_repeat})")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         for label, r in record["full"].items():
             c = r["doStep"]
-            print(f"| {label} | {c['tether']} | {c['acs']} | {c['pitch_apm']} | "
-                  f"{r['ape_doSteps_over_samples']['pitch_ape']:.4f} | "
+            print(f"| {label} | {r['executor']} | {c['tether']} | {c['acs']} | "
+                  f"{c['pitch_apm']} | {r['ape_doSteps_over_samples']['pitch_ape']:.6f} | "
                   f"{r['law_events']['landed']} of {r['law_events']['events']} | "
-                  f"{r['wall_loop_s']:.1f} |")
+                  f"{r['peak_pitch_deg']:.6f} | {r['median_wall_loop_s']:.1f} | "
+                  f"{r['median_ratio_to_fixed_c']:.2f} |")
     if args.deployment:
         record["deployment"] = deployment_study(args.deployment)
         print(f"\n| deployment, {args.deployment:g} s | doSteps | accepted / rejected | "
