@@ -204,7 +204,10 @@ class Controlled:
         # starts with it (a fixed-period output jumps there; h grown since would be
         # rejected down to it again, several times per sample)
         self.after_sample: float | None = None
-        self.events = event_getters(m)
+        # a trailing instance's events are its samples (the APE's), taken as they come: not
+        # marks, and not read
+        self.events = {n: get for n, get in event_getters(m).items()
+                       if not (self.trailing and n in self.fixed)}
         self.next_events = {n: get() for n, get in self.events.items()}
         self.x_value = self.x_slope = self.x_when = None
         if self.extra:
@@ -267,9 +270,7 @@ class Controlled:
             marks += [(self.sample_time(T, k), "sample") for T, k in self.ticks.items()]
         if self.interval is not None:
             marks.append((self.output_time(self.outputs_done + 1), "output"))
-        # a trailing instance's events are its samples (the APE's), taken as they come
-        marks += [(e, "event") for n, e in self.next_events.items()
-                  if not (self.trailing and n in self.fixed)]
+        marks += [(e, "event") for e in self.next_events.values()]
         mark, kind = min((m, k) for m, k in marks if m > t and not same_time(m, t))
         if mark <= t + h + self.hmin:
             return mark, kind
@@ -366,7 +367,11 @@ class Controlled:
         last = same_time(t_end, self.stop)
         items = []
         while True:
-            s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
+            if len(self.ticks) == 1:
+                ((T, k),) = self.ticks.items()
+                s = self.sample_time(T, k)
+            else:
+                s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
             end = s + T
             if not (end < t_end or same_time(end, t_end)
                     or (last and s < t_end and not same_time(s, t_end))):
