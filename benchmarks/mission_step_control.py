@@ -23,6 +23,11 @@ median of that setting's wall over the fixed run's (C) in the same repetition.
 executor) and the chosen controlled setting in C (`--full-python`: also in the Python
 loop), over that stretch, doSteps and wall; `--full-repeat N` times, interleaved.
 
+**Where the time goes** (`--split SECONDS`): the mission from t = 0, fixed and the chosen
+setting, both in C, `--full-repeat` times: the wall split into the calls into C (the FMUs
+and the executor: `NativeExecutor.macro_step`, `NativeParts._run`, timed around each call)
+and the rest (the master's Python: the step rule, landings, rows).
+
 **The deployment** (`--deployment SECONDS`): the tether alone, zoh torque-free; fixed
 0.5 s (today's) and finer, against step control; the error of the tension and the
 in-plane angle against a converged fixed run (0.03125 s) on the 0.5 s rows.
@@ -224,6 +229,45 @@ def full_once(stop: float, cases: list[tuple[str, bool]]) -> dict:
     return out
 
 
+def split_study(stop: float, repeat: int = 1) -> dict:
+    """The wall of the fixed run and the chosen setting (both in C), split into the calls
+    into C and the master's Python around them."""
+    from cosim.master import executor
+
+    inside = {"s": 0.0, "calls": 0}
+
+    def timed(function):
+        def call(*args):
+            started = time.perf_counter()
+            try:
+                return function(*args)
+            finally:
+                inside["s"] += time.perf_counter() - started
+                inside["calls"] += 1
+        return call
+
+    originals = (executor.NativeExecutor.macro_step, executor.NativeParts._run)
+    executor.NativeExecutor.macro_step = timed(originals[0])
+    executor.NativeParts._run = timed(originals[1])
+    path = ROOT / "orchestration" / "mission.ssd"
+    out: dict[str, list] = {FIXED: [], CHOSEN: []}
+    try:
+        for _ in range(repeat):
+            for label in out:
+                inside.update(s=0.0, calls=0)
+                _, meta = run(scenario_with(path, **WINDOW_SETTINGS[label]), stop, {})
+                steps = (meta.get("step_control") or {}).get("accepted_steps",
+                                                              round(stop / 0.1))
+                wall = meta["wall_time_s"]
+                out[label].append({"wall_loop_s": wall, "in_c_s": inside["s"],
+                                   "python_s": wall - inside["s"], "calls_into_c":
+                                   inside["calls"], "communication_steps": steps,
+                                   "python_us_per_step": 1e6 * (wall - inside["s"]) / steps})
+    finally:
+        executor.NativeExecutor.macro_step, executor.NativeParts._run = originals
+    return out
+
+
 def deployment_study(stop: float) -> dict:
     """The tether alone: the error of tension and in-plane angle on the 0.5 s rows against
     a fixed run at 0.03125 s, relative to each one's range."""
@@ -273,6 +317,8 @@ def main() -> None:
                         help="the full mission's controlled run in the Python loop too")
     parser.add_argument("--repeat", type=int, default=1,
                         help="run the window table this many times, interleaved")
+    parser.add_argument("--split", type=float, default=None,
+                        help="the wall in C and in Python, from t = 0 over this many seconds")
     parser.add_argument("--skip-window", action="store_true")
     args = parser.parse_args()
     record: dict = {}
@@ -302,6 +348,16 @@ def main() -> None:
                   f"{r['law_events']['landed']} of {r['law_events']['events']} | "
                   f"{r['peak_pitch_deg']:.6f} | {r['median_wall_loop_s']:.1f} | "
                   f"{r['median_ratio_to_fixed_c']:.2f} |")
+    if args.split:
+        record["split"] = split_study(args.split, args.full_repeat)
+        print(f"\n| mission, {args.split:g} s, C | communication steps | wall loop (s) | in C "
+              "(s) | Python (s) | Python per step (us) |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for label, runs in record["split"].items():
+            for r in runs:
+                print(f"| {label} | {r['communication_steps']} | {r['wall_loop_s']:.3f} | "
+                      f"{r['in_c_s']:.3f} | {r['python_s']:.3f} | "
+                      f"{r['python_us_per_step']:.0f} |")
     if args.deployment:
         record["deployment"] = deployment_study(args.deployment)
         print(f"\n| deployment, {args.deployment:g} s | doSteps | accepted / rejected | "
