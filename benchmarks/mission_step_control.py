@@ -25,8 +25,8 @@ loop), over that stretch, doSteps and wall; `--full-repeat N` times, interleaved
 
 **Where the time goes** (`--split SECONDS`): the mission from t = 0, fixed and the chosen
 setting, both in C, `--full-repeat` times: the wall split into the calls into C (the FMUs
-and the executor: `NativeExecutor.macro_step`, `NativeParts._run`, timed around each call)
-and the rest (the master's Python: the step rule, landings, rows).
+and the executor: `NativeExecutor.macro_step`, `NativeParts._run` and `.trailing`, timed
+around each call) and the rest (the master's Python: the step rule, landings, rows).
 
 **The deployment** (`--deployment SECONDS`): the tether alone, zoh torque-free; fixed
 0.5 s (today's) and finer, against step control; the error of the tension and the
@@ -246,9 +246,11 @@ def split_study(stop: float, repeat: int = 1) -> dict:
                 inside["calls"] += 1
         return call
 
-    originals = (executor.NativeExecutor.macro_step, executor.NativeParts._run)
-    executor.NativeExecutor.macro_step = timed(originals[0])
-    executor.NativeParts._run = timed(originals[1])
+    wrapped = [(executor.NativeExecutor, "macro_step"), (executor.NativeParts, "_run"),
+               (executor.NativeParts, "trailing")]
+    originals = [getattr(owner, name) for owner, name in wrapped]
+    for (owner, name), function in zip(wrapped, originals, strict=True):
+        setattr(owner, name, timed(function))
     path = ROOT / "orchestration" / "mission.ssd"
     out: dict[str, list] = {FIXED: [], CHOSEN: []}
     try:
@@ -264,7 +266,8 @@ def split_study(stop: float, repeat: int = 1) -> dict:
                                    inside["calls"], "communication_steps": steps,
                                    "python_us_per_step": 1e6 * (wall - inside["s"]) / steps})
     finally:
-        executor.NativeExecutor.macro_step, executor.NativeParts._run = originals
+        for (owner, name), function in zip(wrapped, originals, strict=True):
+            setattr(owner, name, function)
     return out
 
 

@@ -436,27 +436,32 @@ def test_controlled_steps_in_c_give_the_python_loops_numbers(mass_fmu, settings)
 
 
 @pytest.mark.parametrize("control", ["indicator", "richardson"])
-@pytest.mark.parametrize("trailing", [False, True], ids=["feeding-back", "trailing"])
-def test_fixed_period_samples_in_c_give_the_python_loops_numbers(clock_fmu, control,
-                                                                 trailing):
+@pytest.mark.parametrize("layout", ["feeding-back", "trailing", "trailing-two-periods"])
+def test_fixed_period_samples_in_c_give_the_python_loops_numbers(clock_fmu, control, layout):
     """b at a fixed 0.04 s period beside an adaptive a, with events: b feeding a back
-    (its samples cut a's steps) or trailing (a batch of samples per call into C)."""
+    (its samples cut a's steps), or trailing (one period: the samples a step covers in
+    one call into C), or trailing with c at 0.03 s beside it (two periods, their
+    schedule in Python, a batch of samples per call)."""
     runs = []
+    names = ("a", "b", "c") if layout == "trailing-two-periods" else ("a", "b")
+    periods = {"b": 0.04, "c": 0.03} if "c" in names else {"b": 0.04}
     for native in (True, False):
-        instances = {n: FmuInstance(clock_fmu, n) for n in ("a", "b")}
-        connections = [Connection("a", "y", "b", "u")]
-        if not trailing:
+        instances = {n: FmuInstance(clock_fmu, n) for n in names}
+        connections = [Connection("a", "y", n, "u") for n in names[1:]]
+        if layout == "feeding-back":
             connections.append(Connection("b", "y", "a", "u"))
         system = System(instances, connections)
         system.initialize()
         try:
             master = Master(system, MasterSettings(
-                0.01, step_control=control, sample_periods={"b": 0.04}, native=native,
+                0.01, step_control=control, sample_periods=periods, native=native,
                 extrapolation="linear", rtol=1e-3, atol=1e-3))
-            runs.append(master.run(1.0, [("a", "hits"), ("a", "y"), ("b", "y"),
-                                         ("b", "steps")], 0.1))
-            assert master.stepper.trailing == trailing
+            runs.append(master.run(1.0, [("a", "hits"), ("a", "y")] + [
+                (n, v) for n in names[1:] for v in ("y", "steps")], 0.1))
+            assert master.stepper.trailing == (layout != "feeding-back")
         finally:
             system.free()
     _same_run(*runs)
     assert runs[0][0]["b.steps"][-1] == 25
+    if "c" in names:
+        assert runs[0][0]["c.steps"][-1] == 34  # 0.03 k < 1 for k = 0 .. 33

@@ -35,6 +35,7 @@
  * cosim_read_row reads a run's recorded outputs: batches whose `connections` are the
  * row's columns, one call for the whole row.
  */
+#include <math.h>
 #include <stdbool.h>
 #include <stddef.h>
 
@@ -301,6 +302,33 @@ int cosim_run_parts(Executor *x, const int *code, int length, const int *entries
     return 0;
 }
 
+/* Two instants that are one (step_control.same_time): within 1e-12, relative beyond 1 s */
+static int same_time(double a, double b) {
+    return fabs(a - b) <= 1e-12 * (fabs(a) > 1.0 ? fabs(a) : 1.0);
+}
+
+/* A trailing fixed-period part of one period (step_control.Controlled._fixed_behind, the
+ * same condition in the same arithmetic): from sample *k on, every sample whose step
+ * ends by t_end (at the stop time, `last`: every one that starts before it) runs the
+ * program at pair `entry` of `code` at s = start + k period. *k is left at the first
+ * sample not taken. Returns 0, or the failing call's FMI status, with *failed_at its pair
+ * in `code`. */
+int cosim_trailing(Executor *x, const int *code, int length, int entry, double start,
+                   double period, double t_end, int last, int *k, int *failed_at) {
+    for (;;) {
+        const double s = start + *k * period, end = s + period;
+        int status;
+        if (!(end < t_end || same_time(end, t_end)
+              || (last && s < t_end && !same_time(s, t_end))))
+            return 0;
+        status = run(x, code + 2 * entry, length - entry, s, 0.0, s, failed_at);
+        if (status) {
+            *failed_at += entry;
+            return status;
+        }
+        (*k)++;
+    }
+}
 
 /* The recorder's row: read each of the n batches into row[its connections]. Returns 0, or
  * the FMI status (>= fmi2Discard) of the read that failed, with *failed_at its batch. */

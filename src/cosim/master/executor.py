@@ -87,6 +87,10 @@ def library() -> ctypes.CDLL | None:
             _library.cosim_run_parts.argtypes = [POINTER(_Executor), POINTER(c_int), c_int,
                                                  POINTER(c_int), POINTER(c_double), c_int,
                                                  POINTER(c_int)]
+            _library.cosim_trailing.restype = c_int
+            _library.cosim_trailing.argtypes = [POINTER(_Executor), POINTER(c_int), c_int,
+                                                c_int, c_double, c_double, c_double, c_int,
+                                                POINTER(c_int), POINTER(c_int)]
             _library.cosim_read_row.restype = c_int
             _library.cosim_read_row.argtypes = [POINTER(_Executor), POINTER(_Batch), c_int,
                                                 POINTER(c_double), POINTER(c_int)]
@@ -378,7 +382,7 @@ class NativeParts:
                       False: x.add_program(body)}
         self._samples: dict[tuple[str, ...], int] = {}
         self._fit(1)
-        self._failed = c_int(-1)
+        self._failed, self._k = c_int(-1), c_int(0)
 
     def _fit(self, n: int) -> None:
         """The arrays of a call's items, for n items."""
@@ -411,6 +415,20 @@ class NativeParts:
         """The fixed-period instances' samples (instant, the instances due), in order."""
         self._run([self._sample_program(due) for _, due in items],
                   [v for s, _ in items for v in (s, s)])
+
+    def trailing(self, due: tuple[str, ...], start: float, period: float, t_end: float,
+                 last: bool, k: int) -> int:
+        """A trailing part of one period (instances `due`): from its sample k on, every
+        sample whose step ends by t_end (`last`, at the stop time: every one before it),
+        in one call; the next sample's k (Controlled._fixed_behind's loop, in C)."""
+        x, entry = self.x, self._sample_program(due)
+        self._k.value = k
+        status = x._lib.cosim_trailing(ctypes.byref(x.state), x.code_array, len(x.code),
+                                       entry, start, period, t_end, int(last),
+                                       ctypes.byref(self._k), ctypes.byref(self._failed))
+        if status:
+            x.fail(x.code, self._failed.value, status)
+        return self._k.value
 
     def _run(self, entries: list[int], times: list[float]) -> None:
         n = len(entries)

@@ -365,6 +365,13 @@ class Controlled:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
         time: every sample before it), in time order."""
         last = same_time(t_end, self.stop)
+        if self.native is not None and len(self.ticks) == 1:  # the whole loop in C
+            ((T, k),) = self.ticks.items()
+            self.ticks[T] = self.native.trailing(self.groups[T], self.start, T, t_end, last,
+                                                 k)
+            for name in self.groups[T]:
+                self.m.calls[name]["doStep"] += self.ticks[T] - k
+            return
         items = []
         while True:
             if len(self.ticks) == 1:
