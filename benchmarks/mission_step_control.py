@@ -45,7 +45,6 @@ import json
 import math
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -80,18 +79,10 @@ def scenario_with(path: Path, **control):
 
 
 def run(scenario, stop: float, overrides: dict, native: bool = True) -> tuple[dict, dict]:
-    """runner.run, with the choice of the C executor (fixed steps)."""
-    from cosim.master import Master
+    """runner.run, in the C executor or the Python loop."""
     from cosim.scenarios import runner
 
-    _, system, master, stop = runner.prepare(scenario, stop, overrides)
-    try:
-        if not native:
-            master = Master(system, replace(master.settings, native=False))
-        return master.run(stop, scenario.outputs, scenario.output_interval,
-                          scenario.start_time)
-    finally:
-        system.free()
+    return runner.run(scenario, stop, overrides, native=native)
 
 
 def do_steps(scenario, meta: dict, stop: float) -> dict[str, int]:

@@ -132,7 +132,6 @@ def law_events_until(params: TetherParameters, stop: float) -> list[float]:
 
 def window_under_indicator(native: bool) -> tuple[dict, dict]:
     """The window under the indicator (below), in C or in the Python loop."""
-    from cosim.master import Master
     from cosim.ssp import read_ssd
 
     scenario = read_ssd(ROOT / "orchestration" / "mission.ssd")
@@ -140,14 +139,7 @@ def window_under_indicator(native: bool) -> tuple[dict, dict]:
     scenario.error_scale, scenario.sampled = "range", LOOPS
     overrides = {"tether": {"initial_length": START_LENGTH},
                  "roll_sensor": QUIET, "pitch_sensor": QUIET}
-    _, system, master, stop = runner.prepare(scenario, WINDOW, overrides)
-    try:
-        if not native:
-            master = Master(system, replace(master.settings, native=False))
-        return master.run(stop, scenario.outputs, scenario.output_interval,
-                          scenario.start_time)
-    finally:
-        system.free()
+    return runner.run(scenario, WINDOW, overrides, native=native)
 
 
 def test_mission_window_under_step_control(cosimulated, reference):

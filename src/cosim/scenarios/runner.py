@@ -203,11 +203,14 @@ def prepare(source: str | Path | Scenario, stop_time: float | None = None,
 def run(path: str | Path | Scenario, stop_time: float | None = None,
         overrides: Overrides | None = None, algorithm: str | None = None,
         progress: Callable[[Scenario, float], Callable[[float], bool]] | None = None,
-        ) -> tuple[dict, dict]:
+        native: bool = True) -> tuple[dict, dict]:
     """Run the scenario. `progress(scenario, stop_time)`, called once everything is set up
-    and checked, returns the per-step callback (False from it stops the run)."""
+    and checked, returns the per-step callback (False from it stops the run). native
+    False: the master's Python loop instead of the C executor (the reference)."""
     overrides = overrides or {}
     scenario, system, master, stop = prepare(path, stop_time, overrides, algorithm)
+    if not native:
+        master = Master(system, replace(master.settings, native=False))
     extra = {"scenario": str(scenario.path), "overrides": overrides,
              "units": column_units(scenario), "early_return": scenario.early_return,
              "event_mode": scenario.event_mode}
