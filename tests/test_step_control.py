@@ -381,6 +381,41 @@ def test_a_fixed_period_consumer_trails_the_adaptive_part(clock_fmu):
     assert all(0.05 + 0.1 * k in control["events_landed"] for k in range(10))
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_a_trailing_parts_rows_follow_from_its_inputs_at_the_rows_time(native):
+    """The pointing loop trailing the attitude ramp (sensor, APE, APM and boom at 0.02 s,
+    the ramp adaptive): at every row the sensor's recorded pointing error, which has
+    direct feedthrough, is its equation of the recorded inputs at that row, the ramp's
+    attitude included. (It was read with the attitude its last step was given, the value
+    at that step's midpoint: off by up to 3.8e-7 rad here.)"""
+    from dataclasses import replace
+
+    from conftest import FMU_DIR
+
+    from cosim.adcs.drives import SUBREFLECTOR
+    from cosim.scenarios import runner
+    from cosim.ssp import read_ssd
+
+    fmu_path("RfSensor")
+    scenario = read_ssd(ROOT / "orchestration" / "pointing.ssd")
+    components = {n: replace(c, source=FMU_DIR / c.source.name)
+                  for n, c in scenario.components.items()}
+    loop = ["sensor", "ape", "apm", "boom"]
+    scenario = replace(scenario, components=components, step_control="indicator",
+                       rtol=1e-2, atol=1e-9, sampled=loop, output_interval=0.1,
+                       outputs=[("sensor", "pointing_error"), ("ramp", "attitude"),
+                                ("apm", "drive_angle"), ("boom", "tip_rotation"),
+                                ("boom", "tip_displacement")])
+    columns, meta = runner.run(scenario, 2.0, {"sensor": {"noise_std": 0.0}}, native=native)
+    assert meta["step_control"]["largest_step"] > 0.02  # the loop trails: not cut at T_s
+    p = SUBREFLECTOR.sensor()
+    expected = columns["ramp.attitude"] + p.drive_ratio * (
+        columns["apm.drive_angle"] + columns["boom.tip_rotation"]
+        + p.drive_angle_factor * columns["boom.tip_displacement"]) - p.reference
+    assert len(columns["time"]) == 21 and np.ptp(columns["ramp.attitude"]) > 0
+    assert np.max(np.abs(columns["sensor.pointing_error"] - expected)) < 1e-15
+
+
 def test_the_error_norm_over_all_outputs_sees_the_unconnected_velocities(mass_fmu):  # noqa: F811
     """The oscillator's connected outputs are positions; its first-order global error
     builds up in the velocities, which no connection carries. With error_outputs "all"

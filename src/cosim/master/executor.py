@@ -409,6 +409,7 @@ class NativeParts:
         self._step = {True: x.add_program([*body, (END_SOME, x._connections(own))]),
                       False: x.add_program(body)}
         self._samples: dict[tuple[str, ...], int] = {}
+        self._now: dict[tuple[str, ...], int] = {}  # propagate_at's programs
         self._fit(1)
         self._failed, self._k = c_int(-1), c_int(0)
 
@@ -443,6 +444,14 @@ class NativeParts:
         """The fixed-period instances' samples (instant, the instances due), in order."""
         self._run([self._sample_program(due) for _, due in items],
                   [v for s, _ in items for v in (s, s)])
+
+    def propagate_at(self, due: tuple[str, ...], t: float) -> None:
+        """Controlled._trailing_now: the rules at t, propagated through `due` (their
+        direct-feedthrough inputs written, their outputs read); no history, no step."""
+        x = self.x
+        if due not in self._now:
+            self._now[due] = x.add_program([(PREDICT, 0), *x._propagation(set(due))])
+        self._run([self._now[due]], [t, t])
 
     def trailing(self, due: tuple[str, ...], start: float, period: float, t_end: float,
                  last: bool, k: int) -> int:

@@ -319,6 +319,8 @@ class Controlled:
             row = True
         if same_time(t_next, self.stop):
             t_next = self.stop
+        if self.trailing and row:
+            self._trailing_now()
         if kind == "event":
             self.landed.append(t_next)
             self.h = self.s.macro_step  # restart small
@@ -360,6 +362,23 @@ class Controlled:
         if len(periods) == 1:
             return self.groups[periods[0]]
         return tuple(n for n in self.fixed if self.fixed[n] in periods)
+
+    def _trailing_now(self) -> None:
+        """Before a row: each trailing group's direct-feedthrough inputs set to their
+        values at the group's own time (the end of its last sample), so that what is
+        recorded of its outputs follows from its inputs at that time. Its last step had
+        set them to that step's midpoint values: the mission's sensors recorded their
+        pointing error with the attitude T / 2 old. Setting inputs changes no state: the
+        next sample sets them again, the same values."""
+        m = self.m
+        for T, k in self.ticks.items():
+            at, group = self.sample_time(T, k), self.groups[T]
+            if self.native is not None:
+                self.native.propagate_at(group, at)
+            else:
+                at_t = [c + o * s * (at - w) for c, o, s, w in zip(
+                    m._current, m._rule_order, m._slope, m._when, strict=True)]
+                m.propagate(at_t, set(group))
 
     def _fixed_behind(self, t_end: float) -> None:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
