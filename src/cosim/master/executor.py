@@ -41,7 +41,8 @@ LIBRARY = Path(__file__).with_name("_executor.so")
 KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as executor.c
 (MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE, PROP_READ,
  END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN) = range(16)
-# how a step computes one input (master.py's numbers)
+# how a micro step computes one input from its connection's source (executor.c's
+# write_by_rules; master.py's Python loop uses the same codes)
 HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
 
 

@@ -51,7 +51,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from cosim.master.estimate import Indicator
-from cosim.master.executor import NativeExecutor
+from cosim.master.executor import EXTRAPOLATE, FRESH, FRESH_MIDPOINT, HOLD, NativeExecutor
 from cosim.master.instance import EarlyReturn, RawCalls, TerminateSimulation, explained
 from cosim.master.step_control import Controlled, FixedSteps, refusals
 from cosim.master.system import System, feedthrough_inputs
@@ -215,11 +215,6 @@ class _Ports:
         """The FMU's inputs may have changed behind the master's back (a state restored)."""
         for writer in self.writers:
             writer.last = None
-
-
-# How a micro step computes one input from its connection's source (executor.c numbers
-# them the same)
-HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
 
 
 class _Batch:
@@ -509,10 +504,7 @@ class Master:
             self.unconverged_steps += 1
             return guess
         finally:
-            unusable = self.system.unusable()  # after fmi2Error or fmi2Fatal: no more calls
-            for n, i in instances.items():
-                if n not in unusable:
-                    i.slave.freeFMUstate(states[n])
+            self.system.free_states(states)
 
     # ---- a run --------------------------------------------------------------------------
     def _recorder(self, record: list[tuple[str, str]]):
@@ -690,10 +682,7 @@ class Master:
             self._roll_back(saved)
             instant = early.time  # strictly inside the step: RawCalls checked
         finally:
-            unusable = self.system.unusable()
-            for n, state in saved[0].items():
-                if n not in unusable:
-                    self.system.instances[n].slave.freeFMUstate(state)
+            self.system.free_states(saved[0])
         end = t + H
         events = getattr(self.stepper, "events", {})
         while True:

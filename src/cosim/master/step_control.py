@@ -349,14 +349,10 @@ class Controlled:
             self._take([(t, due)])
         return bool(due)
 
-    def _due(self, t: float, period: float | None = None) -> tuple[str, ...]:
+    def _due(self, t: float) -> tuple[str, ...]:
         """The fixed-period instances whose sample instant is t (in the system's order),
-        their sample counted. period: one whose sample instant t is."""
-        if period is not None and len(self.ticks) == 1:
-            periods = [period]
-        else:
-            periods = [T for T, k in self.ticks.items()
-                       if same_time(t, self.sample_time(T, k))]
+        their sample counted."""
+        periods = [T for T, k in self.ticks.items() if same_time(t, self.sample_time(T, k))]
         for T in periods:
             self.ticks[T] += 1
         if len(periods) == 1:
@@ -376,9 +372,7 @@ class Controlled:
             if self.native is not None:
                 self.native.propagate_at(group, at)
             else:
-                at_t = [c + o * s * (at - w) for c, o, s, w in zip(
-                    m._current, m._rule_order, m._slope, m._when, strict=True)]
-                m.propagate(at_t, set(group))
+                m.propagate(self._rules_at(at), set(group))
 
     def _fixed_behind(self, t_end: float) -> None:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
@@ -393,16 +387,12 @@ class Controlled:
             return
         items = []
         while True:
-            if len(self.ticks) == 1:
-                ((T, k),) = self.ticks.items()
-                s = self.sample_time(T, k)
-            else:
-                s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
+            s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
             end = s + T
             if not (end < t_end or same_time(end, t_end)
                     or (last and s < t_end and not same_time(s, t_end))):
                 break
-            items.append((s, self._due(s, T)))
+            items.append((s, self._due(s)))
         if items:
             self._take(items)
 
@@ -420,16 +410,14 @@ class Controlled:
                     m.calls[name]["doStep"] += count
         else:
             for t, due in items:
-                at_t = [c + o * k * (t - w) for c, o, k, w in zip(
-                    m._current, m._rule_order, m._slope, m._when, strict=True)]
-                at_t = m.propagate(at_t, due)
+                at_t = m.propagate(self._rules_at(t), due)
                 idx = [i for i, c in enumerate(m.connections) if c.source in due]
                 m._sample(idx, [at_t[i] for i in idx], t)
                 for name in due:
                     self._write_inputs(name, t + 0.5 * self.fixed[name], None, set())
                     m.do_step(name, m.system.instances[name].calls.do_step, t,
                               self.fixed[name])
-        for name in {n for due in {due for _, due in items} for n in due} & self.events.keys():
+        for name in {n for _, due in items for n in due} & self.events.keys():
             self.next_events[name] = self.events[name]()
 
     def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
@@ -450,12 +438,17 @@ class Controlled:
 
     def _predicted(self, t: float) -> np.ndarray:
         """What the rules predict for the adaptive part's Real outputs at t."""
-        m, x = self.m, self.m.executor
         if self.native is not None:  # the same arithmetic on the executor's arrays
-            r = self.real
+            x, r = self.m.executor, self.real
             return x.current[r] + x.rule_order[r] * x.slope[r] * (t - x.when[r])
-        return np.array([m._current[i] + m._rule_order[i] * m._slope[i] * (t - m._when[i])
-                         for i in self.real])
+        return np.array(self._rules_at(t))[self.real]
+
+    def _rules_at(self, t: float) -> list[float]:
+        """Every connection's value at t by its rule, from the master's history (the Python
+        loop's; executor.c's PREDICT is the same arithmetic)."""
+        m = self.m
+        return [c + o * k * (t - w) for c, o, k, w in zip(
+            m._current, m._rule_order, m._slope, m._when, strict=True)]
 
     def _step(self, t: float, t_end: float, commit: bool) -> list:
         """One communication step of the adaptive part from t to t_end; the coupled values
@@ -515,10 +508,7 @@ class Controlled:
                 self._restore(states, history)
                 t_next = t + max(self.hmin, next_step(h, err, self.q))
         finally:
-            unusable = m.system.unusable()
-            for n, state in states.items():
-                if n not in unusable:
-                    m.system.instances[n].slave.freeFMUstate(state)
+            m.system.free_states(states)
 
     def _restore(self, states: dict, history) -> None:
         for n, state in states.items():

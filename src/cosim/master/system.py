@@ -168,6 +168,14 @@ class System:
         return {name for name, inst in self.instances.items()
                 if inst.status >= ERROR or inst.path in fatal}
 
+    def free_states(self, states: dict) -> None:
+        """Free saved FMU states (instance name -> state), except those of instances the
+        master may no longer call (after fmi2Error or fmi2Fatal)."""
+        unusable = self.unusable()
+        for name, state in states.items():
+            if name not in unusable:
+                self.instances[name].slave.freeFMUstate(state)
+
     def free(self) -> None:
         unusable = self.unusable()
         for name, inst in self.instances.items():
