@@ -12,6 +12,7 @@ import re
 
 import pytest
 from fmi_contract import ERROR, STANDARDS, Instance, status_of
+from fmpy.fmi1 import FMICallException
 
 from cosim.master import FmuInstance
 
@@ -199,3 +200,25 @@ def test_an_integer_out_of_range_names_the_standards_integer_type(standard):
                 standard, r"range.seed: 4294967297 is outside the 32-bit fmi2Integer range",
                 r"range.seed: 4294967297 is outside the 32-bit fmi3Int32 range")):
         inst.set({"seed": 2**32 + 1})
+
+
+def test_an_integer_output_beyond_32_bits_is_an_error_naming_it(crashers, standard):
+    """The slave's getter gives a Python int of any size; the binary hands the host 32 bits.
+    Beyond them the get is an error naming the output and the standard's type, not a
+    silently truncated number."""
+    with FmuInstance(crashers[standard], "wide") as inst:
+        inst.set({"value": 2.0**31})
+        inst.initialize()
+        seen = len(inst.log)
+        with pytest.raises(FMICallException):
+            inst.get(["whole"])
+        said = [m.message for m in inst.log[seen:] if m.status == "error"]
+        assert said == [words(standard,
+                              "wide: getInteger: whole = 2147483648 is outside the 32-bit "
+                              "Integer range",
+                              "wide: fmi3GetInt32: whole = 2147483648 is outside the 32-bit "
+                              "Int32 range")]
+    with FmuInstance(crashers[standard], "edge") as inst:
+        inst.set({"value": 2.0**31 - 1})
+        inst.initialize()
+        assert inst.get(["whole"]) == [2.0**31 - 1]

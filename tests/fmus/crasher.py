@@ -13,7 +13,7 @@ import ctypes
 import os
 import time
 
-from cosim.fmi.slave import CosimSlave, finite, non_negative
+from cosim.fmi.slave import CosimSlave, Integer, finite, non_negative
 
 
 class CrasherCore:
@@ -35,6 +35,9 @@ class Crasher(CosimSlave):
                                   ("crash_time", "s", non_negative)):
             self.parameter(name, self, name, unit, name, check)
         self.output("y", lambda: self._core().value * self._core().time, None, "value t")
+        # an Integer the 32 bits cannot hold once value is beyond them
+        self.output("whole", lambda: int(self._core().value), None, "value, truncated",
+                    kind=Integer)
 
     def build_core(self):
         return CrasherCore(self.value)

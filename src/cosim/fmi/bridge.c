@@ -507,7 +507,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
     return status;
 }
 
-#define GET_NUMBERS(NAME, TYPE, METHOD, KIND, CONVERT)                                       \
+#define GET_NUMBERS(NAME, TYPE, METHOD, KIND, CONVERT, WHAT)                                     \
     EXPORT fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n,         \
                            TYPE value[]) {                                                   \
         Bridge *b = c;                                                                       \
@@ -522,14 +522,16 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
             value[i] = item ? (TYPE)CONVERT(item) : 0;                                       \
             Py_XDECREF(item);                                                                \
         }                                                                                    \
-        if (result != NULL && PyErr_Occurred()) status = python_failed(b, #METHOD);          \
+        if (result != NULL && PyErr_Occurred()) status = python_failed(b, WHAT);            \
         Py_XDECREF(result);                                                                  \
         leave(b, gil);                                                                       \
         return status;                                                                       \
     }
 
-GET_NUMBERS(fmi2GetInteger, fmi2Integer, M_GET_INTEGER, INTEGER, PyLong_AsLong)
-GET_NUMBERS(fmi2GetBoolean, fmi2Boolean, M_GET_BOOLEAN, BOOLEAN, PyObject_IsTrue)
+GET_NUMBERS(fmi2GetInteger, fmi2Integer, M_GET_INTEGER, INTEGER, PyLong_AsLong,
+            "get_integer's result")
+GET_NUMBERS(fmi2GetBoolean, fmi2Boolean, M_GET_BOOLEAN, BOOLEAN, PyObject_IsTrue,
+            "get_boolean's result")
 
 EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                 fmi2String value[]) {

@@ -98,6 +98,7 @@ class Shared:
 # The FMI 2.0 co-simulation modes this base keeps (reset is pythonfmu's: a new instance)
 INSTANTIATED, INITIALIZATION, STEP, TERMINATED = range(4)
 MODE_NAMES = ("instantiated", "initialization mode", "step mode", "terminated")
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer, fmi3Int32
 TIME_TOLERANCE = 1e-9  # relative (floor 1 s): "doStep at the current communication point"
 # The bridge (bridge.c, COSIM_PROTOCOL) and this base agree on this: _bridge_ports' layout,
 # failures raised (FmiCallError already logged), states through state_codec, and
@@ -557,7 +558,18 @@ class CosimSlave(Fmi2Slave):
 
     @_hot
     def get_integer(self, vrs):
-        return self._get("Integer", int, vrs)
+        values = self._get("Integer", int, vrs)
+        if not all(INT32_MIN <= value <= INT32_MAX for value in values):
+            # the binary would cast to 32 bits and hand the host a wrong number
+            try:
+                for vr, value in zip(vrs, values, strict=True):
+                    if not INT32_MIN <= value <= INT32_MAX:
+                        self.reject(f"{self.said('getInteger')}: {self.vars[vr].name} = "
+                                    f"{value} is outside the 32-bit {self.said('Integer')} "
+                                    "range")
+            except Exception as error:
+                raise self._accessor_failed("get_integer", "Integer", vrs, error)  # noqa: B904 (the cause is set)
+        return values
 
     @_hot
     def get_boolean(self, vrs):
