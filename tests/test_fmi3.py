@@ -195,7 +195,8 @@ def test_the_state_machine_of_fmi3_refuses_calls_out_of_turn_with_a_message(capf
                  ("enterStepMode",)]:
         assert fmu.call(*call) == ERROR, call
     assert fmu.call("exitInitializationMode") == OK
-    assert fmu.errors()[-1].startswith("fmi3EnterStepMode: this FMU has no Event Mode")
+    assert fmu.errors()[-1].startswith("BoomMode: fmi3EnterStepMode: this FMU has no Event "
+                                       "Mode")
     for call in [("exitInitializationMode",), ("enterInitializationMode", None, 0.0),
                  ("doStep", 1.0, h), ("doStep", 0.0, -h), ("enterStepMode",),
                  ("enterEventMode",), ("updateDiscreteStates",)]:

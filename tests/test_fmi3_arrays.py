@@ -125,12 +125,13 @@ def test_a_wrong_nvalues_or_setting_an_output_array_is_fmi3error_with_a_message(
         held = sum(1 if r == fmu.vr["length"] else 3 for r in references)
         fmu.log.clear()
         assert fmu.call("getFloat64", references, values) == ERROR
-        assert fmu.errors() == [f"fmi3GetFloat64: {values} values for {len(references)} value "
-                                f"references holding {held} (an array has 3)"]
+        assert fmu.errors() == [f"TetherSpacecraft: fmi3GetFloat64: {values} values for "
+                                f"{len(references)} value references holding {held} (an "
+                                "array has 3)"]
     fmu.log.clear()
     assert fmu.call("setFloat64", [omega], [1.0, 2.0, 3.0]) == ERROR
-    assert fmu.errors() == [f"fmi3SetFloat64: value reference {omega} is an output array "
-                            "(of 3 outputs): it cannot be set"]
+    assert fmu.errors() == [f"TetherSpacecraft: fmi3SetFloat64: value reference {omega} is an "
+                            "output array (of 3 outputs): it cannot be set"]
     assert bits(fmu.slave.getFloat64([omega], 3)) == bits(before)
     assert fmu.call("doStep", 0.5, 0.5) == OK  # the instance goes on
     fmu.slave.freeInstance()
@@ -207,16 +208,18 @@ def test_a_wrong_nvalues_or_a_bad_value_in_an_input_array_is_refused_and_changes
         held = sum(1 if r == length else 3 for r in references)
         subject.log.clear()
         assert subject.call("setFloat64", references, [0.25] * values) == ERROR
-        assert subject.errors() == [f"fmi3SetFloat64: {values} values for {len(references)} "
-                                    f"value references holding {held} (an array has 3)"]
+        assert subject.errors() == [f"TetherSpacecraft: fmi3SetFloat64: {values} values for "
+                                    f"{len(references)} value references holding {held} (an "
+                                    "array has 3)"]
     subject.log.clear()
     assert subject.call("setFloat64", [torque], [2e-3, math.nan, 0.0]) == ERROR
     assert subject.errors() == ["TetherSpacecraft: torque_2 = nan is not finite"]
     subject.log.clear()
     # an output array in the set: refused as a whole, the input array in it not set
     assert subject.call("setFloat64", [torque, vr["omega"]], [0.5] * 6) == ERROR
-    assert subject.errors() == [f"fmi3SetFloat64: value reference {vr['omega']} is an output "
-                                "array (of 3 outputs): it cannot be set"]
+    assert subject.errors() == [f"TetherSpacecraft: fmi3SetFloat64: value reference "
+                                f"{vr['omega']} is an output array (of 3 outputs): it cannot "
+                                "be set"]
     assert subject.slave.getFloat64([torque], 3) == [1e-3, 0.0, 0.0]  # as it was
     for fmu in (subject, shadow):
         assert fmu.call("doStep", 0.5, 0.5) == OK

@@ -149,8 +149,8 @@ def test_enter_initialization_in_step_mode_names_the_call_and_the_modes(standard
             said = refused(inst, "enterInitializationMode")
         assert said == [words(standard, "twice: enterInitializationMode is not allowed in step "
                               "mode (only in instantiated)",
-                              "fmi3EnterInitializationMode is not allowed in Step Mode (only "
-                              "in Instantiated)")]
+                              "twice: fmi3EnterInitializationMode is not allowed in Step Mode "
+                              "(only in Instantiated)")]
 
 
 def test_damaged_state_bytes_name_the_deserialize_call(standard):

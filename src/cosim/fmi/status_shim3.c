@@ -109,6 +109,8 @@ typedef struct {
     fmi2CallbackFunctions callbacks; /* given to the FMI 2 face: its logger is relay() */
     Mode mode;
     int event_mode_used, early_return_allowed; /* as instantiated */
+    char name[128]; /* the instance's name: FMI 3's logMessage takes none, so it leads
+                     * each message, as the slave's do */
 } Face;
 
 /* fmi2Status and fmi3Status number OK, Warning, Discard, Error and Fatal alike */
@@ -129,8 +131,10 @@ static fmi3Status refuse(const Face *face, const char *format, ...) {
     char text[1024];
     va_list args;
     if (face == NULL || face->log == NULL) return fmi3Error;
+    int lead = snprintf(text, sizeof text, "%s: ", face->name);
+    if (lead < 0 || (size_t)lead >= sizeof text) lead = 0;
     va_start(args, format);
-    vsnprintf(text, sizeof text, format, args);
+    vsnprintf(text + lead, sizeof text - (size_t)lead, format, args);
     va_end(args);
     face->log(face->environment, fmi3Error, "logStatusError", text);
     return fmi3Error;
@@ -178,6 +182,7 @@ EXPORT3 fmi3Instance fmi3InstantiateCoSimulation(
     if (face == NULL) return NULL;
     face->environment = instanceEnvironment;
     face->log = logMessage;
+    snprintf(face->name, sizeof face->name, "%s", instanceName ? instanceName : "");
     face->callbacks.logger = relay;
     face->callbacks.allocateMemory = calloc;
     face->callbacks.freeMemory = free;
