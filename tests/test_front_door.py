@@ -390,7 +390,8 @@ def test_a_signal_while_the_csv_is_written_waits_for_its_end():
 def test_huge_values_are_drawn(tmp_path):
     t = np.linspace(0, 1, 20)
     path = tmp_path / "huge.csv"
-    results.write_csv(path, {"time": t, "a.x": np.linspace(-1e308, 1e308, 20),
+    # 1e308 times, not linspace(-1e308, 1e308): its span overflows in numpy itself
+    results.write_csv(path, {"time": t, "a.x": 1e308 * np.linspace(-1.0, 1.0, 20),
                              "a.y": np.where(t > 0.5, np.inf, 1.0)}, {})
     status, _, err = cosim("plot", path)
     assert status == 0, err
