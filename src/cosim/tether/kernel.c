@@ -244,28 +244,113 @@ int tether_rk4(double t0, double t1, int steps, double *y, int n, const double *
 /* The weighted sum of squares of the error controller (Hairer, Norsett & Wanner I, II.4):
  * sum_i (e_i / (atol + rtol max(|y_i|, |z_i|)))^2 over the whole state, except that a
  * particle's velocity counts relative to C's (e_vj - e_vC, scaled by |vj - vC|): the
- * inertial 7.5 km/s would otherwise let rtol swallow the tether's own motion (mm/s). */
-static double scaled_squares(const double *e, const double *y, const double *z, int dim,
-                             double rtol, double atol) {
-    double sum = 0.0;
-    int i;
-    for (i = 0; i < dim; ++i) {
-        int slot = i < BODY ? -1 : (i - BODY) % PART, c = 3 + slot;
-        double ei = e[i], yi = fabs(y[i]), zi = fabs(z[i]), r;
-        if (slot >= 0 && slot < 3) {  /* vj relative to vC */
-            ei -= e[c];
-            yi = fabs(y[i] - y[c]);
-            zi = fabs(z[i] - z[c]);
+ * inertial 7.5 km/s would otherwise let rtol swallow the tether's own motion (mm/s).
+ * e3 (may be NULL): a second error on the same scale, its sum into *sum3 (one pass for
+ * DOP853's two estimates). Loops by body and particle, no index arithmetic per element. */
+/* One component's share: (e / scale)^2 for the error e and, when e3, for e3 on the same
+ * scale. fmax without the libm call: the same for these finite, non-negative values. */
+static inline void add_scaled(double ei, double e3i, double yi, double zi, double rtol,
+                              double atol, int both, double *sum, double *sum3) {
+    const double scale = atol + rtol * (yi >= zi ? yi : zi);
+    double r = ei / scale;
+    *sum += r * r;
+    if (both) { r = e3i / scale; *sum3 += r * r; }
+}
+
+static double scaled_squares(const double *e, const double *e3, const double *y,
+                             const double *z, int dim, double rtol, double atol,
+                             double *sum3) {
+    double sum = 0.0, sum_3 = 0.0;
+    const int both = e3 != NULL;
+    int i, slot;
+    for (i = 0; i < BODY; ++i)
+        add_scaled(e[i], both ? e3[i] : 0.0, fabs(y[i]), fabs(z[i]), rtol, atol, both, &sum,
+                   &sum_3);
+    for (; i < dim; i += PART)
+        for (slot = 0; slot < PART; ++slot) {
+            const int at = i + slot, c = 3 + slot;
+            if (slot < 3)  /* vj relative to vC */
+                add_scaled(e[at] - e[c], both ? e3[at] - e3[c] : 0.0, fabs(y[at] - y[c]),
+                           fabs(z[at] - z[c]), rtol, atol, both, &sum, &sum_3);
+            else
+                add_scaled(e[at], both ? e3[at] : 0.0, fabs(y[at]), fabs(z[at]), rtol, atol,
+                           both, &sum, &sum_3);
         }
-        r = ei / (atol + rtol * fmax(yi, zi));
-        sum += r * r;
-    }
+    if (sum3) *sum3 = sum_3;
     return sum;
 }
 
 static double rms(const double *e, const double *y, const double *z, int dim, double rtol,
                   double atol) {
-    return sqrt(scaled_squares(e, y, z, dim, rtol, atol) / dim);
+    return sqrt(scaled_squares(e, NULL, y, z, dim, rtol, atol, NULL) / dim);
+}
+
+/* out = base + sum_q f[q] p[q] (base NULL: 0 + ...), the terms added left to right in q's
+ * order, so the result has the bits of the term-by-term loop it replaces; up to four terms
+ * a pass over the state (register-held factors, one store per element and pass). */
+#if defined(__GNUC__) && !defined(__clang__)
+/* vectorised by GCC beyond -O2's cheap model (clang does at -O2): lane by lane the same
+ * IEEE operations, so the same bits */
+__attribute__((optimize("tree-vectorize", "vect-cost-model=dynamic")))
+#endif
+static void accumulate(double *out, const double *base, const double *f,
+                       const double *const *p, int count, int dim) {
+    int q = 0, i;
+    if (count == 0) {
+        if (base != out) {
+            if (base) memcpy(out, base, sizeof(double) * dim);
+            else memset(out, 0, sizeof(double) * dim);
+        }
+        return;
+    }
+    for (; q < count; q += 4) {
+        const double *b = q == 0 ? base : out, *p0 = p[q];
+        const double f0 = f[q];
+        switch (count - q) {
+        case 1:
+            if (b) for (i = 0; i < dim; ++i) out[i] = b[i] + f0 * p0[i];
+            else for (i = 0; i < dim; ++i) out[i] = 0.0 + f0 * p0[i];
+            break;
+        case 2: {
+            const double f1 = f[q + 1], *p1 = p[q + 1];
+            if (b) for (i = 0; i < dim; ++i) out[i] = b[i] + f0 * p0[i] + f1 * p1[i];
+            else for (i = 0; i < dim; ++i) out[i] = 0.0 + f0 * p0[i] + f1 * p1[i];
+            break;
+        }
+        case 3: {
+            const double f1 = f[q + 1], *p1 = p[q + 1], f2 = f[q + 2], *p2 = p[q + 2];
+            if (b)
+                for (i = 0; i < dim; ++i)
+                    out[i] = b[i] + f0 * p0[i] + f1 * p1[i] + f2 * p2[i];
+            else
+                for (i = 0; i < dim; ++i)
+                    out[i] = 0.0 + f0 * p0[i] + f1 * p1[i] + f2 * p2[i];
+            break;
+        }
+        default: {
+            const double f1 = f[q + 1], *p1 = p[q + 1], f2 = f[q + 2], *p2 = p[q + 2];
+            const double f3 = f[q + 3], *p3 = p[q + 3];
+            if (b)
+                for (i = 0; i < dim; ++i)
+                    out[i] = b[i] + f0 * p0[i] + f1 * p1[i] + f2 * p2[i] + f3 * p3[i];
+            else
+                for (i = 0; i < dim; ++i)
+                    out[i] = 0.0 + f0 * p0[i] + f1 * p1[i] + f2 * p2[i] + f3 * p3[i];
+        }
+        }
+    }
+}
+
+/* h c[j] K[j] over the j < count with c[j] != 0 (as factors and stages for accumulate);
+ * returns how many. */
+static int terms(const double *c, int count, double h, double *const *K, double *f,
+                 const double **p) {
+    int j, used = 0;
+    for (j = 0; j < count; ++j) {
+        const double fj = h * c[j];
+        if (fj != 0.0) { f[used] = fj; p[used] = K[j]; ++used; }
+    }
+    return used;
 }
 
 /* An explicit embedded pair: `stages` stages, the last one at t + h on the new solution
@@ -384,23 +469,14 @@ static double starting_step(const Pair *pair, double t, const double *y, const d
 static double step_error(const Pair *pair, double *const *K, double h, const double *y,
                          const double *z, int dim, double rtol, double atol, double *e,
                          double *e3) {
-    int i, s;
-    memset(e, 0, sizeof(double) * dim);
-    memset(e3, 0, sizeof(double) * dim);
-    for (s = 0; s < pair->stages; ++s) {
-        const double f = h * pair->e[s], f3 = pair->e3 ? h * pair->e3[s] : 0.0, *ks = K[s];
-        if (f != 0.0)
-            for (i = 0; i < dim; ++i) e[i] += f * ks[i];
-        if (f3 != 0.0)
-            for (i = 0; i < dim; ++i) e3[i] += f3 * ks[i];
-    }
+    double f[MAX_STAGES], s5, s3;
+    const double *p[MAX_STAGES];
+    accumulate(e, NULL, f, p, terms(pair->e, pair->stages, h, K, f, p), dim);
     if (!pair->e3) return rms(e, y, z, dim, rtol, atol);
-    {
-        double s5 = scaled_squares(e, y, z, dim, rtol, atol);
-        double s3 = scaled_squares(e3, y, z, dim, rtol, atol);
-        if (s5 == 0.0 && s3 == 0.0) return 0.0;
-        return s5 / sqrt((s5 + 0.01 * s3) * dim);
-    }
+    accumulate(e3, NULL, f, p, terms(pair->e3, pair->stages, h, K, f, p), dim);
+    s5 = scaled_squares(e, e3, y, z, dim, rtol, atol, &s3);
+    if (s5 == 0.0 && s3 == 0.0) return 0.0;
+    return s5 / sqrt((s5 + 0.01 * s3) * dim);
 }
 
 /* An embedded explicit Runge-Kutta pair (method 0: Dormand-Prince 5(4), 1: DOP853) with
@@ -420,7 +496,7 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
     const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
     const double safe = 0.9, shrink = 0.2, grow = 10.0;
     const Pair *pair;
-    int dim = BODY + PART * n, i, j, s, S, rejected_last = 0, status = 0;
+    int dim = BODY + PART * n, i, s, S, rejected_last = 0, status = 0;
     double *K[MAX_STAGES], *yt, *z, *e3, *solver, t = t0, step = *h, err_old = 1e-4, taken = 0.0;
     double expo;
 
@@ -445,14 +521,11 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
         if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
         if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
         for (s = 1; s < S; ++s) {  /* stage s at t + c_s h; the last is the new solution z */
-            const double *a = pair->a + s * (S - 1);
+            double f[MAX_STAGES];
+            const double *p[MAX_STAGES];
             double *target = s < S - 1 ? yt : z;
-            memcpy(target, y, sizeof(double) * dim);
-            for (j = 0; j < s; ++j) {  /* row by row: contiguous, and DOP853's zeros skipped */
-                const double f = used * a[j], *kj = K[j];
-                if (f != 0.0)
-                    for (i = 0; i < dim; ++i) target[i] += f * kj[i];
-            }
+            /* DOP853's zeros skipped, the rest summed in stage order */
+            accumulate(target, y, f, p, terms(pair->a + s * (S - 1), s, used, K, f, p), dim);
             derive(dense, t + (s < S - 1 ? pair->c[s] : 1.0) * used, target, n, m, k,
                    piece, K[s], solver);
         }
