@@ -29,7 +29,7 @@ Medians of repeated measurements; ratios are taken within this one run. Writes
 benchmarks/results/tether_cost.json and prints a Markdown table for docs/cost.md.
 
     python benchmarks/tether_cost.py [--quick] [--integrators-only] [--skip-note]
-        [--deploy-n 10 30 100]
+        [--deploy-n 10 30 100] [--note-only]
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ TIGHT = rk4_rule(0.05)  # half of today's step everywhere: the tight reference
 NOTE_CONFIGS = [TODAY, TIGHT, *(rk4_rule(x) for x in (0.2, 0.5, 1.0, 2.0)),
                 rk4_rule(2.0, free=False),
                 *(pair("dopri5", tol) for tol in (1e-11, 3e-12, 1e-12)),
-                *(pair("dop853", tol) for tol in (1e-10, 3e-11, 1e-11, 3e-12))]
+                *(pair("dop853", tol) for tol in (1e-10, 5e-11, 3e-11, 1e-11, 3e-12))]
 # The deployments with n_segments = n: what is affordable on a loaded 2-core machine (RK4
 # at today's step costs 808 s at n = 30 and 2615 s at n = 100; DOPRI5 at 1e-11 206 s and
 # more than 16 min). The first of each list is the one the others are compared with.
@@ -175,18 +175,22 @@ def counts(model: TetherModel) -> dict:
 
 def core_walls(configs: list, span: float, repeats: int, n_segments: int = 4) -> dict:
     """The core alone in 200 s calls: the median wall time of each configuration, the
-    repeats taken round-robin so that the machine's load falls on all alike."""
+    repeats taken round-robin so that the machine's load falls on all alike; and the
+    median CPU time of the process (less moved by other sessions' load than the wall)."""
     walls: dict = {label: [] for label, _ in configs}
+    cpus: dict = {label: [] for label, _ in configs}
     rows: dict = {}
     for _ in range(repeats):
         for label, change in configs:
             params = TetherParameters(n_segments=n_segments, **change)
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             model = advance_in_calls(params, span)
             walls[label].append(time.perf_counter() - start)
+            cpus[label].append(time.process_time() - cpu)
             rows[label] = counts(model)
     for label in rows:
         rows[label]["wall_s"] = statistics.median(walls[label])
+        rows[label]["cpu_s"] = statistics.median(cpus[label])
     return rows
 
 
@@ -225,6 +229,7 @@ def note_case(span: float, repeats: int) -> dict:
     today, tight = means[TODAY[0]], means[TIGHT[0]]
     for label, row in rows.items():
         row["speed_up"] = rows[TODAY[0]]["wall_s"] / row["wall_s"]
+        row["cpu_speed_up"] = rows[TODAY[0]]["cpu_s"] / row["cpu_s"]
         row["sampled_wall_s"] = means[label]["sampled_wall_s"]
         row["tension_vs_today"], row["angle_vs_today"], row["window_vs_today"] = worst(
             means[label], today)
@@ -296,14 +301,16 @@ def print_note(note: dict, span: float) -> None:
           "'rk4 wh=x': the step rule rk4_omega_h = x, 'free' with max_substep = "
           f"{FREE_CAP:g} s, 'cap 0.02' with the default max_substep; "
           f"tight: {TIGHT[0]}\n")
-    print("| configuration | wall [s] | speed-up vs rk4 | steps | rejected | evaluations | "
-          "us per evaluation | worst tension window vs rk4 (window) | worst angle window vs "
-          "rk4 | worst tension window vs tight | worst angle window vs tight |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| configuration | wall [s] | speed-up vs rk4 | CPU [s] | CPU speed-up | steps | "
+          "rejected | evaluations | us (CPU) per evaluation | worst tension window vs rk4 "
+          "(window) | worst angle window vs rk4 | worst tension window vs tight | worst angle "
+          "window vs tight |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for label, r in note.items():
-        print(f"| {label} | {r['wall_s']:.2f} | {r['speed_up']:.2f} | {r['accepted']} | "
-              f"{r['rejected']} | {r['evaluations']} | "
-              f"{1e6 * r['wall_s'] / r['evaluations']:.2f} | {r['tension_vs_today']:.2e} "
+        print(f"| {label} | {r['wall_s']:.2f} | {r['speed_up']:.2f} | {r['cpu_s']:.2f} | "
+              f"{r['cpu_speed_up']:.2f} | {r['accepted']} | {r['rejected']} | "
+              f"{r['evaluations']} | {1e6 * r['cpu_s'] / r['evaluations']:.2f} | "
+              f"{r['tension_vs_today']:.2e} "
               f"({r['window_vs_today']}) | {r['angle_vs_today']:.1e} | "
               f"{r['tension_vs_tight']:.2e} | {r['angle_vs_tight']:.1e} |")
 
@@ -377,6 +384,22 @@ def print_step_bound(rows: list[dict]) -> None:
               f"{IMAGINARY_LIMIT[name]:.2f} |")
 
 
+def note_only(args) -> None:
+    """Item 4b alone: the note's case, every configuration of NOTE_CONFIGS."""
+    span = 2000.0 if args.quick else NOTE_SPAN
+    print(f"the note's case, {span:g} s, {len(NOTE_CONFIGS)} configurations ...", flush=True)
+    results = {"machine": platform.processor() or platform.machine(),
+               "python": platform.python_version(), "load_before": os.getloadavg(),
+               "note_case": note_case(span, 1 if args.quick else 3)}
+    results["load_after"] = os.getloadavg()
+    out = args.json.resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2))
+    print_note(results["note_case"], span)
+    print(f"\nload average before {results['load_before'][0]:.1f}, after "
+          f"{results['load_after'][0]:.1f}; results in {out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, shorter runs")
@@ -385,9 +408,18 @@ def main() -> None:
     parser.add_argument("--deploy-n", nargs="*", type=int, default=sorted(DEPLOYMENTS),
                         choices=sorted(DEPLOYMENTS), help="the deployments of item 4b to run")
     parser.add_argument("--skip-note", action="store_true", help="leave item 4b out")
-    parser.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" /
-                        "tether_cost.json", help="where the results go")
+    parser.add_argument("--note-only", action="store_true",
+                        help="item 4b alone (the note's case, n = 4), written to "
+                             "tether_cost_note.json unless --json says otherwise")
+    parser.add_argument("--json", type=Path, default=None, help="where the results go")
     args = parser.parse_args()
+    results_dir = ROOT / "benchmarks" / "results"
+    if args.json is None:
+        args.json = results_dir / ("tether_cost_note.json" if args.note_only
+                                   else "tether_cost.json")
+    if args.note_only:
+        note_only(args)
+        return
     span = 5.0 if args.quick else 20.0
     results: dict = {"machine": platform.processor() or platform.machine(),
                      "python": platform.python_version(), "span_s": span}

@@ -157,6 +157,17 @@ def test_energy_drift_falls_as_rtol_tightens():
     assert default < 2e-5 * oscillation_energy
 
 
+def test_slack_kinks_are_located_and_the_drift_converges():
+    """The same case, where every spring goes slack and taut once a cycle: the force bends
+    there, and a step across the bend loses the pair's order. The step that crosses one is
+    tried again to end on it (kernel.c, first_kink), so the drift falls steadily as rtol
+    tightens (measured 4.5e-3, 7.2e-4, 1.3e-4 J at 1e-6, 1e-7, 1e-8). Stepping across the
+    bends gave 4.1e-2, 1.4e-3, 5.8e-4 J, with 21-27 % more evaluations."""
+    coarse, middle, fine = energy_drift(1e-6), energy_drift(1e-7), energy_drift(1e-8)
+    assert coarse > middle > fine
+    assert fine < 2.5e-4
+
+
 @pytest.mark.parametrize("change, says", [
     ({"rtol": 0.0}, "rtol = 0.0 must be > 0"),
     ({"rtol": -1e-6}, "rtol = -1e-06 must be > 0"),

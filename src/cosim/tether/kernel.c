@@ -288,9 +288,14 @@ static double rms(const double *e, const double *y, const double *z, int dim, do
 /* out = base + sum_q f[q] p[q] (base NULL: 0 + ...), the terms added left to right in q's
  * order, so the result has the bits of the term-by-term loop it replaces; up to four terms
  * a pass over the state (register-held factors, one store per element and pass). */
-#if defined(__GNUC__) && !defined(__clang__)
-/* vectorised by GCC beyond -O2's cheap model (clang does at -O2): lane by lane the same
- * IEEE operations, so the same bits */
+/* Vectorised by GCC beyond -O2's cheap model (clang does at -O2), and on x86-64 Linux also
+ * built for AVX2, chosen at load time where the CPU has it: lane by lane the same IEEE
+ * operations (no fused multiply-add: C99 mode contracts nothing), so the same bits on
+ * every path. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+__attribute__((optimize("tree-vectorize", "vect-cost-model=dynamic"),
+               target_clones("avx2", "default")))
+#elif defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("tree-vectorize", "vect-cost-model=dynamic")))
 #endif
 static void accumulate(double *out, const double *base, const double *f,
@@ -479,6 +484,48 @@ static double step_error(const Pair *pair, double *const *K, double h, const dou
     return s5 / sqrt((s5 + 0.01 * s3) * dim);
 }
 
+/* A spring's stretch |qb - qa| - Ls and its rate, from the state y and its derivative f. */
+static void stretch_of(const double *y, const double *f, int j, double Ls, double *s,
+                       double *rate) {
+    const double *qa = y + BODY + PART * (j - 1) + 3, *qb = qa + PART;
+    const double *fa = f + BODY + PART * (j - 1) + 3, *fb = fa + PART;
+    double d[3], dd[3], dist;
+    int i;
+    for (i = 0; i < 3; ++i) { d[i] = qb[i] - qa[i]; dd[i] = fb[i] - fa[i]; }
+    dist = sqrt(dot(d, d));
+    *s = dist - Ls;
+    *rate = dot(d, dd) / dist;
+}
+
+/* The springs' slack kinks (the force ks max(stretch, 0) bends at natural length, where no
+ * pair keeps its order): the first instant in a step of length h, from y (f0 = f(y)) to z
+ * (f1 = f(z)), at which a spring's stretch changes sign, as the fraction theta of h, from
+ * the cubic Hermite interpolant of the stretch through both ends (bisected: its sign
+ * differs at the ends). Returns 0 when no spring changes between y and z. */
+static const double KINK_MARGIN = 0.002;
+
+static int first_kink(const double *y, const double *f0, const double *z, const double *f1,
+                      int n, double Ls, double h, double *theta) {
+    int j, found = 0, it;
+    for (j = 1; j < n; ++j) {
+        double s0, r0, s1, r1, lo = 0.0, hi = 1.0;
+        stretch_of(y, f0, j, Ls, &s0, &r0);
+        stretch_of(z, f1, j, Ls, &s1, &r1);
+        if ((s0 > 0.0) == (s1 > 0.0)) continue;
+        r0 *= h;
+        r1 *= h;
+        for (it = 0; it < 60; ++it) {
+            const double x = 0.5 * (lo + hi), u = 1.0 - x;
+            const double v = u * u * ((1.0 + 2.0 * x) * s0 + x * r0)
+                             + x * x * ((3.0 - 2.0 * x) * s1 - u * r1);
+            if ((v > 0.0) == (s0 > 0.0)) lo = x; else hi = x;
+        }
+        if (!found || hi < *theta) *theta = hi;
+        found = 1;
+    }
+    return found;
+}
+
 /* An embedded explicit Runge-Kutta pair (method 0: Dormand-Prince 5(4), 1: DOP853) with
  * first-same-as-last and Hairer's PI step control, over [t0, t1], y updated in place (the
  * higher-order solution is propagated; the quaternion renormalised after each step).
@@ -496,8 +543,9 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
     const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
     const double safe = 0.9, shrink = 0.2, grow = 10.0;
     const Pair *pair;
-    int dim = BODY + PART * n, i, s, S, rejected_last = 0, status = 0;
+    int dim = BODY + PART * n, i, s, S, rejected_last = 0, status = 0, aimed = 0;
     double *K[MAX_STAGES], *yt, *z, *e3, *solver, t = t0, step = *h, err_old = 1e-4, taken = 0.0;
+    double resume = 0.0, theta;
     double expo;
 
     if (method < 0 || method > 1) return 4;
@@ -538,6 +586,18 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
             rejected_last = 1;
             continue;
         }
+        /* A spring went slack or taut inside the step: the step is tried again to end
+         * there (once; then the step resumes at the length it had). A kink in the first or
+         * last 0.2 % is stepped over: one just located, or a spring inserted at natural
+         * length, would otherwise shrink the step without end. */
+        if (!aimed && n > 1 && first_kink(y, K[0], z, K[S - 1], n, k[K_LS], used, &theta)
+            && theta > KINK_MARGIN && theta < 1.0 - KINK_MARGIN) {
+            counts[1] += 1;
+            resume = wanted;
+            step = theta * used;
+            aimed = 1;
+            continue;
+        }
         fac = pow(err, expo);
         if (err <= 1.0) {
             double proposal = used / fmax(1.0 / grow, fmin(1.0 / shrink,
@@ -548,11 +608,17 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
             rejected_last = 0;
             renormalise(z, K[S - 1]);
             memcpy(y, z, sizeof(double) * dim);
-            memcpy(K[0], K[S - 1], sizeof(double) * dim);  /* first same as last */
+            {  /* first same as last: f(z) becomes the next step's first stage */
+                double *first = K[0];
+                K[0] = K[S - 1];
+                K[S - 1] = first;
+            }
             counts[0] += 1;
             t = last ? t1 : t + used;
             /* a step cut short by t1 says nothing against the step wanted */
             step = (last && proposal >= used) ? fmax(proposal, wanted) : proposal;
+            if (aimed && proposal >= used) step = fmax(step, resume);
+            aimed = 0;
             for (i = 0; i < dim; ++i)
                 if (!isfinite(y[i])) { status = 1; break; }
             if (status) break;
