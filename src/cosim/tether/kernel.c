@@ -346,16 +346,30 @@ static void accumulate(double *out, const double *base, const double *f,
     }
 }
 
-/* h c[j] K[j] over the j < count with c[j] != 0 (as factors and stages for accumulate);
- * returns how many. */
-static int terms(const double *c, int count, double h, double *const *K, double *f,
-                 const double **p) {
-    int j, used = 0;
-    for (j = 0; j < count; ++j) {
-        const double fj = h * c[j];
-        if (fj != 0.0) { f[used] = fj; p[used] = K[j]; ++used; }
+/* A tableau row without its zeros (DOP853's rows are mostly zeros): the stages it uses. */
+typedef struct {
+    int count, stage[16];
+    double coefficient[16];
+} Row;
+
+static void sparse_row(const double *c, int count, Row *row) {
+    int j;
+    row->count = 0;
+    for (j = 0; j < count; ++j)
+        if (c[j] != 0.0) {
+            row->stage[row->count] = j;
+            row->coefficient[row->count++] = c[j];
+        }
+}
+
+/* The factors h c_j and stages K_j of a row, for accumulate (h c_j != 0: h > 1e-14). */
+static int terms(const Row *row, double h, double *const *K, double *f, const double **p) {
+    int q;
+    for (q = 0; q < row->count; ++q) {
+        f[q] = h * row->coefficient[q];
+        p[q] = K[row->stage[q]];
     }
-    return used;
+    return row->count;
 }
 
 /* An explicit embedded pair: `stages` stages, the last one at t + h on the new solution
@@ -471,14 +485,14 @@ static double starting_step(const Pair *pair, double t, const double *y, const d
 }
 
 /* The error of a step of length h, in units of the tolerance (accept when <= 1). */
-static double step_error(const Pair *pair, double *const *K, double h, const double *y,
-                         const double *z, int dim, double rtol, double atol, double *e,
-                         double *e3) {
+static double step_error(const Pair *pair, const Row *rows, double *const *K, double h,
+                         const double *y, const double *z, int dim, double rtol, double atol,
+                         double *e, double *e3) {
     double f[MAX_STAGES], s5, s3;
     const double *p[MAX_STAGES];
-    accumulate(e, NULL, f, p, terms(pair->e, pair->stages, h, K, f, p), dim);
+    accumulate(e, NULL, f, p, terms(&rows[0], h, K, f, p), dim);
     if (!pair->e3) return rms(e, y, z, dim, rtol, atol);
-    accumulate(e3, NULL, f, p, terms(pair->e3, pair->stages, h, K, f, p), dim);
+    accumulate(e3, NULL, f, p, terms(&rows[1], h, K, f, p), dim);
     s5 = scaled_squares(e, e3, y, z, dim, rtol, atol, &s3);
     if (s5 == 0.0 && s3 == 0.0) return 0.0;
     return s5 / sqrt((s5 + 0.01 * s3) * dim);
@@ -546,12 +560,17 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
     int dim = BODY + PART * n, i, s, S, rejected_last = 0, status = 0, aimed = 0;
     double *K[MAX_STAGES], *yt, *z, *e3, *solver, t = t0, step = *h, err_old = 1e-4, taken = 0.0;
     double resume = 0.0, theta;
+    Row rows[MAX_STAGES + 1];
     double expo;
 
     if (method < 0 || method > 1) return 4;
     pair = &PAIRS[method];
     S = pair->stages;
     expo = 1.0 / (pair->order + 1.0) - 0.75 * pair->beta;
+    /* rows[0], [1]: the error weights (e, e3); rows[s + 1]: stage s's */
+    sparse_row(pair->e, S, &rows[0]);
+    if (pair->e3) sparse_row(pair->e3, S, &rows[1]);
+    for (s = 1; s < S; ++s) sparse_row(pair->a + s * (S - 1), s, &rows[s + 1]);
     for (s = 0; s < S; ++s) K[s] = work + s * dim;
     yt = work + S * dim;
     z = yt + dim;
@@ -573,12 +592,12 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
             const double *p[MAX_STAGES];
             double *target = s < S - 1 ? yt : z;
             /* DOP853's zeros skipped, the rest summed in stage order */
-            accumulate(target, y, f, p, terms(pair->a + s * (S - 1), s, used, K, f, p), dim);
+            accumulate(target, y, f, p, terms(&rows[s + 1], used, K, f, p), dim);
             derive(dense, t + (s < S - 1 ? pair->c[s] : 1.0) * used, target, n, m, k,
                    piece, K[s], solver);
         }
         counts[2] += S - 1;
-        err = step_error(pair, K, used, y, z, dim, rtol, atol, yt, e3);
+        err = step_error(pair, rows, K, used, y, z, dim, rtol, atol, yt, e3);
         taken += 1;
         if (!isfinite(err)) {  /* a stage left the model's range: much smaller */
             counts[1] += 1;
