@@ -548,7 +548,8 @@ static int first_kink(const double *y, const double *f0, const double *z, const 
  *   tol:    rtol, atol, hmax, max_steps.
  *   counts: in/out accepted, rejected, evaluations (added to); out [3] the time reached.
  *   work:   (stages + 3) * dim doubles (+ the dense solver's space when dense != 0).
- * The last step ends exactly on t1 (an event, or the end of a communication step).
+ * The last step ends exactly on t1 (an event, or the end of a communication step); a step
+ * across a spring's slack kink is retried to end on it (first_kink; counted as rejected).
  * Returns 0; 1 the state stopped being finite; 2 the step fell below 1e-14 |t|; 3 more
  * than max_steps steps were needed; 4 no such method. */
 int tether_adaptive(int method, double t0, double t1, double *h, const double *tol,
