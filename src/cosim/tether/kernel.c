@@ -244,28 +244,132 @@ int tether_rk4(double t0, double t1, int steps, double *y, int n, const double *
 /* The weighted sum of squares of the error controller (Hairer, Norsett & Wanner I, II.4):
  * sum_i (e_i / (atol + rtol max(|y_i|, |z_i|)))^2 over the whole state, except that a
  * particle's velocity counts relative to C's (e_vj - e_vC, scaled by |vj - vC|): the
- * inertial 7.5 km/s would otherwise let rtol swallow the tether's own motion (mm/s). */
-static double scaled_squares(const double *e, const double *y, const double *z, int dim,
-                             double rtol, double atol) {
-    double sum = 0.0;
-    int i;
-    for (i = 0; i < dim; ++i) {
-        int slot = i < BODY ? -1 : (i - BODY) % PART, c = 3 + slot;
-        double ei = e[i], yi = fabs(y[i]), zi = fabs(z[i]), r;
-        if (slot >= 0 && slot < 3) {  /* vj relative to vC */
-            ei -= e[c];
-            yi = fabs(y[i] - y[c]);
-            zi = fabs(z[i] - z[c]);
+ * inertial 7.5 km/s would otherwise let rtol swallow the tether's own motion (mm/s).
+ * e3 (may be NULL): a second error on the same scale, its sum into *sum3 (one pass for
+ * DOP853's two estimates). Loops by body and particle, no index arithmetic per element. */
+/* One component's share: (e / scale)^2 for the error e and, when e3, for e3 on the same
+ * scale. fmax without the libm call: the same for these finite, non-negative values. */
+static inline void add_scaled(double ei, double e3i, double yi, double zi, double rtol,
+                              double atol, int both, double *sum, double *sum3) {
+    const double scale = atol + rtol * (yi >= zi ? yi : zi);
+    double r = ei / scale;
+    *sum += r * r;
+    if (both) { r = e3i / scale; *sum3 += r * r; }
+}
+
+static double scaled_squares(const double *e, const double *e3, const double *y,
+                             const double *z, int dim, double rtol, double atol,
+                             double *sum3) {
+    double sum = 0.0, sum_3 = 0.0;
+    const int both = e3 != NULL;
+    int i, slot;
+    for (i = 0; i < BODY; ++i)
+        add_scaled(e[i], both ? e3[i] : 0.0, fabs(y[i]), fabs(z[i]), rtol, atol, both, &sum,
+                   &sum_3);
+    for (; i < dim; i += PART)
+        for (slot = 0; slot < PART; ++slot) {
+            const int at = i + slot, c = 3 + slot;
+            if (slot < 3)  /* vj relative to vC */
+                add_scaled(e[at] - e[c], both ? e3[at] - e3[c] : 0.0, fabs(y[at] - y[c]),
+                           fabs(z[at] - z[c]), rtol, atol, both, &sum, &sum_3);
+            else
+                add_scaled(e[at], both ? e3[at] : 0.0, fabs(y[at]), fabs(z[at]), rtol, atol,
+                           both, &sum, &sum_3);
         }
-        r = ei / (atol + rtol * fmax(yi, zi));
-        sum += r * r;
-    }
+    if (sum3) *sum3 = sum_3;
     return sum;
 }
 
 static double rms(const double *e, const double *y, const double *z, int dim, double rtol,
                   double atol) {
-    return sqrt(scaled_squares(e, y, z, dim, rtol, atol) / dim);
+    return sqrt(scaled_squares(e, NULL, y, z, dim, rtol, atol, NULL) / dim);
+}
+
+/* out = base + sum_q f[q] p[q] (base NULL: 0 + ...), the terms added left to right in q's
+ * order, so the result has the bits of the term-by-term loop it replaces; up to four terms
+ * a pass over the state (register-held factors, one store per element and pass). */
+/* Vectorised by GCC beyond -O2's cheap model (clang does at -O2), and on x86-64 Linux also
+ * built for AVX2, chosen at load time where the CPU has it: lane by lane the same IEEE
+ * operations (no fused multiply-add: C99 mode contracts nothing), so the same bits on
+ * every path. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+__attribute__((optimize("tree-vectorize", "vect-cost-model=dynamic"),
+               target_clones("avx2", "default")))
+#elif defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("tree-vectorize", "vect-cost-model=dynamic")))
+#endif
+static void accumulate(double *out, const double *base, const double *f,
+                       const double *const *p, int count, int dim) {
+    int q = 0, i;
+    if (count == 0) {
+        if (base != out) {
+            if (base) memcpy(out, base, sizeof(double) * dim);
+            else memset(out, 0, sizeof(double) * dim);
+        }
+        return;
+    }
+    for (; q < count; q += 4) {
+        const double *b = q == 0 ? base : out, *p0 = p[q];
+        const double f0 = f[q];
+        switch (count - q) {
+        case 1:
+            if (b) for (i = 0; i < dim; ++i) out[i] = b[i] + f0 * p0[i];
+            else for (i = 0; i < dim; ++i) out[i] = 0.0 + f0 * p0[i];
+            break;
+        case 2: {
+            const double f1 = f[q + 1], *p1 = p[q + 1];
+            if (b) for (i = 0; i < dim; ++i) out[i] = b[i] + f0 * p0[i] + f1 * p1[i];
+            else for (i = 0; i < dim; ++i) out[i] = 0.0 + f0 * p0[i] + f1 * p1[i];
+            break;
+        }
+        case 3: {
+            const double f1 = f[q + 1], *p1 = p[q + 1], f2 = f[q + 2], *p2 = p[q + 2];
+            if (b)
+                for (i = 0; i < dim; ++i)
+                    out[i] = b[i] + f0 * p0[i] + f1 * p1[i] + f2 * p2[i];
+            else
+                for (i = 0; i < dim; ++i)
+                    out[i] = 0.0 + f0 * p0[i] + f1 * p1[i] + f2 * p2[i];
+            break;
+        }
+        default: {
+            const double f1 = f[q + 1], *p1 = p[q + 1], f2 = f[q + 2], *p2 = p[q + 2];
+            const double f3 = f[q + 3], *p3 = p[q + 3];
+            if (b)
+                for (i = 0; i < dim; ++i)
+                    out[i] = b[i] + f0 * p0[i] + f1 * p1[i] + f2 * p2[i] + f3 * p3[i];
+            else
+                for (i = 0; i < dim; ++i)
+                    out[i] = 0.0 + f0 * p0[i] + f1 * p1[i] + f2 * p2[i] + f3 * p3[i];
+        }
+        }
+    }
+}
+
+/* A tableau row without its zeros (DOP853's rows are mostly zeros): the stages it uses. */
+typedef struct {
+    int count, stage[16];
+    double coefficient[16];
+} Row;
+
+static void sparse_row(const double *c, int count, Row *row) {
+    int j;
+    row->count = 0;
+    for (j = 0; j < count; ++j)
+        if (c[j] != 0.0) {
+            row->stage[row->count] = j;
+            row->coefficient[row->count++] = c[j];
+        }
+}
+
+/* The factors h c_j and stages K_j of a row, for accumulate (h c_j != 0: h > 1e-14). */
+static int terms(const Row *row, double h, double *const *K, double *f, const double **p) {
+    int q;
+    for (q = 0; q < row->count; ++q) {
+        f[q] = h * row->coefficient[q];
+        p[q] = K[row->stage[q]];
+    }
+    return row->count;
 }
 
 /* An explicit embedded pair: `stages` stages, the last one at t + h on the new solution
@@ -381,26 +485,59 @@ static double starting_step(const Pair *pair, double t, const double *y, const d
 }
 
 /* The error of a step of length h, in units of the tolerance (accept when <= 1). */
-static double step_error(const Pair *pair, double *const *K, double h, const double *y,
-                         const double *z, int dim, double rtol, double atol, double *e,
-                         double *e3) {
-    int i, s;
-    memset(e, 0, sizeof(double) * dim);
-    memset(e3, 0, sizeof(double) * dim);
-    for (s = 0; s < pair->stages; ++s) {
-        const double f = h * pair->e[s], f3 = pair->e3 ? h * pair->e3[s] : 0.0, *ks = K[s];
-        if (f != 0.0)
-            for (i = 0; i < dim; ++i) e[i] += f * ks[i];
-        if (f3 != 0.0)
-            for (i = 0; i < dim; ++i) e3[i] += f3 * ks[i];
-    }
+static double step_error(const Pair *pair, const Row *rows, double *const *K, double h,
+                         const double *y, const double *z, int dim, double rtol, double atol,
+                         double *e, double *e3) {
+    double f[MAX_STAGES], s5, s3;
+    const double *p[MAX_STAGES];
+    accumulate(e, NULL, f, p, terms(&rows[0], h, K, f, p), dim);
     if (!pair->e3) return rms(e, y, z, dim, rtol, atol);
-    {
-        double s5 = scaled_squares(e, y, z, dim, rtol, atol);
-        double s3 = scaled_squares(e3, y, z, dim, rtol, atol);
-        if (s5 == 0.0 && s3 == 0.0) return 0.0;
-        return s5 / sqrt((s5 + 0.01 * s3) * dim);
+    accumulate(e3, NULL, f, p, terms(&rows[1], h, K, f, p), dim);
+    s5 = scaled_squares(e, e3, y, z, dim, rtol, atol, &s3);
+    if (s5 == 0.0 && s3 == 0.0) return 0.0;
+    return s5 / sqrt((s5 + 0.01 * s3) * dim);
+}
+
+/* A spring's stretch |qb - qa| - Ls and its rate, from the state y and its derivative f. */
+static void stretch_of(const double *y, const double *f, int j, double Ls, double *s,
+                       double *rate) {
+    const double *qa = y + BODY + PART * (j - 1) + 3, *qb = qa + PART;
+    const double *fa = f + BODY + PART * (j - 1) + 3, *fb = fa + PART;
+    double d[3], dd[3], dist;
+    int i;
+    for (i = 0; i < 3; ++i) { d[i] = qb[i] - qa[i]; dd[i] = fb[i] - fa[i]; }
+    dist = sqrt(dot(d, d));
+    *s = dist - Ls;
+    *rate = dot(d, dd) / dist;
+}
+
+/* The springs' slack kinks (the force ks max(stretch, 0) bends at natural length, where no
+ * pair keeps its order): the first instant in a step of length h, from y (f0 = f(y)) to z
+ * (f1 = f(z)), at which a spring's stretch changes sign, as the fraction theta of h, from
+ * the cubic Hermite interpolant of the stretch through both ends (bisected: its sign
+ * differs at the ends). Returns 0 when no spring changes between y and z. */
+static const double KINK_MARGIN = 0.002;
+
+static int first_kink(const double *y, const double *f0, const double *z, const double *f1,
+                      int n, double Ls, double h, double *theta) {
+    int j, found = 0, it;
+    for (j = 1; j < n; ++j) {
+        double s0, r0, s1, r1, lo = 0.0, hi = 1.0;
+        stretch_of(y, f0, j, Ls, &s0, &r0);
+        stretch_of(z, f1, j, Ls, &s1, &r1);
+        if ((s0 > 0.0) == (s1 > 0.0)) continue;
+        r0 *= h;
+        r1 *= h;
+        for (it = 0; it < 60; ++it) {
+            const double x = 0.5 * (lo + hi), u = 1.0 - x;
+            const double v = u * u * ((1.0 + 2.0 * x) * s0 + x * r0)
+                             + x * x * ((3.0 - 2.0 * x) * s1 - u * r1);
+            if ((v > 0.0) == (s0 > 0.0)) lo = x; else hi = x;
+        }
+        if (!found || hi < *theta) *theta = hi;
+        found = 1;
     }
+    return found;
 }
 
 /* An embedded explicit Runge-Kutta pair (method 0: Dormand-Prince 5(4), 1: DOP853) with
@@ -411,7 +548,8 @@ static double step_error(const Pair *pair, double *const *K, double h, const dou
  *   tol:    rtol, atol, hmax, max_steps.
  *   counts: in/out accepted, rejected, evaluations (added to); out [3] the time reached.
  *   work:   (stages + 3) * dim doubles (+ the dense solver's space when dense != 0).
- * The last step ends exactly on t1 (an event, or the end of a communication step).
+ * The last step ends exactly on t1 (an event, or the end of a communication step); a step
+ * across a spring's slack kink is retried to end on it (first_kink; counted as rejected).
  * Returns 0; 1 the state stopped being finite; 2 the step fell below 1e-14 |t|; 3 more
  * than max_steps steps were needed; 4 no such method. */
 int tether_adaptive(int method, double t0, double t1, double *h, const double *tol,
@@ -420,14 +558,20 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
     const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
     const double safe = 0.9, shrink = 0.2, grow = 10.0;
     const Pair *pair;
-    int dim = BODY + PART * n, i, j, s, S, rejected_last = 0, status = 0;
+    int dim = BODY + PART * n, i, s, S, rejected_last = 0, status = 0, aimed = 0;
     double *K[MAX_STAGES], *yt, *z, *e3, *solver, t = t0, step = *h, err_old = 1e-4, taken = 0.0;
+    double resume = 0.0, theta;
+    Row rows[MAX_STAGES + 1];
     double expo;
 
     if (method < 0 || method > 1) return 4;
     pair = &PAIRS[method];
     S = pair->stages;
     expo = 1.0 / (pair->order + 1.0) - 0.75 * pair->beta;
+    /* rows[0], [1]: the error weights (e, e3); rows[s + 1]: stage s's */
+    sparse_row(pair->e, S, &rows[0]);
+    if (pair->e3) sparse_row(pair->e3, S, &rows[1]);
+    for (s = 1; s < S; ++s) sparse_row(pair->a + s * (S - 1), s, &rows[s + 1]);
     for (s = 0; s < S; ++s) K[s] = work + s * dim;
     yt = work + S * dim;
     z = yt + dim;
@@ -445,24 +589,33 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
         if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
         if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
         for (s = 1; s < S; ++s) {  /* stage s at t + c_s h; the last is the new solution z */
-            const double *a = pair->a + s * (S - 1);
+            double f[MAX_STAGES];
+            const double *p[MAX_STAGES];
             double *target = s < S - 1 ? yt : z;
-            memcpy(target, y, sizeof(double) * dim);
-            for (j = 0; j < s; ++j) {  /* row by row: contiguous, and DOP853's zeros skipped */
-                const double f = used * a[j], *kj = K[j];
-                if (f != 0.0)
-                    for (i = 0; i < dim; ++i) target[i] += f * kj[i];
-            }
+            /* DOP853's zeros skipped, the rest summed in stage order */
+            accumulate(target, y, f, p, terms(&rows[s + 1], used, K, f, p), dim);
             derive(dense, t + (s < S - 1 ? pair->c[s] : 1.0) * used, target, n, m, k,
                    piece, K[s], solver);
         }
         counts[2] += S - 1;
-        err = step_error(pair, K, used, y, z, dim, rtol, atol, yt, e3);
+        err = step_error(pair, rows, K, used, y, z, dim, rtol, atol, yt, e3);
         taken += 1;
         if (!isfinite(err)) {  /* a stage left the model's range: much smaller */
             counts[1] += 1;
             step = shrink * used;
             rejected_last = 1;
+            continue;
+        }
+        /* A spring went slack or taut inside the step: the step is tried again to end
+         * there (once; then the step resumes at the length it had). A kink in the first or
+         * last 0.2 % is stepped over: one just located, or a spring inserted at natural
+         * length, would otherwise shrink the step without end. */
+        if (!aimed && n > 1 && first_kink(y, K[0], z, K[S - 1], n, k[K_LS], used, &theta)
+            && theta > KINK_MARGIN && theta < 1.0 - KINK_MARGIN) {
+            counts[1] += 1;
+            resume = wanted;
+            step = theta * used;
+            aimed = 1;
             continue;
         }
         fac = pow(err, expo);
@@ -475,11 +628,17 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
             rejected_last = 0;
             renormalise(z, K[S - 1]);
             memcpy(y, z, sizeof(double) * dim);
-            memcpy(K[0], K[S - 1], sizeof(double) * dim);  /* first same as last */
+            {  /* first same as last: f(z) becomes the next step's first stage */
+                double *first = K[0];
+                K[0] = K[S - 1];
+                K[S - 1] = first;
+            }
             counts[0] += 1;
             t = last ? t1 : t + used;
             /* a step cut short by t1 says nothing against the step wanted */
             step = (last && proposal >= used) ? fmax(proposal, wanted) : proposal;
+            if (aimed && proposal >= used) step = fmax(step, resume);
+            aimed = 0;
             for (i = 0; i < dim; ++i)
                 if (!isfinite(y[i])) { status = 1; break; }
             if (status) break;
