@@ -1,0 +1,246 @@
+/* ROS2 on the damped chain: a benchmark prototype, NOT in the kernel (issue 18;
+ * docs/tether-model.md, "ROS2 with the artefact modes damped"). benchmarks/tether_implicit.py
+ * compiles this file, which includes the kernel's kernel.c and adds tether_ros2 beside its
+ * integrators; TetherModel's adaptive path calls it in place of tether_adaptive. */
+#include "../src/cosim/tether/kernel.c"
+
+/* ---- ROS2: the linearly implicit method, the springs implicit ------------------------
+ * Verwer, Spee, Blom & Hundsdorfer (1999), gamma = 1 + 1/sqrt 2:
+ *   W k1 = f(t, y),   W k2 = f(t + h, y + h k1) - 2 k1,   y+ = y + h (3 k1 + k2) / 2,
+ * W = I - gamma h J; the error estimate y+ - (y + h k1) = h (k1 + k2) / 2 (first order).
+ * A W-method: order 2 for any J, L-stable for the exact one. J holds only the stiff part:
+ * qj' = vj + ... (dq'/dv = I) and each taut spring's stiffness and damping on its two
+ * particles, with P1's rows projected as the constraint does (tau takes the part of the
+ * spring force along q1: I - q1 q1^T / (m1 D)). W is then block tridiagonal in 3 x 3
+ * blocks, factored once a step and solved twice, in O(n); everything else (gravity,
+ * Coriolis, the constraint, B) stays explicit. With the artefact modes damped
+ * (segment_damping) neither the stability limit nor the error test sees them. Ported from
+ * branch tether-kernel-ros2 (a8bbc02), with two changes: the factorisation is shared by
+ * both stages, and J has the q rows' vC column (see ros2_solve). */
+
+/* 3 x 3 row-major: out = inverse of a (a is I plus a positive semi-definite part here). */
+static void invert3(const double *a, double *out) {
+    double c0 = a[4] * a[8] - a[5] * a[7], c1 = a[5] * a[6] - a[3] * a[8];
+    double c2 = a[3] * a[7] - a[4] * a[6], det = a[0] * c0 + a[1] * c1 + a[2] * c2;
+    out[0] = c0 / det; out[1] = (a[2] * a[7] - a[1] * a[8]) / det;
+    out[2] = (a[1] * a[5] - a[2] * a[4]) / det;
+    out[3] = c1 / det; out[4] = (a[0] * a[8] - a[2] * a[6]) / det;
+    out[5] = (a[2] * a[3] - a[0] * a[5]) / det;
+    out[6] = c2 / det; out[7] = (a[1] * a[6] - a[0] * a[7]) / det;
+    out[8] = (a[0] * a[4] - a[1] * a[3]) / det;
+}
+
+static void mat3_mul(const double *a, const double *b, double *out) {
+    int r, c;
+    for (r = 0; r < 3; ++r)
+        for (c = 0; c < 3; ++c)
+            out[3 * r + c] = a[3 * r] * b[c] + a[3 * r + 1] * b[3 + c] + a[3 * r + 2] * b[6 + c];
+}
+
+static void mat3_vec(const double *a, const double *x, double *out) {
+    out[0] = a[0] * x[0] + a[1] * x[1] + a[2] * x[2];
+    out[1] = a[3] * x[0] + a[4] * x[1] + a[5] * x[2];
+    out[2] = a[6] * x[0] + a[7] * x[1] + a[8] * x[2];
+}
+
+/* The factored W of one step. For the particles' velocity rows (x_q = r_q + gh x_v):
+ *   (I + M^-1 (gh^2 K + gh C)) x_v = r_v - gh M^-1 K r_q,
+ * K, C the springs' stiffness and damping matrices (block tridiagonal), P1's row
+ * premultiplied by the constraint's projection. Stored: S[j] (spring j's stiffness block,
+ * rows scaled as the system's, for the r_q term), the inverted pivots, L_j A_{j-1}^-1 and
+ * U_j. ws: 45 n doubles. */
+typedef struct {
+    double *S_lo, *S_up, *pivot, *G, *U;  /* 9 n each */
+} Factored;
+
+static void ros2_factor(const double *y, int n, const double *m, const double *k, double gh,
+                        double *ws, Factored *f) {
+    const double *q1 = y + BODY + 3, p[3] = {k[K_P1], k[K_P2], k[K_P3]};
+    const double I[3] = {k[K_I1], k[K_I2], k[K_I3]};
+    double proj[9], yl[3], D, tmp[9], inv[9];
+    int j, r, c;
+    f->S_lo = ws; f->S_up = ws + 9 * n; f->pivot = ws + 18 * n; f->G = ws + 27 * n;
+    f->U = ws + 36 * n;
+    memset(ws, 0, sizeof(double) * 45 * n);
+    /* tau's share of a force on P1: a1 = (I - q1 q1^T / (m1 D)) F / m1 */
+    cross(p, q1, yl);
+    D = dot(q1, q1) * (1.0 / m[0] + 1.0 / k[K_MB])
+        + yl[0] * yl[0] / I[0] + yl[1] * yl[1] / I[1] + yl[2] * yl[2] / I[2];
+    for (r = 0; r < 3; ++r)
+        for (c = 0; c < 3; ++c)
+            proj[3 * r + c] = (r == c ? 1.0 : 0.0) - q1[r] * q1[c] / (m[0] * D);
+    for (j = 0; j < n; ++j)
+        for (r = 0; r < 3; ++r) f->pivot[9 * j + 4 * r] = 1.0;
+    /* spring j between a = j - 1 and b = j: its force on a is S (qb - qa) + Dm (vb - va),
+     * S = ks [(1 - Ls/d) I + (Ls/d) u u^T], Dm = cs u u^T (zero when slack) */
+    for (j = 1; j < n; ++j) {
+        const double *qa = y + BODY + PART * (j - 1) + 3, *qb = y + BODY + PART * j + 3;
+        double d[3], dist, S[9], W[9], ma = m[j - 1], mb = m[j];
+        for (r = 0; r < 3; ++r) d[r] = qb[r] - qa[r];
+        dist = sqrt(dot(d, d));
+        if (dist - k[K_LS] <= 0.0) continue;
+        for (r = 0; r < 3; ++r) d[r] /= dist;
+        for (r = 0; r < 3; ++r)
+            for (c = 0; c < 3; ++c) {
+                double uu = d[r] * d[c];
+                S[3 * r + c] = k[K_KS] * ((r == c ? 1.0 - k[K_LS] / dist : 0.0)
+                                          + k[K_LS] / dist * uu);
+                W[3 * r + c] = gh * gh * S[3 * r + c] + gh * k[K_CS] * uu;
+            }
+        /* row a (premultiplied by the projection when a is P1), row b */
+        if (j == 1) {
+            mat3_mul(proj, W, tmp);
+            for (r = 0; r < 9; ++r) W[r] = tmp[r];
+            mat3_mul(proj, S, tmp);
+        } else {
+            for (r = 0; r < 9; ++r) tmp[r] = S[r];
+        }
+        for (r = 0; r < 9; ++r) {
+            f->pivot[9 * (j - 1) + r] += W[r] / ma;
+            f->U[9 * (j - 1) + r] = -W[r] / ma;       /* row a, column b */
+            f->S_up[9 * (j - 1) + r] = tmp[r] / ma;   /* row a's S, for r_q */
+            f->S_lo[9 * j + r] = S[r] / mb;           /* row b's S */
+        }
+        /* row b, column a: the same W as row b's own (W symmetric in a, b) */
+        for (r = 0; r < 9; ++r) {
+            double w = gh * gh * S[r] + gh * k[K_CS] * d[r / 3] * d[r % 3];
+            f->pivot[9 * j + r] += w / mb;
+            f->G[9 * j + r] = -w / mb;  /* L_j for now */
+        }
+    }
+    /* block Thomas: A_j <- A_j - L_j A_{j-1}^-1 U_{j-1}; keep A_j^-1 and L_j A_{j-1}^-1 */
+    invert3(f->pivot, inv);
+    memcpy(f->pivot, inv, sizeof inv);
+    for (j = 1; j < n; ++j) {
+        double g[9], prod[9];
+        mat3_mul(f->G + 9 * j, f->pivot + 9 * (j - 1), g);
+        mat3_mul(g, f->U + 9 * (j - 1), prod);
+        for (r = 0; r < 9; ++r) f->pivot[9 * j + r] -= prod[r];
+        memcpy(f->G + 9 * j, g, sizeof g);
+        invert3(f->pivot + 9 * j, inv);
+        memcpy(f->pivot + 9 * j, inv, sizeof inv);
+    }
+}
+
+/* x = W^-1 r over the full state (x and r may alias); b: 3 n doubles. J's B rows are zero,
+ * so x_B = r_B; its q rows hold qj' = vj - vC - ...: dq/dv = I and dq/dvC = -I, so
+ * x_q = r_q - gh r_vC + gh x_v. (Without the vC column the q rows carry gamma h^2 vC' into
+ * the first-order estimate: vC' is B's frame turning, about 1.7 m/s^2 off LVLH, and that
+ * alone set the step.) */
+static void ros2_solve(const Factored *f, const double *r, double *x, int n, double gh,
+                       double *b) {
+    double v[3], dq[3], rvc[3];
+    int j, i;
+    for (i = 0; i < 3; ++i) rvc[i] = gh * r[3 + i];
+    memmove(x, r, sizeof(double) * BODY);
+    for (j = 0; j < n; ++j) {
+        const double *rv = r + BODY + PART * j;
+        for (i = 0; i < 3; ++i) b[3 * j + i] = rv[i];
+    }
+    /* - gh M^-1 K r_q: spring j adds gh S (rq_b - rq_a) to row a and subtracts it from b
+     * (the vC column adds the same to every particle's r_q: no difference) */
+    for (j = 1; j < n; ++j) {
+        const double *rqa = r + BODY + PART * (j - 1) + 3, *rqb = r + BODY + PART * j + 3;
+        for (i = 0; i < 3; ++i) dq[i] = rqb[i] - rqa[i];
+        mat3_vec(f->S_up + 9 * (j - 1), dq, v);
+        for (i = 0; i < 3; ++i) b[3 * (j - 1) + i] += gh * v[i];
+        mat3_vec(f->S_lo + 9 * j, dq, v);
+        for (i = 0; i < 3; ++i) b[3 * j + i] -= gh * v[i];
+    }
+    for (j = 1; j < n; ++j) {
+        mat3_vec(f->G + 9 * j, b + 3 * (j - 1), v);
+        for (i = 0; i < 3; ++i) b[3 * j + i] -= v[i];
+    }
+    for (j = n - 1; j >= 0; --j) {
+        double rhs[3];
+        for (i = 0; i < 3; ++i) rhs[i] = b[3 * j + i];
+        if (j < n - 1) {
+            mat3_vec(f->U + 9 * j, b + 3 * (j + 1), v);  /* row j + 1 of b holds x_v now */
+            for (i = 0; i < 3; ++i) rhs[i] -= v[i];
+        }
+        mat3_vec(f->pivot + 9 * j, rhs, b + 3 * j);
+    }
+    for (j = 0; j < n; ++j)
+        for (i = 0; i < 3; ++i) {
+            double kv = b[3 * j + i], rq = r[BODY + PART * j + 3 + i];
+            x[BODY + PART * j + i] = kv;
+            x[BODY + PART * j + 3 + i] = rq - rvc[i] + gh * kv;
+        }
+}
+
+/* ROS2 over [t0, t1] with the error control of tether_adaptive: the same arguments (but
+ * no method), the same statuses (0 done, 1 not finite, 2 step too small, 3 too many steps),
+ * the same norm, the step carried in *h (<= 0: chosen afresh, as after an event), the last
+ * step ending exactly on t1. The controller is the plain one of an order-1 estimate:
+ * h+ = h / clamp(sqrt(err) / 0.9, 0.2, 5); it keeps no memory between calls, so the state
+ * and *h are all a rollback needs. work: 5 dim + 48 n doubles (+ the dense solver's). */
+int tether_ros2(double t0, double t1, double *h, const double *tol, double *y, int n,
+                const double *m, const double *k, const double *piece, int dense,
+                double *work, double *counts) {
+    const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
+    const double gamma = 1.0 + 1.0 / sqrt(2.0), safe = 0.9, shrink = 0.2, grow = 5.0;
+    int dim = BODY + PART * n, i, status = 0, rejected_last = 0;
+    double *k1 = work, *k2 = k1 + dim, *yt = k2 + dim, *z = yt + dim, *e = z + dim;
+    double *ws = e + dim, *b = ws + 45 * n, *solver = b + 3 * n;
+    double t = t0, step = *h, taken = 0.0;
+    Factored f;
+
+    if (!(step > 0.0)) {  /* Hairer's first guess for order 2, without the trial: h |f| ~ 0.01 |y| */
+        double d0 = rms(y, y, y, dim, rtol, atol), d1;
+        derive(dense, t, y, n, m, k, piece, k1, solver);
+        counts[2] += 1;
+        d1 = rms(k1, y, y, dim, rtol, atol);
+        step = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+        step = fmin(step, fmin(hmax, t1 - t0));
+    }
+    while (t < t1) {
+        double wanted = fmin(step, hmax), used = wanted, gh, err, fac;
+        int last = 0;
+        if (taken >= max_steps) { status = 3; break; }
+        if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
+        if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
+        gh = gamma * used;
+        ros2_factor(y, n, m, k, gh, ws, &f);
+        derive(dense, t, y, n, m, k, piece, k1, solver);
+        ros2_solve(&f, k1, k1, n, gh, b);
+        for (i = 0; i < dim; ++i) yt[i] = y[i] + used * k1[i];
+        derive(dense, t + used, yt, n, m, k, piece, k2, solver);
+        for (i = 0; i < dim; ++i) k2[i] -= 2.0 * k1[i];
+        ros2_solve(&f, k2, k2, n, gh, b);
+        counts[2] += 2;
+        for (i = 0; i < dim; ++i) {
+            z[i] = y[i] + used * (1.5 * k1[i] + 0.5 * k2[i]);
+            e[i] = 0.5 * used * (k1[i] + k2[i]);
+        }
+        err = rms(e, y, z, dim, rtol, atol);
+        taken += 1;
+        if (!isfinite(err)) {  /* a stage left the model's range: much smaller */
+            counts[1] += 1;
+            step = shrink * used;
+            rejected_last = 1;
+            continue;
+        }
+        fac = fmax(1.0 / grow, fmin(1.0 / shrink, sqrt(err) / safe));
+        if (err <= 1.0) {
+            double proposal = used / fac;
+            if (rejected_last) proposal = fmin(proposal, used);
+            rejected_last = 0;
+            renormalise(z, NULL);
+            memcpy(y, z, sizeof(double) * dim);
+            counts[0] += 1;
+            t = last ? t1 : t + used;
+            /* a step cut short by t1 says nothing against the step wanted */
+            step = (last && proposal >= used) ? fmax(proposal, wanted) : proposal;
+            for (i = 0; i < dim; ++i)
+                if (!isfinite(y[i])) { status = 1; break; }
+            if (status) break;
+        } else {
+            counts[1] += 1;
+            step = used / fac;
+            rejected_last = 1;
+        }
+    }
+    *h = step;
+    counts[3] = t;
+    return status;
+}

@@ -1,0 +1,120 @@
+"""The ROS2 prototype of benchmarks/tether_implicit.py (issue 18; docs/tether-model.md, "ROS2
+with the artefact modes damped"): not in the kernel, since at the accuracy the damped chain
+is reproducible to it costs more than RK4 at omega_max h = 2 up to n = 100. These tests keep
+the prototype honest: it converges to RK4 under the same damping at its order, its step
+does not depend on n, events stay hard stops at the length law's instants, a rollback
+repeats it, and the damping is what keeps its error test off the ringing."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.tether import Mode, deployment
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARK = ROOT / "benchmarks" / "tether_implicit.py"
+DAMPING = 4.51  # N s/m, zeta_top = 0.1 at every n
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("tether_implicit", BENCHMARK)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def stationkeeping_tension(bench, config: str, n: int, t_end: float = 10.0) -> np.ndarray:
+    """Exit tension every 0.05 s, the damped chain laid out at natural length (it rings)."""
+    model = bench.make(config, n, DAMPING, mode=Mode.STATIONKEEPING)
+    out = []
+    for t in np.arange(0.05, t_end + 1e-9, 0.05):
+        model.advance(float(t))
+        out.append(model.outputs().tension)
+    return np.array(out)
+
+
+def test_ros2_converges_to_rk4_under_the_same_damping(bench):
+    """n = 10, 10 s: the run's mean tension against RK4 at omega_max h = 0.05 falls about
+    100x for each 100x tighter tolerance (order 2, step ~ tol^(1/2); measured 3.3e-3, 5.0e-5,
+    5.1e-7 at 1e-6, 1e-8, 1e-10)."""
+    reference = stationkeeping_tension(bench, "rk4:0.05", 10).mean()
+    diffs = [abs(stationkeeping_tension(bench, f"ros2:{tol}", 10).mean() / reference - 1)
+             for tol in ("1e-6", "1e-8", "1e-10")]
+    assert diffs[0] > 20 * diffs[1] > 400 * diffs[2]
+    assert diffs[2] < 5e-6
+
+
+def test_ros2_step_does_not_depend_on_n(bench):
+    """Fully deployed and damped, ROS2's steps over 10-20 s are the same at n = 10 and
+    n = 100 (measured 241 and 247 at 1e-6), where RK4's fixed step falls as 1/n: the cost
+    of a simulated second grows as n, not n^2."""
+    steps = {}
+    for config in ("ros2:1e-6", "rk4:2"):
+        for n in (10, 100):
+            model = bench.make(config, n, DAMPING, mode=Mode.STATIONKEEPING)
+            model.advance(10.0)
+            before = model.step_counts[0]
+            model.advance(20.0)
+            steps[config, n] = model.step_counts[0] - before
+    assert 0.85 < steps["ros2:1e-6", 100] / steps["ros2:1e-6", 10] < 1.15
+    assert steps["rk4:2", 100] > 3 * steps["rk4:2", 10]
+
+
+@pytest.mark.parametrize("tol", ["1e-6", "1e-7"])
+def test_every_insertion_is_at_the_length_laws_instant(bench, tol):
+    """The note's deployment (n = 4) to 12 000 s: the three insertions happen at the
+    instants the length law gives (the same floats), l there within 1e-9 s of its target,
+    and the step after each is chosen afresh."""
+    model = bench.make(f"ros2:{tol}", 4, DAMPING)
+    p, times, insert = model.params, [], model._insert_particle
+
+    def capture_then_insert(piece):
+        times.append(model.time)
+        insert(piece)
+        assert model._step[0] == 0.0
+
+    model._insert_particle = capture_then_insert
+    for t in np.arange(100.0, 12_000.0 + 1e-9, 100.0):
+        model.advance(float(t))
+    assert model.n == p.n_segments and model.step_counts[0] > 0
+    pieces = deployment.rate_law(0.0, p.initial_length, p.alpha, p.orbit_rate, p.l1, p.l2,
+                                 p.tether_length)
+    for t, n in zip(times, range(1, p.n_segments), strict=True):
+        target = n * p.segment_length + p.insertion_offset
+        assert t == min(piece.time_of(target) for piece in pieces)
+        piece = deployment.piece_at(model.pieces, t)
+        assert abs(piece.length(t) - target) / piece.rate(t) < 1e-9  # s
+
+
+def test_a_rollback_repeats_ros2_bit_for_bit(bench):
+    model = bench.make("ros2:1e-8", 10, DAMPING, mode=Mode.STATIONKEEPING)
+    model.advance(5.0)
+    saved, at_save = model.snapshot(), model.step_counts[0]
+    assert saved["step"][0] > 0.0  # the carried step is in the state
+    model.advance(7.5)
+    after, at_end = model.y.copy(), model.step_counts[0]
+    model.restore(saved)
+    model.advance(7.5)
+    assert np.array_equal(model.y, after)
+    assert model.step_counts[0] - at_end == at_end - at_save  # the same steps again
+
+
+def test_the_damping_keeps_the_error_test_off_the_ringing(bench):
+    """n = 30, the 5 s after insertion 10 at 1e-8: undamped, ROS2's error test resolves the
+    artefact modes' ringing (measured 55 467 steps); with c_s = 4.51 it damps away
+    (5 104): the modelling decision the prototype rests on."""
+    steps = {}
+    for c_s in (DAMPING, 0.0):
+        model = bench.make("ros2:1e-8", 30, c_s)
+        model.restore(bench.insertion_start(30, c_s))
+        model._step[:] = 0.0
+        t0 = model.time
+        for i in range(1, 101):
+            model.advance(t0 + 0.05 * i)
+        steps[c_s] = model.step_counts[0]
+    assert steps[0.0] > 5 * steps[DAMPING]
