@@ -66,6 +66,7 @@ SOURCE = Path(__file__).with_name("tether_ros2.c")  # kernel.c and tether_ros2
 BUILD = Path(__file__).parent / "results" / "build"
 _double_p = ctypes.POINTER(ctypes.c_double)
 _library: list[ctypes.CDLL] = []
+ROSENBROCK = ("ros2", "ros34pw2")  # the prototype's methods (tether_ros2.c)
 
 
 def ros2_library() -> ctypes.CDLL:
@@ -79,8 +80,9 @@ def ros2_library() -> ctypes.CDLL:
             native.compile_library(SOURCE, output, (), kernel.LIBRARIES)
         lib = ctypes.CDLL(str(output))
         kernel._declare(lib)
-        lib.tether_ros2.restype = ctypes.c_int
-        lib.tether_ros2.argtypes = lib.tether_adaptive.argtypes[1:]
+        for name in ("tether_ros2", "tether_ros34pw2"):
+            getattr(lib, name).restype = ctypes.c_int
+            getattr(lib, name).argtypes = lib.tether_adaptive.argtypes[1:]
         _library.append(lib)
     return _library[0]
 
@@ -91,20 +93,22 @@ class Ros2Model(TetherModel):
     statuses. Made with integrator "dop853", whose work array (16 dim) holds ROS2's
     (5 dim + 48 n)."""
 
-    def __init__(self, params: TetherParameters):
+    def __init__(self, params: TetherParameters, method: str = "ros2"):
         params.integrator = "dop853"
         super().__init__(params)
         self._lib = ros2_library()
+        self.method = method
+        self._stepper = getattr(self._lib, f"tether_{method}")
 
     def _integrate_adaptive(self, t0: float, t1: float, piece) -> None:
         self._load_kernel_arrays(piece)
         y, masses, constants, piece_p, work, _ = self._pointers()
         step, tolerances, counts = self._adaptive_pointers
-        status = self._lib.tether_ros2(t0, t1, step, tolerances, y, self.n, masses,
-                                       constants, piece_p, int(self.dense), work, counts)
+        status = self._stepper(t0, t1, step, tolerances, y, self.n, masses, constants,
+                               piece_p, int(self.dense), work, counts)
         if status:
-            raise SimulationError(f"ros2 stopped at t = {self.step_counts[3]} s (status "
-                                  f"{status})")
+            raise SimulationError(f"{self.method} stopped at t = {self.step_counts[3]} s "
+                                  f"(status {status})")
 
 
 def parameters(spec: str, n: int, damping: float, **extra) -> TetherParameters:
@@ -113,14 +117,15 @@ def parameters(spec: str, n: int, damping: float, **extra) -> TetherParameters:
         return TetherParameters(n_segments=n, segment_damping=damping,
                                 rk4_omega_h=float(value), **extra)
     return TetherParameters(n_segments=n, segment_damping=damping,
-                            integrator="dop853" if method == "ros2" else method,
+                            integrator="dop853" if method in ROSENBROCK else method,
                             rtol=float(value), atol=float(value), **extra)
 
 
 def make(spec: str, n: int, damping: float, **extra) -> TetherModel:
     """The model of configuration `spec` ("rk4:2", "dopri5:1e-8", "ros2:1e-6")."""
     params = parameters(spec, n, damping, **extra)
-    return Ros2Model(params) if spec.startswith("ros2:") else TetherModel(params)
+    method = spec.split(":")[0]
+    return Ros2Model(params, method) if method in ROSENBROCK else TetherModel(params)
 
 
 def counts(model: TetherModel) -> dict:

@@ -244,3 +244,108 @@ int tether_ros2(double t0, double t1, double *h, const double *tol, double *y, i
     counts[3] = t;
     return status;
 }
+
+/* ---- ROS34PW2: a third-order W-method with the same J and solve ------------------------
+ * Rang & Angermann (2005), 4 stages, order 3 for any J, embedded order 2, stiffly
+ * accurate, in the transformed variables of Hairer & Wanner (II, IV.7.4'), u_i:
+ *   (I - gamma h J) u_i = gamma h f(t + alpha_i h, y + sum_j a_ij u_j) + gamma sum_j c_ij u_j,
+ *   y+ = y + sum m_i u_i, error sum (m_i - mhat_i) u_i;
+ * a = alpha Gamma^-1, c = diag(1/gamma) - Gamma^-1, m = b Gamma^-1 from the paper's
+ * alpha, Gamma, b, bhat (computed in double, the roundoff zeros dropped). The controller:
+ * h+ = h / clamp(err^(1/3) / 0.9, 0.2, 5); the rest as tether_ros2. work: 8 dim + 48 n. */
+static const double W3_GAMMA = 0.43586652150845900;
+static const double W3_ALPHA[4] = {0.0, 0.87173304301691801, 0.73157995778885243, 1.0};
+static const double W3_A[4][3] = {{0.0, 0.0, 0.0},
+                                  {2.0000000000000004, 0.0, 0.0},
+                                  {1.4192173174557652, -0.25923221167296978, 0.0},
+                                  {4.1847604823191613, -0.28519201735549599, 2.2942803602790423}};
+static const double W3_C[4][3] = {{0.0, 0.0, 0.0},
+                                  {-4.5885607205580836, 0.0, 0.0},
+                                  {-4.1847604823191613, 0.28519201735549599, 0.0},
+                                  {-6.3681792001283597, -6.7956209444668367, 2.8700986043310555}};
+static const double W3_M[4] = {4.1847604823191631, -0.28519201735549571, 2.2942803602790427,
+                               1.0};
+static const double W3_MHAT[4] = {3.9070105346711932, 1.1180478778205032, 0.52165023261149102,
+                                  0.5};
+
+int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *y, int n,
+                    const double *m, const double *k, const double *piece, int dense,
+                    double *work, double *counts) {
+    const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
+    const double safe = 0.9, shrink = 0.2, grow = 5.0;
+    int dim = BODY + PART * n, i, j, s, status = 0, rejected_last = 0;
+    double *u[4], *yt = work + 4 * dim, *z = yt + dim, *e = z + dim, *fs = e + dim;
+    double *ws = fs + dim, *b = ws + 45 * n, *solver = b + 3 * n;
+    double t = t0, step = *h, taken = 0.0;
+    Factored f;
+
+    for (s = 0; s < 4; ++s) u[s] = work + s * dim;
+    if (!(step > 0.0)) {  /* as tether_ros2 */
+        double d0 = rms(y, y, y, dim, rtol, atol), d1;
+        derive(dense, t, y, n, m, k, piece, fs, solver);
+        counts[2] += 1;
+        d1 = rms(fs, y, y, dim, rtol, atol);
+        step = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+        step = fmin(step, fmin(hmax, t1 - t0));
+    }
+    while (t < t1) {
+        double wanted = fmin(step, hmax), used = wanted, gh, err, fac;
+        int last = 0;
+        if (taken >= max_steps) { status = 3; break; }
+        if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
+        if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
+        gh = W3_GAMMA * used;
+        ros2_factor(y, n, m, k, gh, ws, &f);
+        for (s = 0; s < 4; ++s) {
+            memcpy(yt, y, sizeof(double) * dim);
+            for (j = 0; j < s; ++j)
+                if (W3_A[s][j] != 0.0)
+                    for (i = 0; i < dim; ++i) yt[i] += W3_A[s][j] * u[j][i];
+            derive(dense, t + W3_ALPHA[s] * used, yt, n, m, k, piece, fs, solver);
+            for (i = 0; i < dim; ++i) fs[i] *= gh;
+            for (j = 0; j < s; ++j)
+                if (W3_C[s][j] != 0.0)
+                    for (i = 0; i < dim; ++i) fs[i] += W3_GAMMA * W3_C[s][j] * u[j][i];
+            ros2_solve(&f, fs, u[s], n, gh, b);
+        }
+        counts[2] += 4;
+        for (i = 0; i < dim; ++i) {
+            double zi = y[i], ei = 0.0;
+            for (s = 0; s < 4; ++s) {
+                zi += W3_M[s] * u[s][i];
+                ei += (W3_M[s] - W3_MHAT[s]) * u[s][i];
+            }
+            z[i] = zi;
+            e[i] = ei;
+        }
+        err = rms(e, y, z, dim, rtol, atol);
+        taken += 1;
+        if (!isfinite(err)) {
+            counts[1] += 1;
+            step = shrink * used;
+            rejected_last = 1;
+            continue;
+        }
+        fac = fmax(1.0 / grow, fmin(1.0 / shrink, cbrt(err) / safe));
+        if (err <= 1.0) {
+            double proposal = used / fac;
+            if (rejected_last) proposal = fmin(proposal, used);
+            rejected_last = 0;
+            renormalise(z, NULL);
+            memcpy(y, z, sizeof(double) * dim);
+            counts[0] += 1;
+            t = last ? t1 : t + used;
+            step = (last && proposal >= used) ? fmax(proposal, wanted) : proposal;
+            for (i = 0; i < dim; ++i)
+                if (!isfinite(y[i])) { status = 1; break; }
+            if (status) break;
+        } else {
+            counts[1] += 1;
+            step = used / fac;
+            rejected_last = 1;
+        }
+    }
+    *h = step;
+    counts[3] = t;
+    return status;
+}

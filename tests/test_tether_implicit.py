@@ -1,9 +1,9 @@
-"""The ROS2 prototype of benchmarks/tether_implicit.py (issue 18; docs/tether-model.md, "ROS2
-with the artefact modes damped"): not in the kernel, since at the accuracy the damped chain
-is reproducible to it costs more than RK4 at omega_max h = 2 up to n = 100. These tests keep
-the prototype honest: it converges to RK4 under the same damping at its order, its step
-does not depend on n, events stay hard stops at the length law's instants, a rollback
-repeats it, and the damping is what keeps its error test off the ringing."""
+"""The linearly implicit prototypes of benchmarks/tether_implicit.py (ROS2 and ROS34PW2 in
+benchmarks/tether_ros2.c; issue 18; docs/tether-model.md, "ROS2 with the artefact modes
+damped"), not in the kernel. These tests keep them honest: they converge to RK4 under the
+same damping, ROS2's step does not depend on n, events stay hard stops at the length law's
+instants, a rollback repeats a step, and the damping is what keeps ROS2's error test off
+the ringing."""
 
 from __future__ import annotations
 
@@ -49,6 +49,24 @@ def test_ros2_converges_to_rk4_under_the_same_damping(bench):
     assert diffs[2] < 5e-6
 
 
+def test_ros34pw2_is_third_order_and_needs_far_fewer_steps(bench):
+    """The same case: ROS34PW2 (a third-order W-method on the same J and solve) at 1e-10 is
+    within 1e-6 of RK4 (measured 8.2e-8) in a tenth of ROS2's steps (1 053 against
+    25 502)."""
+    reference = stationkeeping_tension(bench, "rk4:0.05", 10).mean()
+    steps = {}
+    for method in ("ros2", "ros34pw2"):
+        model = bench.make(f"{method}:1e-10", 10, DAMPING, mode=Mode.STATIONKEEPING)
+        tension = []
+        for t in np.arange(0.05, 10.0 + 1e-9, 0.05):
+            model.advance(float(t))
+            tension.append(model.outputs().tension)
+        steps[method] = model.step_counts[0]
+        if method == "ros34pw2":
+            assert abs(np.mean(tension) / reference - 1) < 1e-6
+    assert steps["ros34pw2"] < 0.1 * steps["ros2"]
+
+
 def test_ros2_step_does_not_depend_on_n(bench):
     """Fully deployed and damped, ROS2's steps over 10-20 s are the same at n = 10 and
     n = 100 (measured 241 and 247 at 1e-6), where RK4's fixed step falls as 1/n: the cost
@@ -65,12 +83,13 @@ def test_ros2_step_does_not_depend_on_n(bench):
     assert steps["rk4:2", 100] > 3 * steps["rk4:2", 10]
 
 
-@pytest.mark.parametrize("tol", ["1e-6", "1e-7"])
-def test_every_insertion_is_at_the_length_laws_instant(bench, tol):
+@pytest.mark.parametrize("config", ["ros2:1e-6", "ros2:1e-7", "ros34pw2:1e-6",
+                                    "ros34pw2:1e-9"])
+def test_every_insertion_is_at_the_length_laws_instant(bench, config):
     """The note's deployment (n = 4) to 12 000 s: the three insertions happen at the
     instants the length law gives (the same floats), l there within 1e-9 s of its target,
     and the step after each is chosen afresh."""
-    model = bench.make(f"ros2:{tol}", 4, DAMPING)
+    model = bench.make(config, 4, DAMPING)
     p, times, insert = model.params, [], model._insert_particle
 
     def capture_then_insert(piece):
@@ -91,8 +110,9 @@ def test_every_insertion_is_at_the_length_laws_instant(bench, tol):
         assert abs(piece.length(t) - target) / piece.rate(t) < 1e-9  # s
 
 
-def test_a_rollback_repeats_ros2_bit_for_bit(bench):
-    model = bench.make("ros2:1e-8", 10, DAMPING, mode=Mode.STATIONKEEPING)
+@pytest.mark.parametrize("method", ["ros2", "ros34pw2"])
+def test_a_rollback_repeats_the_step_bit_for_bit(bench, method):
+    model = bench.make(f"{method}:1e-8", 10, DAMPING, mode=Mode.STATIONKEEPING)
     model.advance(5.0)
     saved, at_save = model.snapshot(), model.step_counts[0]
     assert saved["step"][0] > 0.0  # the carried step is in the state
