@@ -1,9 +1,9 @@
 """ROS2 on the damped chain (issue 18): the artefact modes damped and handled implicitly.
 
-ROS2 (linearly implicit, the springs' stiffness and damping implicit, an O(n)
-block-tridiagonal solve; a prototype in benchmarks/tether_ros2.c, compiled with the kernel's
-kernel.c, not in the kernel: docs/tether-model.md, "ROS2 with the artefact modes damped")
-with `segment_damping` c_s = zeta_top sqrt(ks ms)
+ROS2 and ROS34PW2 (linearly implicit W-methods, the springs' stiffness and damping
+implicit, an O(n) block-tridiagonal solve; prototypes in benchmarks/tether_ros2.c, compiled
+with the kernel's kernel.c, not in the kernel: docs/tether-model.md, "ROS2 and ROS34PW2
+with the artefact modes damped") with `segment_damping` c_s = zeta_top sqrt(ks ms)
 (4.51 N s/m is zeta_top = 0.1 at every n), side by side with the damped explicit methods
 (RK4 at an omega_max h rule, DOPRI5, DOP853) in one run. Three parts:
 
@@ -23,7 +23,7 @@ c. `deployment`: the note's 6 h deployment with n_segments = n, damped, outputs 
    oscillation: what a method's numerical damping would take out).
 
 A configuration is `method:value`: `rk4:2` (rk4_omega_h = 2, max_substep 0.02 s as in the
-FMU), `dopri5:1e-8`, `dop853:1e-8`, `ros2:1e-6` (rtol = atol = value).
+FMU), `dopri5:1e-8`, `dop853:1e-8`, `ros2:1e-6`, `ros34pw2:1e-10` (rtol = atol = value).
 
     python benchmarks/tether_implicit.py insertion --n 30 100
     python benchmarks/tether_implicit.py per-second --n 10 30 100
