@@ -75,6 +75,9 @@ def scenario_with(path: Path, **control):
         scenario.sampled = list(control.get("sampled", LOOPS))
         scenario.error_scale = control.get("error_scale", "value")
         scenario.error_outputs = control.get("error_outputs", "connected")
+        scenario.trailing_interpolation = control.get("trailing_interpolation", "linear")
+        if "hmax" in control:
+            scenario.hmax = control["hmax"]
     return scenario
 
 

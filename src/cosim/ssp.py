@@ -16,7 +16,8 @@ What this reads, and what libcosim reads from the same file:
 - this master's own settings in an annotation of type `org.cosim.run` (libcosim ignores
   it): algorithm, extrapolation, output interval and the variables to record; step
   control (docs/master.md): stepControl (none, richardson, indicator), atol, rtol,
-  errorScale (value, range), errorOutputs (connected, all), hmin, hmax, errorColumns
+  errorScale (value, range), errorOutputs (connected, all),
+  trailingInterpolation (linear, quadratic), hmin, hmax, errorColumns
   (true/false), and sampled, the components (separated by spaces or commas) that keep
   their step (hint or base step) as a fixed sample period under step control; FMI 3.0's
   events (docs/fmi3.md): earlyReturn (auto, always, never), eventMode (on, off).
@@ -128,6 +129,7 @@ class Scenario:
     rtol: float | None = None
     error_scale: str = "value"
     error_outputs: str = "connected"
+    trailing_interpolation: str = "linear"
     hmin: float | None = None
     hmax: float | None = None
     error_columns: bool = False
@@ -347,6 +349,8 @@ def read_ssd(path: str | Path) -> Scenario:
         scenario.step_control = run.get("stepControl", scenario.step_control)
         scenario.error_scale = run.get("errorScale", scenario.error_scale)
         scenario.error_outputs = run.get("errorOutputs", scenario.error_outputs)
+        scenario.trailing_interpolation = run.get("trailingInterpolation",
+                                                  scenario.trailing_interpolation)
         scenario.early_return = run.get("earlyReturn", scenario.early_return)
         scenario.event_mode = run.get("eventMode", scenario.event_mode)
         for attribute in ("atol", "rtol", "hmin", "hmax"):

@@ -19,7 +19,8 @@
  *   SAMPLE b       read batch b, its values are new at tj (slope from the last ones)
  *   FRESH_COPY     fresh = current (Gauss-Seidel: outputs after the step of those stepped)
  *   TURN i         instance i steps next: t_mid = tj + h_i / 2 for its inputs
- *   WRITE b        write batch b by its rules (hold, extrapolate, fresh, fresh midpoint)
+ *   WRITE b        write batch b by its rules (hold, extrapolate, fresh, fresh midpoint,
+ *                  interpolate: extrapolate plus the bend, as PREDICT_BENT)
  *   STEP i         doStep(tj, h_i, no_set_prior)
  *   READ_FRESH b   read batch b into fresh
  *   PROPAGATE      values = current (the macro point t + H)
@@ -34,6 +35,10 @@
  *   PREDICT        values = each connection's rule (hold, line) at tj
  *   COMMIT b       the connections of batch b have values new at tj
  *   END_SOME b     the connections of batch b have values new at t_end
+ *   PREDICT_BENT   PREDICT plus each connection's bend (a trailing part's quadratic
+ *                  interpolation: bend (tj - when) (tj - pivot), the parabola through the
+ *                  source's last three points in Newton's form; bend 0 off the adaptive
+ *                  part's lines)
  * A batch not changed since it was last written is not written again.
  *
  * cosim_read_row reads a run's recorded outputs: batches whose `connections` are the
@@ -64,9 +69,9 @@ typedef int (*update3_fn)(void *, bool *, bool *, bool *, bool *, bool *, double
 enum { DO_STEP_CALL, ENTER_EVENT_CALL, UPDATE_CALL, ENTER_STEP_CALL, UNSETTLED };
 
 enum { REAL = 0, INTEGER = 1, BOOLEAN = 2 };  /* both C int in FMI 2.0 */
-enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT };
+enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT, INTERPOLATE };  /* INTERPOLATE: bent */
 enum { MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE,
-       PROP_READ, END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN };
+       PROP_READ, END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN, PREDICT_BENT };
 
 typedef struct {
     void *component;
@@ -112,6 +117,10 @@ typedef struct {
        source's range, the largest since the recorder last looked */
     const double *rule_order;
     double *largest, *squares, *count, *low, *high, *recent;
+    /* a trailing part's quadratic interpolation (step_control.Controlled._bend): per
+       connection the second divided difference through its last three points, and the
+       time of the middle one */
+    const double *bend, *pivot;
 } Executor;
 
 /* connection i has the new source value v at t > when[i]: the indicator, then the history
@@ -216,6 +225,10 @@ static int write_by_rules(const Executor *x, Batch *b, double t_mid) {
         double v;
         switch (b->rules[k]) {
             case EXTRAPOLATE: v = x->current[i] + x->slope[i] * (t_mid - x->when[i]); break;
+            case INTERPOLATE:
+                v = x->current[i] + x->slope[i] * (t_mid - x->when[i])
+                    + x->bend[i] * (t_mid - x->when[i]) * (t_mid - x->pivot[i]);
+                break;
             case FRESH: v = x->fresh[i]; break;
             case FRESH_MIDPOINT:
                 v = x->current[i] + (x->fresh[i] - x->current[i]) * b->fractions[k];
@@ -277,6 +290,12 @@ static int run(Executor *x, const int *program, int length, double t, double mic
                 for (k = 0; k < x->connection_count; k++)
                     x->values[k] = x->current[k]
                         + x->rule_order[k] * x->slope[k] * (tj - x->when[k]);
+                break;
+            case PREDICT_BENT:
+                for (k = 0; k < x->connection_count; k++)
+                    x->values[k] = x->current[k]
+                        + x->rule_order[k] * x->slope[k] * (tj - x->when[k])
+                        + x->bend[k] * (tj - x->when[k]) * (tj - x->pivot[k]);
                 break;
             case COMMIT: commit(x, &x->batches[arg], tj); break;
             case END_SOME: commit(x, &x->batches[arg], t_end); break;

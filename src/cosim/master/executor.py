@@ -40,10 +40,10 @@ SOURCE = Path(__file__).with_name("executor.c")
 LIBRARY = Path(__file__).with_name("_executor.so")
 KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as executor.c
 (MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE, PROP_READ,
- END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN) = range(16)
+ END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN, PREDICT_BENT) = range(17)
 # how a micro step computes one input from its connection's source (executor.c's
 # write_by_rules; master.py's Python loop uses the same codes)
-HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT = range(4)
+HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT, INTERPOLATE = range(5)
 
 
 class _Instance(ctypes.Structure):
@@ -80,7 +80,9 @@ class _Executor(ctypes.Structure):
                 ("rule_order", POINTER(c_double)), ("largest", POINTER(c_double)),
                 ("squares", POINTER(c_double)), ("count", POINTER(c_double)),
                 ("low", POINTER(c_double)), ("high", POINTER(c_double)),
-                ("recent", POINTER(c_double))]
+                ("recent", POINTER(c_double)),
+                # a trailing part's quadratic interpolation (step_control.Controlled)
+                ("bend", POINTER(c_double)), ("pivot", POINTER(c_double))]
 
 
 _library: ctypes.CDLL | None = None
@@ -127,8 +129,8 @@ class NativeExecutor:
         names = list(master.system.instances)
         self._number = {n: k for k, n in enumerate(names)}
         n = len(master.connections)
-        self.current, self.when, self.slope, self.fresh, self.values = (
-            np.zeros(max(1, n)) for _ in range(5))
+        self.current, self.when, self.slope, self.fresh, self.values, self.bend, \
+            self.pivot = (np.zeros(max(1, n)) for _ in range(7))
         self.instances = (_Instance * len(names))()
         self._substeps = [master.settings.substeps.get(name, 1) for name in names]
         self._calls = [master.system.instances[name].calls for name in names]
@@ -175,6 +177,7 @@ class NativeExecutor:
             macro_step=master.settings.macro_step, current=_pointer(self.current),
             when=_pointer(self.when), slope=_pointer(self.slope), fresh=_pointer(self.fresh),
             values=_pointer(self.values), instances=self.instances,
+            bend=_pointer(self.bend), pivot=_pointer(self.pivot),
             program=flat, program_length=len(program), no_set_prior=int(master.no_set_prior))
         self._real_buffer = np.zeros(0)
         self._install()
@@ -419,21 +422,23 @@ class NativeParts:
         self._entries, self._times = np.zeros(n, np.int32), np.zeros(2 * n)
         self._pointers = (_pointer(self._entries, c_int), _pointer(self._times))
 
-    def _sample_program(self, due: tuple[str, ...]) -> int:
+    def _sample_program(self, due: tuple[str, ...], bent: bool = False) -> int:
         """Controlled._fixed_due at t: every connection's rule at t, propagated through
         the due instances, their sources' values new at t; then each due instance steps
-        its period, its inputs by the rules at its step's midpoint (no fresh values)."""
+        its period, its inputs by the rules at its step's midpoint (no fresh values).
+        bent: each line plus its bend (a trailing part's quadratic interpolation)."""
         x = self.x
         m = x._master
-        if due not in self._samples:
+        if (due, bent) not in self._samples:
             sources = [i for i, c in enumerate(m.connections) if c.source in due]
-            turns = [(name, [_Rules(w, [EXTRAPOLATE if m._rule_order[i] else HOLD
+            line = INTERPOLATE if bent else EXTRAPOLATE
+            turns = [(name, [_Rules(w, [line if m._rule_order[i] else HOLD
                                         for i in w.idx]) for w in m.ports[name].writers])
                      for name in due]
-            program = [(PREDICT, 0), *x._propagation(set(due)),
+            program = [(PREDICT_BENT if bent else PREDICT, 0), *x._propagation(set(due)),
                        (COMMIT, x._connections(sources)), *x._turns(turns, False)]
-            self._samples[due] = x.add_program(program)
-        return self._samples[due]
+            self._samples[due, bent] = x.add_program(program)
+        return self._samples[due, bent]
 
     def step(self, t: float, t_end: float, commit: bool) -> np.ndarray:
         """The adaptive part's step from t to t_end; the coupled values at t_end (the
@@ -441,25 +446,27 @@ class NativeParts:
         self._run([self._step[commit]], [t, t_end])
         return self.x.values[:self.x.state.connection_count].copy()
 
-    def samples(self, items: list[tuple[float, tuple[str, ...]]]) -> None:
+    def samples(self, items: list[tuple[float, tuple[str, ...]]], bent: bool = False) -> None:
         """The fixed-period instances' samples (instant, the instances due), in order."""
-        self._run([self._sample_program(due) for _, due in items],
+        self._run([self._sample_program(due, bent) for _, due in items],
                   [v for s, _ in items for v in (s, s)])
 
-    def propagate_at(self, due: tuple[str, ...], t: float) -> None:
-        """Controlled._trailing_now: the rules at t, propagated through `due` (their
-        direct-feedthrough inputs written, their outputs read); no history, no step."""
+    def propagate_at(self, due: tuple[str, ...], t: float, bent: bool = False) -> None:
+        """Controlled._trailing_now: the rules at t (bent: plus the bends), propagated
+        through `due` (their direct-feedthrough inputs written, their outputs read); no
+        history, no step."""
         x = self.x
-        if due not in self._now:
-            self._now[due] = x.add_program([(PREDICT, 0), *x._propagation(set(due))])
-        self._run([self._now[due]], [t, t])
+        if (due, bent) not in self._now:
+            self._now[due, bent] = x.add_program([(PREDICT_BENT if bent else PREDICT, 0),
+                                                  *x._propagation(set(due))])
+        self._run([self._now[due, bent]], [t, t])
 
     def trailing(self, due: tuple[str, ...], start: float, period: float, t_end: float,
-                 last: bool, k: int) -> int:
+                 last: bool, k: int, bent: bool = False) -> int:
         """A trailing part of one period (instances `due`): from its sample k on, every
         sample whose step ends by t_end (`last`, at the stop time: every one before it),
         in one call; the next sample's k (Controlled._fixed_behind's loop, in C)."""
-        x, entry = self.x, self._sample_program(due)
+        x, entry = self.x, self._sample_program(due, bent)
         self._k.value = k
         status = x._lib.cosim_trailing(ctypes.byref(x.state), x.code_array, len(x.code),
                                        entry, start, period, t_end, int(last),

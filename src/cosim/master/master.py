@@ -61,6 +61,7 @@ EXTRAPOLATIONS = ("zoh", "linear")
 STEP_CONTROLS = ("none", "richardson", "indicator")
 ERROR_SCALES = ("value", "range")
 ERROR_OUTPUTS = ("connected", "all")
+TRAILING_INTERPOLATIONS = ("linear", "quadratic")
 
 
 @dataclass
@@ -86,6 +87,11 @@ class MasterSettings:
     # which outputs of the adaptive part the error norm covers: "connected" (the coupled
     # Real outputs) or "all" (every Real output: the oscillator's unconnected velocities)
     error_outputs: str = "connected"
+    # how a trailing fixed-period part reads the adaptive part's outputs inside the step
+    # just taken (step_control.py): "linear" (the line through the last two points) or
+    # "quadratic" (the parabola through the last three: the chord's error, h^2 f''/8 at
+    # mid-step, was the mission window's coupling error)
+    trailing_interpolation: str = "linear"
     hmin: float | None = None  # default macro_step / 1000
     hmax: float | None = None  # default the run's length
     # instances that keep a fixed sample period under step control (s), outside the
@@ -109,6 +115,11 @@ class MasterSettings:
         if self.error_outputs not in ERROR_OUTPUTS:
             out.append(f"error outputs '{self.error_outputs}' is not one of "
                        f"{', '.join(ERROR_OUTPUTS)}")
+        if self.trailing_interpolation not in TRAILING_INTERPOLATIONS:
+            out.append(f"trailing interpolation '{self.trailing_interpolation}' is not one "
+                       f"of {', '.join(TRAILING_INTERPOLATIONS)}")
+        elif self.trailing_interpolation == "quadratic" and self.extrapolation != "linear":
+            out.append("trailing interpolation 'quadratic' needs extrapolation 'linear'")
         if self.atol == 0 and self.rtol == 0:
             out.append("atol and rtol are both 0: no error is within tolerance")
         if (self.hmin or 0) > (self.hmax if self.hmax is not None else math.inf):

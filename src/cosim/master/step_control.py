@@ -193,6 +193,12 @@ class Controlled:
         self.trailing = bool(self.fixed) and bool(self.adaptive) and not any(
             c.source in self.fixed and c.target in self.adaptive_set for c in m.connections)
         self.own = [i for i, c in enumerate(m.connections) if c.source in self.adaptive_set]
+        # trailing_interpolation "quadratic": the trailing part reads the adaptive part's
+        # lines as the parabola through their last three points (_bend)
+        self.quadratic = self.trailing and s.trailing_interpolation == "quadratic"
+        self.bent = np.array([i for i in self.own if m._rule_order[i]], int)
+        self.t_before: float | None = None  # the start of the last accepted step
+        self.middle: tuple[float, np.ndarray] | None = None  # step doubling's half way
         self.real = np.array([i for i in self.own if m.system.instances[
             m.connections[i].source].variable(m.connections[i].output).type == "Real"], int)
         self.extra = self._extra_outputs() if s.error_outputs == "all" else []
@@ -222,6 +228,9 @@ class Controlled:
         self.native: NativeParts | None = None if m.executor is None else m.executor.parts(
             self.adaptive, self.own, self.fixed)
         self.keeper = m if m.executor is None else m.executor  # the history's
+        n = len(m.connections)
+        self.bend, self.pivot = ((m.executor.bend, m.executor.pivot) if m.executor
+                                 else (np.zeros(n), np.zeros(n)))
 
     def done(self, t: float) -> bool:
         return t >= self.stop
@@ -288,6 +297,7 @@ class Controlled:
             if t_next != landing:  # shrunk after a rejection: lands on nothing
                 kind = None
         else:
+            before = self._slopes() if self.quadratic and self.t_before is not None else None
             predicted = self._predicted(t_next)
             new = np.asarray(self._step(t, t_next, commit=True))[self.real]
             if self.extra:
@@ -308,6 +318,12 @@ class Controlled:
         self.h = min(max(proposal, self.hmin), self.hmax)
         if sampled:
             self.after_sample = self.h
+        if self.quadratic:  # through the points at t_before, t, t_next; or half way
+            if self.s.step_control == "richardson":
+                self._bend(self.middle[1], t, self.middle[0], t_next)
+            else:
+                self._bend(before, self.t_before, t, t_next)
+            self.t_before = None if kind == "event" else t  # no parabola across a jump
         if self.trailing:
             self._fixed_behind(t_next)
         self.next_events = {n: get() for n, get in self.events.items()}
@@ -370,9 +386,9 @@ class Controlled:
         for T, k in self.ticks.items():
             at, group = self.sample_time(T, k), self.groups[T]
             if self.native is not None:
-                self.native.propagate_at(group, at)
+                self.native.propagate_at(group, at, self.quadratic)
             else:
-                m.propagate(self._rules_at(at), set(group))
+                m.propagate(self._trail_at(at), set(group))
 
     def _fixed_behind(self, t_end: float) -> None:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
@@ -381,7 +397,7 @@ class Controlled:
         if self.native is not None and len(self.ticks) == 1:  # the whole loop in C
             ((T, k),) = self.ticks.items()
             self.ticks[T] = self.native.trailing(self.groups[T], self.start, T, t_end, last,
-                                                 k)
+                                                 k, self.quadratic)
             for name in self.groups[T]:
                 self.m.calls[name]["doStep"] += self.ticks[T] - k
             return
@@ -404,27 +420,31 @@ class Controlled:
         so). In C, the whole batch in one call."""
         m = self.m
         if self.native is not None:
-            self.native.samples(items)
+            self.native.samples(items, self.quadratic)
             for due, count in Counter(due for _, due in items).items():
                 for name in due:
                     m.calls[name]["doStep"] += count
         else:
             for t, due in items:
-                at_t = m.propagate(self._rules_at(t), due)
+                at_t = m.propagate(self._trail_at(t), due)
                 idx = [i for i, c in enumerate(m.connections) if c.source in due]
                 m._sample(idx, [at_t[i] for i in idx], t)
                 for name in due:
-                    self._write_inputs(name, t + 0.5 * self.fixed[name], None, set())
+                    self._write_inputs(name, t + 0.5 * self.fixed[name], None, set(),
+                                       self.quadratic)
                     m.do_step(name, m.system.instances[name].calls.do_step, t,
                               self.fixed[name])
         for name in {n for _, due in items for n in due} & self.events.keys():
             self.next_events[name] = self.events[name]()
 
-    def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
-        """An instance's inputs for a step whose midpoint is t_mid, by the master's rules."""
+    def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set,
+                      bent: bool = False) -> None:
+        """An instance's inputs for a step whose midpoint is t_mid, by the master's rules
+        (bent: each line plus its bend, executor.c's INTERPOLATE)."""
         m = self.m
         current, slope, when, order = m._current, m._slope, m._when, m._rule_order
         linear = self.s.extrapolation == "linear"
+        bend, pivot = self.bend.tolist(), self.pivot.tolist()
         for writer in m.ports[name].writers:
             values = []
             for i in writer.idx:
@@ -432,6 +452,9 @@ class Controlled:
                         m.connections[i].source in stepped:
                     values.append(current[i] + (fresh[i] - current[i]) * 0.5 if linear
                                   else fresh[i])
+                elif bent and order[i]:
+                    values.append(current[i] + order[i] * slope[i] * (t_mid - when[i])
+                                  + bend[i] * (t_mid - when[i]) * (t_mid - pivot[i]))
                 else:
                     values.append(current[i] + order[i] * slope[i] * (t_mid - when[i]))
             writer.write(values)
@@ -449,6 +472,35 @@ class Controlled:
         m = self.m
         return [c + o * k * (t - w) for c, o, k, w in zip(
             m._current, m._rule_order, m._slope, m._when, strict=True)]
+
+    def _trail_at(self, t: float) -> list[float]:
+        """What a trailing part reads at t: the rules, plus (quadratic) each line's bend
+        (executor.c's PREDICT_BENT, the same arithmetic)."""
+        if not self.quadratic:
+            return self._rules_at(t)
+        m = self.m
+        return [c + o * k * (t - w) + b * (t - w) * (t - p) for c, o, k, w, b, p in zip(
+            m._current, m._rule_order, m._slope, m._when, self.bend.tolist(),
+            self.pivot.tolist(), strict=False)]
+
+    def _slopes(self) -> np.ndarray:
+        """The adaptive part's lines' slopes now (a copy)."""
+        return np.asarray(self.keeper.slope if self.native is not None
+                          else self.m._slope)[self.bent]
+
+    def _bend(self, before: np.ndarray | None, t_first: float | None, middle: float,
+              t_end: float) -> None:
+        """The trailing part's parabola through each adaptive line's points at t_first,
+        middle and t_end (their values at middle and t_end are the history's, `before` the
+        slope over t_first .. middle): bend = the second divided difference, pivot =
+        middle, so that the value at s is current + slope (s - t_end) + bend (s - t_end)
+        (s - middle). Without a first point (the run's first step, the step after an
+        event) the bend is 0: the line."""
+        if before is None:
+            self.bend[self.bent] = 0.0
+        else:
+            self.bend[self.bent] = (self._slopes() - before) / (t_end - t_first)
+        self.pivot[self.bent] = middle
 
     def _step(self, t: float, t_end: float, commit: bool) -> list:
         """One communication step of the adaptive part from t to t_end; the coupled values
@@ -491,6 +543,8 @@ class Controlled:
                 self._restore(states, history)
                 middle = t + 0.5 * (t_next - t)
                 self._step(t, middle, commit=True)
+                if self.quadratic:
+                    self.middle = (middle, self._slopes())
                 half = self._with_extra(self._step(middle, t_next, commit=True))
                 err = self._err(full, half) / scale
                 h = t_next - t

@@ -183,6 +183,7 @@ def prepare(source: str | Path | Scenario, stop_time: float | None = None,
                                step_control=scenario.step_control, hmin=scenario.hmin,
                                error_scale=scenario.error_scale,
                                error_outputs=scenario.error_outputs,
+                               trailing_interpolation=scenario.trailing_interpolation,
                                hmax=scenario.hmax, **tolerances,
                                sample_periods={n: scenario.step_of(n)
                                                for n in scenario.sampled})
