@@ -38,18 +38,32 @@ def next_step(h: float, err: float, order: float) -> float:
     return h * min(GROW, max(SHRINK, SAFETY * err ** (-1.0 / order)))
 
 
-def weighted_rms(a: np.ndarray, b: np.ndarray, atol: float, rtol: float,
-                 span: np.ndarray | None = None) -> float:
-    """RMS of (a - b) / (atol + rtol max(|a|, |b|, span)): 1 is on the tolerance. span:
-    per value, the range its source has produced (error_scale "range"), so a signal
-    passing through zero is held to rtol of its swing there, not to atol alone."""
-    if a.size == 0:
+def weighted_squares(a, b, atol: float, rtol: float, span=None, total: float = 0.0
+                     ) -> float:
+    """total plus the sum of ((a - b) / (atol + rtol max(|a|, |b|, span)))^2, added in
+    index order: one fixed order, which executor.c's NORM follows to the bit (numpy's
+    pairwise sum differs beyond 8 values). span: per value, the range its source has
+    produced (error_scale "range"), so a signal passing through zero is held to rtol of
+    its swing there, not to atol alone."""
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        size = abs(x)
+        if abs(y) > size:
+            size = abs(y)
+        if span is not None and span[k] > size:
+            size = span[k]
+        q = (x - y) / (atol + rtol * size)
+        total += q * q
+    return total
+
+
+def weighted_rms(a, b, atol: float, rtol: float, span=None) -> float:
+    """RMS of (a - b) / (atol + rtol max(|a|, |b|, span)): 1 is on the tolerance
+    (weighted_squares' sum)."""
+    a, b = np.asarray(a, float).tolist(), np.asarray(b, float).tolist()
+    if not a:
         return 0.0
-    size = np.maximum(np.abs(a), np.abs(b))
-    if span is not None:
-        size = np.maximum(size, span)
-    scale = atol + rtol * size
-    return float(np.sqrt(np.mean(((a - b) / scale) ** 2)))
+    span = None if span is None else np.asarray(span, float).tolist()
+    return math.sqrt(weighted_squares(a, b, atol, rtol, span) / len(a))
 
 
 class Indicator:

@@ -35,6 +35,9 @@
  *   PREDICT        values = each connection's rule (hold, line) at tj
  *   COMMIT b       the connections of batch b have values new at tj
  *   END_SOME b     the connections of batch b have values new at t_end
+ *   NORM b         before END_SOME (the history still the step's start): norm_sum = the
+ *                  indicator's weighted squares over the connections of batch b, in
+ *                  their order (estimate.weighted_squares, the same arithmetic)
  *   PREDICT_BENT   PREDICT plus each connection's bend (a trailing part's quadratic
  *                  interpolation: bend (tj - when) (tj - pivot), the parabola through the
  *                  source's last three points in Newton's form; bend 0 off the adaptive
@@ -71,7 +74,7 @@ enum { DO_STEP_CALL, ENTER_EVENT_CALL, UPDATE_CALL, ENTER_STEP_CALL, UNSETTLED }
 enum { REAL = 0, INTEGER = 1, BOOLEAN = 2 };  /* both C int in FMI 2.0 */
 enum { HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT, INTERPOLATE };  /* INTERPOLATE: bent */
 enum { MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE,
-       PROP_READ, END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN, PREDICT_BENT };
+       PROP_READ, END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN, PREDICT_BENT, NORM };
 
 typedef struct {
     void *component;
@@ -121,6 +124,10 @@ typedef struct {
        connection the second divided difference through its last three points, and the
        time of the middle one */
     const double *bend, *pivot;
+    /* the step-control indicator's norm (NORM): the weights, range_scale (error_scale
+       "range"), and the sum of squares it leaves */
+    double atol, rtol, norm_sum;
+    int range_scale;
 } Executor;
 
 /* connection i has the new source value v at t > when[i]: the indicator, then the history
@@ -136,6 +143,30 @@ static void observe(const Executor *x, int i, double v, double t) {
     if (v > x->high[i]) x->high[i] = v;
     x->slope[i] = (v - x->current[i]) / (t - x->when[i]);
     x->when[i] = t;
+}
+
+/* NORM: sum over the connections of batch b (values new at t, history not yet
+ * committed) of ((v - p) / (atol + rtol size))^2 in order, p the rule's prediction for t,
+ * size max(|v|, |p|) and (range_scale) the range the source will have produced with v
+ * (estimate.weighted_squares) */
+static double norm(const Executor *x, const Batch *b, double t) {
+    double total = 0.0;
+    int k;
+    for (k = 0; k < b->count; k++) {
+        const int i = b->connections[k];
+        const double v = x->values[i];
+        const double p = x->current[i] + x->rule_order[i] * x->slope[i] * (t - x->when[i]);
+        double size = fabs(v), q;
+        if (fabs(p) > size) size = fabs(p);
+        if (x->range_scale) {
+            const double high = v > x->high[i] ? v : x->high[i];
+            const double low = v < x->low[i] ? v : x->low[i];
+            if (high - low > size) size = high - low;
+        }
+        q = (v - p) / (x->atol + x->rtol * size);
+        total += q * q;
+    }
+    return total;
 }
 
 /* the connections of batch b have the values new at t (as Master._sample) */
@@ -299,6 +330,7 @@ static int run(Executor *x, const int *program, int length, double t, double mic
                 break;
             case COMMIT: commit(x, &x->batches[arg], tj); break;
             case END_SOME: commit(x, &x->batches[arg], t_end); break;
+            case NORM: x->norm_sum = norm(x, &x->batches[arg], t_end); break;
             case RETURN: return 0;
             case SAMPLE: status = sample(x, &x->batches[arg], tj); break;
             case FRESH_COPY:
@@ -383,16 +415,21 @@ static int same_time(double a, double b) {
  * same condition in the same arithmetic): from sample *k on, every sample whose step
  * ends by t_end (at the stop time, `last`: every one that starts before it) runs the
  * program at pair `entry` of `code` at s = start + k period. *k is left at the first
- * sample not taken. Returns 0, or the failing call's FMI status, with *failed_at its pair
- * in `code`. */
+ * sample not taken. Then, with `now` >= 0, the program at pair `now` at that sample's
+ * instant (Controlled._trailing_now's, before a row). Returns 0, or the failing call's
+ * FMI status, with *failed_at its pair in `code`. */
 int cosim_trailing(Executor *x, const int *code, int length, int entry, double start,
-                   double period, double t_end, int last, int *k, int *failed_at) {
+                   double period, double t_end, int last, int now, int *k, int *failed_at) {
     for (;;) {
         const double s = start + *k * period, end = s + period;
         int status;
         if (!(end < t_end || same_time(end, t_end)
-              || (last && s < t_end && !same_time(s, t_end))))
-            return 0;
+              || (last && s < t_end && !same_time(s, t_end)))) {
+            if (now < 0) return 0;
+            status = run(x, code + 2 * now, length - now, s, 0.0, s, failed_at);
+            if (status) *failed_at += now;
+            return status;
+        }
         status = run(x, code + 2 * entry, length - entry, s, 0.0, s, failed_at);
         if (status) {
             *failed_at += entry;

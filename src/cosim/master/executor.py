@@ -40,7 +40,7 @@ SOURCE = Path(__file__).with_name("executor.c")
 LIBRARY = Path(__file__).with_name("_executor.so")
 KIND_CODE = {kind: code for code, kind in enumerate(RawCalls.KINDS)}  # as executor.c
 (MICRO, SAMPLE, FRESH_COPY, TURN, WRITE, STEP, READ_FRESH, PROPAGATE, PROP_WRITE, PROP_READ,
- END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN, PREDICT_BENT) = range(17)
+ END, WHOLE, PREDICT, COMMIT, END_SOME, RETURN, PREDICT_BENT, NORM) = range(18)
 # how a micro step computes one input from its connection's source (executor.c's
 # write_by_rules; master.py's Python loop uses the same codes)
 HOLD, EXTRAPOLATE, FRESH, FRESH_MIDPOINT, INTERPOLATE = range(5)
@@ -82,7 +82,10 @@ class _Executor(ctypes.Structure):
                 ("low", POINTER(c_double)), ("high", POINTER(c_double)),
                 ("recent", POINTER(c_double)),
                 # a trailing part's quadratic interpolation (step_control.Controlled)
-                ("bend", POINTER(c_double)), ("pivot", POINTER(c_double))]
+                ("bend", POINTER(c_double)), ("pivot", POINTER(c_double)),
+                # the step-control indicator's norm (NORM)
+                ("atol", c_double), ("rtol", c_double), ("norm_sum", c_double),
+                ("range_scale", c_int)]
 
 
 _library: ctypes.CDLL | None = None
@@ -104,7 +107,7 @@ def library() -> ctypes.CDLL | None:
             _library.cosim_trailing.restype = c_int
             _library.cosim_trailing.argtypes = [POINTER(_Executor), POINTER(c_int), c_int,
                                                 c_int, c_double, c_double, c_double, c_int,
-                                                POINTER(c_int), POINTER(c_int)]
+                                                c_int, POINTER(c_int), POINTER(c_int)]
             _library.cosim_read_row.restype = c_int
             _library.cosim_read_row.argtypes = [POINTER(_Executor), POINTER(_Batch), c_int,
                                                 POINTER(c_double), POINTER(c_int)]
@@ -410,9 +413,12 @@ class NativeParts:
         body = [*x._turns(turns, seidel, whole=True), (PROPAGATE, 0),
                 *x._propagation(set(adaptive))]
         # committed: its sources' values new at t_end; or not (step doubling's full step)
+        self._own = own
         self._step = {True: x.add_program([*body, (END_SOME, x._connections(own))]),
                       False: x.add_program(body)}
-        self._samples: dict[tuple[str, ...], int] = {}
+        self._body = body
+        self._norms: dict[tuple[int, ...], int] = {}  # step_norm's programs
+        self._samples: dict[tuple[tuple[str, ...], bool], int] = {}
         self._now: dict[tuple[str, ...], int] = {}  # propagate_at's programs
         self._fit(1)
         self._failed, self._k = c_int(-1), c_int(0)
@@ -446,6 +452,21 @@ class NativeParts:
         self._run([self._step[commit]], [t, t_end])
         return self.x.values[:self.x.state.connection_count].copy()
 
+    def step_norm(self, t: float, t_end: float, norm: tuple[int, ...]) -> float:
+        """The adaptive part's committed step from t to t_end, and before its commit the
+        indicator's weighted squares over the connections `norm` (executor.c's NORM; the
+        weights from `weights`)."""
+        x = self.x
+        if norm not in self._norms:
+            self._norms[norm] = x.add_program([*self._body, (NORM, x._connections(list(norm))),
+                                               (END_SOME, x._connections(self._own))])
+        self._run([self._norms[norm]], [t, t_end])
+        return x.state.norm_sum
+
+    def weights(self, atol: float, rtol: float, range_scale: bool) -> None:
+        state = self.x.state
+        state.atol, state.rtol, state.range_scale = atol, rtol, int(range_scale)
+
     def samples(self, items: list[tuple[float, tuple[str, ...]]], bent: bool = False) -> None:
         """The fixed-period instances' samples (instant, the instances due), in order."""
         self._run([self._sample_program(due, bent) for _, due in items],
@@ -455,21 +476,26 @@ class NativeParts:
         """Controlled._trailing_now: the rules at t (bent: plus the bends), propagated
         through `due` (their direct-feedthrough inputs written, their outputs read); no
         history, no step."""
+        self._run([self._now_program(due, bent)], [t, t])
+
+    def _now_program(self, due: tuple[str, ...], bent: bool) -> int:
         x = self.x
         if (due, bent) not in self._now:
             self._now[due, bent] = x.add_program([(PREDICT_BENT if bent else PREDICT, 0),
                                                   *x._propagation(set(due))])
-        self._run([self._now[due, bent]], [t, t])
+        return self._now[due, bent]
 
     def trailing(self, due: tuple[str, ...], start: float, period: float, t_end: float,
-                 last: bool, k: int, bent: bool = False) -> int:
+                 last: bool, k: int, bent: bool = False, now: bool = False) -> int:
         """A trailing part of one period (instances `due`): from its sample k on, every
         sample whose step ends by t_end (`last`, at the stop time: every one before it),
-        in one call; the next sample's k (Controlled._fixed_behind's loop, in C)."""
+        in one call; the next sample's k (Controlled._fixed_behind's loop, in C). now:
+        then propagate_at the part's time, in the same call."""
         x, entry = self.x, self._sample_program(due, bent)
+        at = self._now_program(due, bent) if now else -1
         self._k.value = k
         status = x._lib.cosim_trailing(ctypes.byref(x.state), x.code_array, len(x.code),
-                                       entry, start, period, t_end, int(last),
+                                       entry, start, period, t_end, int(last), at,
                                        ctypes.byref(self._k), ctypes.byref(self._failed))
         if status:
             x.fail(x.code, self._failed.value, status)

@@ -56,7 +56,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cosim.master.estimate import next_step, weighted_rms
+from cosim.master.estimate import next_step, weighted_rms, weighted_squares
 from cosim.master.instance import NEXT_EVENT
 
 if TYPE_CHECKING:
@@ -228,6 +228,9 @@ class Controlled:
         self.native: NativeParts | None = None if m.executor is None else m.executor.parts(
             self.adaptive, self.own, self.fixed)
         self.keeper = m if m.executor is None else m.executor  # the history's
+        self.norm = tuple(self.real.tolist())  # the indicator's norm, in C: NORM's batch
+        if self.native is not None:
+            self.native.weights(s.atol, s.rtol, s.error_scale == "range")
         n = len(m.connections)
         self.bend, self.pivot = ((m.executor.bend, m.executor.pivot) if m.executor
                                  else (np.zeros(n), np.zeros(n)))
@@ -291,6 +294,7 @@ class Controlled:
         if sampled and self.after_sample is not None:
             self.h = self.after_sample
         t_next, kind = self._landing(t)
+        extra = None  # the unconnected outputs' new values, if read already
         if self.s.step_control == "richardson":
             landing = t_next
             t_next, err = self._doubling(t, t_next)
@@ -298,17 +302,10 @@ class Controlled:
                 kind = None
         else:
             before = self._slopes() if self.quadratic and self.t_before is not None else None
-            predicted = self._predicted(t_next)
-            new = np.asarray(self._step(t, t_next, commit=True))[self.real]
-            if self.extra:
-                order = 0.0 if self.s.extrapolation == "zoh" else 1.0
-                predicted = np.concatenate([predicted, self.x_value + order * self.x_slope * (
-                    t_next - self.x_when)])
-                new = np.concatenate([new, self._read_extra()])
-            err = self._err(new, predicted)
+            err, extra = self._indicated(t, t_next)
             self.trace.append((t, t_next - t, err, True))
         if self.extra:
-            self._commit_extra(self._read_extra(), t_next)
+            self._commit_extra(self._read_extra() if extra is None else extra, t_next)
         h = t_next - t
         self.accepted += 1
         self.smallest, self.largest = min(self.smallest, h), max(self.largest, h)
@@ -324,23 +321,52 @@ class Controlled:
             else:
                 self._bend(before, self.t_before, t, t_next)
             self.t_before = None if kind == "event" else t  # no parabola across a jump
-        if self.trailing:
-            self._fixed_behind(t_next)
-        self.next_events = {n: get() for n, get in self.events.items()}
         row = self.interval is None or same_time(t_next, self.stop)
         while self.interval is not None and (
                 self.output_time(self.outputs_done + 1) < t_next
                 or same_time(self.output_time(self.outputs_done + 1), t_next)):
             self.outputs_done += 1
             row = True
+        # the trailing samples, then before a row their inputs at their time (in C, one
+        # call for both)
+        if self.trailing and not self._fixed_behind(t_next, row) and row:
+            self._trailing_now()
+        self.next_events = {n: get() for n, get in self.events.items()}
         if same_time(t_next, self.stop):
             t_next = self.stop
-        if self.trailing and row:
-            self._trailing_now()
         if kind == "event":
             self.landed.append(t_next)
             self.h = self.s.macro_step  # restart small
         return t_next, row
+
+    def _indicated(self, t: float, t_next: float) -> tuple[float, np.ndarray | None]:
+        """The indicator's step: one step to t_next, committed; err = the weighted RMS
+        of (new value - the rule's prediction) over the connected Real outputs (in C:
+        NORM, before the commit), then (error_outputs "all") the unconnected ones, summed
+        in that order (estimate.weighted_squares). Also the unconnected outputs' values."""
+        s = self.s
+        if self.native is not None:
+            for name in self.adaptive:
+                self.m.calls[name]["doStep"] += 1
+            total = self.native.step_norm(t, t_next, self.norm)
+        else:
+            predicted = self._predicted(t_next).tolist()
+            new = np.asarray(self._step(t, t_next, commit=True))[self.real].tolist()
+            span = None
+            if s.error_scale == "range":  # with the new values (C: NORM's high, low)
+                ind = self.m.indicator
+                span = (ind.high[self.real] - ind.low[self.real]).tolist()
+            total = weighted_squares(new, predicted, s.atol, s.rtol, span)
+        count, extra = len(self.norm), None
+        if self.extra:  # their own history and range (before the new values)
+            order = 0.0 if s.extrapolation == "zoh" else 1.0
+            extra = self._read_extra()
+            predicted = self.x_value + order * self.x_slope * (t_next - self.x_when)
+            span = (self.x_high - self.x_low).tolist() if s.error_scale == "range" else None
+            total = weighted_squares(extra.tolist(), predicted.tolist(), s.atol, s.rtol,
+                                     span, total)
+            count += len(extra)
+        return (math.sqrt(total / count) if count else 0.0), extra
 
     def _err(self, a: np.ndarray, b: np.ndarray) -> float:
         """The weighted RMS over the connected Real outputs, then (error_outputs "all")
@@ -390,17 +416,18 @@ class Controlled:
             else:
                 m.propagate(self._trail_at(at), set(group))
 
-    def _fixed_behind(self, t_end: float) -> None:
+    def _fixed_behind(self, t_end: float, now: bool = False) -> bool:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
-        time: every sample before it), in time order."""
+        time: every sample before it), in time order. now: then _trailing_now's
+        propagation, where the whole loop runs in C; whether it was done."""
         last = same_time(t_end, self.stop)
         if self.native is not None and len(self.ticks) == 1:  # the whole loop in C
             ((T, k),) = self.ticks.items()
             self.ticks[T] = self.native.trailing(self.groups[T], self.start, T, t_end, last,
-                                                 k, self.quadratic)
+                                                 k, self.quadratic, now)
             for name in self.groups[T]:
                 self.m.calls[name]["doStep"] += self.ticks[T] - k
-            return
+            return now
         items = []
         while True:
             s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
@@ -411,6 +438,7 @@ class Controlled:
             items.append((s, self._due(s)))
         if items:
             self._take(items)
+        return False
 
     def _take(self, items: list[tuple[float, tuple[str, ...]]]) -> None:
         """The samples (instant, the instances due), in order. At each, Jacobi among the
