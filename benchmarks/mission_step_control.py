@@ -57,12 +57,21 @@ LOOPS = [f"{axis}_{part}" for axis in ("roll", "pitch")
 APES = ("roll_ape", "pitch_ape")
 # rtol of each signal's range so far (error_scale "range"); atol 1e-9 (rad, rad/s, N m)
 FIXED = "fixed (today's)"
+QUADRATIC = {"trailing_interpolation": "quadratic"}
 WINDOW_SETTINGS = {
     FIXED: {},
-} | {f"{mode} rtol {rtol:g}": {"step_control": mode, "rtol": rtol, "error_scale": "range"}
-      for mode, rtols in (("indicator", (1e-1, 3e-2, 1e-2, 3e-3)), ("richardson", (1e-1, 1e-3)))
-      for rtol in rtols}
-CHOSEN = "indicator rtol 0.1"  # the window's nearest to fixed's 3.06 % (docs/master.md)
+} | {f"{mode} rtol {rtol:g}{', quadratic' if quadratic else ''}": {
+    "step_control": mode, "rtol": rtol, "error_scale": "range"} | (QUADRATIC if quadratic else {})
+    for mode, quadratic, rtols in (("indicator", False, (1e-1, 3e-2, 1e-2, 3e-3)),
+                                   ("indicator", True, (1e-1, 3e-2, 1e-2)),
+                                   ("richardson", False, (1e-1,)),
+                                   ("richardson", True, (1e-1,)))
+    for rtol in rtols} | {
+    "indicator rtol 0.015, all outputs": {"step_control": "indicator", "rtol": 0.015,
+                                          "error_scale": "range", "error_outputs": "all"}}
+# the window's cheapest within fixed's 3.06 % (docs/master.md)
+CHOSEN = "indicator rtol 0.1, quadratic"
+_REFERENCE: dict = {}  # the monolithic run, once per process (rows' times -> columns)
 
 
 def scenario_with(path: Path, **control):
@@ -162,7 +171,10 @@ def window_once(settings: dict[str, dict]) -> dict:
         assert same_columns(c_columns, columns), f"{label}: C and Python differ"
         assert c_meta.get("step_control") == meta.get("step_control"), label
         if reference is None:
-            reference = (columns["time"], monolithic(columns["time"]))
+            key = tuple(columns["time"])
+            if key not in _REFERENCE:
+                _REFERENCE[key] = monolithic(columns["time"])
+            reference = (columns["time"], _REFERENCE[key])
         assert np.array_equal(columns["time"], reference[0]), label  # the same 0.2 s rows
         theirs = reference[1]["pitch"]
         error = np.max(np.abs(columns["pitch_sensor.pointing_error"] - theirs))
@@ -321,17 +333,22 @@ def main() -> None:
     record: dict = {}
     if not args.skip_window:
         record["window"] = window_study(WINDOW_SETTINGS, args.repeat)
-        print("\n| window, 40 s | coupling error (of peak) | doSteps tether | acs | each loop "
-              "FMU | APE / samples | law events landed | wall loop, C (s) | / fixed C | "
-              f"wall loop, Python (s) | / fixed C |   (medians of {args.repeat})")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print("\n| window, 40 s | coupling error (of peak) | doSteps tether | acs | largest step "
+              "(s) | each loop FMU | APE / samples | law events landed | wall loop, C (s) | "
+              "/ fixed C | its range | wall loop, Python (s) | / fixed C |   (medians of "
+              f"{args.repeat})")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for label, r in record["window"].items():
             c = r["doStep"]
-            walls = " | ".join(f"{r[p]['median_wall_loop_s']:.3f} | "
-                               f"{r[p]['median_ratio_to_fixed_c']:.2f}" for p in ("C", "Python"))
+            ratios = r["C"]["ratios_to_fixed_c"]
+            largest = "" if r["largest_step"] is None else f"{r['largest_step']:.3g}"
             print(f"| {label} | {100 * r['coupling_error_of_peak']:.2f} % | {c['tether']} | "
-                  f"{c['acs']} | {c['pitch_apm']} | {c['pitch_ape']} / 2000 | "
-                  f"{r['law_events']['landed']} of {r['law_events']['events']} | {walls} |")
+                  f"{c['acs']} | {largest} | {c['pitch_apm']} | {c['pitch_ape']} / 2000 | "
+                  f"{r['law_events']['landed']} of {r['law_events']['events']} | "
+                  f"{r['C']['median_wall_loop_s']:.3f} | {r['C']['median_ratio_to_fixed_c']:.2f}"
+                  f" | {min(ratios):.2f} to {max(ratios):.2f} | "
+                  f"{r['Python']['median_wall_loop_s']:.3f} | "
+                  f"{r['Python']['median_ratio_to_fixed_c']:.2f} |")
     if args.full:
         record["full"] = full_study(args.full, args.full_repeat, args.full_python)
         print(f"\n| mission, {args.full:g} s | executor | doSteps tether | acs | each loop FMU | "
