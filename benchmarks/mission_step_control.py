@@ -90,10 +90,34 @@ def scenario_with(path: Path, **control):
     return scenario
 
 
+LOOP_TIMES: dict[str, float] = {}  # the last Master.run's wall and CPU time (s), unrounded
+
+
+def _timed_master_run() -> None:
+    """Master.run timed by perf_counter and process_time (the metadata's wall_time_s is
+    rounded to 1 ms; the CPU time is what this process spent, less exposed to the other
+    sessions on a shared machine than the wall)."""
+    from cosim.master.master import Master
+
+    if getattr(Master.run, "timed", False):
+        return
+    original = Master.run
+
+    def timed(self, *args, **kwargs):
+        wall, cpu = time.perf_counter(), time.process_time()
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            LOOP_TIMES.update(wall=time.perf_counter() - wall, cpu=time.process_time() - cpu)
+    timed.timed = True
+    Master.run = timed
+
+
 def run(scenario, stop: float, overrides: dict, native: bool = True) -> tuple[dict, dict]:
-    """runner.run, in the C executor or the Python loop."""
+    """runner.run, in the C executor or the Python loop; LOOP_TIMES its loop's times."""
     from cosim.scenarios import runner
 
+    _timed_master_run()
     return runner.run(scenario, stop, overrides, native=native)
 
 
@@ -127,25 +151,38 @@ def medians(runs: list[dict], wall, fixed) -> dict:
     for label in runs[-1]:
         walls = [wall(run[label]) for run in runs]
         ratios = [wall(run[label]) / fixed(run) for run in runs]
+        fastest = min(fixed(run) for run in runs)
         out[label] = {"walls_loop_s": walls, "median_wall_loop_s": float(np.median(walls)),
                       "ratios_to_fixed_c": ratios,
-                      "median_ratio_to_fixed_c": float(np.median(ratios))}
+                      "median_ratio_to_fixed_c": float(np.median(ratios)),
+                      # the best of the repetitions: the least disturbed by other work
+                      "min_wall_loop_s": min(walls),
+                      "ratio_of_minima_to_fixed_c": min(walls) / fastest}
     return out
 
 
-def window_study(settings: dict[str, dict], repeat: int = 1) -> dict:
-    """Each setting in C and in the Python loop, `repeat` times interleaved: the last
-    repetition's numbers, and per path the walls of every repetition and their median."""
-    runs = [window_once(settings) for _ in range(repeat)]
-    out = runs[-1]
-    for p in ("C", "Python"):
+def window_study(settings: dict[str, dict], repeat: int = 1, python: bool = True) -> dict:
+    """Each setting in C and (python) in the Python loop, `repeat` times interleaved: the
+    last repetition's numbers, and per path the walls of every repetition and their
+    median; in C also the CPU times' (the medians of the ratios to the fixed run's).
+    Repetition r starts at the r-th setting (interleaved, rotated)."""
+    labels = list(settings)
+    # each repetition in another order (rotated), so that no setting always runs first
+    runs = [window_once({k: settings[k] for k in labels[r % len(labels):]
+                         + labels[:r % len(labels)]}, python) for r in range(repeat)]
+    out = {label: runs[-1][label] for label in labels}
+    for p in ("C", "Python") if python else ("C",):
         for label, stats in medians(runs, lambda r, p=p: r[p]["wall_loop_s"],
                                     lambda run: run[FIXED]["C"]["wall_loop_s"]).items():
             out[label][p] |= stats
+    for label, stats in medians(runs, lambda r: r["C"]["cpu_loop_s"],
+                                lambda run: run[FIXED]["C"]["cpu_loop_s"]).items():
+        out[label]["C"] |= {f"cpu_{k.replace('walls', 'times').replace('wall_', '')}": v
+                            for k, v in stats.items()}
     return out
 
 
-def window_once(settings: dict[str, dict]) -> dict:
+def window_once(settings: dict[str, dict], python: bool = True) -> dict:
     from test_mission import QUIET, START_LENGTH, WINDOW, law_events_until, monolithic
 
     from cosim.tether import TetherParameters
@@ -160,11 +197,12 @@ def window_once(settings: dict[str, dict]) -> dict:
     for label, control in settings.items():
         scenario = scenario_with(path, **control)
         walls = {}
-        for path_name, native in (("C", True), ("Python", False)):
+        for path_name, native in (("C", True), ("Python", False))[:2 if python else 1]:
             started = time.perf_counter()
             columns, meta = run(scenario, WINDOW, overrides, native)
             walls[path_name] = {"executor": meta["executor"],
-                                "wall_loop_s": meta["wall_time_s"],
+                                "wall_loop_s": LOOP_TIMES["wall"],
+                                "cpu_loop_s": LOOP_TIMES["cpu"],
                                 "wall_total_s": time.perf_counter() - started}
             if native:
                 c_columns, c_meta = columns, meta
@@ -182,7 +220,7 @@ def window_once(settings: dict[str, dict]) -> dict:
         control_meta = meta.get("step_control") or {}
         out[label] = {
             "coupling_error_of_peak": float(error / np.max(np.abs(theirs))),
-            "doStep": calls, "C": walls["C"], "Python": walls["Python"],
+            "doStep": calls, "C": walls["C"], "Python": walls.get("Python"),
             "accepted": control_meta.get("accepted_steps"),
             "rejected": control_meta.get("rejected_steps"),
             "smallest_step": control_meta.get("smallest_step"),
@@ -329,26 +367,44 @@ def main() -> None:
     parser.add_argument("--split", type=float, default=None,
                         help="the wall in C and in Python, from t = 0 over this many seconds")
     parser.add_argument("--skip-window", action="store_true")
+    parser.add_argument("--c-only", action="store_true",
+                        help="the window in C only (no Python loop, no bit-for-bit check)")
+    parser.add_argument("--json", default="mission_step_control.json",
+                        help="the record's name in benchmarks/results/")
+    parser.add_argument("--only", action="append", default=[], metavar="LABEL",
+                        help="the window's fixed run and this setting (repeatable)")
     args = parser.parse_args()
     record: dict = {}
     if not args.skip_window:
-        record["window"] = window_study(WINDOW_SETTINGS, args.repeat)
+        unknown = [label for label in args.only if label not in WINDOW_SETTINGS]
+        if unknown:
+            parser.error(f"unknown setting {unknown[0]!r}: one of {', '.join(WINDOW_SETTINGS)}")
+        chosen = {k: v for k, v in WINDOW_SETTINGS.items()
+                  if not args.only or k == FIXED or k in args.only}
+        record["window"] = window_study(chosen, args.repeat, not args.c_only)
         print("\n| window, 40 s | coupling error (of peak) | doSteps tether | acs | largest step "
               "(s) | each loop FMU | APE / samples | law events landed | wall loop, C (s) | "
-              "/ fixed C | its range | wall loop, Python (s) | / fixed C |   (medians of "
-              f"{args.repeat})")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "/ fixed C | its range | best / fixed's best | CPU loop, C (s) | / fixed C | "
+              "its range | wall loop, "
+              f"Python (s) | / fixed C |   (medians of {args.repeat})")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+              "---:|")
         for label, r in record["window"].items():
-            c = r["doStep"]
-            ratios = r["C"]["ratios_to_fixed_c"]
+            c, native = r["doStep"], r["C"]
             largest = "" if r["largest_step"] is None else f"{r['largest_step']:.3g}"
+            python = ("| |" if args.c_only else f"| {r['Python']['median_wall_loop_s']:.3f} | "
+                      f"{r['Python']['median_ratio_to_fixed_c']:.2f} |")
             print(f"| {label} | {100 * r['coupling_error_of_peak']:.2f} % | {c['tether']} | "
                   f"{c['acs']} | {largest} | {c['pitch_apm']} | {c['pitch_ape']} / 2000 | "
                   f"{r['law_events']['landed']} of {r['law_events']['events']} | "
-                  f"{r['C']['median_wall_loop_s']:.3f} | {r['C']['median_ratio_to_fixed_c']:.2f}"
-                  f" | {min(ratios):.2f} to {max(ratios):.2f} | "
-                  f"{r['Python']['median_wall_loop_s']:.3f} | "
-                  f"{r['Python']['median_ratio_to_fixed_c']:.2f} |")
+                  f"{native['median_wall_loop_s']:.3f} | {native['median_ratio_to_fixed_c']:.2f}"
+                  f" | {min(native['ratios_to_fixed_c']):.2f} to "
+                  f"{max(native['ratios_to_fixed_c']):.2f} | "
+                  f"{native['ratio_of_minima_to_fixed_c']:.2f} | "
+                  f"{native['cpu_median_loop_s']:.3f} | "
+                  f"{native['cpu_median_ratio_to_fixed_c']:.2f} | "
+                  f"{min(native['cpu_ratios_to_fixed_c']):.2f} to "
+                  f"{max(native['cpu_ratios_to_fixed_c']):.2f} {python}")
     if args.full:
         record["full"] = full_study(args.full, args.full_repeat, args.full_python)
         print(f"\n| mission, {args.full:g} s | executor | doSteps tether | acs | each loop FMU | "
@@ -384,8 +440,8 @@ def main() -> None:
                   f"{e['tether.in_plane_angle']:.3g} | {r['wall_loop_s']:.2f} |")
     results = ROOT / "benchmarks" / "results"
     results.mkdir(parents=True, exist_ok=True)
-    (results / "mission_step_control.json").write_text(json.dumps(record, indent=2))
-    print(f"\nwrote {results / 'mission_step_control.json'}")
+    (results / args.json).write_text(json.dumps(record, indent=2))
+    print(f"\nwrote {results / args.json}")
 
 
 if __name__ == "__main__":
