@@ -13,7 +13,9 @@ at t = start + k T (k an integer count, never an accumulated time), with its inp
 that instant; its outputs are read at its sample instants only, all of those due at one
 instant before any of them steps. A fixed-period part that feeds nothing into the
 adaptive part trails it: its samples do not cut the adaptive steps, and after each
-accepted step it takes those the step covered. Every other instance is in the adaptive
+accepted step it takes those the step covered, reading the adaptive part's outputs along
+their lines through the last two points (trailing_interpolation "quadratic": the
+parabolas through the last three). Every other instance is in the adaptive
 part, stepped together by one communication step h:
 - `richardson` (step doubling): from saved FMU states, one step of h, then (restored) two
   of h / 2; err = weighted RMS over the connected Real outputs of the adaptive part of
@@ -472,7 +474,7 @@ class Controlled:
         m = self.m
         current, slope, when, order = m._current, m._slope, m._when, m._rule_order
         linear = self.s.extrapolation == "linear"
-        bend, pivot = self.bend.tolist(), self.pivot.tolist()
+        bend, pivot = (self.bend.tolist(), self.pivot.tolist()) if bent else ((), ())
         for writer in m.ports[name].writers:
             values = []
             for i in writer.idx:
