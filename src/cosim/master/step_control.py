@@ -13,7 +13,9 @@ at t = start + k T (k an integer count, never an accumulated time), with its inp
 that instant; its outputs are read at its sample instants only, all of those due at one
 instant before any of them steps. A fixed-period part that feeds nothing into the
 adaptive part trails it: its samples do not cut the adaptive steps, and after each
-accepted step it takes those the step covered. Every other instance is in the adaptive
+accepted step it takes those the step covered, reading the adaptive part's outputs along
+their lines through the last two points (trailing_interpolation "quadratic": the
+parabolas through the last three). Every other instance is in the adaptive
 part, stepped together by one communication step h:
 - `richardson` (step doubling): from saved FMU states, one step of h, then (restored) two
   of h / 2; err = weighted RMS over the connected Real outputs of the adaptive part of
@@ -56,7 +58,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cosim.master.estimate import next_step, weighted_rms
+from cosim.master.estimate import next_step, weighted_rms, weighted_squares
 from cosim.master.instance import NEXT_EVENT
 
 if TYPE_CHECKING:
@@ -193,6 +195,12 @@ class Controlled:
         self.trailing = bool(self.fixed) and bool(self.adaptive) and not any(
             c.source in self.fixed and c.target in self.adaptive_set for c in m.connections)
         self.own = [i for i, c in enumerate(m.connections) if c.source in self.adaptive_set]
+        # trailing_interpolation "quadratic": the trailing part reads the adaptive part's
+        # lines as the parabola through their last three points (_bend)
+        self.quadratic = self.trailing and s.trailing_interpolation == "quadratic"
+        self.bent = np.array([i for i in self.own if m._rule_order[i]], int)
+        self.t_before: float | None = None  # the start of the last accepted step
+        self.middle: tuple[float, np.ndarray] | None = None  # step doubling's half way
         self.real = np.array([i for i in self.own if m.system.instances[
             m.connections[i].source].variable(m.connections[i].output).type == "Real"], int)
         self.extra = self._extra_outputs() if s.error_outputs == "all" else []
@@ -222,6 +230,12 @@ class Controlled:
         self.native: NativeParts | None = None if m.executor is None else m.executor.parts(
             self.adaptive, self.own, self.fixed)
         self.keeper = m if m.executor is None else m.executor  # the history's
+        self.norm = tuple(self.real.tolist())  # the indicator's norm, in C: NORM's batch
+        if self.native is not None:
+            self.native.weights(s.atol, s.rtol, s.error_scale == "range")
+        n = len(m.connections)
+        self.bend, self.pivot = ((m.executor.bend, m.executor.pivot) if m.executor
+                                 else (np.zeros(n), np.zeros(n)))
 
     def done(self, t: float) -> bool:
         return t >= self.stop
@@ -282,23 +296,18 @@ class Controlled:
         if sampled and self.after_sample is not None:
             self.h = self.after_sample
         t_next, kind = self._landing(t)
+        extra = None  # the unconnected outputs' new values, if read already
         if self.s.step_control == "richardson":
             landing = t_next
             t_next, err = self._doubling(t, t_next)
             if t_next != landing:  # shrunk after a rejection: lands on nothing
                 kind = None
         else:
-            predicted = self._predicted(t_next)
-            new = np.asarray(self._step(t, t_next, commit=True))[self.real]
-            if self.extra:
-                order = 0.0 if self.s.extrapolation == "zoh" else 1.0
-                predicted = np.concatenate([predicted, self.x_value + order * self.x_slope * (
-                    t_next - self.x_when)])
-                new = np.concatenate([new, self._read_extra()])
-            err = self._err(new, predicted)
+            before = self._slopes() if self.quadratic and self.t_before is not None else None
+            err, extra = self._indicated(t, t_next)
             self.trace.append((t, t_next - t, err, True))
         if self.extra:
-            self._commit_extra(self._read_extra(), t_next)
+            self._commit_extra(self._read_extra() if extra is None else extra, t_next)
         h = t_next - t
         self.accepted += 1
         self.smallest, self.largest = min(self.smallest, h), max(self.largest, h)
@@ -308,23 +317,58 @@ class Controlled:
         self.h = min(max(proposal, self.hmin), self.hmax)
         if sampled:
             self.after_sample = self.h
-        if self.trailing:
-            self._fixed_behind(t_next)
-        self.next_events = {n: get() for n, get in self.events.items()}
+        if self.quadratic:  # through the points at t_before, t, t_next; or half way
+            if self.s.step_control == "richardson":
+                self._bend(self.middle[1], t, self.middle[0], t_next)
+            else:
+                self._bend(before, self.t_before, t, t_next)
+            self.t_before = None if kind == "event" else t  # no parabola across a jump
         row = self.interval is None or same_time(t_next, self.stop)
         while self.interval is not None and (
                 self.output_time(self.outputs_done + 1) < t_next
                 or same_time(self.output_time(self.outputs_done + 1), t_next)):
             self.outputs_done += 1
             row = True
+        # the trailing samples, then before a row their inputs at their time (in C, one
+        # call for both)
+        if self.trailing and not self._fixed_behind(t_next, row) and row:
+            self._trailing_now()
+        self.next_events = {n: get() for n, get in self.events.items()}
         if same_time(t_next, self.stop):
             t_next = self.stop
-        if self.trailing and row:
-            self._trailing_now()
         if kind == "event":
             self.landed.append(t_next)
             self.h = self.s.macro_step  # restart small
         return t_next, row
+
+    def _indicated(self, t: float, t_next: float) -> tuple[float, np.ndarray | None]:
+        """The indicator's step: one step to t_next, committed; err = the weighted RMS
+        of (new value - the rule's prediction) over the connected Real outputs (in C:
+        NORM, before the commit), then (error_outputs "all") the unconnected ones, summed
+        in that order (estimate.weighted_squares). Also the unconnected outputs' values."""
+        s = self.s
+        if self.native is not None:
+            for name in self.adaptive:
+                self.m.calls[name]["doStep"] += 1
+            total = self.native.step_norm(t, t_next, self.norm)
+        else:
+            predicted = self._predicted(t_next).tolist()
+            new = np.asarray(self._step(t, t_next, commit=True))[self.real].tolist()
+            span = None
+            if s.error_scale == "range":  # with the new values (C: NORM's high, low)
+                ind = self.m.indicator
+                span = (ind.high[self.real] - ind.low[self.real]).tolist()
+            total = weighted_squares(new, predicted, s.atol, s.rtol, span)
+        count, extra = len(self.norm), None
+        if self.extra:  # their own history and range (before the new values)
+            order = 0.0 if s.extrapolation == "zoh" else 1.0
+            extra = self._read_extra()
+            predicted = self.x_value + order * self.x_slope * (t_next - self.x_when)
+            span = (self.x_high - self.x_low).tolist() if s.error_scale == "range" else None
+            total = weighted_squares(extra.tolist(), predicted.tolist(), s.atol, s.rtol,
+                                     span, total)
+            count += len(extra)
+        return (math.sqrt(total / count) if count else 0.0), extra
 
     def _err(self, a: np.ndarray, b: np.ndarray) -> float:
         """The weighted RMS over the connected Real outputs, then (error_outputs "all")
@@ -370,21 +414,22 @@ class Controlled:
         for T, k in self.ticks.items():
             at, group = self.sample_time(T, k), self.groups[T]
             if self.native is not None:
-                self.native.propagate_at(group, at)
+                self.native.propagate_at(group, at, self.quadratic)
             else:
-                m.propagate(self._rules_at(at), set(group))
+                m.propagate(self._trail_at(at), set(group))
 
-    def _fixed_behind(self, t_end: float) -> None:
+    def _fixed_behind(self, t_end: float, now: bool = False) -> bool:
         """A trailing fixed-period part: the samples whose steps end by t_end (at the stop
-        time: every sample before it), in time order."""
+        time: every sample before it), in time order. now: then _trailing_now's
+        propagation, where the whole loop runs in C; whether it was done."""
         last = same_time(t_end, self.stop)
         if self.native is not None and len(self.ticks) == 1:  # the whole loop in C
             ((T, k),) = self.ticks.items()
             self.ticks[T] = self.native.trailing(self.groups[T], self.start, T, t_end, last,
-                                                 k)
+                                                 k, self.quadratic, now)
             for name in self.groups[T]:
                 self.m.calls[name]["doStep"] += self.ticks[T] - k
-            return
+            return now
         items = []
         while True:
             s, T = min((self.sample_time(T, k), T) for T, k in self.ticks.items())
@@ -395,6 +440,7 @@ class Controlled:
             items.append((s, self._due(s)))
         if items:
             self._take(items)
+        return False
 
     def _take(self, items: list[tuple[float, tuple[str, ...]]]) -> None:
         """The samples (instant, the instances due), in order. At each, Jacobi among the
@@ -404,27 +450,31 @@ class Controlled:
         so). In C, the whole batch in one call."""
         m = self.m
         if self.native is not None:
-            self.native.samples(items)
+            self.native.samples(items, self.quadratic)
             for due, count in Counter(due for _, due in items).items():
                 for name in due:
                     m.calls[name]["doStep"] += count
         else:
             for t, due in items:
-                at_t = m.propagate(self._rules_at(t), due)
+                at_t = m.propagate(self._trail_at(t), due)
                 idx = [i for i, c in enumerate(m.connections) if c.source in due]
                 m._sample(idx, [at_t[i] for i in idx], t)
                 for name in due:
-                    self._write_inputs(name, t + 0.5 * self.fixed[name], None, set())
+                    self._write_inputs(name, t + 0.5 * self.fixed[name], None, set(),
+                                       self.quadratic)
                     m.do_step(name, m.system.instances[name].calls.do_step, t,
                               self.fixed[name])
         for name in {n for _, due in items for n in due} & self.events.keys():
             self.next_events[name] = self.events[name]()
 
-    def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set) -> None:
-        """An instance's inputs for a step whose midpoint is t_mid, by the master's rules."""
+    def _write_inputs(self, name: str, t_mid: float, fresh: list | None, stepped: set,
+                      bent: bool = False) -> None:
+        """An instance's inputs for a step whose midpoint is t_mid, by the master's rules
+        (bent: each line plus its bend, executor.c's INTERPOLATE)."""
         m = self.m
         current, slope, when, order = m._current, m._slope, m._when, m._rule_order
         linear = self.s.extrapolation == "linear"
+        bend, pivot = (self.bend.tolist(), self.pivot.tolist()) if bent else ((), ())
         for writer in m.ports[name].writers:
             values = []
             for i in writer.idx:
@@ -432,6 +482,9 @@ class Controlled:
                         m.connections[i].source in stepped:
                     values.append(current[i] + (fresh[i] - current[i]) * 0.5 if linear
                                   else fresh[i])
+                elif bent and order[i]:
+                    values.append(current[i] + order[i] * slope[i] * (t_mid - when[i])
+                                  + bend[i] * (t_mid - when[i]) * (t_mid - pivot[i]))
                 else:
                     values.append(current[i] + order[i] * slope[i] * (t_mid - when[i]))
             writer.write(values)
@@ -449,6 +502,35 @@ class Controlled:
         m = self.m
         return [c + o * k * (t - w) for c, o, k, w in zip(
             m._current, m._rule_order, m._slope, m._when, strict=True)]
+
+    def _trail_at(self, t: float) -> list[float]:
+        """What a trailing part reads at t: the rules, plus (quadratic) each line's bend
+        (executor.c's PREDICT_BENT, the same arithmetic)."""
+        if not self.quadratic:
+            return self._rules_at(t)
+        m = self.m
+        return [c + o * k * (t - w) + b * (t - w) * (t - p) for c, o, k, w, b, p in zip(
+            m._current, m._rule_order, m._slope, m._when, self.bend.tolist(),
+            self.pivot.tolist(), strict=False)]
+
+    def _slopes(self) -> np.ndarray:
+        """The adaptive part's lines' slopes now (a copy)."""
+        return np.asarray(self.keeper.slope if self.native is not None
+                          else self.m._slope)[self.bent]
+
+    def _bend(self, before: np.ndarray | None, t_first: float | None, middle: float,
+              t_end: float) -> None:
+        """The trailing part's parabola through each adaptive line's points at t_first,
+        middle and t_end (their values at middle and t_end are the history's, `before` the
+        slope over t_first .. middle): bend = the second divided difference, pivot =
+        middle, so that the value at s is current + slope (s - t_end) + bend (s - t_end)
+        (s - middle). Without a first point (the run's first step, the step after an
+        event) the bend is 0: the line."""
+        if before is None:
+            self.bend[self.bent] = 0.0
+        else:
+            self.bend[self.bent] = (self._slopes() - before) / (t_end - t_first)
+        self.pivot[self.bent] = middle
 
     def _step(self, t: float, t_end: float, commit: bool) -> list:
         """One communication step of the adaptive part from t to t_end; the coupled values
@@ -491,6 +573,8 @@ class Controlled:
                 self._restore(states, history)
                 middle = t + 0.5 * (t_next - t)
                 self._step(t, middle, commit=True)
+                if self.quadratic:
+                    self.middle = (middle, self._slopes())
                 half = self._with_extra(self._step(middle, t_next, commit=True))
                 err = self._err(full, half) / scale
                 h = t_next - t
