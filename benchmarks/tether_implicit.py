@@ -66,7 +66,7 @@ SOURCE = Path(__file__).with_name("tether_ros2.c")  # kernel.c and tether_ros2
 BUILD = Path(__file__).parent / "results" / "build"
 _double_p = ctypes.POINTER(ctypes.c_double)
 _library: list[ctypes.CDLL] = []
-ROSENBROCK = ("ros2", "ros34pw2")  # the prototype's methods (tether_ros2.c)
+ROSENBROCK = ("ros2", "ros34pw2", "ros34pw2w")  # the prototype's methods (tether_ros2.c)
 
 
 def ros2_library() -> ctypes.CDLL:
@@ -80,9 +80,13 @@ def ros2_library() -> ctypes.CDLL:
             native.compile_library(SOURCE, output, (), kernel.LIBRARIES)
         lib = ctypes.CDLL(str(output))
         kernel._declare(lib)
-        for name in ("tether_ros2", "tether_ros34pw2"):
+        for name in ("tether_ros2", "tether_ros34pw2", "tether_ros34pw2w"):
             getattr(lib, name).restype = ctypes.c_int
             getattr(lib, name).argtypes = lib.tether_adaptive.argtypes[1:]
+        lib.tether_ros34_factorisations.restype = ctypes.c_double
+        lib.tether_ros34_factorisations.argtypes = [ctypes.c_int]
+        lib.tether_ros34_reuse.restype = None
+        lib.tether_ros34_reuse.argtypes = [ctypes.c_int, ctypes.c_double]
         _library.append(lib)
     return _library[0]
 

@@ -62,7 +62,13 @@ static void ros2_factor(const double *y, int n, const double *m, const double *k
     int j, r, c;
     f->S_lo = ws; f->S_up = ws + 9 * n; f->pivot = ws + 18 * n; f->G = ws + 27 * n;
     f->U = ws + 36 * n;
-    memset(ws, 0, sizeof(double) * 45 * n);
+    /* zeroed only where no taut spring writes (a slack spring's blocks, below): the whole
+     * 45 n were 47 000 instructions a step at n = 100, a tenth of it */
+    memset(f->pivot, 0, sizeof(double) * 9 * n);
+    memset(f->S_lo, 0, sizeof(double) * 9);
+    memset(f->G, 0, sizeof(double) * 9);
+    memset(f->S_up + 9 * (n - 1), 0, sizeof(double) * 9);
+    memset(f->U + 9 * (n - 1), 0, sizeof(double) * 9);
     /* tau's share of a force on P1: a1 = (I - q1 q1^T / (m1 D)) F / m1 */
     cross(p, q1, yl);
     D = dot(q1, q1) * (1.0 / m[0] + 1.0 / k[K_MB])
@@ -79,7 +85,13 @@ static void ros2_factor(const double *y, int n, const double *m, const double *k
         double d[3], dist, S[9], W[9], ma = m[j - 1], mb = m[j];
         for (r = 0; r < 3; ++r) d[r] = qb[r] - qa[r];
         dist = sqrt(dot(d, d));
-        if (dist - k[K_LS] <= 0.0) continue;
+        if (dist - k[K_LS] <= 0.0) {  /* slack: no coupling (S_lo's 0 marks it, see taut_as) */
+            memset(f->U + 9 * (j - 1), 0, sizeof(double) * 9);
+            memset(f->S_up + 9 * (j - 1), 0, sizeof(double) * 9);
+            memset(f->S_lo + 9 * j, 0, sizeof(double) * 9);
+            memset(f->G + 9 * j, 0, sizeof(double) * 9);
+            continue;
+        }
         for (r = 0; r < 3; ++r) d[r] /= dist;
         for (r = 0; r < 3; ++r)
             for (c = 0; c < 3; ++c) {
@@ -269,18 +281,57 @@ static const double W3_M[4] = {4.1847604823191631, -0.28519201735549571, 2.29428
 static const double W3_MHAT[4] = {3.9070105346711932, 1.1180478778205032, 0.52165023261149102,
                                   0.5};
 
-int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *y, int n,
-                    const double *m, const double *k, const double *piece, int dense,
-                    double *work, double *counts) {
+/* Factorisations done by ros34pw2_run since load: a benchmark's counter (counts[] has the
+ * kernel's four entries), read and reset by tether_ros34_factorisations. */
+static double ros34_factorisations = 0.0;
+
+double tether_ros34_factorisations(int reset) {
+    double out = ros34_factorisations;
+    if (reset) ros34_factorisations = 0.0;
+    return out;
+}
+
+/* Do the springs of y still have the slack pattern f was factored with? (S_lo's first
+ * entry: positive for a taut spring, zero for a slack one.) The same test as ros2_factor. */
+static int taut_as(const Factored *f, const double *y, int n, const double *k) {
+    int j, r;
+    for (j = 1; j < n; ++j) {
+        const double *qa = y + BODY + PART * (j - 1) + 3, *qb = y + BODY + PART * j + 3;
+        double d[3];
+        for (r = 0; r < 3; ++r) d[r] = qb[r] - qa[r];
+        if ((sqrt(dot(d, d)) - k[K_LS] > 0.0) != (f->S_lo[9 * j] > 0.0)) return 0;
+    }
+    return 1;
+}
+
+/* ROS34PW2 with the factorisation kept across steps (the W-method's licence: order 3 and
+ * the embedded order 2 hold for any J). W = I - gamma h J is refactored (J from the step's
+ * own y) when any of: it is the call's first step (so a call's result depends only on y
+ * and *h: a rollback repeats it bit for bit), gamma h differs in any bit from the
+ * factored one, `max_age` steps have used it, or a spring's slack/taut state differs from
+ * the factored J's. To let h stay bit-equal, an accepted step whose proposal lies in
+ * [h, hold h] keeps h (a step up to hold times shorter than the controller would take;
+ * never longer). max_age = 1, hold = 1: a fresh factorisation every step, the
+ * controller's own proposal: the first prototype, bit for bit. */
+static int ros34pw2_run(double t0, double t1, double *h, const double *tol, double *y, int n,
+                        const double *m, const double *k, const double *piece, int dense,
+                        double *work, double *counts, int max_age, double hold) {
     const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
     const double safe = 0.9, shrink = 0.2, grow = 5.0;
-    int dim = BODY + PART * n, i, j, s, status = 0, rejected_last = 0;
+    int dim = BODY + PART * n, i, j, s, status = 0, rejected_last = 0, age = 0;
     double *u[4], *yt = work + 4 * dim, *z = yt + dim, *e = z + dim, *fs = e + dim;
     double *ws = fs + dim, *b = ws + 45 * n, *solver = b + 3 * n;
-    double t = t0, step = *h, taken = 0.0;
+    double t = t0, step = *h, taken = 0.0, factored_gh = 0.0;
+    double fa[3], fc[3], fm[4], fe[4];
+    const double *pa[4];
     Factored f;
 
-    for (s = 0; s < 4; ++s) u[s] = work + s * dim;
+    for (s = 0; s < 4; ++s) {
+        u[s] = work + s * dim;
+        pa[s] = u[s];
+        fm[s] = W3_M[s];
+        fe[s] = W3_M[s] - W3_MHAT[s];
+    }
     if (!(step > 0.0)) {  /* as tether_ros2 */
         double d0 = rms(y, y, y, dim, rtol, atol), d1;
         derive(dense, t, y, n, m, k, piece, fs, solver);
@@ -291,34 +342,34 @@ int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *
     }
     while (t < t1) {
         double wanted = fmin(step, hmax), used = wanted, gh, err, fac;
-        int last = 0;
+        int last = 0, q;
         if (taken >= max_steps) { status = 3; break; }
         if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
         if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
         gh = W3_GAMMA * used;
-        ros2_factor(y, n, m, k, gh, ws, &f);
+        if (age == 0 || age >= max_age || gh != factored_gh || !taut_as(&f, y, n, k)) {
+            ros2_factor(y, n, m, k, gh, ws, &f);
+            factored_gh = gh;
+            age = 0;
+            ros34_factorisations += 1;
+        }
+        age += 1;
         for (s = 0; s < 4; ++s) {
-            memcpy(yt, y, sizeof(double) * dim);
-            for (j = 0; j < s; ++j)
-                if (W3_A[s][j] != 0.0)
-                    for (i = 0; i < dim; ++i) yt[i] += W3_A[s][j] * u[j][i];
+            /* the term-by-term sums of the first prototype, in accumulate's passes */
+            for (q = j = 0; j < s; ++j)
+                if (W3_A[s][j] != 0.0) { fa[q] = W3_A[s][j]; pa[q++] = u[j]; }
+            accumulate(yt, y, fa, pa, q, dim);
             derive(dense, t + W3_ALPHA[s] * used, yt, n, m, k, piece, fs, solver);
             for (i = 0; i < dim; ++i) fs[i] *= gh;
-            for (j = 0; j < s; ++j)
-                if (W3_C[s][j] != 0.0)
-                    for (i = 0; i < dim; ++i) fs[i] += W3_GAMMA * W3_C[s][j] * u[j][i];
+            for (q = j = 0; j < s; ++j)
+                if (W3_C[s][j] != 0.0) { fc[q] = W3_GAMMA * W3_C[s][j]; pa[q++] = u[j]; }
+            accumulate(fs, fs, fc, pa, q, dim);
             ros2_solve(&f, fs, u[s], n, gh, b);
         }
+        for (s = 0; s < 4; ++s) pa[s] = u[s];
         counts[2] += 4;
-        for (i = 0; i < dim; ++i) {
-            double zi = y[i], ei = 0.0;
-            for (s = 0; s < 4; ++s) {
-                zi += W3_M[s] * u[s][i];
-                ei += (W3_M[s] - W3_MHAT[s]) * u[s][i];
-            }
-            z[i] = zi;
-            e[i] = ei;
-        }
+        accumulate(z, y, fm, pa, 4, dim);
+        accumulate(e, NULL, fe, pa, 4, dim);
         err = rms(e, y, z, dim, rtol, atol);
         taken += 1;
         if (!isfinite(err)) {
@@ -336,7 +387,8 @@ int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *
             memcpy(y, z, sizeof(double) * dim);
             counts[0] += 1;
             t = last ? t1 : t + used;
-            step = (last && proposal >= used) ? fmax(proposal, wanted) : proposal;
+            if (last) step = proposal >= used ? fmax(proposal, wanted) : proposal;
+            else step = (proposal >= used && proposal <= hold * used) ? used : proposal;
             for (i = 0; i < dim; ++i)
                 if (!isfinite(y[i])) { status = 1; break; }
             if (status) break;
@@ -349,4 +401,28 @@ int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *
     *h = step;
     counts[3] = t;
     return status;
+}
+
+/* The first prototype: a factorisation every step. */
+int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *y, int n,
+                    const double *m, const double *k, const double *piece, int dense,
+                    double *work, double *counts) {
+    return ros34pw2_run(t0, t1, h, tol, y, n, m, k, piece, dense, work, counts, 1, 1.0);
+}
+
+/* The factorisation kept (ros34pw2_run): at most ros34_age steps, h held within ros34_hold
+ * (set by tether_ros34_reuse; constants of a run, so they do not touch reproducibility). */
+static int ros34_age = 20;
+static double ros34_hold = 1.2;
+
+void tether_ros34_reuse(int max_age, double hold) {
+    ros34_age = max_age;
+    ros34_hold = hold;
+}
+
+int tether_ros34pw2w(double t0, double t1, double *h, const double *tol, double *y, int n,
+                     const double *m, const double *k, const double *piece, int dense,
+                     double *work, double *counts) {
+    return ros34pw2_run(t0, t1, h, tol, y, n, m, k, piece, dense, work, counts, ros34_age,
+                        ros34_hold);
 }
