@@ -23,7 +23,8 @@ c. `deployment`: the note's 6 h deployment with n_segments = n, damped, outputs 
    oscillation: what a method's numerical damping would take out).
 
 A configuration is `method:value`: `rk4:2` (rk4_omega_h = 2, max_substep 0.02 s as in the
-FMU), `dopri5:1e-8`, `dop853:1e-8`, `ros2:1e-6`, `ros34pw2:1e-10` (rtol = atol = value).
+FMU), `dopri5:1e-8`, `dop853:1e-8`, `ros2:1e-6`, `ros34pw2:1e-10` (rtol = atol = value), and
+`ros34pw2w:1e-10`: ROS34PW2 with its factorisation kept across steps (REUSE).
 
     python benchmarks/tether_implicit.py insertion --n 30 100
     python benchmarks/tether_implicit.py per-second --n 10 30 100
@@ -67,6 +68,10 @@ BUILD = Path(__file__).parent / "results" / "build"
 _double_p = ctypes.POINTER(ctypes.c_double)
 _library: list[ctypes.CDLL] = []
 ROSENBROCK = ("ros2", "ros34pw2", "ros34pw2w")  # the prototype's methods (tether_ros2.c)
+# ros34pw2w's factorisation reuse: at most 20 steps on one W, h kept while the controller's
+# proposal is within [0.9, 1.2] h, W refactored where a spring's slack state changes
+# (tether_ros34_reuse; the best of the few tried)
+REUSE = (20, 0.9, 1.2, 1)
 
 
 def ros2_library() -> ctypes.CDLL:
@@ -86,7 +91,9 @@ def ros2_library() -> ctypes.CDLL:
         lib.tether_ros34_factorisations.restype = ctypes.c_double
         lib.tether_ros34_factorisations.argtypes = [ctypes.c_int]
         lib.tether_ros34_reuse.restype = None
-        lib.tether_ros34_reuse.argtypes = [ctypes.c_int, ctypes.c_double]
+        lib.tether_ros34_reuse.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double,
+                                           ctypes.c_int]
+        lib.tether_ros34_reuse(*REUSE)
         _library.append(lib)
     return _library[0]
 
@@ -95,7 +102,7 @@ class Ros2Model(TetherModel):
     """TetherModel with the prototype's ROS2 in place of the kernel's adaptive pairs: the
     same events (hard stops), step carried in `_step` (so in the snapshot), counts and
     statuses. Made with integrator "dop853", whose work array (16 dim) holds ROS2's
-    (5 dim + 48 n)."""
+    (5 dim + 40 n) and ROS34PW2's (8 dim + 40 n)."""
 
     def __init__(self, params: TetherParameters, method: str = "ros2"):
         params.integrator = "dop853"
@@ -103,6 +110,11 @@ class Ros2Model(TetherModel):
         self._lib = ros2_library()
         self.method = method
         self._stepper = getattr(self._lib, f"tether_{method}")
+
+    @staticmethod
+    def factorisations(reset: bool = False) -> int:
+        """ROS34PW2's factorisations in this process (both variants), reset on request."""
+        return int(ros2_library().tether_ros34_factorisations(int(reset)))
 
     def _integrate_adaptive(self, t0: float, t1: float, piece) -> None:
         self._load_kernel_arrays(piece)
@@ -132,9 +144,12 @@ def make(spec: str, n: int, damping: float, **extra) -> TetherModel:
     return Ros2Model(params, method) if method in ROSENBROCK else TetherModel(params)
 
 
-def counts(model: TetherModel) -> dict:
+def counts(model: TetherModel, factorisations: int = 0) -> dict:
+    """The model's step counts, with the factorisations of its run (the caller resets the
+    counter before it: Ros2Model.factorisations)."""
     accepted, rejected, evaluations, _ = model.step_counts
-    return {"steps": int(accepted), "rejected": int(rejected), "evaluations": int(evaluations)}
+    return {"steps": int(accepted), "rejected": int(rejected), "evaluations": int(evaluations),
+            "factorisations": factorisations}
 
 
 def sample(model: TetherModel, times) -> np.ndarray:
@@ -201,21 +216,24 @@ def per_second(ns: list[int], damping: float, configs: list[str], duration: floa
         snap = settled.snapshot()
         walls: dict[str, list[float]] = {spec: [] for spec in configs}
         last: dict[str, TetherModel] = {}
+        factored: dict[str, int] = {}
         for _ in range(repeats):  # round-robin: the load falls on all alike
             for spec in configs:
                 model = make(spec, n, damping, mode=Mode.STATIONKEEPING)
                 model.restore(snap)
                 model._step[:] = 0.0
                 times = settle + SAMPLE * np.arange(1, round(duration / SAMPLE) + 1)
+                Ros2Model.factorisations(reset=True)
                 start = time.perf_counter()
                 for t in times:
                     model.advance(float(t))
                 walls[spec].append(time.perf_counter() - start)
                 last[spec] = model
+                factored[spec] = Ros2Model.factorisations()
         for spec in configs:
             wall = statistics.median(walls[spec])
             rows.append({"n": n, "config": spec, "ms_per_simulated_s": 1e3 * wall / duration,
-                         **counts(last[spec])})
+                         **counts(last[spec], factored[spec])})
     for spec in configs:
         mine = [r for r in rows if r["config"] == spec]
         fit = fitted_exponent([r["n"] for r in mine], [r["ms_per_simulated_s"] for r in mine])
@@ -256,6 +274,7 @@ def deployment(n: int, damping: float, configs: list[str], span: float) -> dict:
     rows, reference = [], None
     for spec in configs:
         model = make(spec, n, damping)
+        Ros2Model.factorisations(reset=True)
         start = time.perf_counter()
         out = sample(model, times)
         wall = time.perf_counter() - start
@@ -266,7 +285,8 @@ def deployment(n: int, damping: float, configs: list[str], span: float) -> dict:
         d_tension = np.abs(means[:, 1] / reference[0][:, 1] - 1)
         d_angle = np.abs(means[:, 0] - reference[0][:, 0])
         late = slice(round(16_000 / WINDOW), None)  # fully deployed windows
-        rows.append({"config": spec, "wall_s": wall, **counts(model),
+        rows.append({"config": spec, "wall_s": wall,
+                     **counts(model, Ros2Model.factorisations()),
                      "ms_per_simulated_s": 1e3 * wall / span,
                      "tension_worst": float(d_tension.max()),
                      "tension_worst_window": int(np.argmax(d_tension)),
@@ -285,13 +305,15 @@ def print_deployment(case: dict) -> None:
     print(f"\n**The note's deployment, n = {case['n']}, c_s = {case['c_s']}** "
           f"({case['span_s']:g} s, outputs every 0.5 s; 200 s window means against the first "
           "row)\n")
-    print("| configuration | wall [s] | steps | rejected | evaluations | ms per simulated s | "
-          "worst tension window (window) | median | worst, t >= 16 000 s | worst angle [rad] | "
+    print("| configuration | wall [s] | steps | rejected | evaluations | factorisations | "
+          "ms per simulated s | worst tension window (window) | median | "
+          "worst, t >= 16 000 s | worst angle [rad] | "
           "tension's window std: median difference (t >= 16 000 s) |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in case["rows"]:
         print(f"| {r['config']} | {r['wall_s']:.1f} | {r['steps']:,} | {r['rejected']:,} | "
-              f"{r['evaluations']:,} | {r['ms_per_simulated_s']:.3g} | {r['tension_worst']:.2e} "
+              f"{r['evaluations']:,} | {r['factorisations']:,} | "
+              f"{r['ms_per_simulated_s']:.3g} | {r['tension_worst']:.2e} "
               f"({r['tension_worst_window']}) | {r['tension_median']:.2e} | "
               f"{r['tension_worst_late']:.2e} | {r['angle_worst_rad']:.2e} | "
               f"{r['tension_std_median']:.2e} ({r['tension_std_late_median']:.2e}) |"

@@ -31,14 +31,21 @@ static void invert3(const double *a, double *out) {
     out[8] = (a[0] * a[4] - a[1] * a[3]) / det;
 }
 
-static void mat3_mul(const double *a, const double *b, double *out) {
+/* Inlined: called four times a particle a solve, a call each was a third of its cost. */
+#if defined(__GNUC__)
+#define INLINE static inline __attribute__((always_inline))
+#else
+#define INLINE static inline
+#endif
+
+INLINE void mat3_mul(const double *a, const double *b, double *out) {
     int r, c;
     for (r = 0; r < 3; ++r)
         for (c = 0; c < 3; ++c)
             out[3 * r + c] = a[3 * r] * b[c] + a[3 * r + 1] * b[3 + c] + a[3 * r + 2] * b[6 + c];
 }
 
-static void mat3_vec(const double *a, const double *x, double *out) {
+INLINE void mat3_vec(const double *a, const double *x, double *out) {
     out[0] = a[0] * x[0] + a[1] * x[1] + a[2] * x[2];
     out[1] = a[3] * x[0] + a[4] * x[1] + a[5] * x[2];
     out[2] = a[6] * x[0] + a[7] * x[1] + a[8] * x[2];
@@ -47,11 +54,13 @@ static void mat3_vec(const double *a, const double *x, double *out) {
 /* The factored W of one step. For the particles' velocity rows (x_q = r_q + gh x_v):
  *   (I + M^-1 (gh^2 K + gh C)) x_v = r_v - gh M^-1 K r_q,
  * K, C the springs' stiffness and damping matrices (block tridiagonal), P1's row
- * premultiplied by the constraint's projection. Stored: S[j] (spring j's stiffness block,
- * rows scaled as the system's, for the r_q term), the inverted pivots, L_j A_{j-1}^-1 and
- * U_j. ws: 45 n doubles. */
+ * premultiplied by the constraint's projection. Stored: gh S_j (spring j's stiffness
+ * block, once for both its rows, which scale it by 1 / m: inv_m), P1's row's gh proj S_1 /
+ * m_1 (S1), the inverted pivots, L_j A_{j-1}^-1 and U_j. ws: 37 n doubles. */
 typedef struct {
-    double *S_lo, *S_up, *pivot, *G, *U;  /* 9 n each */
+    double *S, *pivot, *G, *U;  /* 9 n each; S's, G's block 0 unused, U's block n - 1 */
+    double *inv_m;              /* n */
+    double S1[9];
 } Factored;
 
 static void ros2_factor(const double *y, int n, const double *m, const double *k, double gh,
@@ -60,15 +69,14 @@ static void ros2_factor(const double *y, int n, const double *m, const double *k
     const double I[3] = {k[K_I1], k[K_I2], k[K_I3]};
     double proj[9], yl[3], D, tmp[9], inv[9];
     int j, r, c;
-    f->S_lo = ws; f->S_up = ws + 9 * n; f->pivot = ws + 18 * n; f->G = ws + 27 * n;
-    f->U = ws + 36 * n;
-    /* zeroed only where no taut spring writes (a slack spring's blocks, below): the whole
-     * 45 n were 47 000 instructions a step at n = 100, a tenth of it */
+    f->S = ws; f->pivot = ws + 9 * n; f->G = ws + 18 * n; f->U = ws + 27 * n;
+    f->inv_m = ws + 36 * n;
+    /* zeroed only where no taut spring writes (a slack spring's blocks, below): zeroing
+     * all of ws was 47 000 instructions a step at n = 100, a tenth of the step */
     memset(f->pivot, 0, sizeof(double) * 9 * n);
-    memset(f->S_lo, 0, sizeof(double) * 9);
-    memset(f->G, 0, sizeof(double) * 9);
-    memset(f->S_up + 9 * (n - 1), 0, sizeof(double) * 9);
+    memset(f->S1, 0, sizeof f->S1);
     memset(f->U + 9 * (n - 1), 0, sizeof(double) * 9);
+    for (j = 0; j < n; ++j) f->inv_m[j] = 1.0 / m[j];
     /* tau's share of a force on P1: a1 = (I - q1 q1^T / (m1 D)) F / m1 */
     cross(p, q1, yl);
     D = dot(q1, q1) * (1.0 / m[0] + 1.0 / k[K_MB])
@@ -85,11 +93,10 @@ static void ros2_factor(const double *y, int n, const double *m, const double *k
         double d[3], dist, S[9], W[9], ma = m[j - 1], mb = m[j];
         for (r = 0; r < 3; ++r) d[r] = qb[r] - qa[r];
         dist = sqrt(dot(d, d));
-        if (dist - k[K_LS] <= 0.0) {  /* slack: no coupling (S_lo's 0 marks it, see taut_as) */
-            memset(f->U + 9 * (j - 1), 0, sizeof(double) * 9);
-            memset(f->S_up + 9 * (j - 1), 0, sizeof(double) * 9);
-            memset(f->S_lo + 9 * j, 0, sizeof(double) * 9);
+        if (dist - k[K_LS] <= 0.0) {  /* slack: no coupling (S's 0 marks it, see taut_as) */
+            memset(f->S + 9 * j, 0, sizeof(double) * 9);
             memset(f->G + 9 * j, 0, sizeof(double) * 9);
+            memset(f->U + 9 * (j - 1), 0, sizeof(double) * 9);
             continue;
         }
         for (r = 0; r < 3; ++r) d[r] /= dist;
@@ -100,25 +107,22 @@ static void ros2_factor(const double *y, int n, const double *m, const double *k
                                           + k[K_LS] / dist * uu);
                 W[3 * r + c] = gh * gh * S[3 * r + c] + gh * k[K_CS] * uu;
             }
-        /* row a (premultiplied by the projection when a is P1), row b */
+        for (r = 0; r < 9; ++r) f->S[9 * j + r] = gh * S[r];
+        /* row b, column a: the unprojected W (W symmetric in a, b) */
+        for (r = 0; r < 9; ++r) {
+            f->pivot[9 * j + r] += W[r] / mb;
+            f->G[9 * j + r] = -W[r] / mb;  /* L_j for now */
+        }
+        /* row a, premultiplied by the projection when a is P1 */
         if (j == 1) {
             mat3_mul(proj, W, tmp);
             for (r = 0; r < 9; ++r) W[r] = tmp[r];
             mat3_mul(proj, S, tmp);
-        } else {
-            for (r = 0; r < 9; ++r) tmp[r] = S[r];
+            for (r = 0; r < 9; ++r) f->S1[r] = gh * tmp[r] / ma;
         }
         for (r = 0; r < 9; ++r) {
             f->pivot[9 * (j - 1) + r] += W[r] / ma;
             f->U[9 * (j - 1) + r] = -W[r] / ma;       /* row a, column b */
-            f->S_up[9 * (j - 1) + r] = tmp[r] / ma;   /* row a's S, for r_q */
-            f->S_lo[9 * j + r] = S[r] / mb;           /* row b's S */
-        }
-        /* row b, column a: the same W as row b's own (W symmetric in a, b) */
-        for (r = 0; r < 9; ++r) {
-            double w = gh * gh * S[r] + gh * k[K_CS] * d[r / 3] * d[r % 3];
-            f->pivot[9 * j + r] += w / mb;
-            f->G[9 * j + r] = -w / mb;  /* L_j for now */
         }
     }
     /* block Thomas: A_j <- A_j - L_j A_{j-1}^-1 U_{j-1}; keep A_j^-1 and L_j A_{j-1}^-1 */
@@ -139,46 +143,60 @@ static void ros2_factor(const double *y, int n, const double *m, const double *k
  * so x_B = r_B; its q rows hold qj' = vj - vC - ...: dq/dv = I and dq/dvC = -I, so
  * x_q = r_q - gh r_vC + gh x_v. (Without the vC column the q rows carry gamma h^2 vC' into
  * the first-order estimate: vC' is B's frame turning, about 1.7 m/s^2 off LVLH, and that
- * alone set the step.) */
+ * alone set the step.) One pass forward (the r_q term, - gh M^-1 K r_q, and the
+ * elimination: b_j is final once spring j + 1's share is in), one back (the pivots, and
+ * x written as each b_j is solved: r's particle j is not read after that). */
 static void ros2_solve(const Factored *f, const double *r, double *x, int n, double gh,
-                       double *b) {
-    double v[3], dq[3], rvc[3];
+                       double *b_) {
+    /* restrict: b and the factors alias nothing (r and x may alias each other) */
+    double *restrict b = b_;
+    const double *restrict S = f->S, *restrict G = f->G, *restrict U = f->U;
+    const double *restrict pivot = f->pivot, *restrict inv_m = f->inv_m;
+    double v[3], w[3], dq[3], rvc[3];
     int j, i;
     for (i = 0; i < 3; ++i) rvc[i] = gh * r[3 + i];
     memmove(x, r, sizeof(double) * BODY);
-    for (j = 0; j < n; ++j) {
-        const double *rv = r + BODY + PART * j;
-        for (i = 0; i < 3; ++i) b[3 * j + i] = rv[i];
-    }
-    /* - gh M^-1 K r_q: spring j adds gh S (rq_b - rq_a) to row a and subtracts it from b
-     * (the vC column adds the same to every particle's r_q: no difference) */
-    for (j = 1; j < n; ++j) {
-        const double *rqa = r + BODY + PART * (j - 1) + 3, *rqb = r + BODY + PART * j + 3;
-        for (i = 0; i < 3; ++i) dq[i] = rqb[i] - rqa[i];
-        mat3_vec(f->S_up + 9 * (j - 1), dq, v);
-        for (i = 0; i < 3; ++i) b[3 * (j - 1) + i] += gh * v[i];
-        mat3_vec(f->S_lo + 9 * j, dq, v);
-        for (i = 0; i < 3; ++i) b[3 * j + i] -= gh * v[i];
+    /* row 0 (P1, projected): spring 1's share; v keeps spring j's gh S dq for row j */
+    v[0] = v[1] = v[2] = 0.0;
+    if (n > 1) {
+        const double *rq = r + BODY + 3;
+        for (i = 0; i < 3; ++i) dq[i] = rq[PART + i] - rq[i];
+        mat3_vec(f->S1, dq, w);
+        for (i = 0; i < 3; ++i) b[i] = r[BODY + i] + w[i];
+        mat3_vec(S + 9, dq, v);
+    } else {
+        for (i = 0; i < 3; ++i) b[i] = r[BODY + i];
     }
     for (j = 1; j < n; ++j) {
-        mat3_vec(f->G + 9 * j, b + 3 * (j - 1), v);
-        for (i = 0; i < 3; ++i) b[3 * j + i] -= v[i];
+        const double *rv = r + BODY + PART * j, *rq = rv + 3;
+        double *bj = b + 3 * j, im = inv_m[j], below[3];
+        /* spring j + 1 (between j and j + 1) adds gh S (rq_{j+1} - rq_j) / m_j to row j and
+         * takes it / m_{j+1} from row j + 1 (the vC column adds the same to every r_q) */
+        for (i = 0; i < 3; ++i) below[i] = v[i];
+        if (j + 1 < n) {
+            for (i = 0; i < 3; ++i) dq[i] = rq[PART + i] - rq[i];
+            mat3_vec(S + 9 * (j + 1), dq, v);
+        } else {
+            v[0] = v[1] = v[2] = 0.0;
+        }
+        mat3_vec(G + 9 * j, bj - 3, w);  /* the elimination: b_{j-1} is final */
+        for (i = 0; i < 3; ++i) bj[i] = rv[i] - below[i] * im + v[i] * im - w[i];
     }
     for (j = n - 1; j >= 0; --j) {
-        double rhs[3];
-        for (i = 0; i < 3; ++i) rhs[i] = b[3 * j + i];
+        double rhs[3], *bj = b + 3 * j, *xv = x + BODY + PART * j;
+        const double *rq = r + BODY + PART * j + 3;
+        for (i = 0; i < 3; ++i) rhs[i] = bj[i];
         if (j < n - 1) {
-            mat3_vec(f->U + 9 * j, b + 3 * (j + 1), v);  /* row j + 1 of b holds x_v now */
+            mat3_vec(U + 9 * j, bj + 3, v);  /* b_{j+1} holds x_v now */
             for (i = 0; i < 3; ++i) rhs[i] -= v[i];
         }
-        mat3_vec(f->pivot + 9 * j, rhs, b + 3 * j);
-    }
-    for (j = 0; j < n; ++j)
+        mat3_vec(pivot + 9 * j, rhs, bj);
         for (i = 0; i < 3; ++i) {
-            double kv = b[3 * j + i], rq = r[BODY + PART * j + 3 + i];
-            x[BODY + PART * j + i] = kv;
-            x[BODY + PART * j + 3 + i] = rq - rvc[i] + gh * kv;
+            double q = rq[i] - rvc[i] + gh * bj[i];
+            xv[i] = bj[i];
+            xv[3 + i] = q;
         }
+    }
 }
 
 /* ROS2 over [t0, t1] with the error control of tether_adaptive: the same arguments (but
@@ -186,7 +204,7 @@ static void ros2_solve(const Factored *f, const double *r, double *x, int n, dou
  * the same norm, the step carried in *h (<= 0: chosen afresh, as after an event), the last
  * step ending exactly on t1. The controller is the plain one of an order-1 estimate:
  * h+ = h / clamp(sqrt(err) / 0.9, 0.2, 5); it keeps no memory between calls, so the state
- * and *h are all a rollback needs. work: 5 dim + 48 n doubles (+ the dense solver's). */
+ * and *h are all a rollback needs. work: 5 dim + 40 n doubles (+ the dense solver's). */
 int tether_ros2(double t0, double t1, double *h, const double *tol, double *y, int n,
                 const double *m, const double *k, const double *piece, int dense,
                 double *work, double *counts) {
@@ -194,7 +212,7 @@ int tether_ros2(double t0, double t1, double *h, const double *tol, double *y, i
     const double gamma = 1.0 + 1.0 / sqrt(2.0), safe = 0.9, shrink = 0.2, grow = 5.0;
     int dim = BODY + PART * n, i, status = 0, rejected_last = 0;
     double *k1 = work, *k2 = k1 + dim, *yt = k2 + dim, *z = yt + dim, *e = z + dim;
-    double *ws = e + dim, *b = ws + 45 * n, *solver = b + 3 * n;
+    double *ws = e + dim, *b = ws + 37 * n, *solver = b + 3 * n;
     double t = t0, step = *h, taken = 0.0;
     Factored f;
 
@@ -265,7 +283,7 @@ int tether_ros2(double t0, double t1, double *h, const double *tol, double *y, i
  *   y+ = y + sum m_i u_i, error sum (m_i - mhat_i) u_i;
  * a = alpha Gamma^-1, c = diag(1/gamma) - Gamma^-1, m = b Gamma^-1 from the paper's
  * alpha, Gamma, b, bhat (computed in double, the roundoff zeros dropped). The controller:
- * h+ = h / clamp(err^(1/3) / 0.9, 0.2, 5); the rest as tether_ros2. work: 8 dim + 48 n. */
+ * h+ = h / clamp(err^(1/3) / 0.9, 0.2, 5); the rest as tether_ros2. work: 8 dim + 40 n. */
 static const double W3_GAMMA = 0.43586652150845900;
 static const double W3_ALPHA[4] = {0.0, 0.87173304301691801, 0.73157995778885243, 1.0};
 static const double W3_A[4][3] = {{0.0, 0.0, 0.0},
@@ -291,7 +309,7 @@ double tether_ros34_factorisations(int reset) {
     return out;
 }
 
-/* Do the springs of y still have the slack pattern f was factored with? (S_lo's first
+/* Do the springs of y still have the slack pattern f was factored with? (S's first
  * entry: positive for a taut spring, zero for a slack one.) The same test as ros2_factor. */
 static int taut_as(const Factored *f, const double *y, int n, const double *k) {
     int j, r;
@@ -299,7 +317,7 @@ static int taut_as(const Factored *f, const double *y, int n, const double *k) {
         const double *qa = y + BODY + PART * (j - 1) + 3, *qb = y + BODY + PART * j + 3;
         double d[3];
         for (r = 0; r < 3; ++r) d[r] = qb[r] - qa[r];
-        if ((sqrt(dot(d, d)) - k[K_LS] > 0.0) != (f->S_lo[9 * j] > 0.0)) return 0;
+        if ((sqrt(dot(d, d)) - k[K_LS] > 0.0) != (f->S[9 * j] > 0.0)) return 0;
     }
     return 1;
 }
@@ -309,18 +327,21 @@ static int taut_as(const Factored *f, const double *y, int n, const double *k) {
  * own y) when any of: it is the call's first step (so a call's result depends only on y
  * and *h: a rollback repeats it bit for bit), gamma h differs in any bit from the
  * factored one, `max_age` steps have used it, or a spring's slack/taut state differs from
- * the factored J's. To let h stay bit-equal, an accepted step whose proposal lies in
- * [h, hold h] keeps h (a step up to hold times shorter than the controller would take;
- * never longer). max_age = 1, hold = 1: a fresh factorisation every step, the
- * controller's own proposal: the first prototype, bit for bit. */
+ * the factored J's (unless `pattern` is 0). To let h stay bit-equal, an accepted step whose proposal lies in
+ * [hold_lo h, hold h] keeps h: up to hold times shorter than the controller would take,
+ * or up to 1 / hold_lo longer (its error then up to hold_lo^-3 times the controller's
+ * aim, 0.73: still below 1 mostly; the rejections are counted). max_age = 1,
+ * hold_lo = hold = 1: a fresh factorisation every step and the controller's own
+ * proposal, the first prototype. */
 static int ros34pw2_run(double t0, double t1, double *h, const double *tol, double *y, int n,
                         const double *m, const double *k, const double *piece, int dense,
-                        double *work, double *counts, int max_age, double hold) {
+                        double *work, double *counts, int max_age, double hold_lo,
+                        double hold, int pattern) {
     const double rtol = tol[0], atol = tol[1], hmax = tol[2], max_steps = tol[3];
     const double safe = 0.9, shrink = 0.2, grow = 5.0;
     int dim = BODY + PART * n, i, j, s, status = 0, rejected_last = 0, age = 0;
     double *u[4], *yt = work + 4 * dim, *z = yt + dim, *e = z + dim, *fs = e + dim;
-    double *ws = fs + dim, *b = ws + 45 * n, *solver = b + 3 * n;
+    double *ws = fs + dim, *b = ws + 37 * n, *solver = b + 3 * n;
     double t = t0, step = *h, taken = 0.0, factored_gh = 0.0;
     double fa[3], fc[3], fm[4], fe[4];
     const double *pa[4];
@@ -347,7 +368,7 @@ static int ros34pw2_run(double t0, double t1, double *h, const double *tol, doub
         if (t + 1.01 * used >= t1) { used = t1 - t; last = 1; }
         if (!(used > 1e-14 * fmax(1.0, fabs(t)))) { status = 2; break; }
         gh = W3_GAMMA * used;
-        if (age == 0 || age >= max_age || gh != factored_gh || !taut_as(&f, y, n, k)) {
+        if (age == 0 || age >= max_age || gh != factored_gh || (pattern && !taut_as(&f, y, n, k))) {
             ros2_factor(y, n, m, k, gh, ws, &f);
             factored_gh = gh;
             age = 0;
@@ -388,7 +409,7 @@ static int ros34pw2_run(double t0, double t1, double *h, const double *tol, doub
             counts[0] += 1;
             t = last ? t1 : t + used;
             if (last) step = proposal >= used ? fmax(proposal, wanted) : proposal;
-            else step = (proposal >= used && proposal <= hold * used) ? used : proposal;
+            else step = (proposal >= hold_lo * used && proposal <= hold * used) ? used : proposal;
             for (i = 0; i < dim; ++i)
                 if (!isfinite(y[i])) { status = 1; break; }
             if (status) break;
@@ -407,22 +428,26 @@ static int ros34pw2_run(double t0, double t1, double *h, const double *tol, doub
 int tether_ros34pw2(double t0, double t1, double *h, const double *tol, double *y, int n,
                     const double *m, const double *k, const double *piece, int dense,
                     double *work, double *counts) {
-    return ros34pw2_run(t0, t1, h, tol, y, n, m, k, piece, dense, work, counts, 1, 1.0);
+    return ros34pw2_run(t0, t1, h, tol, y, n, m, k, piece, dense, work, counts, 1, 1.0, 1.0, 1);
 }
 
-/* The factorisation kept (ros34pw2_run): at most ros34_age steps, h held within ros34_hold
- * (set by tether_ros34_reuse; constants of a run, so they do not touch reproducibility). */
+/* The factorisation kept (ros34pw2_run): at most ros34_age steps, h held within
+ * [ros34_hold_lo, ros34_hold] (set by tether_ros34_reuse; constants of a run, so they do
+ * not touch reproducibility). */
 static int ros34_age = 20;
-static double ros34_hold = 1.2;
+static double ros34_hold_lo = 0.9, ros34_hold = 1.2;
+static int ros34_pattern = 1;  /* 0: no slack-pattern test (for the test that it works) */
 
-void tether_ros34_reuse(int max_age, double hold) {
+void tether_ros34_reuse(int max_age, double hold_lo, double hold, int pattern) {
     ros34_age = max_age;
+    ros34_hold_lo = hold_lo;
     ros34_hold = hold;
+    ros34_pattern = pattern;
 }
 
 int tether_ros34pw2w(double t0, double t1, double *h, const double *tol, double *y, int n,
                      const double *m, const double *k, const double *piece, int dense,
                      double *work, double *counts) {
     return ros34pw2_run(t0, t1, h, tol, y, n, m, k, piece, dense, work, counts, ros34_age,
-                        ros34_hold);
+                        ros34_hold_lo, ros34_hold, ros34_pattern);
 }

@@ -110,7 +110,7 @@ def test_every_insertion_is_at_the_length_laws_instant(bench, config):
         assert abs(piece.length(t) - target) / piece.rate(t) < 1e-9  # s
 
 
-@pytest.mark.parametrize("method", ["ros2", "ros34pw2"])
+@pytest.mark.parametrize("method", ["ros2", "ros34pw2", "ros34pw2w"])
 def test_a_rollback_repeats_the_step_bit_for_bit(bench, method):
     model = bench.make(f"{method}:1e-8", 10, DAMPING, mode=Mode.STATIONKEEPING)
     model.advance(5.0)
@@ -138,3 +138,73 @@ def test_the_damping_keeps_the_error_test_off_the_ringing(bench):
             model.advance(t0 + 0.05 * i)
         steps[c_s] = model.step_counts[0]
     assert steps[0.0] > 5 * steps[DAMPING]
+
+
+def ros34_run(bench, config: str, n: int = 10, t_end: float = 10.0) -> tuple:
+    """(tension every 0.05 s, model, factorisations) of the ringing chain of
+    stationkeeping_tension."""
+    bench.Ros2Model.factorisations(reset=True)
+    model = bench.make(config, n, DAMPING, mode=Mode.STATIONKEEPING)
+    out = []
+    for t in np.arange(0.05, t_end + 1e-9, 0.05):
+        model.advance(float(t))
+        out.append(model.outputs().tension)
+    return np.array(out), model, bench.Ros2Model.factorisations()
+
+
+def test_kept_factorisation_without_reuse_is_the_first_prototype(bench):
+    """ros34pw2w with max_age 1 and no hold (a fresh W every step, the controller's own h)
+    is tether_ros34pw2 bit for bit: the reuse changes only when W is refactored."""
+    lib = bench.ros2_library()
+    try:
+        lib.tether_ros34_reuse(1, 1.0, 1.0, 1)
+        tension_w, model_w, factored_w = ros34_run(bench, "ros34pw2w:1e-8")
+    finally:
+        lib.tether_ros34_reuse(*bench.REUSE)
+    tension, model, factored = ros34_run(bench, "ros34pw2:1e-8")
+    assert np.array_equal(model_w.y, model.y) and np.array_equal(tension_w, tension)
+    attempts = model.step_counts[0] + model.step_counts[1]
+    assert factored == factored_w == attempts
+
+
+def test_kept_factorisation_keeps_accuracy_steps_and_rejections(bench):
+    """n = 10, 10 s of ringing at 1e-10: with W kept (REUSE) a factorisation serves several
+    steps (measured 1 in ~5 here with the 0.05 s calls, each starting afresh), while the
+    steps stay within 5 % of a fresh W every step, the rejections within 5 % of the
+    attempts, and the mean tension within 1e-6 of RK4 at omega_max h = 0.05 as before."""
+    reference = stationkeeping_tension(bench, "rk4:0.05", 10).mean()
+    fresh_tension, fresh, _ = ros34_run(bench, "ros34pw2:1e-10")
+    tension, kept, factored = ros34_run(bench, "ros34pw2w:1e-10")
+    steps, rejected = kept.step_counts[0], kept.step_counts[1]
+    assert factored < 0.4 * (steps + rejected)
+    assert steps < 1.05 * fresh.step_counts[0]
+    assert rejected < 0.05 * (steps + rejected)
+    assert abs(tension.mean() / reference - 1) < 1e-6
+    assert abs(tension.mean() / fresh_tension.mean() - 1) < 1e-7
+
+
+def test_a_spring_going_slack_forces_a_new_factorisation(bench):
+    """n = 100 laid out at natural length: its ringing takes springs slack near 4.23-4.27 s
+    (and none at 2-2.5 s). In one call over 4.0-4.5 s the kept-W run refactors more often
+    with the slack-pattern test than without it; over 2.0-2.5 s the test never fires (the
+    two runs are the same bits)."""
+    lib = bench.ros2_library()
+    settled = bench.make("rk4:2", 100, DAMPING, mode=Mode.STATIONKEEPING)
+    runs = {}
+    for start in (2.0, 4.0):
+        settled.advance(start)
+        snap = settled.snapshot()
+        for pattern in (1, 0):
+            try:
+                lib.tether_ros34_reuse(*bench.REUSE[:3], pattern)
+                model = bench.make("ros34pw2w:1e-10", 100, DAMPING, mode=Mode.STATIONKEEPING)
+                model.restore(snap)
+                model._step[:] = 0.0
+                bench.Ros2Model.factorisations(reset=True)
+                model.advance(start + 0.5)
+                runs[start, pattern] = (model.y.copy(), bench.Ros2Model.factorisations())
+            finally:
+                lib.tether_ros34_reuse(*bench.REUSE)
+    assert runs[4.0, 1][1] > runs[4.0, 0][1]
+    assert np.array_equal(runs[2.0, 1][0], runs[2.0, 0][0])
+    assert runs[2.0, 1][1] == runs[2.0, 0][1]
