@@ -343,7 +343,7 @@ static int ros34pw2_run(double t0, double t1, double *h, const double *tol, doub
     double *u[4], *yt = work + 4 * dim, *z = yt + dim, *e = z + dim, *fs = e + dim;
     double *ws = fs + dim, *b = ws + 37 * n, *solver = b + 3 * n;
     double t = t0, step = *h, taken = 0.0, factored_gh = 0.0;
-    double fa[3], fc[3], fm[4], fe[4];
+    double fa[3], fc[4], fm[4], fe[4];
     const double *pa[4];
     Factored f;
 
@@ -379,12 +379,14 @@ static int ros34pw2_run(double t0, double t1, double *h, const double *tol, doub
             /* the term-by-term sums of the first prototype, in accumulate's passes */
             for (q = j = 0; j < s; ++j)
                 if (W3_A[s][j] != 0.0) { fa[q] = W3_A[s][j]; pa[q++] = u[j]; }
-            accumulate(yt, y, fa, pa, q, dim);
-            derive(dense, t + W3_ALPHA[s] * used, yt, n, m, k, piece, fs, solver);
-            for (i = 0; i < dim; ++i) fs[i] *= gh;
-            for (q = j = 0; j < s; ++j)
+            if (q) accumulate(yt, y, fa, pa, q, dim);  /* stage 1 evaluates at y itself */
+            derive(dense, t + W3_ALPHA[s] * used, q ? yt : y, n, m, k, piece, fs, solver);
+            /* gh f + gamma sum c u in one pass (0 + gh f: the bits of gh f) */
+            fc[0] = gh;
+            pa[0] = fs;
+            for (q = 1, j = 0; j < s; ++j)
                 if (W3_C[s][j] != 0.0) { fc[q] = W3_GAMMA * W3_C[s][j]; pa[q++] = u[j]; }
-            accumulate(fs, fs, fc, pa, q, dim);
+            accumulate(fs, NULL, fc, pa, q, dim);
             ros2_solve(&f, fs, u[s], n, gh, b);
         }
         for (s = 0; s < 4; ++s) pa[s] = u[s];
