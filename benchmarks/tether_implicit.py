@@ -24,7 +24,9 @@ c. `deployment`: the note's 6 h deployment with n_segments = n, damped, outputs 
 
 A configuration is `method:value`: `rk4:2` (rk4_omega_h = 2, max_substep 0.02 s as in the
 FMU), `dopri5:1e-8`, `dop853:1e-8`, `ros2:1e-6`, `ros34pw2:1e-10` (rtol = atol = value), and
-`ros34pw2w:1e-10`: ROS34PW2 with its factorisation kept across steps (REUSE).
+`ros34pw2w:1e-10`: ROS34PW2 with its factorisation kept across steps (REUSE), and
+`ros34pw2h:1e-10`: RK4 at omega_max h = 2 while particles are still to be inserted,
+ros34pw2w once all n are out (the deployment after its last insertion, stationkeeping).
 
     python benchmarks/tether_implicit.py insertion --n 30 100
     python benchmarks/tether_implicit.py per-second --n 10 30 100
@@ -67,7 +69,9 @@ SOURCE = Path(__file__).with_name("tether_ros2.c")  # kernel.c and tether_ros2
 BUILD = Path(__file__).parent / "results" / "build"
 _double_p = ctypes.POINTER(ctypes.c_double)
 _library: list[ctypes.CDLL] = []
-ROSENBROCK = ("ros2", "ros34pw2", "ros34pw2w")  # the prototype's methods (tether_ros2.c)
+# the prototype's methods (tether_ros2.c); ros34pw2h is ros34pw2w once every particle is
+# out, RK4 at omega_max h = 2 before (Ros2Model)
+ROSENBROCK = ("ros2", "ros34pw2", "ros34pw2w", "ros34pw2h")
 # ros34pw2w's factorisation reuse: at most 20 steps on one W, h kept while the controller's
 # proposal is within [0.9, 1.2] h, W refactored where a spring's slack state changes
 # (tether_ros34_reuse; the best of the few tried)
@@ -109,7 +113,9 @@ class Ros2Model(TetherModel):
         super().__init__(params)
         self._lib = ros2_library()
         self.method = method
-        self._stepper = getattr(self._lib, f"tether_{method}")
+        self.hybrid = method == "ros34pw2h"
+        self._stepper = getattr(self._lib, "tether_ros34pw2w" if self.hybrid
+                                else f"tether_{method}")
 
     @staticmethod
     def factorisations(reset: bool = False) -> int:
@@ -117,6 +123,9 @@ class Ros2Model(TetherModel):
         return int(ros2_library().tether_ros34_factorisations(int(reset)))
 
     def _integrate_adaptive(self, t0: float, t1: float, piece) -> None:
+        if self.hybrid and self.n < self.params.n_segments:
+            self._integrate_rk4(t0, t1, piece)  # insertions ahead: their transients
+            return
         self._load_kernel_arrays(piece)
         y, masses, constants, piece_p, work, _ = self._pointers()
         step, tolerances, counts = self._adaptive_pointers
@@ -126,12 +135,26 @@ class Ros2Model(TetherModel):
             raise SimulationError(f"{self.method} stopped at t = {self.step_counts[3]} s "
                                   f"(status {status})")
 
+    def _integrate_rk4(self, t0: float, t1: float, piece) -> None:
+        """The kernel's RK4 at the model's substep, as TetherModel._integrate (its work,
+        5 dim, fits in dop853's): a function of the state alone, so rollbacks repeat it."""
+        steps = max(1, math.ceil((t1 - t0) / self.substep() - 1e-9))
+        self.step_counts[0] += steps
+        self.step_counts[2] += 4 * steps
+        self._load_kernel_arrays(piece)
+        y, masses, constants, piece_p, work, _ = self._pointers()
+        if self._lib.tether_rk4(t0, t1, steps, y, self.n, masses, constants, piece_p,
+                                int(self.dense), work):
+            raise SimulationError(f"RK4 diverged in [{t0}, {t1}] s")
+
 
 def parameters(spec: str, n: int, damping: float, **extra) -> TetherParameters:
     method, value = spec.split(":")
     if method == "rk4":
         return TetherParameters(n_segments=n, segment_damping=damping,
                                 rk4_omega_h=float(value), **extra)
+    if method == "ros34pw2h":  # its RK4 phase as rk4:2
+        extra = {"rk4_omega_h": 2.0, **extra}
     return TetherParameters(n_segments=n, segment_damping=damping,
                             integrator="dop853" if method in ROSENBROCK else method,
                             rtol=float(value), atol=float(value), **extra)

@@ -208,3 +208,23 @@ def test_a_spring_going_slack_forces_a_new_factorisation(bench):
     assert runs[4.0, 1][1] > runs[4.0, 0][1]
     assert np.array_equal(runs[2.0, 1][0], runs[2.0, 0][0])
     assert runs[2.0, 1][1] == runs[2.0, 0][1]
+
+
+def test_the_hybrid_is_rk4_until_the_last_insertion_then_ros34pw2(bench):
+    """ros34pw2h on the note's deployment (n = 4) to 14 000 s: until the third and last
+    insertion it is RK4 at omega_max h = 2 bit for bit (the same kernel call and substep);
+    from then on ROS34PW2 with W kept (factorisations counted), on RK4's in-plane angle to
+    1e-8 rad and tension to 1e-6 at 14 000 s."""
+    rk4, hybrid = bench.make("rk4:2", 4, DAMPING), bench.make("ros34pw2h:1e-10", 4, DAMPING)
+    bench.Ros2Model.factorisations(reset=True)
+    equal_before = []
+    for t in np.arange(100.0, 14_000.0 + 1e-9, 100.0):
+        rk4.advance(float(t))
+        hybrid.advance(float(t))
+        if hybrid.n < 4:
+            equal_before.append(np.array_equal(rk4.y, hybrid.y))
+            assert bench.Ros2Model.factorisations() == 0
+    assert equal_before and all(equal_before) and hybrid.n == 4
+    assert bench.Ros2Model.factorisations() > 0
+    assert abs(hybrid.outputs().in_plane_angle - rk4.outputs().in_plane_angle) < 1e-8
+    assert abs(hybrid.outputs().tension / rk4.outputs().tension - 1) < 1e-6
