@@ -1,8 +1,9 @@
 /* ROS2 and ROS34PW2 on the damped chain: benchmark prototypes, NOT in the kernel (issue 18;
  * docs/tether-model.md, "ROS2 and ROS34PW2 with the artefact modes damped").
  * benchmarks/tether_implicit.py compiles this file, which includes the kernel's kernel.c and
- * adds tether_ros2 and tether_ros34pw2 beside its integrators; TetherModel's adaptive path
- * calls them in place of tether_adaptive. */
+ * adds tether_ros2, tether_ros34pw2 and tether_ros34pw2w (its factorisation kept across
+ * steps) beside its integrators; TetherModel's adaptive path calls them in place of
+ * tether_adaptive. */
 #include "../src/cosim/tether/kernel.c"
 
 /* ---- ROS2: the linearly implicit method, the springs implicit ------------------------

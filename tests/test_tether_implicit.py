@@ -2,8 +2,9 @@
 benchmarks/tether_ros2.c; issue 18; docs/tether-model.md, "ROS2 with the artefact modes
 damped"), not in the kernel. These tests keep them honest: they converge to RK4 under the
 same damping, ROS2's step does not depend on n, events stay hard stops at the length law's
-instants, a rollback repeats a step, and the damping is what keeps ROS2's error test off
-the ringing."""
+instants, a rollback repeats a step, the damping is what keeps ROS2's error test off
+the ringing, and ROS34PW2 with its factorisation kept (ros34pw2w, and ros34pw2h: RK4 until
+the last insertion) changes only when W is refactored and keeps the accuracy."""
 
 from __future__ import annotations
 
