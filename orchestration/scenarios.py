@@ -150,7 +150,13 @@ def main() -> None:
         ["tether.tension", "tether.length", "tether.n_particles", "tether.in_plane_angle",
          *(f"tether.{a}" for a in attitude), "acs.torque_1", "acs.torque_2", "acs.torque_3",
          "roll_sensor.pointing_error", "pitch_sensor.pointing_error"], 0.2,
-        extrapolation="linear")  # the 0.1 s attitude into 0.02 s loops: docs/scenarios.md
+        extrapolation="linear",  # the 0.1 s attitude into 0.02 s loops: docs/scenarios.md
+        # inert at fixed steps (the default); `cosim run --step-control indicator` then
+        # runs the setting docs/master.md measures: the loops at their period, trailing,
+        # reading the attitude along the parabola
+        run_settings={"rtol": "0.1", "atol": "1e-9", "errorScale": "range",
+                      "sampled": " ".join([*roll, *pitch]),
+                      "trailingInterpolation": "quadratic"})
 
 
 if __name__ == "__main__":

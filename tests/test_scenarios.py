@@ -153,3 +153,30 @@ def test_run_interrupted_keeps_the_results_so_far(tmp_path):
     assert_interruption_keeps_results([*COSIM, "run", str(ORCHESTRATION / "pointing.ssd"),
                                        "--stop-time", "3000", "--output", str(tmp_path)],
                                       tmp_path / "pointing.csv", 3000)
+
+
+def test_the_mission_runs_under_step_control_from_the_command_line(tmp_path):
+    """mission.ssd carries the step-control setting docs/master.md measures, inert at fixed
+    steps: `cosim run --step-control indicator` gives the loops their 0.02 s period,
+    trailing, reading the attitude along the parabola, and lands on the join and the
+    first insertion (12 s from a tether of 249 m)."""
+    loops = [f"{axis}_{part}" for axis in ("roll", "pitch")
+             for part in ("sensor", "ape", "apm", "boom")]
+    mission = read_ssd(ORCHESTRATION / "mission.ssd")
+    assert mission.step_control == "none"  # fixed steps stay the default
+    assert (mission.rtol, mission.error_scale, mission.trailing_interpolation) == (
+        0.1, "range", "quadratic")
+    assert mission.sampled == loops
+    done = cosim("run", str(ORCHESTRATION / "mission.ssd"), "--step-control", "indicator",
+                 "--stop-time", "12", "--set", "tether.initial_length=249",
+                 "--output", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    assert "step control:" in done.stdout
+    _, meta = results.read_csv(tmp_path / "mission.csv")
+    control = meta["step_control"]
+    assert meta["settings"]["trailing_interpolation"] == "quadratic"
+    assert set(meta["settings"]["sample_periods"]) == set(loops)
+    assert control["calls"]["pitch_ape"]["doStep"] == 600  # once per 0.02 s sample
+    assert control["accepted_steps"] < 120  # fewer than the fixed 0.1 s steps
+    law = [5.87798080083537, 6.464602499456482]  # l1's join, the first insertion
+    assert all(any(abs(t - e) <= 1e-12 * e for t in control["events_landed"]) for e in law)
