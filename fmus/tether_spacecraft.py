@@ -52,7 +52,7 @@ PARAMETERS = [
      lambda value: positive(value) or (
          None if value <= TetherParameters.RK4_OMEGA_H_MAX else
          f"must be <= {TetherParameters.RK4_OMEGA_H_MAX} (RK4 is unstable past 2 sqrt 2)")),
-    ("rtol", None, "relative tolerance of the adaptive integrators (1 and 2)", positive),
+    ("rtol", None, "relative tolerance of the adaptive integrators (1, 2 and 3)", positive),
     ("atol", None, "absolute tolerance of the adaptive integrators, in each state's SI unit",
      positive),
     ("max_step", "s", "upper bound of the adaptive integrators' step", positive),
@@ -91,8 +91,9 @@ class TetherSpacecraft(CosimSlave):
                        integer=True)
         self.parameter("integrator", self.params, "integrator", None,
                        "0 fixed-step RK4 (the reference), 1 adaptive Dormand-Prince 5(4), "
-                       "2 adaptive DOP853", one_of(*(m.value for m in Integrator)),
-                       integer=True)
+                       "2 adaptive DOP853, 3 ROS34PW2 (springs implicit; RK4 at omega h = 2 "
+                       "until all particles are out; needs segment_damping > 0)",
+                       one_of(*(m.value for m in Integrator)), integer=True)
         for axis in range(3):
             self.input(f"torque_{axis + 1}", *self.item(self.torque, axis), "N.m",
                        f"external torque on B about b{axis + 1}")

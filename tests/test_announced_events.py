@@ -169,7 +169,10 @@ def test_external_rate_inserts_where_the_held_rates_say_inside_any_step(integrat
     insertions are made inside the steps at the instants the length history gives (the
     closed form of the held rate, no search; measured: identical, with each integrator),
     so a landing missed is never an event missed."""
-    params = TetherParameters(mode=Mode.EXTERNAL_RATE, integrator=integrator.value)
+    # ROS34PW2 is for a damped chain only (parameters.py); damping moves no insertion
+    damping = 4.51 if integrator == Integrator.ROS34PW2 else 0.0
+    params = TetherParameters(mode=Mode.EXTERNAL_RATE, integrator=integrator.value,
+                              segment_damping=damping)
     model = TetherModel(params)
     log = InsertionLog(model)
     rates = [changing_rate(k) for k in range(MODE2_STEPS)]

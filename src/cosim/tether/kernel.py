@@ -157,6 +157,8 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.tether_adaptive.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, _double_p,
                                     _double_p, _double_p, ctypes.c_int, _double_p, _double_p,
                                     _double_p, ctypes.c_int, _double_p, _double_p]
+    lib.tether_rosenbrock.restype = ctypes.c_int
+    lib.tether_rosenbrock.argtypes = lib.tether_adaptive.argtypes[1:]
     lib.tether_observe.restype = None
     lib.tether_observe.argtypes = [ctypes.c_double, _double_p, ctypes.c_int, _double_p,
                                    _double_p, _double_p, _double_p, _double_p]

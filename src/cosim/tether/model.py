@@ -1,8 +1,10 @@
 """The tether/spacecraft simulator: state, the length law's events, insertions, outputs.
 
 `TetherModel` advances the equations of `dynamics.py` (computed by `kernel.c`) with fixed
-RK4 sub-steps (the default and the reference) or an error-controlled embedded pair
-(`integrator` "dopri5" or "dop853", tolerances `rtol`, `atol`), and stops exactly at every
+RK4 sub-steps (the default and the reference), an error-controlled embedded pair
+(`integrator` "dopri5" or "dop853", tolerances `rtol`, `atol`) or, for a damped chain,
+"ros34pw2": RK4 at omega_max h = 2 while particles are still to be inserted, the W-method
+ROS34PW2 (springs implicit, error-controlled) once all are out. It stops exactly at every
 instant where the motion is not smooth: the length law's joins (l = l1, l = l2, L) and
 particle insertions (l = n Ls + delta). Because l(t) is known in closed form, those instants
 are computed, not searched for; the adaptive step restarts small after each.
@@ -24,6 +26,11 @@ from cosim.vector import cross, norm
 # is 2.2 million). Past it the call is refused at once rather than hanging its host.
 MAX_SUBSTEPS_PER_ADVANCE = 100_000_000
 MAX_ADAPTIVE_STEPS = 20_000_000  # the same minute for Dormand-Prince (7 stages a step)
+# "ros34pw2" steps RK4 at this omega_max h while insertions are ahead: each insertion's transient
+# (the new particle's 0.1 m segment at the top of the spectrum, then the chain ringing) is
+# where ROS34PW2 lost to RK4 (docs/tether-model.md, ROS34PW2: the hybrid); 2 is stable
+# (below 2 sqrt 2) and, with the artefact modes damped, accurate (same doc)
+ROS34_RK4_OMEGA_H = 2.0
 
 
 @dataclass
@@ -89,21 +96,34 @@ class TetherModel:
         # rtol, atol, hmax, steps one advance may take (accepted and rejected)
         self._tolerances = np.array([p.rtol, p.atol, p.max_step, MAX_ADAPTIVE_STEPS])
         self._step = np.zeros(1)  # the adaptive step to try next; 0: choose (after events)
-        # steps accepted, rejected, evaluations (summed over the run, RK4's too), and the
-        # time the adaptive integrator last reached
-        self.step_counts = np.zeros(4)
+        # steps accepted, rejected, evaluations (summed over the run, RK4's too), the time
+        # the adaptive integrator last reached, and ROS34PW2's factorisations (the kernel's
+        # counts; step_counts is the first four, `factorisations` the fifth)
+        self._counts = np.zeros(5)
+        self.step_counts = self._counts[:4]
         self._adaptive_pointers = tuple(kernel.pointer(a) for a in (
-            self._step, self._tolerances, self.step_counts))
+            self._step, self._tolerances, self._counts))
 
-    def substep(self) -> float:
-        """RK4 step for the dynamics present now: omega h <= rk4_omega_h (default 0.1) for
-        the fastest of the constraint's Baumgarte poles and, once springs are out, the
-        chain's highest mode (below 2 sqrt(ks/ms) for masses ms and springs ks)."""
+    @property
+    def factorisations(self) -> int:
+        """ROS34PW2's factorisations of W over the run (0 for the other integrators)."""
+        return int(self._counts[4])
+
+    def insertions_ahead(self) -> bool:
+        """Can a particle still be inserted (n < n_segments, and not stationkeeping)? While
+        it can, "ros34pw2" steps RK4 at omega_max h = ROS34_RK4_OMEGA_H."""
+        return self.n < self.params.n_segments and self.params.mode != Mode.STATIONKEEPING
+
+    def substep(self, omega_h: float | None = None) -> float:
+        """RK4 step for the dynamics present now: omega h <= rk4_omega_h (default 0.1; or
+        `omega_h`) for the fastest of the constraint's Baumgarte poles and, once springs are
+        out, the chain's highest mode (below 2 sqrt(ks/ms) for masses ms and springs ks)."""
         p = self.params
+        omega_h = p.rk4_omega_h if omega_h is None else omega_h
         omega_fast = max(p.kv, math.sqrt(p.kp))
         if self.n > 1:
             omega_fast = max(omega_fast, 2.0 * math.sqrt(p.spring_stiffness / p.segment_mass))
-        return min(p.max_substep, p.rk4_omega_h / omega_fast)
+        return min(p.max_substep, omega_h / omega_fast)
 
     def _lay_out(self, initial_stretch: float) -> None:
         """Circular orbit of C, B aligned with LVLH and turning with it, tether straight,
@@ -196,10 +216,13 @@ class TetherModel:
         self._outputs = None
 
     def _integrate(self, t0: float, t1: float, piece: deployment.LengthPiece) -> None:
-        if self.integrator != Integrator.RK4:
+        omega_h = None
+        if self.integrator == Integrator.ROS34PW2 and self.insertions_ahead():
+            omega_h = ROS34_RK4_OMEGA_H  # RK4 through the insertions' transients
+        elif self.integrator != Integrator.RK4:
             self._integrate_adaptive(t0, t1, piece)
             return
-        steps = max(1, math.ceil((t1 - t0) / self.substep() - 1e-9))
+        steps = max(1, math.ceil((t1 - t0) / self.substep(omega_h) - 1e-9))
         self.step_counts[0] += steps
         self.step_counts[2] += 4 * steps
         if self._lib is None:
@@ -214,13 +237,17 @@ class TetherModel:
                                   " s (the tether motion diverged)")
 
     def _integrate_adaptive(self, t0: float, t1: float, piece: deployment.LengthPiece) -> None:
-        """The embedded pair in the kernel from t0 exactly to t1 (docs: Integrator)."""
+        """The embedded pair, or ROS34PW2, in the kernel from t0 exactly to t1 (docs:
+        Integrator)."""
         self._load_kernel_arrays(piece)
         y, masses, constants, piece_p, work, _ = self._pointers()
         step, tolerances, counts = self._adaptive_pointers
-        status = self._lib.tether_adaptive(self.integrator - 1, t0, t1, step, tolerances, y,
-                                           self.n, masses, constants, piece_p,
-                                           int(self.dense), work, counts)
+        args = (t0, t1, step, tolerances, y, self.n, masses, constants, piece_p,
+                int(self.dense), work, counts)
+        if self.integrator == Integrator.ROS34PW2:
+            status = self._lib.tether_rosenbrock(*args)
+        else:
+            status = self._lib.tether_adaptive(self.integrator - 1, *args)
         if status:
             reached = self.step_counts[3]
             why = {1: "the state is not finite (the tether motion diverged)",
@@ -276,8 +303,10 @@ class TetherModel:
         (insertion, restore): making one costs microseconds."""
         if self._pointer_owners[:2] != (id(self.y), id(self.masses)):
             dim = self.y.size
-            stages = {Integrator.RK4: 5, Integrator.DOPRI5: 10}.get(self.integrator, 16)
-            self._work = np.empty(stages * dim + ((8 + 3 * self.n) ** 2 if self.dense else 0))
+            need = {Integrator.RK4: 5 * dim, Integrator.DOPRI5: 10 * dim,
+                    Integrator.DOP853: 16 * dim,
+                    Integrator.ROS34PW2: 8 * dim + 40 * self.n}[self.integrator]
+            self._work = np.empty(need + ((8 + 3 * self.n) ** 2 if self.dense else 0))
             self._ydot = np.empty(dim)
             self._pointer_owners = (id(self.y), id(self.masses), self.y, self.masses)
             self._pointer_cache = tuple(kernel.pointer(a) for a in (

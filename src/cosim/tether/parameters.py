@@ -18,6 +18,10 @@ class Integrator(IntEnum):
     RK4 = 0  # classical RK4 at a fixed step set by the chain's highest mode: the reference
     DOPRI5 = 1  # Dormand-Prince 5(4), error-controlled by rtol and atol, steps up to max_step
     DOP853 = 2  # Hairer's 8(5,3) pair, the same control: fewer steps at tight tolerances
+    # ROS34PW2, a W-method with the springs implicit, its factorisation kept across steps;
+    # RK4 at omega_max h = 2 while particles are still to come (TetherModel); for a damped
+    # chain only (segment_damping > 0)
+    ROS34PW2 = 3
 
     @classmethod
     def of(cls, value: str | int) -> Integrator:
@@ -76,7 +80,7 @@ class TetherParameters:
     # Integration
     max_substep: float = 0.02  # s, bound of the internal RK4 step (also set by the dynamics)
     rk4_omega_h: float = 0.1  # omega_max h of RK4's step: its step rule (docs: Integrator)
-    integrator: str = "rk4"  # or "dopri5", "dop853" (an Integrator name, or its number)
+    integrator: str = "rk4"  # or "dopri5", "dop853", "ros34pw2" (a name, or its number)
     rtol: float = 1e-11  # relative tolerance of the adaptive step (docs: Integrator, the norm)
     atol: float = 1e-11  # absolute tolerance, in each state component's SI unit (m, m/s, rad/s)
     max_step: float = 5.0  # s, bound of the adaptive step
@@ -144,6 +148,10 @@ class TetherParameters:
             out.append(f"rk4_omega_h = {self.rk4_omega_h} must be in (0, "
                        f"{self.RK4_OMEGA_H_MAX}] (RK4 is unstable on the imaginary axis past "
                        "omega h = 2 sqrt 2)")
+        if (Integrator.of(self.integrator) == Integrator.ROS34PW2
+                and self.segment_damping == 0):
+            out.append("integrator ros34pw2 needs segment_damping > 0 (undamped, its error "
+                       "test follows the chain's artefact modes and it is slower than rk4)")
         if 0 < self.rtol < 1e-13:
             out.append(f"rtol = {self.rtol} must be >= 1e-13 (below it the step is roundoff)")
         if int(self.n_segments) != self.n_segments or not 1 <= self.n_segments <= 1000:
