@@ -26,7 +26,9 @@ A configuration is `method:value`: `rk4:2` (rk4_omega_h = 2, max_substep 0.02 s 
 FMU), `dopri5:1e-8`, `dop853:1e-8`, `ros2:1e-6`, `ros34pw2:1e-10` (rtol = atol = value), and
 `ros34pw2w:1e-10`: ROS34PW2 with its factorisation kept across steps (REUSE), and
 `ros34pw2h:1e-10`: RK4 at omega_max h = 2 while particles are still to be inserted,
-ros34pw2w once all n are out (the deployment after its last insertion, stationkeeping).
+ros34pw2w once all n are out (the deployment after its last insertion, stationkeeping);
+`kernel:1e-10`: the kernel's integrator "ros34pw2" (3), which is ros34pw2h moved into
+kernel.c and TetherModel (tests/test_tether_ros34.py: the same bits).
 
     python benchmarks/tether_implicit.py insertion --n 30 100
     python benchmarks/tether_implicit.py per-second --n 10 30 100
@@ -155,8 +157,10 @@ def parameters(spec: str, n: int, damping: float, **extra) -> TetherParameters:
                                 rk4_omega_h=float(value), **extra)
     if method == "ros34pw2h":  # its RK4 phase as rk4:2
         extra = {"rk4_omega_h": 2.0, **extra}
-    return TetherParameters(n_segments=n, segment_damping=damping,
-                            integrator="dop853" if method in ROSENBROCK else method,
+    integrator = "dop853" if method in ROSENBROCK else method
+    if method == "kernel":  # the kernel's, not the prototype's
+        integrator = "ros34pw2"
+    return TetherParameters(n_segments=n, segment_damping=damping, integrator=integrator,
                             rtol=float(value), atol=float(value), **extra)
 
 
@@ -168,11 +172,11 @@ def make(spec: str, n: int, damping: float, **extra) -> TetherModel:
 
 
 def counts(model: TetherModel, factorisations: int = 0) -> dict:
-    """The model's step counts, with the factorisations of its run (the caller resets the
-    counter before it: Ros2Model.factorisations)."""
+    """The model's step counts, with the factorisations of its run: the prototype's counter
+    (the caller resets it before the run: Ros2Model.factorisations), or the kernel's."""
     accepted, rejected, evaluations, _ = model.step_counts
     return {"steps": int(accepted), "rejected": int(rejected), "evaluations": int(evaluations),
-            "factorisations": factorisations}
+            "factorisations": factorisations + model.factorisations}
 
 
 def sample(model: TetherModel, times) -> np.ndarray:

@@ -936,7 +936,7 @@ int tether_rosenbrock(double t0, double t1, double *h, const double *tol, double
         }
         age += 1;
         for (s = 0; s < 4; ++s) {
-            /* the term-by-term sums of the first prototype, in accumulate's passes */
+            /* the stage sums term by term, in accumulate's passes */
             for (q = j = 0; j < s; ++j)
                 if (ROS34_A[s][j] != 0.0) { fa[q] = ROS34_A[s][j]; pa[q++] = u[j]; }
             if (q) accumulate(yt, y, fa, pa, q, dim);  /* stage 1 evaluates at y itself */
