@@ -176,7 +176,8 @@ def counts(model: TetherModel, factorisations: int = 0) -> dict:
     (the caller resets it before the run: Ros2Model.factorisations), or the kernel's."""
     accepted, rejected, evaluations, _ = model.step_counts
     return {"steps": int(accepted), "rejected": int(rejected), "evaluations": int(evaluations),
-            "factorisations": factorisations + model.factorisations}
+            "factorisations": factorisations if isinstance(model, Ros2Model)
+            else model.factorisations}
 
 
 def sample(model: TetherModel, times) -> np.ndarray:
