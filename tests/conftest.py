@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import atexit
 import importlib.util
 import os
+import shutil
+import tempfile
 from pathlib import Path
 from types import ModuleType
 
@@ -13,6 +16,29 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # COSIM_FMU_DIR: FMUs built elsewhere (a second work tree, a session building in parallel)
 FMU_DIR = Path(os.environ.get("COSIM_FMU_DIR") or ROOT / "build" / "fmus")
+
+
+def _orchestration() -> Path:
+    """orchestration/ as the tests run it. Its scenarios name their FMUs
+    ../build/fmus/NAME.fmu, so with COSIM_FMU_DIR elsewhere the tests run a copy of it
+    beside a build/fmus that links there (removed at exit); else the folder itself."""
+    if FMU_DIR.resolve() == (ROOT / "build" / "fmus").resolve():
+        return ROOT / "orchestration"
+    root = Path(tempfile.mkdtemp(prefix="cosim-orchestration-"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    shutil.copytree(ROOT / "orchestration", root / "orchestration")
+    (root / "build").mkdir()
+    (root / "build" / "fmus").symlink_to(FMU_DIR.resolve(), target_is_directory=True)
+    return root / "orchestration"
+
+
+ORCHESTRATION = _orchestration()
+
+
+def scenario_text(name: str) -> str:
+    """orchestration/NAME.ssd's text with its FMUs named by absolute path (in FMU_DIR), for
+    a copy of the scenario written elsewhere."""
+    return (ORCHESTRATION / f"{name}.ssd").read_text().replace("../build/fmus", str(FMU_DIR))
 # The FMUs' bridges into Python, chosen by the status shim from COSIM_FMU_BRIDGE when it
 # first loads (docs/fmi-bridge.md): cosim's own (the default) and pythonfmu's. Only cosim's
 # keeps the FMI contract: the slaves' refusals are exceptions, which pythonfmu's binary

@@ -10,7 +10,7 @@ import math
 
 import fmu_checks
 import pytest
-from conftest import fmu_path
+from conftest import ORCHESTRATION, fmu_path
 from fmpy import read_model_description
 
 from cosim.adcs.pointing_electronics import ApeParameters, PointingElectronics
@@ -411,11 +411,9 @@ def test_the_master_lands_on_every_event_of_the_deployment_scenario():
     """End to end: `orchestration/deployment.ssd` (the real tether FMU, the C executor,
     fixed 0.5 s steps): every join and insertion of the length law is a communication
     point, to 1e-12 relative, and there is no other landing."""
-    from conftest import ROOT
-
     from cosim.scenarios import runner
 
-    columns, metadata = runner.run(ROOT / "orchestration" / "deployment.ssd")
+    columns, metadata = runner.run(ORCHESTRATION / "deployment.ssd")
     landed = metadata["events_landed"]
     expected = [t for t, _ in law_events(TetherParameters(alpha=0.7))]
     assert len(landed) == len(expected), (landed, expected)

@@ -29,14 +29,13 @@ from pathlib import Path
 import host_checks as hc
 import numpy as np
 import pytest
-from conftest import FMU_DIR, fmu_path
+from conftest import FMU_DIR, ORCHESTRATION, fmu_path, scenario_text
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate
 
 from cosim.fmi import build
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = list(build.FMUS)
-ORCHESTRATION = ROOT / "orchestration"
 FRESH_RUNS = int(os.environ.get("COSIM_HOST_RUNS", "20"))
 QUIET = {"PointingElectronics", "PointingMechanism", "BoomMode", "AttitudeControl",
          "AttitudeRamp"}  # at rest with their start values (the .ssp test moves them)
@@ -636,9 +635,8 @@ def test_pack_gives_an_archive_that_reads_as_the_scenario(scenario, tmp_path):
 
 def test_pack_refuses_bad_input_in_one_line(tmp_path):
     broken = tmp_path / "broken.ssd"
-    broken.write_text((ORCHESTRATION / "pointing.ssd").read_text()
-                      .replace("../build/fmus/BoomMode.fmu", "nowhere/BoomMode.fmu")
-                      .replace("../build", str(ROOT / "build")))
+    broken.write_text(scenario_text("pointing").replace(str(FMU_DIR / "BoomMode.fmu"),
+                                                          "nowhere/BoomMode.fmu"))
     shutil.copytree(ORCHESTRATION / "pointing", tmp_path / "pointing")
     cases = [(str(tmp_path / "none.ssd"), str(tmp_path / "a.ssp"), "not found"),
              (str(broken), str(tmp_path / "b.ssp"), "BoomMode.fmu"),

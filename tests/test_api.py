@@ -10,12 +10,12 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, fmu_path
+from conftest import ORCHESTRATION, fmu_path
 from test_studies import crash_folder  # noqa: F401 - the fixture: the Crasher FMU's scenario
 
 import cosim
 
-POINTING = ROOT / "orchestration" / "pointing.ssd"
+POINTING = ORCHESTRATION / "pointing.ssd"
 QUIET = {"sensor.noise_std": 0.0}  # Eq. (1) is the noise-free loop's velocity error
 RAMP = math.radians(0.001)  # rad/s, orchestration/pointing/ramp.ssv
 

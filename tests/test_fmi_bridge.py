@@ -17,14 +17,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import BRIDGES, ROOT, fmu_path
+from conftest import BRIDGES, ORCHESTRATION, ROOT, fmu_path
 from fmi_contract import CASES, ERROR, OK, Instance
 
 from cosim.adcs.rf_sensor import RfSensor as RfSensorCore
 from cosim.adcs.rf_sensor import RfSensorParameters
 from cosim.master import FmuInstance
 
-ORCHESTRATION = ROOT / "orchestration"
 INNER = {"cosim": "cosim_bridge.so", "pythonfmu": "pythonfmu_export.so"}
 
 RUN = """

@@ -14,9 +14,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, fmu_path
+from conftest import FMU_DIR, ORCHESTRATION, fmu_path, scenario_text
 
-ORCHESTRATION = ROOT / "orchestration"
 COSIM = [sys.executable, "-m", "cosim.cli"]
 
 
@@ -86,9 +85,7 @@ def scenario_with(fmu: Path, folder: Path) -> Path:
     (folder / "pointing").mkdir(parents=True, exist_ok=True)
     for ssv in (ORCHESTRATION / "pointing").glob("*.ssv"):
         (folder / "pointing" / ssv.name).write_text(ssv.read_text())
-    text = (ORCHESTRATION / "pointing.ssd").read_text()
-    text = text.replace("../build/fmus/AttitudeRamp.fmu", str(fmu))
-    text = text.replace("../build", str(ROOT / "build"))
+    text = scenario_text("pointing").replace(str(FMU_DIR / "AttitudeRamp.fmu"), str(fmu))
     path = folder / "pointing.ssd"
     path.write_text(text)
     return path

@@ -16,13 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import FMU_DIR, ORCHESTRATION, scenario_text
 from lxml import etree
 
 from cosim import cli, plots, results
 from cosim.ssp import ScenarioError, _schema, read_parameter_set, typed_value
 
-ORCHESTRATION = ROOT / "orchestration"
 COSIM = [sys.executable, "-m", "cosim.cli"]
 
 
@@ -48,7 +47,7 @@ def mutated(tmp_path: Path, name: str, edits: dict[str, tuple[str, str]]) -> Pat
     (target / name).mkdir(parents=True, exist_ok=True)
     for ssv in (ORCHESTRATION / name).glob("*.ssv"):
         (target / name / ssv.name).write_text(ssv.read_text())
-    ssd = (ORCHESTRATION / f"{name}.ssd").read_text().replace("../build", str(ROOT / "build"))
+    ssd = scenario_text(name)
     (target / f"{name}.ssd").write_text(ssd)
     for rel, (old, new) in edits.items():
         path = target / rel
@@ -89,7 +88,8 @@ NO_OUTPUTS: dict = {}  # marks the scenario with every cosim:Output removed
      "StepSizeHint of tether is 0.0 s, must be > 0"),
     ("pointing", {"pointing.ssd": ('stopTime="30.0"', 'stopTime="1e308"')},
      "beyond 2^52"),
-    ("pointing", {"pointing.ssd": ("RfSensor.fmu", "../../orchestration/pointing.ssd")},
+    ("pointing", {"pointing.ssd": (str(FMU_DIR / "RfSensor.fmu"),
+                                   str(ORCHESTRATION / "pointing.ssd"))},
      "not an FMU"),
     ("deployment", {"deployment.ssd": ('<cosim:Output variable="tether.slack" />',
                                        '<cosim:Output variable="tether.slack" />'
@@ -126,7 +126,7 @@ def test_a_start_time_reaches_the_fmus(tmp_path):
     assert status == 0, err
     columns, _ = results.read_csv(tmp_path / "out" / "pointing.csv")
     assert columns["time"][0] == 10.0 and columns["time"][-1] == pytest.approx(10.5)
-    rate = read_parameter_set(ROOT / "orchestration" / "pointing" / "ramp.ssv")[0]["rate"]
+    rate = read_parameter_set(ORCHESTRATION / "pointing" / "ramp.ssv")[0]["rate"]
     # at the first instant the loop has not moved yet: the error is the attitude, rate t
     assert columns["sensor.pointing_error"][0] == pytest.approx(rate * 10.0, rel=1e-12)
 
@@ -423,7 +423,7 @@ def test_every_committed_scenario_is_valid_ssp_1_0():
 
 
 def test_validate_checks_the_schema(tmp_path):
-    status, out, err = cosim("validate")
+    status, out, err = cosim("validate", "--scenarios", ORCHESTRATION)
     assert status == 0, out + err
     for name in ("deployment.ssd", "mission.ssd", "pointing.ssd"):
         assert f"{name}" in out

@@ -19,7 +19,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from conftest import ROOT
+from conftest import ORCHESTRATION, scenario_text
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from lxml import etree
@@ -28,7 +28,6 @@ from cosim import cli, results
 from cosim.scenarios import runner
 from cosim.ssp import FMI2_INTEGER_RANGE, ScenarioError, read_ssd
 
-ORCHESTRATION = ROOT / "orchestration"
 TALLY: Counter = Counter()
 EXTREMES = ["0", "-0", "-1", "1", "2.5", "1e308", "-1e308", "1e-300", "nan", "inf", "-inf",
             "2147483648", "-2147483649", "", "abc", "true", "0.5", "30.0", "1e30"]
@@ -58,7 +57,7 @@ def copy_scenario(name: str, target: Path) -> Path:
     (target / name).mkdir(parents=True)
     for ssv in (ORCHESTRATION / name).glob("*.ssv"):
         shutil.copy(ssv, target / name / ssv.name)
-    text = (ORCHESTRATION / f"{name}.ssd").read_text().replace("../build", str(ROOT / "build"))
+    text = scenario_text(name)
     (target / f"{name}.ssd").write_text(text)
     return target / f"{name}.ssd"
 

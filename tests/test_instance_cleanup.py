@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 
-from conftest import fmu_path
+from conftest import ORCHESTRATION, fmu_path
 
 SCRIPT = """
 import sys
@@ -61,7 +61,7 @@ def test_an_fmu_that_refuses_to_instantiate_is_one_line_with_its_reason(tmp_path
     from conftest import ROOT
 
     run = subprocess.run([str(ROOT / ".venv" / "bin" / "cosim"), "run",
-                          str(ROOT / "orchestration" / "pointing.ssd"), "--stop-time", "0.1",
+                          str(ORCHESTRATION / "pointing.ssd"), "--stop-time", "0.1",
                           "--output", str(tmp_path / "out")], capture_output=True, text=True,
                          timeout=300, env=os.environ | {"COSIM_FMU_BRIDGE": "cpp"})
     assert run.returncode == 2, run.stderr[-2000:]

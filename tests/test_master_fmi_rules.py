@@ -20,7 +20,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import ROOT, fmu_path
+from conftest import ORCHESTRATION, fmu_path
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -309,7 +309,7 @@ def test_the_scenario_runner_records_the_stop_time(tmp_path):
     from cosim.scenarios import runner
     from cosim.ssp import read_ssd
 
-    scenario = dataclasses.replace(read_ssd(ROOT / "orchestration" / "deployment.ssd"),
+    scenario = dataclasses.replace(read_ssd(ORCHESTRATION / "deployment.ssd"),
                                    output_interval=1.5)
     columns, meta = runner.run(scenario, stop_time=5.0)
     assert columns["time"].tolist() == [0.0, 1.5, 3.0, 4.5, 5.0]

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import ROOT, fmu_path
+from conftest import ORCHESTRATION, fmu_path
 
 from cosim import results
 from cosim.adcs.attitude_control import AcsParameters, AttitudeController
@@ -83,7 +83,7 @@ def monolithic(times: np.ndarray, h: float = 0.001) -> dict[str, np.ndarray]:
 def cosimulated():
     overrides = {"tether": {"initial_length": START_LENGTH},
                  "roll_sensor": QUIET, "pitch_sensor": QUIET}
-    columns, _ = runner.run(ROOT / "orchestration" / "mission.ssd", WINDOW, overrides)
+    columns, _ = runner.run(ORCHESTRATION / "mission.ssd", WINDOW, overrides)
     return columns
 
 
@@ -136,7 +136,7 @@ def window_under_indicator(native: bool, interpolation: str = "linear"
     loops' interpolation of the attitude inside each step (trailing_interpolation)."""
     from cosim.ssp import read_ssd
 
-    scenario = read_ssd(ROOT / "orchestration" / "mission.ssd")
+    scenario = read_ssd(ORCHESTRATION / "mission.ssd")
     scenario.step_control, scenario.rtol, scenario.atol = "indicator", 0.1, 1e-9
     scenario.error_scale, scenario.sampled = "range", LOOPS
     scenario.trailing_interpolation = interpolation
@@ -212,7 +212,7 @@ def mission_run(tmp_path_factory):
     fmu_path("TetherSpacecraft")
     out = tmp_path_factory.mktemp("mission")
     run = subprocess.run([sys.executable, "-m", "cosim.cli", "run",
-                          str(ROOT / "orchestration" / "mission.ssd"), "--output", str(out)],
+                          str(ORCHESTRATION / "mission.ssd"), "--output", str(out)],
                          capture_output=True, text=True, timeout=1800)
     assert run.returncode == 0, run.stderr[-2000:]
     columns, metadata = results.read_csv(out / "mission.csv")

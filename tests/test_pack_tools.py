@@ -19,12 +19,11 @@ import sys
 import zipfile
 
 import pytest
-from conftest import ROOT
+from conftest import ORCHESTRATION, ROOT
 from lxml import etree
 
 from cosim.ssp import NS, read_ssd
 
-ORCHESTRATION = ROOT / "orchestration"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
 

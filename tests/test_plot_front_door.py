@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import numpy as np
-from conftest import ROOT
+from conftest import ORCHESTRATION
 
 from cosim import results
 
@@ -79,5 +79,5 @@ def test_names_longer_than_255_bytes_are_one_line(tmp_path):
     assert not any(p.suffix in (".png", ".part") for p in tmp_path.iterdir())
     one_line(cosim("run", tmp_path / long / "s.ssd"), "too long")
     one_line(cosim("study", tmp_path / long / "s.toml"), "too long")
-    study = ROOT / "orchestration" / "studies" / "slack-boundary.toml"
+    study = ORCHESTRATION / "studies" / "slack-boundary.toml"
     one_line(cosim("study", study, "--output", tmp_path / long), "too long")

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import ROOT, fmu_path
+from conftest import ORCHESTRATION, fmu_path
 
 from cosim import plots
 
@@ -121,7 +121,7 @@ def test_a_run_draws_its_columns_in_the_fmus_units(figures, tmp_path):
     import cosim
 
     fmu_path("PointingElectronics")
-    result = cosim.run(ROOT / "orchestration" / "pointing.ssd", stop_time=1.0)
+    result = cosim.run(ORCHESTRATION / "pointing.ssd", stop_time=1.0)
     result.plot(tmp_path)
     for figure in figures:
         assert_units(figure)

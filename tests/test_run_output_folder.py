@@ -9,11 +9,11 @@ import contextlib
 import io
 
 import pytest
-from conftest import ROOT
+from conftest import ORCHESTRATION
 
 from cosim import cli, results
 
-POINTING = ROOT / "orchestration" / "pointing.ssd"
+POINTING = ORCHESTRATION / "pointing.ssd"
 
 
 def cosim(*argv) -> tuple[int, str, str]:

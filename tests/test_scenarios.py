@@ -11,13 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, assert_interruption_keeps_results
+from conftest import FMU_DIR, ORCHESTRATION, assert_interruption_keeps_results, scenario_text
 
 from cosim import results
 from cosim.scenarios import runner
 from cosim.ssp import ScenarioError, read_ssd
 
-ORCHESTRATION = ROOT / "orchestration"
 COSIM = [sys.executable, "-m", "cosim.cli"]
 
 
@@ -46,7 +45,7 @@ def test_scenarios_read_as_written():
 
 
 def test_validate_passes_for_every_fmu_and_scenario():
-    run = cosim("validate")
+    run = cosim("validate", "--fmu-dir", str(FMU_DIR), "--scenarios", str(ORCHESTRATION))
     assert run.returncode == 0, run.stdout + run.stderr
     for name in ("TetherSpacecraft.fmu", "RfSensor.fmu", "mission.ssd", "pointing.ssd"):
         assert name in run.stdout
@@ -105,7 +104,7 @@ def broken_copy(tmp_path: Path, old: str, new: str) -> Path:
     """pointing.ssd with pieces of text replaced ('|' separates several), beside a copy of
     its parameters."""
     shutil.copytree(ORCHESTRATION / "pointing", tmp_path / "pointing")
-    text = (ORCHESTRATION / "pointing.ssd").read_text().replace("../build", str(ROOT / "build"))
+    text = scenario_text("pointing")
     for before, after in zip(old.split("|"), new.split("|"), strict=True):
         assert before in text
         text = text.replace(before, after, 1)

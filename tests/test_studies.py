@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import FMU_DIR, ROOT, fmu_path
+from conftest import FMU_DIR, ORCHESTRATION, ROOT, fmu_path
 
 from cosim.adcs.drives import DRIVES
 from cosim.fmi.build import FmuSpec, build
@@ -24,7 +24,7 @@ from cosim.studies import execute, expressions, references, store, summaries
 from cosim.studies.dask_run import WORKER_DIED, StudySettings, run_study
 from cosim.studies.study import StudyError, read_study
 
-STUDIES = ROOT / "orchestration" / "studies"
+STUDIES = ORCHESTRATION / "studies"
 COSIM = [sys.executable, "-m", "cosim.cli"]
 VARYING = ("wall_time_s", "started_unix", "worker")  # what may differ between two runs of one study
 
@@ -146,9 +146,9 @@ def test_the_studies_scenario_files_are_what_their_generator_writes(tmp_path):
 
 
 def test_an_extended_study_read_by_a_relative_path_finds_its_scenario(monkeypatch):
-    monkeypatch.chdir(ROOT)
+    monkeypatch.chdir(ORCHESTRATION.parent)
     study = read_study("orchestration/studies/mission-monte-carlo-short.toml")
-    assert study.cases[0].scenario == ROOT / "orchestration" / "mission.ssd"
+    assert study.cases[0].scenario == ORCHESTRATION / "mission.ssd"
     assert study.stop_time == "300.0" and study.samples == 8 and study.replicates == 1
 
 

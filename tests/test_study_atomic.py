@@ -10,7 +10,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-from conftest import ROOT
+from conftest import ORCHESTRATION
 from test_studies import crasher_study, table
 from test_study_resume import crash_folder  # noqa: F401 - the module's fixture
 
@@ -31,7 +31,7 @@ def test_pack_does_not_follow_a_planted_symlink(tmp_path):
     output = tmp_path / "deployment.ssp"
     # the name pack used to write through: .NAME.ssp.PID.tmp
     (tmp_path / f".{output.name}.{os.getpid()}.tmp").symlink_to(victim)
-    pack.pack(ROOT / "orchestration" / "deployment.ssd", output)
+    pack.pack(ORCHESTRATION / "deployment.ssd", output)
     assert victim.read_text() == "precious"
     assert zipfile.is_zipfile(output) and mode(output) == 0o644
 

@@ -13,12 +13,13 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ORCHESTRATION
 from test_studies import COSIM, crasher_study
 from test_study_resume import crash_folder  # noqa: F401 - the module's fixture
 
 from cosim.studies import dask_run
 
-STUDIES = Path(__file__).resolve().parents[1] / "orchestration" / "studies"
+STUDIES = ORCHESTRATION / "studies"
 
 
 def cosim(*argv, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -39,6 +39,7 @@ import argparse
 import contextlib
 import errno
 import math
+import os
 import signal
 import sys
 import time
@@ -49,7 +50,8 @@ from pathlib import Path
 # `cosim --help` and argument refusals answer at once (benchmarks/cli_startup.py)
 
 ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_FMU_DIR = ROOT / "build" / "fmus"
+# COSIM_FMU_DIR: FMUs built elsewhere (`python -m cosim.fmi.build --out DIR`)
+DEFAULT_FMU_DIR = Path(os.environ.get("COSIM_FMU_DIR") or ROOT / "build" / "fmus")
 DEPLOYMENT_OUTPUTS = ["tension", "in_plane_angle", "length", "length_rate", "n_particles",
                       "slack", "slack_segments", "att_roll", "att_pitch", "att_yaw",
                       "rate_roll", "rate_pitch", "rate_yaw", "constraint_error"]
@@ -273,7 +275,6 @@ def _keep_elsewhere(csv_path: Path, columns: dict, metadata: dict, error: OSErro
     """The CSV could not be written where asked (its folder was removed, replaced by a
     file or made unwritable during the run): write it to a new file in the temporary
     folder ($TMPDIR) instead and say where, in one line; the figures are not drawn."""
-    import os
     import tempfile
 
     from cosim import results
