@@ -125,8 +125,8 @@ TIGHT = rk4_rule(0.05)  # half of today's step everywhere: the tight reference
 NOTE_CONFIGS = [TODAY, TIGHT, *(rk4_rule(x) for x in (0.2, 0.5, 1.0, 2.0)),
                 rk4_rule(2.0, free=False),
                 *(pair("dopri5", tol) for tol in (1e-11, 3e-12, 1e-12)),
-                *(pair("dop853", tol) for tol in (1e-10, 7e-11, 6e-11, 5e-11, 3e-11, 1e-11,
-                                                  3e-12))]
+                *(pair("dop853", tol) for tol in (1e-10, 8e-11, 7e-11, 6e-11, 5e-11, 3e-11,
+                                                  1e-11, 3e-12))]
 # The deployments with n_segments = n: what is affordable on a loaded 2-core machine (RK4
 # at today's step costs 808 s at n = 30 and 2615 s at n = 100; DOPRI5 at 1e-11 206 s and
 # more than 16 min). The first of each list is the one the others are compared with.

@@ -5,6 +5,7 @@ under the adaptive method, and clear refusals of bad tolerances."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -53,14 +54,31 @@ def test_adaptive_window_means_agree_with_rk4(method, rk4_to_third_insertion):
     assert worst(angle, rk4_angle) < 1e-4
 
 
-def test_adaptive_converges_as_rtol_tightens(rk4_to_third_insertion):
-    """DOP853's distance from RK4 falls as rtol tightens, and the runs at 1e-9 and 1e-10
-    differ less than 1e-8 and 1e-9 do: the answer converges, and towards RK4's."""
-    rk4_tension, _ = rk4_to_third_insertion
+@pytest.fixture(scope="module")
+def rk4_at_half_step():
+    """RK4 at half of today's step everywhere (omega_max h = 0.05, the benchmark's tight
+    reference) over the same run: today's RK4 is 1.47e-5 from it (tension, window 53)."""
+    return window_means(TetherParameters(rk4_omega_h=0.05, max_substep=1.0), 11200.0)
+
+
+def test_adaptive_converges_as_rtol_tightens(rk4_to_third_insertion, rk4_at_half_step):
+    """DOP853's distance from RK4 falls as rtol tightens, and the runs at 1e-10 and 1e-11
+    differ less than 1e-8 and 1e-9 do: the answer converges, and towards RK4's refined
+    answer, closer to it than today's RK4 is. Measured (tension; 0.7, 1 and 1.4 times each
+    tolerance, PI and H211b controllers): from today's RK4 1.3e-4 to 4.7e-4 at 1e-8, 9.3e-6
+    to 2.9e-5 at 1e-9, 1.3e-5 to 1.6e-5 at 1e-10 and 1e-11; from RK4 at half the step
+    1.2e-4 to 4.6e-4, 1.0e-5 to 1.9e-5, and 1.3e-6 to 2.5e-6 at 1e-11 (the bound: 2x
+    margin). From 1e-10 on the distance from today's RK4 is RK4's own error, so which of
+    1e-10 and 1e-11 is nearer it is a draw (PI: 1.61e-5 and 1.58e-5, but 1.45e-5 and
+    1.56e-5 at 1.4 times both; H211b 1.44e-5 and 1.65e-5): not asserted."""
+    rk4_tension, tight_tension = rk4_to_third_insertion[0], rk4_at_half_step[0]
     runs = {tol: window_means(TetherParameters(integrator="dop853", rtol=tol, atol=tol),
                               11200.0)[0] for tol in (1e-8, 1e-9, 1e-10, 1e-11)}
     distance = {tol: worst(t, rk4_tension) for tol, t in runs.items()}
-    assert distance[1e-8] > distance[1e-10] > distance[1e-11]
+    refined = {tol: worst(t, tight_tension) for tol, t in runs.items()}
+    assert distance[1e-8] > distance[1e-10]
+    assert refined[1e-8] > refined[1e-9] > refined[1e-11]
+    assert refined[1e-11] < worst(rk4_tension, tight_tension) / 3
     assert worst(runs[1e-10], runs[1e-11]) < worst(runs[1e-8], runs[1e-9])
     assert distance[1e-11] < 1e-4
 
@@ -142,26 +160,55 @@ def energy_drift(tol: float) -> float:
     return physics.energy_drift(model, 1000.0)
 
 
+PER_DECADE = 32  # tolerances a decade: the drift at one tolerance is a draw (median_drift)
+OSCILLATION_ENERGY = 3 * 0.5 * TetherParameters().spring_stiffness * 0.2**2  # J, 22 J
+
+
+@functools.cache
+def median_drift(decade: float) -> float:
+    """The median of energy_drift over PER_DECADE tolerances log-spaced across the decade
+    from decade / sqrt(10). One tolerance's drift is the largest error of some hundred slack
+    kinks crossed and moves several-fold with the last bit of the arithmetic: the same
+    tolerance with the springs' stretch moved by one ulp of the positions, or rtol by one
+    ulp, or the step controller changed, gives a new draw (at 1e-8 PI's 1.3e-4 J became
+    6.8e-4 J with a norm summed in four lanes). What converges is the level over nearby
+    tolerances: over five such draws for each of two controllers (PI, H211b) its median
+    moved by at most 3.2x around 1e-5 and 1.8x around 1e-6 to 1e-11, where one tolerance's
+    drift spans 10-1000x (docs/tether-model.md, The step controller)."""
+    return float(np.median([energy_drift(decade * 10.0 ** (i / PER_DECADE - 0.5))
+                            for i in range(PER_DECADE)]))
+
+
 def test_energy_drift_falls_as_rtol_tightens():
     """Undamped stationkeeping, springs going slack once a cycle (the physics test's case,
-    over 1000 s): the drift falls as rtol tightens until it meets the roundoff of the total
-    energy, -8.9e9 J, whose ulp is 2e-6 J (measured 2.3e-2 J at 1e-5, 1.6e-4 J at 1e-9,
-    1.5e-4 J at 1e-11; RK4 at its default step: 5.5e-3 J over 2000 s)."""
-    oscillation_energy = 3 * 0.5 * TetherParameters().spring_stiffness * 0.2**2  # 22 J
-    loose, tight, default = energy_drift(1e-5), energy_drift(1e-9), energy_drift(1e-11)
-    assert tight < loose / 10
-    assert default < 2e-5 * oscillation_energy
+    over 1000 s): the drift falls as rtol tightens until it meets a floor of some 1e-4 J,
+    not the kinks' (it is the same without them located, around 1e-8), presumably the
+    roundoff of a total energy of -8.9e9 J (ulp 2e-6 J) over thousands of steps. Medians
+    over 32 tolerances a decade, five draws each (PI and H211b controllers, measured 18 Dec
+    2026): around 1e-5 1.1e-2 to 3.8e-2 J, around 1e-9 1.8e-4 to 3.0e-4 J (the bound
+    below: 3.7x margin), around 1e-11 1.5e-4 to 2.1e-4 J (2.1x under 2e-5 of the 22 J of
+    oscillation; single tolerances there reached 4.9e-4 J, over it). RK4 at its default
+    step: 5.5e-3 J over 2000 s."""
+    assert median_drift(1e-9) < median_drift(1e-5) / 10
+    assert median_drift(1e-11) < 2e-5 * OSCILLATION_ENERGY
 
 
 def test_slack_kinks_are_located_and_the_drift_converges():
     """The same case, where every spring goes slack and taut once a cycle: the force bends
     there, and a step across the bend loses the pair's order. The step that crosses one is
-    tried again to end on it (kernel.c, first_kink), so the drift falls steadily as rtol
-    tightens (measured 4.5e-3, 7.2e-4, 1.3e-4 J at 1e-6, 1e-7, 1e-8). Stepping across the
-    bends gave 4.1e-2, 1.4e-3, 5.8e-4 J, with 21-27 % more evaluations."""
-    coarse, middle, fine = energy_drift(1e-6), energy_drift(1e-7), energy_drift(1e-8)
-    assert coarse > middle > fine
-    assert fine < 2.5e-4
+    tried again to end on it (kernel.c, first_kink). The medians (median_drift; ranges over
+    five draws, PI and H211b) fall decade to decade down to the floor: around 1e-5, 1e-6,
+    1e-7, 1e-8 1.1e-2 to 3.8e-2, 2.1e-3 to 4.2e-3, 7.5e-4 to 1.2e-3, 3.0e-4 to 4.4e-4 J
+    (the smallest fall between two draws: 1.7x). With the kink test off (a copy of the
+    kernel, both controllers) they are 1.7e-1 to 2.8e-1 and 1.3e-2 to 3.9e-2 J around 1e-5
+    and 1e-6, with 21-27 % more evaluations, and this test fails: the bounds sit between,
+    2.1x from either side around 1e-5, 1.8x and 1.7x around 1e-6. (Around 1e-7 they are
+    2.1e-3 to 5.3e-3 J without, too close to tell apart; from 1e-8 on the floor hides the
+    kinks.)"""
+    medians = [median_drift(decade) for decade in (1e-5, 1e-6, 1e-7, 1e-8)]
+    assert medians == sorted(medians, reverse=True) and len(set(medians)) == 4, medians
+    assert medians[0] < 8e-2
+    assert medians[1] < 7.5e-3
 
 
 @pytest.mark.parametrize("change, says", [

@@ -1,6 +1,6 @@
 """One step of the kernel's embedded pairs against the same tableau stepped in Python
 (docs/tether-model.md, "DOP853 on the note's case"): the stage sums (row_sum), DOP853's
-new solution and error estimates in one pass (final_sums), the error norm and the PI
+new solution and error estimates in one pass (final_sums), the error norm and the H211b
 controller's proposal, on a laid-out chain whose springs ring, so that every stage and
 every slot of the state counts."""
 
@@ -15,8 +15,9 @@ from cosim.tether.dynamics import BODY_STATES as BODY
 from cosim.tether.dynamics import PARTICLE_STATES as PART
 
 H = 0.3  # s: omega_max h = 5, inside DOP853's stability (5.96), its error far above roundoff
-SAFE, BETA, ERR_OLD = 0.9, 0.04, 1e-4  # tether_adaptive's controller, DOP853's beta
-EXPO = 1.0 / 8.0 - 0.75 * BETA  # the PI controller's exponent for DOP853 (order 7 + 1)
+SAFE, BETA = 0.9, 0.04  # tether_adaptive's controller, DOP853's beta (a rejected retry's)
+EXPO = 1.0 / 8.0 - 0.75 * BETA  # a rejected step's retry exponent for DOP853 (order 7 + 1)
+K = 8  # H211b's k for DOP853: the error estimate's order + 1
 
 
 def ringing_chain() -> TetherModel:
@@ -59,12 +60,14 @@ def kinds(size: int) -> list[list[int]]:
             [j + i for j in starts for i in range(3, PART)]]
 
 
-def kernel_try(model: TetherModel, h: float, tol: float) -> tuple[np.ndarray, float, list]:
+def kernel_try(model: TetherModel, h: float, tol: float, memory: tuple = (0.0, 0.0)
+               ) -> tuple[np.ndarray, float, list]:
     """One attempt of tether_adaptive (DOP853) from t to t + h, h to try, at most one step
-    (max_steps 1): the state after, the step it proposes next, its counts."""
+    (max_steps 1), the controller's memory (err_old, h_old; h_old 0: none): the state
+    after, the step it proposes next, its counts."""
     model._load_kernel_arrays(model.pieces[0])
     y, masses, constants, piece, work, _ = model._pointers()
-    step, tolerances = np.array([h]), np.array([tol, tol, 5.0, 1.0])
+    step, tolerances = np.array([h, *memory]), np.array([tol, tol, 5.0, 1.0])
     counts = np.zeros(5)
     model._lib.tether_adaptive(1, model.time, model.time + h, kernel.pointer(step),
                                kernel.pointer(tolerances), y, model.n, masses, constants,
@@ -90,9 +93,14 @@ def test_one_dop853_step_is_the_tableau_stepped_in_python():
         allowed = (1e-6 * np.max(np.abs(increment[kind]))
                    + 256 * np.spacing(np.max(np.abs(y[kind]))))
         assert np.max(difference[kind]) <= allowed, kind
-    # the PI proposal from that error: h / clamp(err^expo / err_old^beta / safe, 0.1, 5)
+    # the proposal from that error, with no memory (a restart's): h safe err^(-1/k)
     # (the two norms differ by the roundoff in the error estimates, 1e-4 of it at this h)
-    assert proposal == pytest.approx(H / (err**EXPO / ERR_OLD**BETA / SAFE), rel=1e-5)
+    assert proposal == pytest.approx(H * SAFE * err ** (-1 / K), rel=1e-5)
+    # and H211b's after an accepted step (err_old, h_old) = (0.5, 0.2 s):
+    # h safe (err err_old)^(-1/(4k)) (h / h_old)^(-1/4)
+    _, proposal, _ = kernel_try(ringing_chain(), H, tol, memory=(0.5, 0.2))
+    assert proposal == pytest.approx(
+        H * SAFE * (err * 0.5) ** (-1 / (4 * K)) * (H / 0.2) ** -0.25, rel=1e-5)
 
 
 @pytest.mark.skipif(kernel.choice() != "compiled", reason="the compiled kernel's step")

@@ -537,13 +537,16 @@ static int fusable(const Row *rows, const Row *b, int stages, int has_e3) {
 /* An explicit embedded pair: `stages` stages, the last one at t + h on the new solution
  * (first same as last), a[stages][stages - 1] (its last row b), c[stages - 1]. The error is
  * h sum_j e_j k_j over all the stages; DOP853 adds a third-order estimate e3 and combines
- * the two as Hairer's dop853.f does. `order`: of the error estimate (the exponent is
- * 1/(order + 1)); beta: the PI controller's, 0.04 for both (Hairer's dop853.f uses 0:
- * on the note's 6 h run that rejected 22 % of the steps, 0.04 rejects 5 %). */
+ * the two as Hairer's dop853.f does. `order`: of the error estimate (k = order + 1 in
+ * the controller's exponents); beta: the PI controller's, 0.04 for both (Hairer's dop853.f
+ * uses 0: on the note's 6 h run that rejected 22 % of the steps, 0.04 rejects 5 %), which
+ * also sets a rejected step's retry, 0.9 err^-(1/k - 0.75 beta), for both controllers;
+ * h211b: the accepted steps' controller, Soderlind's H211b (1) or the PI rule (0). */
 typedef struct {
     int stages;
     const double *a, *c, *e, *e3;
     double order, beta;
+    int h211b;
 } Pair;
 
 /* Dormand & Prince (1980), HNW I, Table II.5.2. Row 6 of DP_A is b. */
@@ -619,9 +622,11 @@ static const double D8_E5[13] = {
     1.6643771824549864, -0.35032884874997366, 0.3341791187130175, 0.08192320648511571,
     -0.022355307863886294, 0.0};
 
+/* DOPRI5 keeps the PI rule: with H211b the note's 6 h run at 1e-11 took 4.7 % more
+ * evaluations (docs/tether-model.md, DOP853 on the note's case) */
 static const Pair PAIRS[2] = {
-    {7, &DP_A[0][0], DP_C, DP_E, NULL, 4.0, 0.04},
-    {13, &D8_A[0][0], D8_C, D8_E5, D8_E3, 7.0, 0.04},
+    {7, &DP_A[0][0], DP_C, DP_E, NULL, 4.0, 0.04, 0},
+    {13, &D8_A[0][0], D8_C, D8_E5, D8_E3, 7.0, 0.04, 1},
 };
 enum { MAX_STAGES = 13 };
 
@@ -828,10 +833,15 @@ static int first_kink(const double *z, const double *f1, int n, double Ls, doubl
 }
 
 /* An embedded explicit Runge-Kutta pair (method 0: Dormand-Prince 5(4), 1: DOP853) with
- * first-same-as-last and Hairer's PI step control, over [t0, t1], y updated in place (the
- * higher-order solution is propagated; the quaternion renormalised after each step).
- *   h:      in, the step to try first (<= 0: chosen by starting_step, as after an event);
- *           out, the step proposed for the next call.
+ * first-same-as-last and the pair's step control (DOPRI5 Hairer's PI rule, DOP853
+ * Soderlind's H211b), over [t0, t1], y updated in place (the higher-order solution is
+ * propagated; the quaternion renormalised after each step).
+ *   h:      3 doubles, in/out: [0] the step to try first (<= 0: chosen by starting_step,
+ *           as after an event; the controller's memory is then forgotten), out the step
+ *           proposed for the next call; [1], [2] H211b's memory, the last accepted step's
+ *           error and length (h[2] = 0: none), carried from call to call so that the steps
+ *           do not depend on where the calls end, and a rollback that restores all three
+ *           repeats them. (The PI rule's err_old starts at 1e-4 every call, as it did.)
  *   tol:    rtol, atol, hmax, max_steps.
  *   counts: in/out accepted, rejected, evaluations (added to); out [3] the time reached.
  *   work:   (stages + 3) * dim doubles (+ the dense solver's space when dense != 0).
@@ -853,12 +863,24 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
     double springs[4 * n], *s_y = springs, *r_y = s_y + n, *s_z = r_y + n, *r_z = s_z + n;
     int springs_known = 0, checked, fused;
     Row rows[MAX_STAGES + 1];
-    double expo;
+    double expo, pi_expo, h_old = 0.0;
 
     if (method < 0 || method > 1) return 4;
     pair = &PAIRS[method];
     S = pair->stages;
-    expo = 1.0 / (pair->order + 1.0) - 0.75 * pair->beta;
+    /* H211b (Soderlind 2003, "Digital filters in adaptive time-stepping", b = 4): after an
+     * accepted step h with error err, h' = h clamp(0.9 (err err_old)^(-1/(4k)) (h /
+     * h_old)^(-1/4), 0.2, 10), (err_old, h_old) the accepted step before; with no memory
+     * (after a restart) the elementary 0.9 err^(-1/k). err_old's floor, 1e-4, is the PI
+     * controller's. On the note's 6 h run at n = 4 DOP853 takes 3-5 % fewer evaluations
+     * with it than with PI at the same tolerance, 9 % at 8e-11 than PI at 5e-11 for the
+     * same worst window (docs/tether-model.md, DOP853 on the note's case). */
+    expo = 1.0 / (4.0 * (pair->order + 1.0));
+    pi_expo = 1.0 / (pair->order + 1.0) - 0.75 * pair->beta;  /* and a retry's */
+    if (pair->h211b && step > 0.0) {
+        err_old = h[1];
+        h_old = h[2];
+    }
     /* rows[0], [1]: the error weights (e, e3); rows[s + 1]: stage s's */
     sparse_row(pair->e, S, &rows[0]);
     if (pair->e3) sparse_row(pair->e3, S, &rows[1]);
@@ -914,12 +936,18 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
             aimed = 1;
             continue;
         }
-        fac = pow(err, expo);
         if (err <= 1.0) {
-            double proposal = used / fmax(1.0 / grow, fmin(1.0 / shrink,
-                                                           fac / pow(err_old, pair->beta)
-                                                           / safe));
+            double proposal;
+            if (pair->h211b) {
+                fac = h_old > 0.0 ? pow(err * err_old, -expo) / sqrt(sqrt(used / h_old))
+                                  : pow(err, -4.0 * expo);
+                proposal = used * fmin(grow, fmax(shrink, safe * fac));
+            } else {  /* PI */
+                fac = pow(err, pi_expo) / pow(err_old, pair->beta) / safe;
+                proposal = used / fmax(1.0 / grow, fmin(1.0 / shrink, fac));
+            }
             err_old = fmax(err, 1e-4);
+            h_old = used;
             if (rejected_last) proposal = fmin(proposal, used);
             rejected_last = 0;
             renormalise(z, K[S - 1]);
@@ -947,11 +975,13 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
             if (!all_finite(y, dim)) { status = 1; break; }
         } else {
             counts[1] += 1;
-            step = used / fmin(1.0 / shrink, fac / safe);
+            step = used / fmin(1.0 / shrink, pow(err, pi_expo) / safe);
             rejected_last = 1;
         }
     }
-    *h = step;
+    h[0] = step;
+    h[1] = err_old;
+    h[2] = h_old;
     counts[3] = t;
     return status;
 }

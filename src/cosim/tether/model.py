@@ -95,7 +95,9 @@ class TetherModel:
                              "kernel only; the numpy reference steps rk4")
         # rtol, atol, hmax, steps one advance may take (accepted and rejected)
         self._tolerances = np.array([p.rtol, p.atol, p.max_step, MAX_ADAPTIVE_STEPS])
-        self._step = np.zeros(1)  # the adaptive step to try next; 0: choose (after events)
+        # the adaptive step to try next (0: choose, after events), and the step controller's
+        # memory: the last accepted step's error and length (kernel.c, tether_adaptive)
+        self._step = np.zeros(3)
         # steps accepted, rejected, evaluations (summed over the run, RK4's too), the time
         # the adaptive integrator last reached, and ROS34PW2's factorisations (the kernel's
         # counts; step_counts is the first four, `factorisations` the fifth)
@@ -456,5 +458,6 @@ class TetherModel:
         self.time, self.y, self.n = snap["time"], snap["y"], snap["n"]
         self.masses, self.pieces = snap["masses"], snap["pieces"]
         self.torque, self.length_rate_command = snap["torque"], snap["length_rate_command"]
-        self._step[:] = snap.get("step", 0.0)  # the adaptive step: a repeated step repeats
+        # the adaptive step and the controller's memory: a repeated step repeats
+        self._step[:] = snap.get("step", 0.0)
         self._outputs = None
