@@ -872,7 +872,7 @@ int tether_adaptive(int method, double t0, double t1, double *h, const double *t
      * accepted step h with error err, h' = h clamp(0.9 (err err_old)^(-1/(4k)) (h /
      * h_old)^(-1/4), 0.2, 10), (err_old, h_old) the accepted step before; with no memory
      * (after a restart) the elementary 0.9 err^(-1/k). err_old's floor, 1e-4, is the PI
-     * controller's. On the note's 6 h run at n = 4 DOP853 takes 3-5 % fewer evaluations
+     * controller's. On the note's 6 h run at n = 4 DOP853 takes 3-6 % fewer evaluations
      * with it than with PI at the same tolerance, 9 % at 8e-11 than PI at 5e-11 for the
      * same worst window (docs/tether-model.md, DOP853 on the note's case). */
     expo = 1.0 / (4.0 * (pair->order + 1.0));
