@@ -167,14 +167,14 @@ OSCILLATION_ENERGY = 3 * 0.5 * TetherParameters().spring_stiffness * 0.2**2  # J
 @functools.cache
 def median_drift(decade: float) -> float:
     """The median of energy_drift over PER_DECADE tolerances log-spaced across the decade
-    from decade / sqrt(10). One tolerance's drift is the largest error of some hundred slack
+    from decade / sqrt(10). One tolerance's drift is the largest error of the many slack
     kinks crossed and moves several-fold with the last bit of the arithmetic: the same
     tolerance with the springs' stretch moved by one ulp of the positions, or rtol by one
     ulp, or the step controller changed, gives a new draw (at 1e-8 PI's 1.3e-4 J became
-    6.8e-4 J with a norm summed in four lanes). What converges is the level over nearby
-    tolerances: over five such draws for each of two controllers (PI, H211b) its median
-    moved by at most 3.2x around 1e-5 and 1.8x around 1e-6 to 1e-11, where one tolerance's
-    drift spans 10-1000x (docs/tether-model.md, The step controller)."""
+    6.8e-4 and 9.5e-4 J with last-place changes of the norm). What converges is the level
+    over nearby tolerances: over five such draws for each of two controllers (PI, H211b)
+    its median moved by at most 3.2x around 1e-5 and 1.8x around 1e-6 to 1e-11, where one
+    tolerance's drift spans 10-1000x (docs/tether-model.md, The drift tests reviewed)."""
     return float(np.median([energy_drift(decade * 10.0 ** (i / PER_DECADE - 0.5))
                             for i in range(PER_DECADE)]))
 

@@ -840,7 +840,7 @@ static int first_kink(const double *z, const double *f1, int n, double Ls, doubl
  *           as after an event; the controller's memory is then forgotten), out the step
  *           proposed for the next call; [1], [2] H211b's memory, the last accepted step's
  *           error and length (h[2] = 0: none), carried from call to call so that the steps
- *           do not depend on where the calls end, and a rollback that restores all three
+ *           depend less on where the calls end, and a rollback that restores all three
  *           repeats them. (The PI rule's err_old starts at 1e-4 every call, as it did.)
  *   tol:    rtol, atol, hmax, max_steps.
  *   counts: in/out accepted, rejected, evaluations (added to); out [3] the time reached.
