@@ -391,39 +391,40 @@ static void sparse_row(const double *c, int count, Row *row) {
  * out a pass, cost 1.3 instructions a term and element; eight terms a pass spilled). */
 enum { ROW_MAX = 9 };
 #if defined(__GNUC__)
+/* elements i to i + 3 of a row_pass */
+static inline __attribute__((always_inline)) void row_chunk(
+    double *restrict out, const double *restrict base, const double *restrict const *p,
+    const V4 *fv, const int count, int i) {
+    V4 acc, k;
+    int q;
+    if (base) LOAD4(acc, base + i);
+    else acc = (V4){0.0, 0.0, 0.0, 0.0};
+#pragma GCC unroll 16
+    for (q = 0; q < ROW_MAX; ++q)
+        if (q < count) {
+            LOAD4(k, p[q] + i);
+            acc += fv[q] * k;
+        }
+    memcpy(out + i, &acc, sizeof acc);
+}
 static inline __attribute__((always_inline)) void row_pass(
     double *restrict out, const double *restrict base, const Row *row, int q0, double h,
     double *const *K, const int count, const int dim) {
     const double *restrict p[ROW_MAX] = {NULL};  /* (zeros for -Wmaybe-uninitialized) */
-    double f[ROW_MAX] = {0.0};
     V4 fv[ROW_MAX] = {{0.0}};
     int i, q;
 #pragma GCC unroll 16
     for (q = 0; q < ROW_MAX; ++q)
         if (q < count) {
+            const double c = h * row->coefficient[q0 + q];
             p[q] = K[row->stage[q0 + q]];
-            f[q] = h * row->coefficient[q0 + q];
-            fv[q] = (V4){f[q], f[q], f[q], f[q]};
+            fv[q] = (V4){c, c, c, c};
         }
-    for (i = 0; i + 4 <= dim; i += 4) {
-        V4 acc, k;
-        if (base) LOAD4(acc, base + i);
-        else acc = (V4){0.0, 0.0, 0.0, 0.0};
-#pragma GCC unroll 16
-        for (q = 0; q < ROW_MAX; ++q)
-            if (q < count) {
-                LOAD4(k, p[q] + i);
-                acc += fv[q] * k;
-            }
-        memcpy(out + i, &acc, sizeof acc);
-    }
-    for (; i < dim; ++i) {
-        double acc = base ? base[i] : 0.0;
-#pragma GCC unroll 16
-        for (q = 0; q < ROW_MAX; ++q)
-            if (q < count) acc += f[q] * p[q][i];
-        out[i] = acc;
-    }
+    for (i = 0; i + 4 <= dim; i += 4) row_chunk(out, base, p, fv, count, i);
+    /* the last dim % 4 as the chunk that ends on dim, overlapping the one before: its
+     * shared elements computed again by the same operations, the same bits stored twice
+     * (no scalar tail; dim >= 4: the body alone is 13) */
+    if (i < dim) row_chunk(out, base, p, fv, count, dim - 4);
 }
 #define ROW_CASE(N, Q)                                                                     \
     case N:                                                                                \
@@ -436,7 +437,8 @@ static inline __attribute__((always_inline)) void row_pass(
 CLONED
 static void row_sum(double *restrict out, const double *restrict base, const Row *row,
                     double h, double *const *K, int dim) {
-    const double *b = base;
+    const double *b = base, *p[16];
+    double f[16];
     int q;
     if (row->count == 0) {  /* as accumulate: the base itself */
         if (base) memcpy(out, base, sizeof(double) * dim);
@@ -447,10 +449,13 @@ static void row_sum(double *restrict out, const double *restrict base, const Row
         switch (row->count) { ROW_CASES(0) }
         return;
     }
-    for (q = 0; q < row->count; q += ROW_MAX) {  /* longer rows: out is the next base */
-        b = q > 0 ? out : base;
-        switch (row->count - q < ROW_MAX ? row->count - q : ROW_MAX) { ROW_CASES(q) }
+    /* longer rows in accumulate's passes (out the next pass's base, which row_pass's
+     * overlapping last chunk cannot take): the terms in the same order, the same bits */
+    for (q = 0; q < row->count; ++q) {
+        f[q] = h * row->coefficient[q];
+        p[q] = K[row->stage[q]];
     }
+    accumulate(out, base, f, p, row->count, dim);
 }
 #undef ROW_CASES
 #undef ROW_CASE
