@@ -384,8 +384,8 @@ static void sparse_row(const double *c, int count, Row *row) {
 /* out = base + h sum_q c_q K_{j_q} over a row (base NULL: 0 + ...), the terms added left to
  * right in q's order, so with accumulate's bits, for the embedded pairs. Their output is
  * never one of the terms (ROS34PW2 calls accumulate with it among them). One pass over the
- * state for the whole row (up to ROW_MAX terms, DOP853's longest; a longer row in passes
- * of ROW_MAX), four elements at a time in GCC's vector extension, the factors broadcast
+ * state for the whole row (up to ROW_MAX terms, DOP853's longest; a longer row in
+ * accumulate's passes), four elements at a time in GCC's vector extension, the factors broadcast
  * once into registers and each stage's load folded into its multiply: two instructions a
  * term and chunk of four (the vectoriser's passes of four terms, with a store and reload of
  * out a pass, cost 1.3 instructions a term and element; eight terms a pass spilled). */
@@ -408,7 +408,7 @@ static inline __attribute__((always_inline)) void row_chunk(
     memcpy(out + i, &acc, sizeof acc);
 }
 static inline __attribute__((always_inline)) void row_pass(
-    double *restrict out, const double *restrict base, const Row *row, int q0, double h,
+    double *restrict out, const double *restrict base, const Row *row, double h,
     double *const *K, const int count, const int dim) {
     const double *restrict p[ROW_MAX] = {NULL};  /* (zeros for -Wmaybe-uninitialized) */
     V4 fv[ROW_MAX] = {{0.0}};
@@ -416,8 +416,8 @@ static inline __attribute__((always_inline)) void row_pass(
 #pragma GCC unroll 16
     for (q = 0; q < ROW_MAX; ++q)
         if (q < count) {
-            const double c = h * row->coefficient[q0 + q];
-            p[q] = K[row->stage[q0 + q]];
+            const double c = h * row->coefficient[q];
+            p[q] = K[row->stage[q]];
             fv[q] = (V4){c, c, c, c};
         }
     for (i = 0; i + 4 <= dim; i += 4) row_chunk(out, base, p, fv, count, i);
@@ -426,18 +426,18 @@ static inline __attribute__((always_inline)) void row_pass(
      * (no scalar tail; dim >= 4: the body alone is 13) */
     if (i < dim) row_chunk(out, base, p, fv, count, dim - 4);
 }
-#define ROW_CASE(N, Q)                                                                     \
+#define ROW_CASE(N)                                                                        \
     case N:                                                                                \
-        if (b) row_pass(out, b, row, Q, h, K, N, dim);                                     \
-        else row_pass(out, NULL, row, Q, h, K, N, dim);                                    \
+        if (base) row_pass(out, base, row, h, K, N, dim);                                  \
+        else row_pass(out, NULL, row, h, K, N, dim);                                       \
         break;
-#define ROW_CASES(Q)                                                                       \
-    ROW_CASE(1, Q) ROW_CASE(2, Q) ROW_CASE(3, Q) ROW_CASE(4, Q) ROW_CASE(5, Q)             \
-    ROW_CASE(6, Q) ROW_CASE(7, Q) ROW_CASE(8, Q) ROW_CASE(9, Q)
+#define ROW_CASES                                                                          \
+    ROW_CASE(1) ROW_CASE(2) ROW_CASE(3) ROW_CASE(4) ROW_CASE(5) ROW_CASE(6) ROW_CASE(7)    \
+    ROW_CASE(8) ROW_CASE(9)
 CLONED
 static void row_sum(double *restrict out, const double *restrict base, const Row *row,
                     double h, double *const *K, int dim) {
-    const double *b = base, *p[16];
+    const double *p[16];
     double f[16];
     int q;
     if (row->count == 0) {  /* as accumulate: the base itself */
@@ -446,7 +446,7 @@ static void row_sum(double *restrict out, const double *restrict base, const Row
         return;
     }
     if (row->count <= ROW_MAX) {  /* every row of both pairs: one pass, no loop around */
-        switch (row->count) { ROW_CASES(0) }
+        switch (row->count) { ROW_CASES }
         return;
     }
     /* longer rows in accumulate's passes (out the next pass's base, which row_pass's
@@ -514,9 +514,9 @@ static void final_sums(double *restrict z, double *restrict e, double *restrict 
                        double *const *K, int dim) {
 #if defined(__GNUC__)
     if (b->count == 8) {
-        row_pass(z, y, b, 0, h, K, 8, dim);
-        row_pass(e, NULL, &rows[0], 0, h, K, 8, dim);
-        row_pass(e3, NULL, &rows[1], 0, h, K, 8, dim);
+        row_pass(z, y, b, h, K, 8, dim);
+        row_pass(e, NULL, &rows[0], h, K, 8, dim);
+        row_pass(e3, NULL, &rows[1], h, K, 8, dim);
         return;
     }
 #endif
