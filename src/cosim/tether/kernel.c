@@ -660,9 +660,9 @@ static double starting_step(const Pair *pair, double t, const double *y, const d
  * with its bits. The squares four components at a time in GCC's vector extension (the
  * scalar loop's 26 instructions a component were 0.18 G of the note's 6 h at DOP853), each
  * chunk into a buffer, then added one by one in scaled_squares' order: summed in four lanes
- * instead, the last place of the error moves, and so does every step after (measured: the
- * 1e-8 energy drift of test_slack_kinks_are_located_and_the_drift_converges went from
- * 1.3e-4 J to 6.8e-4 and 9.5e-4 J with it, against the test's 2.5e-4). The state from
+ * instead, the last place of the error moves, and so does every step after (the energy
+ * drift at one tolerance, 1e-8, went from 1.3e-4 J to 6.8e-4 and 9.5e-4 J with it: a draw,
+ * which is why the drift tests take medians over 32 tolerances). The state from
  * element 12 on has the period of 12 elements, three chunks of four: [q3 v v v],
  * [q q q v], [v v q q] (q3 the quaternion's last, then P1, P2, ...); each chunk subtracts
  * C's velocity in its v lanes (x - 0 is x, bit for bit). e3 NULL: one sum. */
