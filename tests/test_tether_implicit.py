@@ -122,8 +122,10 @@ def test_a_rollback_repeats_the_step_bit_for_bit(bench, method):
 
 def test_the_damping_keeps_the_error_test_off_the_ringing(bench):
     """n = 30, the 5 s after insertion 10 at 1e-8: undamped, ROS2's error test resolves the
-    artefact modes' ringing (measured 55 467 steps); with c_s = 4.51 it damps away
-    (5 104): the modelling decision the prototype rests on."""
+    artefact modes' ringing (measured 27 578 steps on 18 Dec; 55 467 when written: the
+    count depends on the state DOPRI5 reaches at the insertion, 27 745 and 30 000 at nearby
+    tolerances); with c_s = 4.51 it damps away (5 103): the modelling decision the
+    prototype rests on."""
     steps = {}
     for c_s in (DAMPING, 0.0):
         model = bench.make("ros2:1e-8", 30, c_s)
