@@ -85,25 +85,28 @@ def test_ros34pw2s_error_falls_with_its_tolerance(one_particle_reference):
     assert abs(windows(dop853, 0.0, 400.0)[-1, 1]) < 0.01 * residual[1e-10]
 
 
-def test_the_hybrids_last_insertion_window_is_nearer_the_truth_than_rk4s():
-    """n = 10, window 61 (12 200-12 400 s, the last insertion at 12 375.9 s, the hybrid's
-    first ROS34PW2 window): from RK4 at omega_max h = 2's state at 12 200 s (the hybrid's,
-    bit for bit), the hybrid's tension window mean is within 1e-7 of RK4 at an eighth of
-    that step everywhere (rk4_omega_h and max_substep / 8; measured 1.0e-8 from a
-    sixteenth), RK4 at omega_max h = 2 more than 1e-6 (3.2e-6), and RK4 at a quarter of the
-    step within 1e-7 (1.6e-8; an eighth 8.8e-10): the reference has converged."""
-    start, end = 12_200.0, 12_400.0
-    coarse = rk4(2.0, 0.02, n=10)
+@pytest.mark.parametrize("n, window", [(10, 61), (30, 69)])
+def test_the_hybrids_last_insertion_window_is_nearer_the_truth_than_rk4s(n, window):
+    """The hybrid's first ROS34PW2 window, which holds the last insertion (n = 10: window
+    61, 12 200-12 400 s, the insertion at 12 375.9 s; n = 30: window 69, the insertion at
+    13 990.0 s), from RK4 at omega_max h = 2's state at the window's start (the hybrid's,
+    bit for bit): the hybrid's tension window mean is within 1e-7 of RK4 at an eighth of
+    that step everywhere (rk4_omega_h and max_substep / 8; measured 1.0e-8 and 1.9e-8
+    from a sixteenth), RK4 at omega_max h = 2 more than 1e-6 off (3.2e-6, 9.8e-6), and RK4
+    at a quarter of the step within 1e-7 (1.6e-8, 4.9e-8; an eighth 8.8e-10, 2.7e-9): the
+    reference has converged."""
+    start = WINDOW * window
+    coarse = rk4(2.0, 0.02, n=n)
     coarse.advance(start)
     snap = coarse.snapshot()
     runs = {}
     for label, model in (("rk4:2", coarse),
                          ("hybrid", TetherModel(TetherParameters(
-                             n_segments=10, segment_damping=DAMPING, integrator="ros34pw2",
+                             n_segments=n, segment_damping=DAMPING, integrator="ros34pw2",
                              rtol=1e-10, atol=1e-10))),
-                         ("rk4/4", rk4(0.5, 0.005, n=10)), ("rk4/8", rk4(0.25, 0.0025, n=10))):
+                         ("rk4/4", rk4(0.5, 0.005, n=n)), ("rk4/8", rk4(0.25, 0.0025, n=n))):
         model.restore(snap)
-        runs[label] = windows(model, start, end)[0, 0]
+        runs[label] = windows(model, start, start + WINDOW)[0, 0]
     assert runs["hybrid"] != runs["rk4:2"]  # ROS34PW2 ran after the insertion
     off = {label: abs(value / runs["rk4/8"] - 1) for label, value in runs.items()}
     assert off["hybrid"] < 1e-7, off
