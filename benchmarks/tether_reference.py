@@ -112,15 +112,16 @@ def windows_case(n: int, start: float, span: float, configs: list[str]) -> dict:
         means, info = window_means(make(spec, n), 0.0, span)
         whole[spec] = {"means": means.tolist(), **info}
         print(f"  n = {n} whole {spec}: {info['cpu_s']:.1f} s CPU", flush=True)
-    first = make("rk4:2", n)
-    first.advance(start)
-    snap = first.snapshot()
-    for spec in configs:
-        model = make(spec, n)
-        model.restore(snap)
-        means, info = window_means(model, start, span)
-        restart[spec] = {"means": means.tolist(), **info}
-        print(f"  n = {n} from {start:g} s {spec}: {info['cpu_s']:.1f} s CPU", flush=True)
+    if start:  # --start 0: the whole runs only
+        first = make("rk4:2", n)
+        first.advance(start)
+        snap = first.snapshot()
+        for spec in configs:
+            model = make(spec, n)
+            model.restore(snap)
+            means, info = window_means(model, start, span)
+            restart[spec] = {"means": means.tolist(), **info}
+            print(f"  n = {n} from {start:g} s {spec}: {info['cpu_s']:.1f} s CPU", flush=True)
     return {"n": n, "c_s": DAMPING, "start_s": start, "span_s": span, "whole": whole,
             "restart": restart}
 
@@ -137,11 +138,36 @@ def errors(runs: dict, reference: str, first: int) -> dict:
     return out
 
 
+def print_summary(case: dict, finest: str) -> None:
+    """Over the whole run: each configuration's worst and median window against `finest`,
+    before the window of the last insertion, in it, and after it."""
+    runs = case["whole"]
+    reference = np.array(runs[finest]["means"])
+    last = int(np.argmax(reference[:, 3] > case["n"] - 1 + 1e-9))
+    print(f"\n**n = {case['n']}, the whole run against {finest}:** |tension window mean / "
+          f"{finest}'s - 1|, the last insertion in window {last}\n")
+    print("| configuration | CPU [s] | worst before (window) | median before | "
+          "last insertion's window | worst after (window) | median after | worst angle "
+          "[rad] |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for spec, run in runs.items():
+        means = np.array(run["means"])
+        d = np.abs(means[:, 1] / reference[:, 1] - 1)
+        angle = np.abs(means[:, 0] - reference[:, 0]).max()
+        before, after = d[:last], d[last + 1:]
+        print(f"| {spec} | {run['cpu_s']:.1f} | {before.max():.2e} ({before.argmax()}) | "
+              f"{np.median(before):.1e} | {d[last]:.2e} | {after.max():.2e} "
+              f"({last + 1 + after.argmax()}) | {np.median(after):.1e} | {angle:.1e} |")
+
+
 def print_windows(case: dict, shown: tuple[int, int]) -> None:
     finest = [s for s in case["whole"] if s.startswith("rk4/")][-1]
+    print_summary(case, finest)
     for label, runs, first in (("whole run", case["whole"], 0),
                                (f"from rk4:2's state at {case['start_s']:g} s",
                                 case["restart"], round(case["start_s"] / WINDOW))):
+        if not runs:
+            continue
         err = errors(runs, finest, first)
         lo, hi = max(shown[0], first), shown[1]
         print(f"\n**n = {case['n']}, {label}:** window mean of the tension, relative to "
@@ -217,7 +243,7 @@ def main() -> None:
     ap.add_argument("part", choices=["windows", "few"])
     ap.add_argument("--n", type=int, help="n_segments (windows: 10, few: 4)")
     ap.add_argument("--start", type=float, default=12_000.0,
-                    help="windows: restart from rk4:2's state here [s]")
+                    help="windows: restart from rk4:2's state here [s] (0: no restart)")
     ap.add_argument("--windows", type=int, nargs=2, default=[59, 66], help="first, last")
     ap.add_argument("--span", type=float, help="simulated [s] (default 21 600)")
     ap.add_argument("--configs", nargs="+")
