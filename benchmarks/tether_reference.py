@@ -1,7 +1,7 @@
 """References for the ROS34PW2 questions (docs/tether-model.md, "ROS34PW2 against a
 converged reference").
 
-Two parts, on the damped chain (c_s = 4.51 N s/m) of benchmarks/tether_implicit.py and the
+Three parts, on the damped chain (c_s = 4.51 N s/m) of benchmarks/tether_implicit.py and the
 note's 6 h deployment (alpha = 0.7), outputs every 0.5 s, 200 s window means of exit tension
 and in-plane angle:
 
@@ -22,12 +22,16 @@ b. `few`: ROS34PW2 alone (without the hybrid's RK4 phase, W kept as the kernel k
    largest window mean of the constraint residual e = |q1|^2 - y4^2, which carries
    ROS34PW2's error into the tension. `kernel:tol` is the shipped integrator "ros34pw2".
 
-    python benchmarks/tether_reference.py windows --n 10 --start 12000 --windows 59 66
+c. `samples`: one window (`--windows W`) from `rk4/8`'s state at its start, sampled every
+   0.5 s and every 0.05 s: where an insertion's error sits (the outputs right after it).
+
+    python benchmarks/tether_reference.py windows --n 10 --start 12000 --windows 58 66
     python benchmarks/tether_reference.py windows --n 30 --start 13600 --windows 66 73 \
         --configs rk4:2 kernel:1e-10 rk4/2 rk4/4 rk4/8 rk4/16 dop853:1e-12
     python benchmarks/tether_reference.py windows --n 100 --span 6000 --start 3200 \
         --windows 15 29 --configs rk4:2 kernel:1e-10 rk4/2 rk4/4 rk4/8 rk4/16 dop853:1e-12
     python benchmarks/tether_reference.py few --n 4
+    python benchmarks/tether_reference.py samples --n 30 --windows 30
     python benchmarks/tether_reference.py few --n 1 --configs rk4/20:0.1 rk4:2 \
         dop853:1e-10 kernel:1e-10 kernel:1e-11 kernel:1e-12
 Prints Markdown tables; writes benchmarks/results/tether_reference_<part>_<n>.json.
@@ -183,6 +187,58 @@ def print_windows(case: dict, shown: tuple[int, int]) -> None:
                   + f" | {angle:.1e} |")
 
 
+# ---- c. where in a window an insertion's error sits ---------------------------------------
+SAMPLE_CONFIGS = ["rk4/16", "rk4:2", "rk4/2", "rk4/4", "kernel:1e-10", "dop853:1e-12"]
+
+
+def samples_case(n: int, window: int, configs: list[str]) -> dict:
+    """Window `window` from `rk4/8`'s state at its start, sampled every 0.5 s (as the
+    other parts) and every 0.05 s: each configuration's window mean against the first's,
+    and its outputs just before and after the window's first insertion."""
+    start = WINDOW * window
+    base = make("rk4/8", n)
+    base.advance(start)
+    snap = base.snapshot()
+    insertion = base.next_event_time()
+    rows = {}
+    for spec in configs:
+        row = {}
+        for dt in (SAMPLE, 0.1 * SAMPLE):
+            model = make(spec, n)
+            model.restore(snap)
+            times = start + dt * np.arange(1, round(WINDOW / dt) + 1)
+            tension = []
+            for t in times:
+                model.advance(float(t))
+                tension.append(model.outputs().tension)
+            row[f"{dt:g}"] = tension
+        rows[spec] = row
+    return {"n": n, "window": window, "start_s": start, "insertion_s": insertion,
+            "rows": rows}
+
+
+def print_samples(case: dict) -> None:
+    rows = case["rows"]
+    reference = next(iter(rows))
+    coarse = np.array(rows[reference][f"{SAMPLE:g}"])
+    times = case["start_s"] + SAMPLE * np.arange(1, len(coarse) + 1)
+    after = int(np.searchsorted(times, case["insertion_s"]))
+    shown = range(max(0, after - 1), min(len(times), after + 4))
+    print(f"\n**n = {case['n']}, window {case['window']}** (from rk4/8's state at "
+          f"{case['start_s']:g} s; insertion at {case['insertion_s']:.2f} s): tension "
+          f"against {reference}, relative\n")
+    print("| configuration | window mean, 0.5 s outputs | window mean, 0.05 s outputs | "
+          + " | ".join(f"output at {times[i]:g} s" for i in shown) + " |")
+    print("|---|---:|---:|" + "---:|" * len(shown))
+    for spec, row in rows.items():
+        mine = np.array(row[f"{SAMPLE:g}"])
+        fine = np.array(row[f"{0.1 * SAMPLE:g}"])
+        ref_fine = np.array(rows[reference][f"{0.1 * SAMPLE:g}"])
+        cells = [f"{mine[i] / coarse[i] - 1:+.1e}" for i in shown]
+        print(f"| {spec} | {mine.mean() / coarse.mean() - 1:+.2e} | "
+              f"{fine.mean() / ref_fine.mean() - 1:+.2e} | " + " | ".join(cells) + " |")
+
+
 # ---- b. ROS34PW2 with few particles out -------------------------------------------------
 FEW_CONFIGS = ["rk4/20:0.1", "rk4:2", "rk4/8", "dop853:1e-10", "dop853:1e-12",
                "dopri5:1e-10", "ros34pw2:1e-9", "ros34pw2:1e-10", "fresh:1e-10",
@@ -240,11 +296,12 @@ def print_few(case: dict) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("part", choices=["windows", "few"])
+    ap.add_argument("part", choices=["windows", "few", "samples"])
     ap.add_argument("--n", type=int, help="n_segments (windows: 10, few: 4)")
     ap.add_argument("--start", type=float, default=12_000.0,
                     help="windows: restart from rk4:2's state here [s] (0: no restart)")
-    ap.add_argument("--windows", type=int, nargs=2, default=[59, 66], help="first, last")
+    ap.add_argument("--windows", type=int, nargs="+", default=[59, 66],
+                    help="windows: the first and last shown; samples: the window")
     ap.add_argument("--span", type=float, help="simulated [s] (default 21 600)")
     ap.add_argument("--configs", nargs="+")
     args = ap.parse_args()
@@ -252,7 +309,10 @@ def main() -> None:
     span = args.span or SPAN
     if args.part == "windows":
         case = windows_case(args.n or 10, args.start, span, args.configs or WINDOW_CONFIGS)
-        print_windows(case, tuple(args.windows))
+        print_windows(case, tuple(args.windows[:2]))
+    elif args.part == "samples":
+        case = samples_case(args.n or 30, args.windows[0], args.configs or SAMPLE_CONFIGS)
+        print_samples(case)
     else:
         case = few_case(args.n or 4, span, args.configs or FEW_CONFIGS)
         print_few(case)
