@@ -128,6 +128,8 @@ def test_damped_stationkeeping_keeps_angular_momentum_and_loses_energy():
 @pytest.mark.parametrize("change, says", [
     ({"integrator": "ros34pw2"}, "integrator ros34pw2 needs segment_damping > 0 (undamped"),
     ({"integrator": 3, "segment_damping": 0.0}, "integrator ros34pw2 needs segment_damping"),
+    ({"integrator": 3, "segment_damping": DAMPING, "n_segments": 3},
+     "integrator ros34pw2 needs n_segments >= 4, not 3 (with 1-3 segments"),
     ({"integrator": 4, "segment_damping": DAMPING}, "integrator = 4 must be one of rk4 (0), "
                                                     "dopri5 (1), dop853 (2), ros34pw2 (3)"),
 ])

@@ -19,7 +19,8 @@ SAMPLE, WINDOW = 0.5, 200.0
 
 
 class PureRos34(TetherModel):
-    """Integrator "ros34pw2" without the hybrid's RK4 phase (what n_segments = 1 gets)."""
+    """Integrator "ros34pw2" without the hybrid's RK4 phase (what n_segments = 1 got before
+    ros34pw2 was refused below n_segments = 4 for this inaccuracy)."""
 
     def insertions_ahead(self) -> bool:
         return False
