@@ -56,6 +56,7 @@ NOTE_SPAN = 21600.0  # s, the note's run
 WINDOW = 200.0  # s
 SAMPLE = 0.5  # s
 ADAPTIVE = ("dopri5", "dop853")
+ISSUE_SPEED_UP, ISSUE_WINDOW = 4.0, 1e-4  # issue 18 on the note's case: 4x, 0.01 %
 
 
 def median_time(action, repeats: int) -> float:
@@ -315,6 +316,15 @@ def print_note(note: dict, span: float) -> None:
               f"{r['tension_vs_today']:.2e} "
               f"({r['window_vs_today']}) | {r['angle_vs_today']:.1e} | "
               f"{r['tension_vs_tight']:.2e} | {r['angle_vs_tight']:.1e} |")
+    meet = [label for label, r in note.items() if label != TODAY[0] and meets_issue(r)]
+    print(f"\nIssue 18's demand, at least {ISSUE_SPEED_UP:g}x less CPU than {TODAY[0]} with "
+          f"every window mean of tension and angle within {ISSUE_WINDOW:g} of its: "
+          + (f"met by {', '.join(meet)}" if meet else "met by none of these"))
+
+
+def meets_issue(row: dict) -> bool:
+    return (row["cpu_speed_up"] >= ISSUE_SPEED_UP and row["tension_vs_today"] <= ISSUE_WINDOW
+            and row["angle_vs_today"] <= ISSUE_WINDOW)
 
 
 def print_rk4_damping(ratio: float) -> None:
