@@ -151,10 +151,28 @@ class Recorder:
         parts = y[b:].reshape(m.n, 6)
         qdot = dynamics.relative_velocities(y[0:3], y[3:6], parts[:, 0:3], parts[:, 3:6],
                                             m.constants.exit_offset)
-        self.modal.append(self.phi.T @ (self.root * (qdot @ self.axis)))
+        coords = self.phi.T @ (self.root[:, None] * np.stack([parts[:, 3:6] @ self.axis,
+                                                     qdot @ self.axis], axis=1))
+        self.modal.append(coords.T)  # (2, modes): displacement, velocity
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.rows), np.array(self.modal)
+
+
+def fifth(rows: np.ndarray, part: int) -> np.ndarray:
+    size = len(rows) // 5
+    return rows[:size] if part == 0 else rows[-size:]
+
+
+def modal_energy(modal: np.ndarray, omega: np.ndarray, part: int,
+                 centre: np.ndarray) -> np.ndarray:
+    """Each mode's mean energy per unit modal mass, 0.5 ((v - v0)^2 + omega^2 (x - x0)^2),
+    over the first (part 0) or last (1) fifth of the samples, about the centre (x0, v0): the
+    reference's mean over that fifth on its fine grid. Phase-free, so the samples may fall at
+    any phase of a mode (steps at omega h = 2 k pi see one phase only)."""
+    seg = fifth(modal, part)
+    x, v = seg[:, 0] - centre[0], seg[:, 1] - centre[1]
+    return 0.5 * np.mean(v**2 + (omega * x) ** 2, axis=0)
 
 
 def run_rk4(n: int, stretch: float, duration: float, per_radian: float):
@@ -210,6 +228,7 @@ def compare(ref: np.ndarray, out: np.ndarray, stride: int | None, f_band: float,
             modal_ref: np.ndarray, modal_out: np.ndarray, omega: np.ndarray) -> dict:
     """out's samples against ref's at the same times (ref every GRID, out every stride-th,
     or for steps shorter than GRID, out subsampled to GRID)."""
+    modal_fine = modal_ref
     if stride is None:  # out is finer than the grid
         step = round(len(out) / len(ref))
         out, modal_out = out[step - 1::step], modal_out[step - 1::step]
@@ -234,20 +253,17 @@ def compare(ref: np.ndarray, out: np.ndarray, stride: int | None, f_band: float,
         fo, a_o = refine(t, out[:, 2], f_band, 0.05)
         row.update({"band_f_ref": fr, "band_f": fo, "band_amp_ref": a_r, "band_amp": a_o,
                     "band_amp_rel": abs(a_o / a_r - 1), "band_f_rel": abs(fo / fr - 1)})
-    # the artefact modes (top half of the chain's axial modes): kinetic share, first and last
-    # fifth of the run (RMS of the modal velocities about each mode's mean)
+    # the artefact modes (top half of the chain's axial modes): their energy over the first
+    # and the last fifth of the run
     top = slice(len(omega) // 2, None)
 
-    def energy(mv, part):
-        seg = mv[:len(mv) // 5] if part == 0 else mv[-len(mv) // 5:]
-        seg = seg - seg.mean(axis=0)
-        return np.mean(seg**2, axis=0)
-
-    e_ref = [energy(mr, i)[top].sum() for i in (0, 1)]
-    e_out = [energy(modal_out, i)[top].sum() for i in (0, 1)]
-    per_mode = energy(modal_out, 1) / np.maximum(energy(mr, 1), 1e-300)
+    centres = [fifth(modal_fine, i).mean(axis=0) for i in (0, 1)]
+    e_ref = [modal_energy(mr, omega, i, centres[i])[top].sum() for i in (0, 1)]
+    e_out = [modal_energy(modal_out, omega, i, centres[i])[top].sum() for i in (0, 1)]
+    per_mode = (modal_energy(modal_out, omega, 1, centres[1])
+                / np.maximum(modal_energy(mr, omega, 1, centres[1]), 1e-300))
     worst = int(np.argmax(per_mode))
-    row.update({"artefact_ke_ref": e_ref, "artefact_ke": e_out,
+    row.update({"artefact_energy_ref": e_ref, "artefact_energy": e_out,
                 "worst_mode": worst, "worst_mode_omega_h": float(omega[worst] * h),
                 "worst_mode_ratio": float(per_mode[worst])})
     return row
@@ -296,15 +312,58 @@ def measure(n: int, stretch: float, duration: float, omega_hs: list[float],
     return out
 
 
+def resonance_scan(n: int, stretch: float, duration: float, multiples: list[float],
+                   refresh: float) -> dict:
+    """Steps with omega_top h = k pi (omega_top: the largest |Im| eigenvalue of the start's
+    Jacobian, the constrained chain's top mode): the chain's axial modal kinetic energy,
+    the top half of the modes and each mode, first fifth of the run against the last."""
+    model = start(n, stretch)
+    a = jacobian(lambda y: model.kernel_derivatives(0.0, y)[0], model.y)
+    top = float(np.max(np.abs(np.linalg.eigvals(a).imag)))
+    omega = chain_modes(model)[0]
+    out = {"n": n, "stretch": stretch, "duration": duration, "omega_top": top, "rows": []}
+    print(f"n = {n}: top mode of the Jacobian {top:.2f} rad/s (chain_modes: {omega[-1]:.2f})")
+    (_, modal_ref), _, _ = run_rk4(n, stretch, duration, 0.1)
+    centres = [fifth(modal_ref, i).mean(axis=0) for i in (0, 1)]
+    e_ref = [modal_energy(modal_ref, omega, i, centres[i]) for i in (0, 1)]
+    half = slice(len(omega) // 2, None)
+    print(f"  RK4 (omega h 0.1): top-half axial modal energy last/first fifth "
+          f"{e_ref[1][half].sum() / e_ref[0][half].sum():.3f}")
+    for k in multiples:
+        h = k * math.pi / top
+        try:
+            (res, modal), stepper, wall = run_etd(n, stretch, duration, h, refresh)
+        except RuntimeError as exc:
+            print(f"  omega_top h = {k:g} pi: {exc}")
+            out["rows"].append({"k": k, "h": h, "failed": str(exc)})
+            continue
+        first, last = (modal_energy(modal, omega, i, centres[i]) for i in (0, 1))
+        ratio = last / np.maximum(e_ref[1], 1e-300)  # each mode's, last fifth, against RK4
+        row = {"k": k, "h": h, "steps": stepper.steps, "top_half_ratio": float(
+            last[half].sum() / first[half].sum()), "mode_ratio_max": float(ratio.max()),
+            "mode_ratio_min": float(ratio.min()), "worst_mode": int(np.argmax(ratio)),
+            "tension_std": float(np.std(res[:, 2])), "min_spring_tension": float(
+                res[:, 3].min()), "wall": wall}
+        out["rows"].append(row)
+        print(f"  omega_top h = {k:4.2f} pi (h {h * 1e3:7.2f} ms, {stepper.steps} steps): "
+              f"top-half axial modal energy last/first fifth {row['top_half_ratio']:.3f}, "
+              f"each mode's last fifth against RK4's "
+              f"{row['mode_ratio_min']:.3f}..{row['mode_ratio_max']:.3f} (mode "
+              f"{row['worst_mode']}), tension std {row['tension_std']:.2e} N, min spring "
+              f"tension {row['min_spring_tension']:.2e} N; {wall:.1f} s")
+    return out
+
+
 def line(row: dict) -> str:
     band_text = (f"band {row['band_amp_rel']:.1e} amp, {row['band_f_rel']:.1e} f"
                  if "band_amp_rel" in row else "band n/a")
     return (f"  {row['method']} omega h {row['omega_h']:5.2f}: {row['steps']:8.0f} steps; mean T "
             f"{row['mean_tension_rel']:.1e}, 1 s windows T {row['window_tension_rel_max']:.1e},"
             f" theta {row['mean_theta']:.1e} / {row['window_theta_max']:.1e} rad; "
-            f"{band_text}; min T_s {row['min_spring_tension']:.2e} N; artefact KE "
-            f"{row['artefact_ke'][0]:.2e}->{row['artefact_ke'][1]:.2e} (RK4 "
-            f"{row['artefact_ke_ref'][0]:.2e}->{row['artefact_ke_ref'][1]:.2e}), worst mode "
+            f"{band_text}; min T_s {row['min_spring_tension']:.2e} N; artefact energy "
+            f"{row['artefact_energy'][0]:.2e}->{row['artefact_energy'][1]:.2e} (RK4 "
+            f"{row['artefact_energy_ref'][0]:.2e}->{row['artefact_energy_ref'][1]:.2e}), "
+            "worst mode "
             f"{row['worst_mode']} (omega h {row['worst_mode_omega_h']:.2f}) x"
             f"{row['worst_mode_ratio']:.2f}; {row['wall']:.1f} s")
 
@@ -318,11 +377,17 @@ def main() -> None:
     ap.add_argument("--omega-h", type=float, nargs="*", default=[1.0, 3.0, 10.0, 30.0])
     ap.add_argument("--refresh", type=float, default=2.0,
                     help="s of simulated time between Jacobian and phi refreshes")
+    ap.add_argument("--scan", type=float, nargs="*", default=None,
+                    help="resonance scan only: omega_top h = these multiples of pi")
     args = ap.parse_args()
     for n in args.n:
         stretch = args.stretch
         if stretch is None:
             stretch = static_stretch(n)
+        if args.scan is not None:
+            out = resonance_scan(n, stretch, args.duration, args.scan, args.refresh)
+            write(out, f"tether_trig_scan_{n}_{stretch:g}.json")
+            continue
         out = measure(n, stretch, args.duration, args.omega_h, args.refresh)
         write(out, f"tether_trig_{n}_{stretch:g}.json")
 
