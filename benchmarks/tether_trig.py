@@ -65,12 +65,16 @@ def on_grid(h: float) -> float:
 
 
 def jacobian(f, y: np.ndarray) -> np.ndarray:
-    """Central differences, each component perturbed relative to its own size (positions in
-    km, velocities in km/s, rates in mrad/s all get about 8 digits)."""
+    """Central differences, each component perturbed relative to its own size, except the
+    particles' positions: by 1e-7 m, far inside the springs' stretch (tens of um; a step
+    relative to their 1 km would unload a spring on one side and halve its stiffness)."""
     d = y.size
     out = np.empty((d, d))
+    positions = np.zeros(d, bool)
+    positions[dynamics.BODY_STATES + 3::6] = positions[dynamics.BODY_STATES + 4::6] = True
+    positions[dynamics.BODY_STATES + 5::6] = True
     for i in range(d):
-        delta = 1e-7 * max(abs(y[i]), 1e-3)
+        delta = 1e-7 if positions[i] else 1e-8 * max(abs(y[i]), 1e-3)
         yp, ym = y.copy(), y.copy()
         yp[i] += delta
         ym[i] -= delta
