@@ -68,15 +68,28 @@ def test_second_order_with_a_frozen_linear_part(bench):
     assert all(3.0 < r < 5.5 for r in ratios), (errors, ratios)
 
 
-def test_tether_within_1e_4_of_rk4_at_omega_h_3(bench):
-    """Stationkeeping at n = 10 from the statically stretched chain, 3 s: the 1 s window
-    means of tension against the kernel's RK4 (omega h 0.1), on the same samples."""
+def test_the_jacobian_sees_each_spring_whole(bench):
+    """The kernel's Jacobian by differences: a middle particle's axial acceleration against
+    its own axial position is -2 k_s / m_s (both springs taut on both sides of the
+    difference; a step larger than the stretch would unload one and halve it)."""
+    model = bench.start(30, 3.83e-5)  # n = 30's mean static stretch; P25 is 830 m out
+    a = bench.jacobian(lambda y: model.kernel_derivatives(0.0, y)[0], model.y)
+    p = model.params
+    j = 13 + 6 * 24  # P25's row: v (3), then q (3); the chain hangs along body x
+    assert a[j, j + 3] == pytest.approx(-2 * p.spring_stiffness / p.segment_mass, rel=1e-4)
+
+
+@pytest.mark.parametrize("omega_h", [3.0, 30.0])
+def test_tether_within_1e_4_of_rk4_far_past_the_explicit_bound(bench, omega_h):
+    """Stationkeeping at n = 10 from the statically stretched chain, 5 s: the 1 s window
+    means of tension and angle against the kernel's RK4 (omega h 0.1), on the same
+    samples, at omega_max h = 3 and 30 (h = 0.07 s and 0.73 s against RK4's 2.4 ms)."""
     stretch = 1.14e-4  # the mean static stretch at n = 10 (static_stretch(10))
-    (ref, modal_ref), _, _ = bench.run_rk4(10, stretch, 3.0, 0.1)
+    (ref, modal_ref), _, _ = bench.run_rk4(10, stretch, 5.0, 0.1)
     wmax = bench.omega_max(bench.start(10, stretch))
-    h = bench.on_grid(3.0 / wmax)
-    (out, modal), stepper, _ = bench.run_etd(10, stretch, 3.0, h, 2.0)
-    assert stepper.steps == int(3.0 / h + 1e-9) and 2.5 < wmax * h < 3.5
+    h = bench.on_grid(omega_h / wmax)
+    (out, modal), stepper, _ = bench.run_etd(10, stretch, 5.0, h, 2.0)
+    assert stepper.steps == int(5.0 / h + 1e-9) and 0.9 < wmax * h / omega_h < 1.1
     stride = round(h / bench.GRID) if h >= bench.GRID else None
     row = bench.compare(ref, out, stride, 1.2, modal_ref, modal,
                         bench.chain_modes(bench.start(10, stretch))[0])
