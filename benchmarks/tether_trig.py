@@ -38,6 +38,7 @@ import numpy as np
 from scipy.linalg import expm
 
 sys.path.insert(0, str(Path(__file__).parent))
+import tether_modal
 from tether_modal import chain_modes
 
 from cosim.tether import dynamics
@@ -45,9 +46,17 @@ from cosim.tether.model import TetherModel
 from cosim.tether.parameters import Mode, TetherParameters
 
 GRID = 0.01  # s, the reference's output interval; every step size is a multiple or divisor
+INSERTION = 0  # > 0: start right after this insertion of the note's deployment instead
 
 
 def start(n: int, stretch: float, rk4_omega_h: float = 0.1) -> TetherModel:
+    """Stationkeeping laid out with `stretch`, or (INSERTION > 0) the note's deployment
+    right after that insertion (tether_modal.py's start state, the rate law running)."""
+    if INSERTION:
+        tether_modal.INSERTION = INSERTION
+        model = tether_modal.start(n, 0.0)
+        model.params.rk4_omega_h = rk4_omega_h
+        return model
     params = TetherParameters(n_segments=n, mode=Mode.STATIONKEEPING, rk4_omega_h=rk4_omega_h)
     return TetherModel(params, initial_stretch=stretch)
 
@@ -94,17 +103,19 @@ def phi_matrices(a: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     return h * top[:, d:2 * d], h * top[:, 2 * d:]
 
 
-def etd2_step(f, y: np.ndarray, a: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
+def etd2_step(f, y: np.ndarray, a: np.ndarray, p1: np.ndarray, p2: np.ndarray,
+              f_end=None) -> np.ndarray:
     """One ETD2RK step of y' = f(y) with the frozen linear part a (p1, p2 = h phi1(ha),
-    h phi2(ha) from phi_matrices): exact when f is affine with df/dy = a."""
+    h phi2(ha) from phi_matrices): exact when f is affine with df/dy = a. f_end: f at the
+    step's end time, for a time-dependent f (its change goes to the remainder)."""
     fn = f(y)
     u = y + p1 @ fn
-    return u + p2 @ (f(u) - fn - a @ (u - y))
+    return u + p2 @ ((f_end or f)(u) - fn - a @ (u - y))
 
 
 class Etd2:
-    """The stepper on a TetherModel's kernel derivative (time-independent here:
-    stationkeeping has l' = 0)."""
+    """The stepper on a TetherModel's kernel derivative, from the model's time (the length
+    law's l(t) enters through the derivative's time)."""
 
     def __init__(self, model: TetherModel, h: float, refresh: float):
         self.model, self.h, self.refresh = model, h, refresh
@@ -112,20 +123,22 @@ class Etd2:
         self.steps = self.evaluations = self.refreshes = 0
         self.refresh_wall = 0.0
 
-    def f(self, y: np.ndarray) -> np.ndarray:
+    def f(self, t: float, y: np.ndarray) -> np.ndarray:
         self.evaluations += 1
-        return self.model.kernel_derivatives(self.model.time, y)[0]
+        return self.model.kernel_derivatives(t, y)[0]
 
     def run(self, steps: int, each) -> None:
-        y = self.model.y.copy()
+        y, start_time, h = self.model.y.copy(), self.model.time, self.h
         for s in range(steps):
+            t = start_time + s * h
             if s % self.every == 0:
                 t0 = time.perf_counter()
-                a = jacobian(self.f, y)
+                a = jacobian(lambda z, t=t: self.f(t, z), y)
                 p1, p2 = phi_matrices(a, self.h)
                 self.refreshes += 1
                 self.refresh_wall += time.perf_counter() - t0
-            y = etd2_step(self.f, y, a, p1, p2)
+            y = etd2_step(lambda z, t=t: self.f(t, z), y, a, p1, p2,
+                          lambda z, t=t: self.f(t + h, z))
             y[9:13] /= np.linalg.norm(y[9:13])
             if not np.all(np.isfinite(y)) or np.max(np.abs(y[dynamics.BODY_STATES + 3::6])) > 1e7:
                 raise RuntimeError(f"diverged at step {s + 1}")
@@ -181,11 +194,12 @@ def modal_energy(modal: np.ndarray, omega: np.ndarray, part: int,
 
 def run_rk4(n: int, stretch: float, duration: float, per_radian: float):
     model = start(n, stretch, per_radian)
+    t0 = model.time
     rec = Recorder(model)
     samples = round(duration / GRID)
     wall = time.perf_counter()
     for i in range(1, samples + 1):
-        model.advance(i * GRID)
+        model.advance(t0 + i * GRID)
         y, t = model.y, model.time
         rec(t, y.copy())
         model.y, model.time = y, t
@@ -198,7 +212,8 @@ def run_etd(n: int, stretch: float, duration: float, h: float, refresh: float):
     rec = Recorder(model)
     stepper = Etd2(model, h, refresh)
     wall = time.perf_counter()
-    stepper.run(math.floor(duration / h + 1e-9), lambda s, y: rec(s * h, y.copy()))
+    t0 = model.time
+    stepper.run(math.floor(duration / h + 1e-9), lambda s, y: rec(t0 + s * h, y.copy()))
     wall = time.perf_counter() - wall
     return rec.arrays(), stepper, wall
 
@@ -322,7 +337,7 @@ def resonance_scan(n: int, stretch: float, duration: float, multiples: list[floa
     Jacobian, the constrained chain's top mode): the chain's axial modal kinetic energy,
     the top half of the modes and each mode, first fifth of the run against the last."""
     model = start(n, stretch)
-    a = jacobian(lambda y: model.kernel_derivatives(0.0, y)[0], model.y)
+    a = jacobian(lambda y: model.kernel_derivatives(model.time, y)[0], model.y)
     top = float(np.max(np.abs(np.linalg.eigvals(a).imag)))
     omega = chain_modes(model)[0]
     out = {"n": n, "stretch": stretch, "duration": duration, "omega_top": top, "rows": []}
@@ -383,17 +398,28 @@ def main() -> None:
                     help="s of simulated time between Jacobian and phi refreshes")
     ap.add_argument("--scan", type=float, nargs="*", default=None,
                     help="resonance scan only: omega_top h = these multiples of pi")
+    ap.add_argument("--insertion", type=int, default=0,
+                    help="start after this insertion of the deployment (0: stationkeeping)")
     args = ap.parse_args()
+    global INSERTION
+    INSERTION = args.insertion
     for n in args.n:
         stretch = args.stretch
-        if stretch is None:
+        duration = args.duration
+        if INSERTION:
+            stretch = 0.0
+            probe = start(n, 0.0)
+            duration = math.floor(tether_modal.window(probe, duration))
+            print(f"start after insertion {INSERTION} at t = {probe.time:.3f} s, {probe.n} "
+                  f"particles; run {duration} s")
+        elif stretch is None:
             stretch = static_stretch(n)
         if args.scan is not None:
-            out = resonance_scan(n, stretch, args.duration, args.scan, args.refresh)
+            out = resonance_scan(n, stretch, duration, args.scan, args.refresh)
             write(out, f"tether_trig_scan_{n}_{stretch:g}.json")
             continue
-        out = measure(n, stretch, args.duration, args.omega_h, args.refresh)
-        write(out, f"tether_trig_{n}_{stretch:g}.json")
+        out = measure(n, stretch, duration, args.omega_h, args.refresh)
+        write(out, f"tether_trig_{n}_{stretch:g}_{INSERTION}.json")
 
 
 def static_stretch(n: int) -> float:
