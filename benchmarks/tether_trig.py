@@ -238,8 +238,8 @@ def refine(t: np.ndarray, x: np.ndarray, f0: float, width: float) -> tuple[float
 
 
 def windows(t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """1 s window means (samples in (k, k + 1])."""
-    k = np.ceil(t - 1e-9).astype(int) - 1
+    """1 s window means (samples in (k, k + 1] s after the first whole second before t[0])."""
+    k = np.ceil(t - math.floor(t[0]) - 1e-9).astype(int) - 1
     return np.bincount(k, x) / np.bincount(k)
 
 
