@@ -209,6 +209,14 @@ def test_fmu_refuses_bad_values_with_a_message():
             inst.slave.exitInitializationMode()
         assert info.value.status == 3
         assert any("needs segment_damping > 0" in m for m in inst.errors()), inst.errors()
+    with FmuInstance(fmu_path("TetherSpacecraft"), "short") as inst:
+        inst.slave.setupExperiment(startTime=0.0)
+        inst.set({"integrator": 3, "segment_damping": DAMPING, "n_segments": 3})
+        inst.slave.enterInitializationMode()
+        with pytest.raises(FMICallException) as info:
+            inst.slave.exitInitializationMode()
+        assert info.value.status == 3
+        assert any("needs n_segments >= 4, not 3" in m for m in inst.errors()), inst.errors()
 
 
 # ---- the physics tests that apply to a damped chain -----------------------------------------
