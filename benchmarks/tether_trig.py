@@ -28,7 +28,6 @@ Prints a table and writes benchmarks/results/tether_trig_<n>.json.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -39,7 +38,7 @@ from scipy.linalg import expm
 
 sys.path.insert(0, str(Path(__file__).parent))
 import tether_modal
-from tether_modal import chain_modes
+from tether_modal import chain_modes, write
 
 from cosim.tether import dynamics
 from cosim.tether.model import TetherModel
@@ -431,12 +430,6 @@ def static_stretch(n: int) -> float:
         model.advance(i * GRID)
         tensions.append(np.mean(model.spring_tensions()))
     return float(np.mean(tensions)) / model.params.spring_stiffness
-
-
-def write(results: dict, name: str) -> None:
-    out = Path(__file__).parent / "results"
-    out.mkdir(exist_ok=True)
-    (out / name).write_text(json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":

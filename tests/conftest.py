@@ -39,6 +39,8 @@ def scenario_text(name: str) -> str:
     """orchestration/NAME.ssd's text with its FMUs named by absolute path (in FMU_DIR), for
     a copy of the scenario written elsewhere."""
     return (ORCHESTRATION / f"{name}.ssd").read_text().replace("../build/fmus", str(FMU_DIR))
+
+
 # The FMUs' bridges into Python, chosen by the status shim from COSIM_FMU_BRIDGE when it
 # first loads (docs/fmi-bridge.md): cosim's own (the default) and pythonfmu's. Only cosim's
 # keeps the FMI contract: the slaves' refusals are exceptions, which pythonfmu's binary

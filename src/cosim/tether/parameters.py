@@ -148,14 +148,16 @@ class TetherParameters:
             out.append(f"rk4_omega_h = {self.rk4_omega_h} must be in (0, "
                        f"{self.RK4_OMEGA_H_MAX}] (RK4 is unstable on the imaginary axis past "
                        "omega h = 2 sqrt 2)")
-        if (Integrator.of(self.integrator) == Integrator.ROS34PW2
-                and self.segment_damping == 0):
-            out.append("integrator ros34pw2 needs segment_damping > 0 (undamped, its error "
-                       "test follows the chain's artefact modes and it is slower than rk4)")
-        if Integrator.of(self.integrator) == Integrator.ROS34PW2 and self.n_segments < 4:
-            out.append(f"integrator ros34pw2 needs n_segments >= 4, not {self.n_segments} "
-                       "(with 1-3 segments the springs are not stiff, and its constraint "
-                       "drift puts the tension up to 1e-3 off at rtol 1e-10: use dop853)")
+        if Integrator.of(self.integrator) == Integrator.ROS34PW2:
+            if self.segment_damping == 0:
+                out.append("integrator ros34pw2 needs segment_damping > 0 (undamped, its "
+                           "error test follows the chain's artefact modes and it is slower "
+                           "than rk4)")
+            if self.n_segments < 4:
+                    out.append(f"integrator ros34pw2 needs n_segments >= 4, not "
+                           f"{self.n_segments} (with 1-3 segments the springs are not "
+                           "stiff, and its constraint drift puts the tension up to 1e-3 off "
+                           "at rtol 1e-10: use dop853)")
         if 0 < self.rtol < 1e-13:
             out.append(f"rtol = {self.rtol} must be >= 1e-13 (below it the step is roundoff)")
         if int(self.n_segments) != self.n_segments or not 1 <= self.n_segments <= 1000:
